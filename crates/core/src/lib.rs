@@ -1,0 +1,35 @@
+//! # treesph-core
+//!
+//! The small crate every other treesph crate agrees on. It owns:
+//!
+//! * [`Particles`]: structure-of-arrays particle storage. Gas fields live in an optional
+//!   [`GasFields`] and gravity outputs in an optional [`GravityFields`], so a scene that does
+//!   not call for hydro allocates no hydro arrays at all.
+//! * The swap traits [`GravitySolver`] and [`HydroScheme`]. They are deliberately narrow: a
+//!   gravity solver sees positions and masses and writes accelerations and potentials; a hydro
+//!   scheme sees kinematics and the gas fields and writes hydro accelerations and `du/dt`.
+//!   Neither knows the other exists, and neither knows about trees: a solver that wants a tree
+//!   builds one (treesph-octree), one that does not (direct summation, an external potential)
+//!   does not pay for it. A user replaces one side by implementing one trait in their own
+//!   crate that depends on this crate alone.
+//! * [`WorkLog`]: per-module wall time and work counters (tree builds, multipole
+//!   computations, neighbour searches, pair interactions). Tests use it to prove that a scene
+//!   does only the work it calls for; the driver prints it at the end of every run.
+//! * [`Domain`]: open space or a box periodic along chosen axes (minimum-image convention).
+//!
+//! It must not know about kernels, trees, EOS or scenes, and depends on glam alone.
+#![warn(missing_docs)]
+
+mod domain;
+mod error;
+mod particles;
+mod traits;
+mod work;
+
+pub use domain::Domain;
+pub use error::CoreError;
+pub use particles::{GasFields, GravityFields, Particles};
+pub use traits::{GravitySolver, HydroInput, HydroScheme};
+pub use work::{Counter, Module, WorkLog};
+
+pub use glam::DVec3;

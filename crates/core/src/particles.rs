@@ -1,0 +1,267 @@
+use crate::{CoreError, Domain};
+use glam::DVec3;
+
+/// Particle storage as a structure of arrays: one `Vec` per field, all of length
+/// [`Particles::len`]. Loops over one field stream through memory; the driver keeps the arrays
+/// in Morton (Z-curve) order so that neighbours in space are neighbours in memory.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Particles {
+    /// Persistent particle identifiers (survive reordering; written to snapshots).
+    pub ids: Vec<u64>,
+    /// Positions.
+    pub positions: Vec<DVec3>,
+    /// Velocities.
+    pub velocities: Vec<DVec3>,
+    /// Masses (must be positive and finite).
+    pub masses: Vec<f64>,
+    /// Total acceleration (gravity + hydro + external), written by the force evaluation.
+    pub accelerations: Vec<DVec3>,
+    /// Gravity outputs; `None` when the scene has no gravity of any kind.
+    pub gravity: Option<GravityFields>,
+    /// Gas fields; `None` when the scene has no hydro (no hydro array is allocated then).
+    pub gas: Option<GasFields>,
+    /// Open space or a periodic box.
+    pub domain: Domain,
+}
+
+/// Gravity outputs per particle.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GravityFields {
+    /// Gravitational acceleration (self-gravity plus external potentials).
+    pub acceleration: Vec<DVec3>,
+    /// Gravitational potential per unit mass; `W = ½ Σ m φ_self + Σ m φ_ext`.
+    pub potential: Vec<f64>,
+    /// Potential of external fields alone (counted once, not halved, in the energy).
+    pub external_potential: Vec<f64>,
+}
+
+/// Gas (SPH) fields per particle. Conventions: `smoothing_length` is the kernel **support
+/// radius** (W = 0 for r ≥ h); `internal_energy` is specific (per unit mass).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GasFields {
+    /// Specific internal energy `u`.
+    pub internal_energy: Vec<f64>,
+    /// `du/dt` from the hydro scheme (adiabatic + viscous heating).
+    pub internal_energy_rate: Vec<f64>,
+    /// SPH density.
+    pub density: Vec<f64>,
+    /// Kernel support radius `h`.
+    pub smoothing_length: Vec<f64>,
+    /// Pressure from the EOS.
+    pub pressure: Vec<f64>,
+    /// Sound speed from the EOS.
+    pub sound_speed: Vec<f64>,
+    /// Grad-h correction `f_i = [1 + (h_i / 3ρ_i) ∂ρ_i/∂h_i]⁻¹` (1 for schemes without it).
+    pub grad_h_factor: Vec<f64>,
+    /// `∇·v` (pairwise form).
+    pub velocity_divergence: Vec<f64>,
+    /// `|∇×v|`.
+    pub velocity_curl: Vec<f64>,
+    /// Balsara (1995) switch `B ∈ [0, 1]`.
+    pub balsara: Vec<f64>,
+    /// `max_j v_sig,ij`, for the Courant criterion.
+    pub max_signal_velocity: Vec<f64>,
+    /// Hydrodynamic acceleration (pressure + viscosity).
+    pub acceleration: Vec<DVec3>,
+    /// Number of neighbours inside `h` (including the particle itself).
+    pub neighbour_count: Vec<u32>,
+}
+
+impl GasFields {
+    /// Gas fields for `n` particles with the given internal energies; smoothing lengths start
+    /// at `initial_smoothing_length` and are solved for by the hydro scheme.
+    pub fn new(internal_energy: Vec<f64>, initial_smoothing_length: Vec<f64>) -> Self {
+        let n = internal_energy.len();
+        assert_eq!(n, initial_smoothing_length.len(), "one smoothing length per particle");
+        Self {
+            internal_energy,
+            internal_energy_rate: vec![0.0; n],
+            density: vec![0.0; n],
+            smoothing_length: initial_smoothing_length,
+            pressure: vec![0.0; n],
+            sound_speed: vec![0.0; n],
+            grad_h_factor: vec![1.0; n],
+            velocity_divergence: vec![0.0; n],
+            velocity_curl: vec![0.0; n],
+            balsara: vec![1.0; n],
+            max_signal_velocity: vec![0.0; n],
+            acceleration: vec![DVec3::ZERO; n],
+            neighbour_count: vec![0; n],
+        }
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.internal_energy.len()
+    }
+
+    /// True if there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.internal_energy.is_empty()
+    }
+
+    fn reorder(&mut self, order: &[u32]) {
+        permute(&mut self.internal_energy, order);
+        permute(&mut self.internal_energy_rate, order);
+        permute(&mut self.density, order);
+        permute(&mut self.smoothing_length, order);
+        permute(&mut self.pressure, order);
+        permute(&mut self.sound_speed, order);
+        permute(&mut self.grad_h_factor, order);
+        permute(&mut self.velocity_divergence, order);
+        permute(&mut self.velocity_curl, order);
+        permute(&mut self.balsara, order);
+        permute(&mut self.max_signal_velocity, order);
+        permute(&mut self.acceleration, order);
+        permute(&mut self.neighbour_count, order);
+    }
+}
+
+impl GravityFields {
+    /// Zeroed gravity fields for `n` particles.
+    pub fn new(n: usize) -> Self {
+        Self { acceleration: vec![DVec3::ZERO; n], potential: vec![0.0; n], external_potential: vec![0.0; n] }
+    }
+
+    fn reorder(&mut self, order: &[u32]) {
+        permute(&mut self.acceleration, order);
+        permute(&mut self.potential, order);
+        permute(&mut self.external_potential, order);
+    }
+}
+
+/// `v[k] ← v[order[k]]`.
+fn permute<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
+    debug_assert_eq!(v.len(), order.len());
+    let permuted: Vec<T> = order.iter().map(|&k| v[k as usize]).collect();
+    *v = permuted;
+}
+
+impl Particles {
+    /// Collisionless particles (no gas fields) with the given positions, velocities and
+    /// masses; ids are 0..n.
+    pub fn new(positions: Vec<DVec3>, velocities: Vec<DVec3>, masses: Vec<f64>) -> Self {
+        let n = positions.len();
+        assert_eq!(n, velocities.len(), "one velocity per particle");
+        assert_eq!(n, masses.len(), "one mass per particle");
+        Self {
+            ids: (0..n as u64).collect(),
+            positions,
+            velocities,
+            masses,
+            accelerations: vec![DVec3::ZERO; n],
+            gravity: None,
+            gas: None,
+            domain: Domain::open(),
+        }
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// True if there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Total mass.
+    pub fn total_mass(&self) -> f64 {
+        self.masses.iter().sum()
+    }
+
+    /// Reorders every array so that new index `k` holds old particle `order[k]`.
+    pub fn reorder(&mut self, order: &[u32]) {
+        assert_eq!(order.len(), self.len(), "a permutation of all particles");
+        permute(&mut self.ids, order);
+        permute(&mut self.positions, order);
+        permute(&mut self.velocities, order);
+        permute(&mut self.masses, order);
+        permute(&mut self.accelerations, order);
+        if let Some(g) = &mut self.gravity {
+            g.reorder(order);
+        }
+        if let Some(g) = &mut self.gas {
+            g.reorder(order);
+        }
+    }
+
+    /// Checks the fields every solver relies on: finite positions and velocities, positive
+    /// finite masses, and (for gas) finite non-negative internal energy and positive finite
+    /// smoothing lengths. Returns the first offending particle.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        for i in 0..self.len() {
+            if !self.positions[i].is_finite() {
+                return Err(CoreError::NonFinite { field: "position", particle: i });
+            }
+            if !self.velocities[i].is_finite() {
+                return Err(CoreError::NonFinite { field: "velocity", particle: i });
+            }
+            let m = self.masses[i];
+            if !m.is_finite() {
+                return Err(CoreError::NonFinite { field: "mass", particle: i });
+            }
+            if m <= 0.0 {
+                return Err(CoreError::NotPositive { field: "mass", particle: i, value: m });
+            }
+        }
+        if let Some(gas) = &self.gas {
+            if gas.len() != self.len() {
+                return Err(CoreError::InvalidInput(format!(
+                    "gas fields hold {} particles but there are {}",
+                    gas.len(),
+                    self.len()
+                )));
+            }
+            for i in 0..gas.len() {
+                let u = gas.internal_energy[i];
+                if !u.is_finite() {
+                    return Err(CoreError::NonFinite { field: "internal energy", particle: i });
+                }
+                if u < 0.0 {
+                    return Err(CoreError::NotPositive { field: "internal energy", particle: i, value: u });
+                }
+                let h = gas.smoothing_length[i];
+                if !h.is_finite() {
+                    return Err(CoreError::NonFinite { field: "smoothing length", particle: i });
+                }
+                if h <= 0.0 {
+                    return Err(CoreError::NotPositive { field: "smoothing length", particle: i, value: h });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reorder_moves_every_field_together() {
+        let mut p = Particles::new(
+            vec![DVec3::X, DVec3::Y, DVec3::Z],
+            vec![DVec3::ZERO, DVec3::ONE, DVec3::NEG_ONE],
+            vec![1.0, 2.0, 3.0],
+        );
+        p.gas = Some(GasFields::new(vec![10.0, 20.0, 30.0], vec![0.1, 0.2, 0.3]));
+        p.reorder(&[2, 0, 1]);
+        assert_eq!(p.ids, vec![2, 0, 1]);
+        assert_eq!(p.masses, vec![3.0, 1.0, 2.0]);
+        assert_eq!(p.positions[0], DVec3::Z);
+        let gas = p.gas.as_ref().unwrap();
+        assert_eq!(gas.internal_energy, vec![30.0, 10.0, 20.0]);
+        assert_eq!(gas.smoothing_length, vec![0.3, 0.1, 0.2]);
+    }
+
+    #[test]
+    fn validate_names_the_bad_particle() {
+        let mut p = Particles::new(vec![DVec3::ZERO, DVec3::new(f64::NAN, 0.0, 0.0)], vec![DVec3::ZERO; 2], vec![1.0; 2]);
+        assert_eq!(p.validate(), Err(CoreError::NonFinite { field: "position", particle: 1 }));
+        p.positions[1] = DVec3::ONE;
+        p.masses[0] = -1.0;
+        assert!(matches!(p.validate(), Err(CoreError::NotPositive { field: "mass", particle: 0, .. })));
+    }
+}

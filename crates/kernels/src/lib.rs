@@ -1,0 +1,475 @@
+//! # treesph-kernels
+//!
+//! Owns the SPH smoothing kernels and nothing else: no particles, no vectors, no neighbour
+//! search. Every function is a scalar function of the separation `r` and the smoothing length
+//! `h`, so this crate depends on nothing and can be tested in isolation.
+//!
+//! ## The one convention: `h` is the kernel support radius
+//!
+//! Throughout treesph, `h` (called `smoothing_length` in particle data) is the radius beyond
+//! which the kernel vanishes: `W(r, h) = 0` for `r ≥ h`. This is the convention of GADGET and of
+//! the lecture notes treesph grew from. SWIFT stores `h / γ_K` and Phantom stores `support / 2`;
+//! convert before comparing numbers with those codes.
+//!
+//! In 3D every kernel has the form `W(r, h) = (C / h³) w(q)`, `q = r / h ∈ [0, 1]`, where `C`
+//! is the normalisation that makes `∫ W dV = 1`. The neighbour number a kernel is meant for is
+//! `N_ngb = (4π/3) h³ n` (GUIDE §1).
+//!
+//! Kernels (Dehnen & Aly 2012 for the Wendland functions; Price 2012 for the splines):
+//!
+//! | kernel | `C` | `w(q)` | default `N_ngb` |
+//! |---|---|---|---|
+//! | cubic spline (M4) | 8/π | 1 − 6q² + 6q³ (q ≤ ½), 2(1 − q)³ (½ < q ≤ 1) | 64 |
+//! | quintic spline (M6) | 9/(40π) | see [`QuinticSpline`] | 128 |
+//! | Wendland C2 | 21/(2π) | (1 − q)⁴(1 + 4q) | 100 |
+//! | Wendland C4 | 495/(32π) | (1 − q)⁶(1 + 6q + 35q²/3) | 200 |
+//! | Wendland C6 | 1365/(64π) | (1 − q)⁸(1 + 8q + 25q² + 32q³) | 300 |
+//!
+//! Hot loops are generic over [`Kernel`] (monomorphised, so `w` inlines); [`KernelKind`] is the
+//! run-time name used by scene files and dispatches once, at solver construction.
+#![warn(missing_docs)]
+
+use std::f64::consts::PI;
+
+/// A 3D SPH smoothing kernel with compact support `h` (the support radius).
+///
+/// Implementors give the dimensionless shape `w(q)` and its derivative; the dimensional
+/// functions have default implementations shared by all kernels.
+pub trait Kernel: Copy + Send + Sync + 'static {
+    /// Human-readable name written into output files.
+    fn name(&self) -> &'static str;
+    /// 3D normalisation `C` in `W(r, h) = (C / h³) w(r / h)`.
+    fn normalisation(&self) -> f64;
+    /// Dimensionless shape `w(q)` for `q ≥ 0`; zero for `q ≥ 1`.
+    fn shape(&self, q: f64) -> f64;
+    /// `dw/dq`; zero for `q ≥ 1`.
+    fn shape_derivative(&self, q: f64) -> f64;
+    /// The neighbour number `N_ngb = (4π/3) h³ n` the kernel is designed for.
+    fn default_neighbours(&self) -> f64;
+
+    /// `W(r, h)`.
+    #[inline(always)]
+    fn value(&self, r: f64, h: f64) -> f64 {
+        let inv_h = 1.0 / h;
+        self.normalisation() * inv_h * inv_h * inv_h * self.shape(r * inv_h)
+    }
+
+    /// Radial derivative `∂W/∂r (r, h)` (≤ 0 on `[0, h]`).
+    #[inline(always)]
+    fn radial_derivative(&self, r: f64, h: f64) -> f64 {
+        let inv_h = 1.0 / h;
+        let inv_h2 = inv_h * inv_h;
+        self.normalisation() * inv_h2 * inv_h2 * self.shape_derivative(r * inv_h)
+    }
+
+    /// `(∂W/∂r) / r`, so that `∇_i W(r_ij, h) = (r_i − r_j) · gradient_factor(r, h)`.
+    ///
+    /// Returns 0 at `r = 0`, where the gradient of a smooth radial kernel vanishes.
+    #[inline(always)]
+    fn gradient_factor(&self, r: f64, h: f64) -> f64 {
+        if r > 0.0 {
+            self.radial_derivative(r, h) / r
+        } else {
+            0.0
+        }
+    }
+
+    /// `∂W/∂h (r, h) = −(C / h⁴) [3 w(q) + q w'(q)]`, needed for the grad-h terms
+    /// (Springel & Hernquist 2002, eq. 8).
+    #[inline(always)]
+    fn derivative_wrt_h(&self, r: f64, h: f64) -> f64 {
+        let inv_h = 1.0 / h;
+        let inv_h2 = inv_h * inv_h;
+        let q = r * inv_h;
+        -self.normalisation() * inv_h2 * inv_h2 * (3.0 * self.shape(q) + q * self.shape_derivative(q))
+    }
+}
+
+/// The seed's cubic B-spline (Monaghan & Lattanzio 1985), in the support-radius convention.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CubicSpline;
+
+impl Kernel for CubicSpline {
+    fn name(&self) -> &'static str {
+        "cubic_spline"
+    }
+    #[inline(always)]
+    fn normalisation(&self) -> f64 {
+        8.0 / PI
+    }
+    #[inline(always)]
+    fn shape(&self, q: f64) -> f64 {
+        if q < 0.5 {
+            1.0 - 6.0 * q * q + 6.0 * q * q * q
+        } else if q < 1.0 {
+            let t = 1.0 - q;
+            2.0 * t * t * t
+        } else {
+            0.0
+        }
+    }
+    #[inline(always)]
+    fn shape_derivative(&self, q: f64) -> f64 {
+        if q < 0.5 {
+            q * (-12.0 + 18.0 * q)
+        } else if q < 1.0 {
+            let t = 1.0 - q;
+            -6.0 * t * t
+        } else {
+            0.0
+        }
+    }
+    fn default_neighbours(&self) -> f64 {
+        64.0
+    }
+}
+
+/// The quintic B-spline (M6; Price 2012 eq. 6 with support 3 in his units), rescaled so that
+/// its support is `h`: `w(q) = (3 − s)⁵₊ − 6(2 − s)⁵₊ + 15(1 − s)⁵₊` with `s = 3q`, and
+/// `C = 3³/(120π) = 9/(40π)`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct QuinticSpline;
+
+impl Kernel for QuinticSpline {
+    fn name(&self) -> &'static str {
+        "quintic_spline"
+    }
+    #[inline(always)]
+    fn normalisation(&self) -> f64 {
+        // Price (2012): σ₃ = 1/(120π) for support 3 in units of his h; with support h ours,
+        // W = σ₃ (3/h)³ w(3q), so C = 27/(120π) = 9/(40π).
+        9.0 / (40.0 * PI)
+    }
+    #[inline(always)]
+    fn shape(&self, q: f64) -> f64 {
+        let s = 3.0 * q;
+        let p5 = |x: f64| if x > 0.0 { x * x * x * x * x } else { 0.0 };
+        p5(3.0 - s) - 6.0 * p5(2.0 - s) + 15.0 * p5(1.0 - s)
+    }
+    #[inline(always)]
+    fn shape_derivative(&self, q: f64) -> f64 {
+        let s = 3.0 * q;
+        let p4 = |x: f64| if x > 0.0 { x * x * x * x } else { 0.0 };
+        // d/dq = 3 d/ds, and d/ds (a − s)⁵ = −5 (a − s)⁴.
+        -15.0 * (p4(3.0 - s) - 6.0 * p4(2.0 - s) + 15.0 * p4(1.0 - s))
+    }
+    fn default_neighbours(&self) -> f64 {
+        128.0
+    }
+}
+
+/// Wendland C2 (Wendland 1995; Dehnen & Aly 2012, Table 1), free of the pairing instability.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WendlandC2;
+
+impl Kernel for WendlandC2 {
+    fn name(&self) -> &'static str {
+        "wendland_c2"
+    }
+    #[inline(always)]
+    fn normalisation(&self) -> f64 {
+        21.0 / (2.0 * PI)
+    }
+    #[inline(always)]
+    fn shape(&self, q: f64) -> f64 {
+        if q >= 1.0 {
+            return 0.0;
+        }
+        let t = 1.0 - q;
+        let t2 = t * t;
+        t2 * t2 * (1.0 + 4.0 * q)
+    }
+    #[inline(always)]
+    fn shape_derivative(&self, q: f64) -> f64 {
+        if q >= 1.0 {
+            return 0.0;
+        }
+        let t = 1.0 - q;
+        -20.0 * q * t * t * t
+    }
+    fn default_neighbours(&self) -> f64 {
+        100.0
+    }
+}
+
+/// Wendland C4 (Dehnen & Aly 2012, Table 1).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WendlandC4;
+
+impl Kernel for WendlandC4 {
+    fn name(&self) -> &'static str {
+        "wendland_c4"
+    }
+    #[inline(always)]
+    fn normalisation(&self) -> f64 {
+        495.0 / (32.0 * PI)
+    }
+    #[inline(always)]
+    fn shape(&self, q: f64) -> f64 {
+        if q >= 1.0 {
+            return 0.0;
+        }
+        let t = 1.0 - q;
+        let t2 = t * t;
+        t2 * t2 * t2 * (1.0 + 6.0 * q + 35.0 / 3.0 * q * q)
+    }
+    #[inline(always)]
+    fn shape_derivative(&self, q: f64) -> f64 {
+        if q >= 1.0 {
+            return 0.0;
+        }
+        let t = 1.0 - q;
+        let t2 = t * t;
+        -56.0 / 3.0 * q * t2 * t2 * t * (1.0 + 5.0 * q)
+    }
+    fn default_neighbours(&self) -> f64 {
+        200.0
+    }
+}
+
+/// Wendland C6 (Dehnen & Aly 2012, Table 1).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WendlandC6;
+
+impl Kernel for WendlandC6 {
+    fn name(&self) -> &'static str {
+        "wendland_c6"
+    }
+    #[inline(always)]
+    fn normalisation(&self) -> f64 {
+        1365.0 / (64.0 * PI)
+    }
+    #[inline(always)]
+    fn shape(&self, q: f64) -> f64 {
+        if q >= 1.0 {
+            return 0.0;
+        }
+        let t = 1.0 - q;
+        let t2 = t * t;
+        let t4 = t2 * t2;
+        t4 * t4 * (1.0 + 8.0 * q + 25.0 * q * q + 32.0 * q * q * q)
+    }
+    #[inline(always)]
+    fn shape_derivative(&self, q: f64) -> f64 {
+        if q >= 1.0 {
+            return 0.0;
+        }
+        let t = 1.0 - q;
+        let t2 = t * t;
+        let t4 = t2 * t2;
+        -22.0 * q * t4 * t2 * t * (1.0 + 7.0 * q + 16.0 * q * q)
+    }
+    fn default_neighbours(&self) -> f64 {
+        300.0
+    }
+}
+
+/// Run-time kernel choice, as written in scene files (`"cubic_spline"`, `"wendland_c2"`, ...).
+///
+/// Solvers match on it once and instantiate a generic implementation per kernel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum KernelKind {
+    /// [`CubicSpline`]
+    CubicSpline,
+    /// [`QuinticSpline`]
+    QuinticSpline,
+    /// [`WendlandC2`]
+    WendlandC2,
+    /// [`WendlandC4`]
+    WendlandC4,
+    /// [`WendlandC6`]
+    WendlandC6,
+}
+
+impl KernelKind {
+    /// Every kernel, for sweeps and tests.
+    pub const ALL: [KernelKind; 5] = [
+        KernelKind::CubicSpline,
+        KernelKind::QuinticSpline,
+        KernelKind::WendlandC2,
+        KernelKind::WendlandC4,
+        KernelKind::WendlandC6,
+    ];
+
+    /// The name used in scene files and outputs.
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelKind::CubicSpline => CubicSpline.name(),
+            KernelKind::QuinticSpline => QuinticSpline.name(),
+            KernelKind::WendlandC2 => WendlandC2.name(),
+            KernelKind::WendlandC4 => WendlandC4.name(),
+            KernelKind::WendlandC6 => WendlandC6.name(),
+        }
+    }
+
+    /// Parses a scene-file name; `None` if unknown.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// The neighbour number the kernel is designed for.
+    pub fn default_neighbours(self) -> f64 {
+        match self {
+            KernelKind::CubicSpline => CubicSpline.default_neighbours(),
+            KernelKind::QuinticSpline => QuinticSpline.default_neighbours(),
+            KernelKind::WendlandC2 => WendlandC2.default_neighbours(),
+            KernelKind::WendlandC4 => WendlandC4.default_neighbours(),
+            KernelKind::WendlandC6 => WendlandC6.default_neighbours(),
+        }
+    }
+
+    /// `W(r, h)` through dynamic dispatch; for diagnostics and plotting, not hot loops.
+    pub fn value(self, r: f64, h: f64) -> f64 {
+        match self {
+            KernelKind::CubicSpline => CubicSpline.value(r, h),
+            KernelKind::QuinticSpline => QuinticSpline.value(r, h),
+            KernelKind::WendlandC2 => WendlandC2.value(r, h),
+            KernelKind::WendlandC4 => WendlandC4.value(r, h),
+            KernelKind::WendlandC6 => WendlandC6.value(r, h),
+        }
+    }
+}
+
+/// Calls a generic function with the concrete kernel named by a [`KernelKind`].
+///
+/// ```
+/// use treesph_kernels::{with_kernel, Kernel, KernelKind};
+/// let c = with_kernel!(KernelKind::WendlandC2, |k| k.normalisation());
+/// assert!((c - 21.0 / (2.0 * std::f64::consts::PI)).abs() < 1e-15);
+/// ```
+#[macro_export]
+macro_rules! with_kernel {
+    ($kind:expr, |$k:ident| $body:expr) => {
+        match $kind {
+            $crate::KernelKind::CubicSpline => {
+                let $k = $crate::CubicSpline;
+                $body
+            }
+            $crate::KernelKind::QuinticSpline => {
+                let $k = $crate::QuinticSpline;
+                $body
+            }
+            $crate::KernelKind::WendlandC2 => {
+                let $k = $crate::WendlandC2;
+                $body
+            }
+            $crate::KernelKind::WendlandC4 => {
+                let $k = $crate::WendlandC4;
+                $body
+            }
+            $crate::KernelKind::WendlandC6 => {
+                let $k = $crate::WendlandC6;
+                $body
+            }
+        }
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// ∫₀^h 4π r² W(r, h) dr by composite Simpson on `n` intervals per smooth piece.
+    /// Splines have breaks at q = 1/3, 1/2, 2/3, so integrate piecewise between breaks to keep
+    /// Simpson's O(Δ⁴) error; 2000 intervals per piece gives error ≪ 1e-12.
+    fn radial_integral<K: Kernel>(k: K, h: f64) -> f64 {
+        let breaks = [0.0, 1.0 / 3.0, 0.5, 2.0 / 3.0, 1.0];
+        let n = 2000;
+        let mut total = 0.0;
+        for pair in breaks.windows(2) {
+            let (a, b) = (pair[0] * h, pair[1] * h);
+            let dr = (b - a) / n as f64;
+            let f = |r: f64| 4.0 * PI * r * r * k.value(r, h);
+            let mut s = f(a) + f(b);
+            for i in 1..n {
+                let r = a + i as f64 * dr;
+                s += if i % 2 == 1 { 4.0 } else { 2.0 } * f(r);
+            }
+            total += s * dr / 3.0;
+        }
+        total
+    }
+
+    fn check_all(check: &dyn Fn(&dyn Fn(f64, f64) -> f64, &dyn Fn(f64, f64) -> f64, &str)) {
+        fn run<K: Kernel>(k: K, check: &dyn Fn(&dyn Fn(f64, f64) -> f64, &dyn Fn(f64, f64) -> f64, &str)) {
+            check(&|r, h| k.value(r, h), &|r, h| k.radial_derivative(r, h), k.name());
+        }
+        run(CubicSpline, check);
+        run(QuinticSpline, check);
+        run(WendlandC2, check);
+        run(WendlandC4, check);
+        run(WendlandC6, check);
+    }
+
+    #[test]
+    fn every_kernel_is_normalised_to_one_by_quadrature() {
+        // Tolerance 1e-8 (the issue's bar); Simpson on smooth pieces reaches ~1e-14.
+        for kind in KernelKind::ALL {
+            for h in [0.37, 1.0, 2.5] {
+                let integral = with_kernel!(kind, |k| radial_integral(k, h));
+                assert!((integral - 1.0).abs() < 1e-8, "{}: ∫W dV = {integral} at h = {h}", kind.name());
+            }
+        }
+    }
+
+    #[test]
+    fn radial_derivative_matches_central_finite_differences() {
+        // Central differences with step δ = 1e-5 h have truncation error O(δ²) ~ 1e-10 relative
+        // to W'' h² and round-off ~ 1e-16/δ ~ 1e-11; 2e-6 relative to max|W'| is a safe bar
+        // that any wrong coefficient (errors ≥ 1e-3) fails. Phantom tests to 2e-5.
+        check_all(&|w, dw, name| {
+            let h = 1.3;
+            let scale = (0..=100).map(|i| dw(i as f64 / 100.0 * h, h).abs()).fold(0.0, f64::max);
+            let d = 1e-5 * h;
+            for i in 1..200 {
+                let r = i as f64 / 200.0 * h;
+                let numeric = (w(r + d, h) - w(r - d, h)) / (2.0 * d);
+                let err = (numeric - dw(r, h)).abs() / scale;
+                assert!(err < 2e-6, "{name}: dW/dr at q = {} off by {err}", r / h);
+            }
+        });
+    }
+
+    #[test]
+    fn derivative_with_respect_to_h_matches_finite_differences() {
+        for kind in KernelKind::ALL {
+            with_kernel!(kind, |k| {
+                let h = 0.8;
+                let d = 1e-6;
+                for i in 0..100 {
+                    let r = i as f64 / 100.0 * h;
+                    let numeric = (k.value(r, h + d) - k.value(r, h - d)) / (2.0 * d);
+                    let analytic = k.derivative_wrt_h(r, h);
+                    let scale = k.derivative_wrt_h(0.0, h).abs();
+                    assert!((numeric - analytic).abs() / scale < 1e-6, "{}: dW/dh at q = {}", k.name(), r / h);
+                }
+            })
+        }
+    }
+
+    #[test]
+    fn kernels_have_compact_support_are_nonnegative_and_decreasing() {
+        check_all(&|w, dw, name| {
+            let h = 0.9;
+            for i in 0..=1000 {
+                let r = i as f64 / 1000.0 * h;
+                assert!(w(r, h) >= 0.0, "{name}: W < 0 at q = {}", r / h);
+                assert!(dw(r, h) <= 0.0, "{name}: dW/dr > 0 at q = {}", r / h);
+            }
+            for r in [h, 1.0000001 * h, 2.0 * h, 1e3 * h] {
+                assert_eq!(w(r, h), 0.0, "{name}: W ≠ 0 at r = {r} ≥ h");
+                assert_eq!(dw(r, h), 0.0, "{name}: W' ≠ 0 at r = {r} ≥ h");
+            }
+            // The kernel must also be continuous at the support edge (W → 0 as r → h⁻).
+            assert!(w(0.999999 * h, h) < 1e-12 * w(0.0, h).max(1.0), "{name}: W jumps at r = h");
+        });
+    }
+
+    #[test]
+    fn kernel_names_round_trip() {
+        for kind in KernelKind::ALL {
+            assert_eq!(KernelKind::from_name(kind.name()), Some(kind));
+        }
+        assert_eq!(KernelKind::from_name("gaussian"), None);
+    }
+}
