@@ -1,1 +1,43 @@
+//! # treesph-octree
+//!
+//! Owns spatial structure and gravity: a Morton-ordered octree, neighbour search over it, and
+//! Barnes–Hut multipole gravity, plus direct summation as the exact reference. It knows nothing
+//! of hydrodynamics: a neighbour query hands back indices and separations, and what a caller
+//! does with them (density sums, pressure forces) is the caller's business.
+//!
+//! ## Design
+//!
+//! * **Morton order.** [`Octree::build`] sorts particle slots by a 63-bit Morton key (21 bits
+//!   per axis over the bounding cube) and keeps positions, masses and smoothing lengths in
+//!   that order, so a walk touches memory in order. Callbacks report the caller's original
+//!   index; callers that also keep their arrays in Morton order (the treesph driver does, via
+//!   [`morton_order`]) get in-order access to their own fields too.
+//! * **Depth-first node array with skip pointers.** Each node stores `next`, the index of the
+//!   first node after its subtree; the first child of an internal node is the next node. Walks
+//!   are stackless loops (as in GADGET-2): open a node by going to `n + 1`, skip it by going to
+//!   `next`.
+//! * **Multipoles only when asked for.** A tree built for neighbour search alone computes no
+//!   masses, centres of mass or quadrupoles (a hydro-only scene pays nothing for gravity).
+//! * **Gather-only parallelism.** Every query or force evaluation for particle `i` writes only
+//!   `i`'s result; rayon splits the particles, so no locks or atomics on the hot path.
+//!
+//! ## Conventions
+//! * Neighbour radii are kernel **support radii** `h` (W = 0 for r ≥ h), as in all of treesph.
+//! * Softening `ε` is the Plummer-equivalent length; the GADGET-2 spline kernel is exactly
+//!   Newtonian beyond `2.8 ε`.
+//! * Quadrupole `Q_kl = Σ m (3 x_k x_l − r² δ_kl)` about the node's centre of mass (GUIDE §3).
+#![warn(missing_docs)]
 
+mod direct;
+mod gravity;
+mod morton;
+mod neighbours;
+mod softening;
+mod tree;
+
+pub use direct::DirectSummation;
+pub use gravity::{BarnesHut, GravityParams, MultipoleOrder, Opening};
+pub use morton::{morton_key, morton_order};
+pub use neighbours::NeighbourMode;
+pub use softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
+pub use tree::{Octree, TreeConfig};

@@ -1,0 +1,261 @@
+//! Barnes–Hut tree gravity (Barnes & Hut 1986) with monopole or quadrupole nodes, the
+//! geometric and the GADGET relative opening criteria, and GADGET-2 spline softening.
+
+use crate::softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
+use crate::tree::{Octree, TreeConfig};
+use glam::DVec3;
+use rayon::prelude::*;
+use treesph_core::{CoreError, Counter, GravitySolver, Module, WorkLog};
+
+/// Multipole order of node interactions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MultipoleOrder {
+    /// Mass at the centre of mass only.
+    Monopole,
+    /// Monopole plus traceless quadrupole (the dipole vanishes about the centre of mass).
+    Quadrupole,
+}
+
+/// When a node may be used as a whole instead of being opened.
+///
+/// In both cases a node is always opened when the target lies within 1.2× the node's cube
+/// (GADGET-2's guard against nodes whose centre of mass is far from their geometric centre) or
+/// within the softening support `2.8 ε` of its centre of mass (so softened interactions are
+/// always particle–particle and exact).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Opening {
+    /// Barnes & Hut (1986): accept if `l / r < θ`, `l` the node's edge, `r` the distance to
+    /// its centre of mass.
+    Geometric {
+        /// Opening angle θ.
+        theta: f64,
+    },
+    /// GADGET (Springel 2005, eq. 18): accept if `G M l² / r⁴ ≤ α |a_old|`, using the target's
+    /// acceleration from the previous evaluation. Without one (first evaluation) the geometric
+    /// criterion with `fallback_theta` is used, as GADGET does.
+    Relative {
+        /// Tolerance α on the relative force error (GADGET's `ErrTolForceAcc`; 0.005 typical).
+        alpha: f64,
+        /// θ for evaluations without a previous acceleration.
+        fallback_theta: f64,
+    },
+}
+
+/// Parameters of tree (and direct) gravity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GravityParams {
+    /// Gravitational constant (1 in code units).
+    pub gravitational_constant: f64,
+    /// Plummer-equivalent softening ε (spline support 2.8 ε); 0 for Newtonian gravity.
+    pub softening: f64,
+    /// Opening criterion.
+    pub opening: Opening,
+    /// Node multipole order.
+    pub order: MultipoleOrder,
+    /// Tree leaf size.
+    pub leaf_size: usize,
+}
+
+impl Default for GravityParams {
+    fn default() -> Self {
+        Self {
+            gravitational_constant: 1.0,
+            softening: 0.0,
+            opening: Opening::Geometric { theta: 0.5 },
+            order: MultipoleOrder::Quadrupole,
+            leaf_size: 8,
+        }
+    }
+}
+
+impl GravityParams {
+    /// Checks that every parameter is finite and in range; errors name the parameter.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let bad = |name: &str, v: f64| Err(CoreError::InvalidInput(format!("gravity {name} = {v} is out of range")));
+        if !(self.gravitational_constant.is_finite() && self.gravitational_constant > 0.0) {
+            return bad("gravitational_constant", self.gravitational_constant);
+        }
+        if !(self.softening.is_finite() && self.softening >= 0.0) {
+            return bad("softening", self.softening);
+        }
+        match self.opening {
+            Opening::Geometric { theta } if !(theta.is_finite() && theta >= 0.0) => return bad("theta", theta),
+            Opening::Relative { alpha, fallback_theta } => {
+                if !(alpha.is_finite() && alpha > 0.0) {
+                    return bad("alpha", alpha);
+                }
+                if !(fallback_theta.is_finite() && fallback_theta >= 0.0) {
+                    return bad("theta", fallback_theta);
+                }
+            }
+            _ => {}
+        }
+        if self.leaf_size == 0 {
+            return Err(CoreError::InvalidInput("gravity leaf_size must be at least 1".into()));
+        }
+        Ok(())
+    }
+}
+
+impl Octree {
+    /// One target's tree walk: returns acceleration and potential (without G) and the number
+    /// of interactions. `slot` is the target's own slot (excluded from the sum).
+    #[inline]
+    fn gravity_walk(&self, slot: usize, params: &GravityParams, previous_acceleration: f64) -> (DVec3, f64, u64) {
+        let point = self.positions[slot];
+        let support = SPLINE_SOFTENING_FACTOR * params.softening;
+        let support2 = support * support;
+        let quadrupole = params.order == MultipoleOrder::Quadrupole;
+        // Either θ² (geometric) or α|a_old|/G (relative) decides acceptance.
+        let (theta2, relative_bound) = match params.opening {
+            Opening::Geometric { theta } => (theta * theta, None),
+            Opening::Relative { alpha, fallback_theta } => {
+                if previous_acceleration > 0.0 {
+                    (0.0, Some(alpha * previous_acceleration / params.gravitational_constant))
+                } else {
+                    (fallback_theta * fallback_theta, None)
+                }
+            }
+        };
+        let mut acc = DVec3::ZERO;
+        let mut pot = 0.0;
+        let mut interactions = 0u64;
+        let mut n = 0;
+        let end = self.nodes.len();
+        while n < end {
+            let node = &self.nodes[n];
+            if node.leaf {
+                for s in node.first as usize..(node.first + node.count) as usize {
+                    if s == slot {
+                        continue;
+                    }
+                    let dx = point - self.positions[s];
+                    let r2 = dx.length_squared();
+                    if r2 == 0.0 && support == 0.0 {
+                        // Coincident points without softening: the pair force is undefined;
+                        // it is taken as zero (documented; softening removes the case).
+                        continue;
+                    }
+                    let (g, phi) = softened_interaction(self.masses[s], r2, support);
+                    acc -= g * dx;
+                    pot += phi;
+                }
+                interactions += node.count as u64;
+                n = node.next as usize;
+                continue;
+            }
+            let moments = &self.moments[n];
+            let dx = point - moments.centre_of_mass;
+            let r2 = dx.length_squared();
+            let side = 2.0 * node.half_size;
+            let inside = (point - node.centre).abs().max_element() < 0.6 * side;
+            let accept = !inside
+                && r2 > support2
+                && match relative_bound {
+                    None => side * side < theta2 * r2,
+                    Some(bound) => moments.mass * side * side <= bound * r2 * r2,
+                };
+            if !accept {
+                n += 1;
+                continue;
+            }
+            let inv_r2 = 1.0 / r2;
+            let inv_r = inv_r2.sqrt();
+            let inv_r3 = inv_r * inv_r2;
+            acc -= moments.mass * inv_r3 * dx;
+            pot -= moments.mass * inv_r;
+            if quadrupole {
+                // φ_Q = −(xᵀQx)/(2r⁵);  a_Q = Qx/r⁵ − (5/2)(xᵀQx) x/r⁷  (GUIDE §3).
+                let q = &moments.quadrupole;
+                let qx = DVec3::new(
+                    q[0] * dx.x + q[3] * dx.y + q[4] * dx.z,
+                    q[3] * dx.x + q[1] * dx.y + q[5] * dx.z,
+                    q[4] * dx.x + q[5] * dx.y + q[2] * dx.z,
+                );
+                let xqx = dx.dot(qx);
+                let inv_r5 = inv_r3 * inv_r2;
+                acc += inv_r5 * qx - 2.5 * xqx * inv_r5 * inv_r2 * dx;
+                pot -= 0.5 * xqx * inv_r5;
+            }
+            interactions += 1;
+            n = node.next as usize;
+        }
+        (acc, pot, interactions)
+    }
+
+    /// Adds tree-gravity acceleration and potential for every tree particle (caller's order)
+    /// and returns the number of interactions. Needs a tree built with multipoles.
+    pub fn add_gravity(
+        &self,
+        params: &GravityParams,
+        previous_acceleration: Option<&[DVec3]>,
+        acceleration: &mut [DVec3],
+        potential: &mut [f64],
+    ) -> u64 {
+        assert!(self.has_multipoles(), "gravity needs a tree built with multipoles");
+        assert_eq!(acceleration.len(), self.len());
+        assert_eq!(potential.len(), self.len());
+        let g = params.gravitational_constant;
+        let results: Vec<(DVec3, f64, u64)> = (0..self.len())
+            .into_par_iter()
+            .with_min_len(16)
+            .map(|s| {
+                let a_old = previous_acceleration.map_or(0.0, |a| a[self.order[s] as usize].length());
+                self.gravity_walk(s, params, a_old)
+            })
+            .collect();
+        let mut total = 0;
+        for (s, (a, p, c)) in results.into_iter().enumerate() {
+            let i = self.order[s] as usize;
+            acceleration[i] += g * a;
+            potential[i] += g * p;
+            total += c;
+        }
+        total
+    }
+}
+
+/// Barnes–Hut self-gravity as a [`GravitySolver`]: builds a tree with multipoles on every
+/// call (charged to [`Module::TreeBuild`]) and walks it (charged to [`Module::Gravity`]).
+#[derive(Debug, Clone)]
+pub struct BarnesHut {
+    /// Parameters.
+    pub params: GravityParams,
+}
+
+impl BarnesHut {
+    /// A solver with the given parameters (validated on each call).
+    pub fn new(params: GravityParams) -> Self {
+        Self { params }
+    }
+}
+
+impl GravitySolver for BarnesHut {
+    fn name(&self) -> &str {
+        "barnes-hut"
+    }
+
+    fn accumulate(
+        &mut self,
+        positions: &[DVec3],
+        masses: &[f64],
+        previous_acceleration: Option<&[DVec3]>,
+        acceleration: &mut [DVec3],
+        potential: &mut [f64],
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        self.params.validate()?;
+        let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: true };
+        let tree = work.time(Module::TreeBuild, |_| Octree::build(positions, Some(masses), config))?;
+        work.count(Counter::TreeBuilds, 1);
+        work.count(Counter::MultipoleNodes, tree.node_count() as u64);
+        let params = self.params;
+        let interactions = work.time(Module::Gravity, |_| tree.add_gravity(&params, previous_acceleration, acceleration, potential));
+        work.count(Counter::GravityInteractions, interactions);
+        Ok(())
+    }
+
+    fn softening_length(&self) -> f64 {
+        self.params.softening
+    }
+}

@@ -1,0 +1,152 @@
+//! Neighbour queries over the tree.
+//!
+//! Two questions, both answered by stackless walks that prune nodes by their tight bounding
+//! box (wrapped to the minimum image along periodic axes):
+//!
+//! * **gather**: all `j` with `|r_ij| < h_i` (density loop);
+//! * **symmetric**: all `j` with `|r_ij| < max(h_i, h_j)` (force loop, where `j`'s own kernel
+//!   may reach `i` even if `i`'s does not reach `j`). Needs [`Octree::set_smoothing_lengths`].
+//!
+//! The per-particle callbacks receive the caller's index `j`, the separation
+//! `r_i − r_j` (minimum image) and `|r_ij|²`; the particle itself (r = 0) is included, so that
+//! the density sum's self-term comes out of the same loop. Coincident particles appear as
+//! separate neighbours at r = 0.
+//!
+//! Periodic queries assume `h < L/2` along each periodic axis (each pair is found once, at its
+//! minimum image), which every SPH problem in a periodic box satisfies.
+
+use crate::tree::Octree;
+use glam::DVec3;
+use rayon::prelude::*;
+use treesph_core::Domain;
+
+/// Which neighbour relation a batch query computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NeighbourMode {
+    /// `|r_ij| < h_i`.
+    Gather,
+    /// `|r_ij| < max(h_i, h_j)`.
+    Symmetric,
+}
+
+impl Octree {
+    /// Squared distance from `point` to the tight box of node `n` (minimum image).
+    #[inline(always)]
+    fn box_distance2(&self, domain: &Domain, n: usize, point: DVec3) -> f64 {
+        let node = &self.nodes[n];
+        let centre = 0.5 * (node.lo + node.hi);
+        let half = 0.5 * (node.hi - node.lo);
+        let d = (domain.separation(point, centre).abs() - half).max(DVec3::ZERO);
+        d.length_squared()
+    }
+
+    /// Calls `f(j, r_i − r_j, |r_ij|²)` for every particle `j` with `|r_ij| < radius`.
+    #[inline]
+    pub fn for_each_within(&self, domain: &Domain, point: DVec3, radius: f64, mut f: impl FnMut(usize, DVec3, f64)) {
+        let r2max = radius * radius;
+        let mut n = 0;
+        let end = self.nodes.len();
+        while n < end {
+            let node = &self.nodes[n];
+            if self.box_distance2(domain, n, point) >= r2max {
+                n = node.next as usize;
+                continue;
+            }
+            if node.leaf {
+                for s in node.first as usize..(node.first + node.count) as usize {
+                    let dx = domain.separation(point, self.positions[s]);
+                    let r2 = dx.length_squared();
+                    if r2 < r2max {
+                        f(self.order[s] as usize, dx, r2);
+                    }
+                }
+                n = node.next as usize;
+            } else {
+                n += 1;
+            }
+        }
+    }
+
+    /// Calls `f(j, r_i − r_j, |r_ij|²)` for every `j` with `|r_ij| < max(h_i, h_j)`, where
+    /// `h_i = smoothing_length` is the querying particle's and `h_j` were given to
+    /// [`Octree::set_smoothing_lengths`].
+    #[inline]
+    pub fn for_each_symmetric(&self, domain: &Domain, point: DVec3, smoothing_length: f64, mut f: impl FnMut(usize, DVec3, f64)) {
+        assert_eq!(self.smoothing_lengths.len(), self.len(), "set_smoothing_lengths must be called before symmetric queries");
+        let hi2 = smoothing_length * smoothing_length;
+        let mut n = 0;
+        let end = self.nodes.len();
+        while n < end {
+            let node = &self.nodes[n];
+            let reach = smoothing_length.max(self.max_smoothing_length[n]);
+            if self.box_distance2(domain, n, point) >= reach * reach {
+                n = node.next as usize;
+                continue;
+            }
+            if node.leaf {
+                for s in node.first as usize..(node.first + node.count) as usize {
+                    let dx = domain.separation(point, self.positions[s]);
+                    let r2 = dx.length_squared();
+                    let hj = self.smoothing_lengths[s];
+                    if r2 < hi2 || r2 < hj * hj {
+                        f(self.order[s] as usize, dx, r2);
+                    }
+                }
+                n = node.next as usize;
+            } else {
+                n += 1;
+            }
+        }
+    }
+
+    /// Neighbour lists of every tree particle (indexed and filled with the caller's indices,
+    /// sorted ascending), computed in parallel. For tests and analysis; the SPH loops use the
+    /// callback walks, which allocate nothing.
+    ///
+    /// `radii` are the smoothing lengths `h` in the caller's order. In
+    /// [`NeighbourMode::Symmetric`] they are also recorded as with
+    /// [`Octree::set_smoothing_lengths`].
+    pub fn neighbour_lists(&mut self, domain: &Domain, radii: &[f64], mode: NeighbourMode) -> Vec<Vec<u32>> {
+        assert_eq!(radii.len(), self.len(), "one radius per particle");
+        if mode == NeighbourMode::Symmetric {
+            self.set_smoothing_lengths(radii);
+        }
+        let this = &*self;
+        let by_slot: Vec<Vec<u32>> = (0..this.len())
+            .into_par_iter()
+            .map(|s| {
+                let i = this.order[s] as usize;
+                let mut list = Vec::new();
+                let push = |j: usize, _: DVec3, _: f64| list.push(j as u32);
+                match mode {
+                    NeighbourMode::Gather => this.for_each_within(domain, this.positions[s], radii[i], push),
+                    NeighbourMode::Symmetric => this.for_each_symmetric(domain, this.positions[s], radii[i], push),
+                }
+                list.sort_unstable();
+                list
+            })
+            .collect();
+        let mut lists = vec![Vec::new(); this.len()];
+        for (s, list) in by_slot.into_iter().enumerate() {
+            lists[this.order[s] as usize] = list;
+        }
+        lists
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TreeConfig;
+
+    #[test]
+    fn empty_and_single_particle_queries() {
+        let t = Octree::build(&[], None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+        let mut hits = 0;
+        t.for_each_within(&Domain::open(), DVec3::ZERO, 1.0, |_, _, _| hits += 1);
+        assert_eq!(hits, 0);
+        let mut t = Octree::build(&[DVec3::ONE], None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+        let lists = t.neighbour_lists(&Domain::open(), &[0.5], NeighbourMode::Symmetric);
+        assert_eq!(lists, vec![vec![0]]);
+    }
+}

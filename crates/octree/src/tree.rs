@@ -1,0 +1,419 @@
+//! Tree construction: Morton sort, depth-first node array, optional multipoles.
+
+use crate::morton::{bounding_cube, morton_key, BITS_PER_AXIS};
+use glam::DVec3;
+use rayon::prelude::*;
+use treesph_core::CoreError;
+
+/// How a tree is built.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TreeConfig {
+    /// A node with at most this many particles is a leaf (nodes at the maximum depth of 21
+    /// levels are leaves whatever they hold, which is how coincident particles are handled).
+    pub leaf_size: usize,
+    /// Compute mass, centre of mass and quadrupole per node (needed for gravity only).
+    pub multipoles: bool,
+}
+
+impl Default for TreeConfig {
+    fn default() -> Self {
+        Self { leaf_size: 8, multipoles: true }
+    }
+}
+
+/// Geometry and particle range of one node.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Node {
+    /// Centre of the node's cube.
+    pub centre: DVec3,
+    /// Half the cube's edge.
+    pub half_size: f64,
+    /// Tight bounding box of the node's particles.
+    pub lo: DVec3,
+    /// Tight bounding box of the node's particles.
+    pub hi: DVec3,
+    /// First particle slot.
+    pub first: u32,
+    /// Number of particles.
+    pub count: u32,
+    /// Index of the first node after this node's subtree.
+    pub next: u32,
+    /// Leaf flag; an internal node's first child is the next node in the array.
+    pub leaf: bool,
+}
+
+/// Mass moments of one node (only with [`TreeConfig::multipoles`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub(crate) struct Moments {
+    pub mass: f64,
+    pub centre_of_mass: DVec3,
+    /// Traceless quadrupole about the centre of mass: xx, yy, zz, xy, xz, yz.
+    pub quadrupole: [f64; 6],
+}
+
+/// A Morton-ordered octree over a set of points.
+#[derive(Debug, Clone)]
+pub struct Octree {
+    pub(crate) nodes: Vec<Node>,
+    pub(crate) moments: Vec<Moments>,
+    /// Per node: the largest smoothing length of its particles (after `set_smoothing_lengths`).
+    pub(crate) max_smoothing_length: Vec<f64>,
+    /// `order[slot]` = caller's index of the particle in that slot.
+    pub(crate) order: Vec<u32>,
+    /// Positions in slot (Morton) order.
+    pub(crate) positions: Vec<DVec3>,
+    /// Masses in slot order (empty without multipoles).
+    pub(crate) masses: Vec<f64>,
+    /// Smoothing lengths in slot order (empty until set).
+    pub(crate) smoothing_lengths: Vec<f64>,
+    pub(crate) config: TreeConfig,
+}
+
+/// Subtrees with more particles than this are built on a separate rayon task.
+const PARALLEL_BUILD_THRESHOLD: usize = 4096;
+
+impl Octree {
+    /// Builds the tree. `masses` is required when `config.multipoles` is set and ignored
+    /// otherwise. Errors name the first particle with a non-finite coordinate or a
+    /// non-positive mass. Zero particles give an empty tree whose queries find nothing.
+    pub fn build(positions: &[DVec3], masses: Option<&[f64]>, config: TreeConfig) -> Result<Self, CoreError> {
+        if config.leaf_size == 0 {
+            return Err(CoreError::InvalidInput("tree leaf_size must be at least 1".into()));
+        }
+        if positions.len() >= u32::MAX as usize {
+            return Err(CoreError::InvalidInput(format!("{} particles exceed the tree's u32 index range", positions.len())));
+        }
+        if let Some(bad) = positions.par_iter().position_first(|p| !p.is_finite()) {
+            return Err(CoreError::NonFinite { field: "position", particle: bad });
+        }
+        let masses = if config.multipoles {
+            let m = masses.ok_or_else(|| CoreError::InvalidInput("a tree with multipoles needs masses".into()))?;
+            if m.len() != positions.len() {
+                return Err(CoreError::InvalidInput(format!("{} masses for {} positions", m.len(), positions.len())));
+            }
+            if let Some(bad) = m.par_iter().position_first(|m| !(m.is_finite() && *m > 0.0)) {
+                return Err(if m[bad].is_finite() {
+                    CoreError::NotPositive { field: "mass", particle: bad, value: m[bad] }
+                } else {
+                    CoreError::NonFinite { field: "mass", particle: bad }
+                });
+            }
+            Some(m)
+        } else {
+            None
+        };
+
+        let n = positions.len();
+        let (corner, size) = bounding_cube(positions);
+        let mut keyed: Vec<(u64, u32)> =
+            positions.par_iter().enumerate().map(|(i, p)| (morton_key(*p, corner, size), i as u32)).collect();
+        keyed.par_sort_unstable();
+        let keys: Vec<u64> = keyed.par_iter().map(|k| k.0).collect();
+        let order: Vec<u32> = keyed.par_iter().map(|k| k.1).collect();
+        drop(keyed);
+        let sorted_positions: Vec<DVec3> = order.par_iter().map(|&i| positions[i as usize]).collect();
+        let sorted_masses: Vec<f64> = match masses {
+            Some(m) => order.par_iter().map(|&i| m[i as usize]).collect(),
+            None => Vec::new(),
+        };
+
+        let mut tree = Octree {
+            nodes: Vec::new(),
+            moments: Vec::new(),
+            max_smoothing_length: Vec::new(),
+            order,
+            positions: sorted_positions,
+            masses: sorted_masses,
+            smoothing_lengths: Vec::new(),
+            config,
+        };
+        if n > 0 {
+            let builder = Builder { keys: &keys, positions: &tree.positions, masses: &tree.masses, config };
+            let half = 0.5 * size;
+            let estimate = 2 * n / config.leaf_size + 16;
+            let mut nodes = Vec::with_capacity(estimate);
+            let mut moments = Vec::with_capacity(if config.multipoles { estimate } else { 0 });
+            builder.build_node(&mut nodes, &mut moments, 0, n, 0, corner + DVec3::splat(half), half);
+            tree.nodes = nodes;
+            tree.moments = moments;
+        }
+        Ok(tree)
+    }
+
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// True for a tree over no particles.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Number of nodes.
+    pub fn node_count(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Whether node mass moments were computed.
+    pub fn has_multipoles(&self) -> bool {
+        self.config.multipoles
+    }
+
+    /// `order()[slot]` is the caller's index of the particle stored in `slot`.
+    pub fn order(&self) -> &[u32] {
+        &self.order
+    }
+
+    /// Records smoothing lengths (caller's order) and each node's maximum, needed by the
+    /// symmetric neighbour query `r < max(h_i, h_j)`. Cost O(N + nodes).
+    pub fn set_smoothing_lengths(&mut self, smoothing_lengths: &[f64]) {
+        assert_eq!(smoothing_lengths.len(), self.len(), "one smoothing length per particle");
+        self.smoothing_lengths = self.order.par_iter().map(|&i| smoothing_lengths[i as usize]).collect();
+        let mut hmax = vec![0.0f64; self.nodes.len()];
+        // Children follow their parent in the array, so a reverse sweep sees children first.
+        for n in (0..self.nodes.len()).rev() {
+            let node = self.nodes[n];
+            hmax[n] = if node.leaf {
+                let range = node.first as usize..(node.first + node.count) as usize;
+                self.smoothing_lengths[range].iter().copied().fold(0.0, f64::max)
+            } else {
+                let mut m = 0.0f64;
+                let mut child = n + 1;
+                while child < node.next as usize {
+                    m = m.max(hmax[child]);
+                    child = self.nodes[child].next as usize;
+                }
+                m
+            };
+        }
+        self.max_smoothing_length = hmax;
+    }
+}
+
+struct Builder<'a> {
+    keys: &'a [u64],
+    positions: &'a [DVec3],
+    masses: &'a [f64],
+    config: TreeConfig,
+}
+
+impl Builder<'_> {
+    /// Appends the subtree over slots `first..end` at `level` (cube `centre`, `half_size`) to
+    /// `nodes`/`moments` in depth-first order. Large subtrees build their children on rayon
+    /// tasks into separate arrays that are then appended (shifting their `next` indices).
+    #[allow(clippy::too_many_arguments)]
+    fn build_node(
+        &self,
+        nodes: &mut Vec<Node>,
+        moments: &mut Vec<Moments>,
+        first: usize,
+        end: usize,
+        level: u32,
+        centre: DVec3,
+        half_size: f64,
+    ) {
+        let count = end - first;
+        let index = nodes.len();
+        let leaf = count <= self.config.leaf_size || level >= BITS_PER_AXIS;
+        let mut node = Node {
+            centre,
+            half_size,
+            lo: DVec3::splat(f64::INFINITY),
+            hi: DVec3::splat(f64::NEG_INFINITY),
+            first: first as u32,
+            count: count as u32,
+            next: index as u32 + 1,
+            leaf,
+        };
+        if leaf {
+            for p in &self.positions[first..end] {
+                node.lo = node.lo.min(*p);
+                node.hi = node.hi.max(*p);
+            }
+            nodes.push(node);
+            if self.config.multipoles {
+                moments.push(self.leaf_moments(first, end));
+            }
+            return;
+        }
+        nodes.push(node);
+        if self.config.multipoles {
+            moments.push(Moments::default());
+        }
+
+        // Split the (sorted) key range into the eight octants of this level.
+        let shift = 3 * (BITS_PER_AXIS - 1 - level);
+        let keys = &self.keys[first..end];
+        let mut bounds = [0usize; 9];
+        for (octant, bound) in bounds.iter_mut().enumerate().skip(1).take(7) {
+            *bound = keys.partition_point(|k| ((k >> shift) & 7) < octant as u64);
+        }
+        bounds[8] = count;
+        let quarter = 0.5 * half_size;
+        let mut children = [(0usize, 0usize, DVec3::ZERO); 8];
+        let mut child_count = 0;
+        for o in 0..8 {
+            if bounds[o + 1] > bounds[o] {
+                let sign = |bit: usize| if (o >> bit) & 1 == 1 { quarter } else { -quarter };
+                children[child_count] = (first + bounds[o], first + bounds[o + 1], centre + DVec3::new(sign(2), sign(1), sign(0)));
+                child_count += 1;
+            }
+        }
+        let children = &children[..child_count];
+        let mut child_roots = [0usize; 8];
+        if count > PARALLEL_BUILD_THRESHOLD {
+            let built: Vec<(Vec<Node>, Vec<Moments>)> = children
+                .par_iter()
+                .map(|&(a, b, c)| {
+                    let (mut n, mut m) = (Vec::new(), Vec::new());
+                    self.build_node(&mut n, &mut m, a, b, level + 1, c, quarter);
+                    (n, m)
+                })
+                .collect();
+            for (k, (child_nodes, child_moments)) in built.into_iter().enumerate() {
+                let base = nodes.len() as u32;
+                child_roots[k] = base as usize;
+                nodes.extend(child_nodes.into_iter().map(|mut c| {
+                    c.next += base;
+                    c
+                }));
+                moments.extend(child_moments);
+            }
+        } else {
+            for (k, &(a, b, c)) in children.iter().enumerate() {
+                child_roots[k] = nodes.len();
+                self.build_node(nodes, moments, a, b, level + 1, c, quarter);
+            }
+        }
+        let child_roots = &child_roots[..child_count];
+        let mut root = nodes[index];
+        root.next = nodes.len() as u32;
+        for &c in child_roots {
+            root.lo = root.lo.min(nodes[c].lo);
+            root.hi = root.hi.max(nodes[c].hi);
+        }
+        nodes[index] = root;
+        if self.config.multipoles {
+            moments[index] = combine_moments(child_roots.iter().map(|&c| moments[c]));
+        }
+    }
+
+    fn leaf_moments(&self, first: usize, end: usize) -> Moments {
+        let mut mass = 0.0;
+        let mut weighted = DVec3::ZERO;
+        for s in first..end {
+            mass += self.masses[s];
+            weighted += self.masses[s] * self.positions[s];
+        }
+        let com = weighted / mass;
+        let mut q = [0.0; 6];
+        for s in first..end {
+            add_point_quadrupole(&mut q, self.masses[s], self.positions[s] - com);
+        }
+        Moments { mass, centre_of_mass: com, quadrupole: q }
+    }
+}
+
+/// Adds `m (3 d dᵀ − d² I)` to a packed quadrupole.
+#[inline(always)]
+fn add_point_quadrupole(q: &mut [f64; 6], m: f64, d: DVec3) {
+    let d2 = d.length_squared();
+    q[0] += m * (3.0 * d.x * d.x - d2);
+    q[1] += m * (3.0 * d.y * d.y - d2);
+    q[2] += m * (3.0 * d.z * d.z - d2);
+    q[3] += m * 3.0 * d.x * d.y;
+    q[4] += m * 3.0 * d.x * d.z;
+    q[5] += m * 3.0 * d.y * d.z;
+}
+
+/// Moments of a union of nodes: masses add, and each child's quadrupole is shifted to the new
+/// centre of mass by the parallel-axis term `m_c (3 d dᵀ − d² I)`, `d = com_c − com`.
+fn combine_moments(children: impl Iterator<Item = Moments> + Clone) -> Moments {
+    let mass: f64 = children.clone().map(|c| c.mass).sum();
+    let com = children.clone().map(|c| c.mass * c.centre_of_mass).sum::<DVec3>() / mass;
+    let mut q = [0.0; 6];
+    for c in children {
+        for k in 0..6 {
+            q[k] += c.quadrupole[k];
+        }
+        add_point_quadrupole(&mut q, c.mass, c.centre_of_mass - com);
+    }
+    Moments { mass, centre_of_mass: com, quadrupole: q }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lattice(n: usize) -> Vec<DVec3> {
+        let mut v = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                for k in 0..n {
+                    v.push(DVec3::new(i as f64, j as f64 * 1.1, k as f64 * 0.9));
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn every_particle_is_in_exactly_one_leaf_and_nodes_nest() {
+        let pos = lattice(12);
+        let masses = vec![1.0; pos.len()];
+        let tree = Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 5, multipoles: true }).unwrap();
+        let mut seen = vec![0u32; pos.len()];
+        for node in tree.nodes.iter().filter(|n| n.leaf) {
+            assert!(node.count as usize <= 5);
+            for s in node.first..node.first + node.count {
+                seen[tree.order[s as usize] as usize] += 1;
+                let p = tree.positions[s as usize];
+                assert!(p.cmpge(node.lo).all() && p.cmple(node.hi).all());
+            }
+        }
+        assert!(seen.iter().all(|&c| c == 1));
+        assert_eq!(tree.nodes[0].next as usize, tree.nodes.len());
+        // Root moments equal the totals.
+        let root = tree.moments[0];
+        assert!((root.mass - pos.len() as f64).abs() < 1e-9);
+        let com = pos.iter().copied().sum::<DVec3>() / pos.len() as f64;
+        assert!((root.centre_of_mass - com).length() < 1e-9);
+        // Combined quadrupole equals the direct sum about the global centre of mass.
+        let mut q = [0.0; 6];
+        for p in &pos {
+            add_point_quadrupole(&mut q, 1.0, *p - com);
+        }
+        for k in 0..6 {
+            assert!((q[k] - root.quadrupole[k]).abs() < 1e-8 * q[0].abs().max(1.0), "Q[{k}]");
+        }
+    }
+
+    #[test]
+    fn degenerate_inputs_build() {
+        let t = Octree::build(&[], Some(&[]), TreeConfig::default()).unwrap();
+        assert!(t.is_empty() && t.node_count() == 0);
+        let t = Octree::build(&[DVec3::ONE], Some(&[1.0]), TreeConfig::default()).unwrap();
+        assert_eq!(t.node_count(), 1);
+        // 100 particles at one point: they end in one leaf at maximum depth.
+        let p = vec![DVec3::new(0.3, -2.0, 7.0); 100];
+        let t = Octree::build(&p, Some(&vec![0.01; 100]), TreeConfig::default()).unwrap();
+        assert_eq!(t.nodes.iter().filter(|n| n.leaf).map(|n| n.count).sum::<u32>(), 100);
+    }
+
+    #[test]
+    fn non_finite_coordinates_name_the_particle() {
+        let mut p = lattice(3);
+        p[17].y = f64::INFINITY;
+        let err = Octree::build(&p, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap_err();
+        assert_eq!(err, CoreError::NonFinite { field: "position", particle: 17 });
+        let err = Octree::build(&lattice(2), Some(&[1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]), TreeConfig::default()).unwrap_err();
+        assert!(matches!(err, CoreError::NotPositive { field: "mass", particle: 2, .. }));
+    }
+
+    #[test]
+    fn hydro_only_tree_has_no_moments() {
+        let t = Octree::build(&lattice(5), None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+        assert!(t.moments.is_empty() && t.masses.is_empty());
+    }
+}
