@@ -1,1 +1,31 @@
+//! # treesph-hydro
+//!
+//! Owns the SPH equations: the joint density/smoothing-length solve, the EOS, the momentum and
+//! internal-energy equations and artificial viscosity. It knows kernels (treesph-kernels) and
+//! neighbour search (treesph-octree's walks), and must not know about gravity, integrators or
+//! scenes: it implements [`treesph_core::HydroScheme`] and nothing more.
+//!
+//! ## Shape (after SWIFT's one-folder-per-scheme)
+//! Every scheme answers the same questions through one generic solver, [`Sph`]:
+//! * the **density loop** ([`density`]) is shared: gather sums with `h_i`, Newton–Raphson on
+//!   `h` with a bracketing fallback, grad-h factor, `∇·v`, `|∇×v|`;
+//! * the **force loop** is written once ([`Sph::compute`]); a scheme is a [`PairForce`]
+//!   (the pair formula of its momentum and energy equations): [`GradH`] or [`Classic`].
+//!
+//! ## Conventions
+//! `h` is the kernel support radius; `N_ngb = (4π/3) h³ ρ / m_i` (mass-weighted with the
+//! particle's own mass, which is what makes `h_i` a function of `ρ_i` alone, as the grad-h
+//! derivation assumes; Price 2012 §2.4).
+#![warn(missing_docs)]
 
+pub mod density;
+mod eos;
+mod scheme;
+mod viscosity;
+
+pub use eos::Eos;
+pub use scheme::{make_scheme, Classic, GradH, PairForce, SchemeKind, Sph, SphParams};
+pub use viscosity::Viscosity;
+
+#[cfg(test)]
+mod tests;

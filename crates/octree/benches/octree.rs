@@ -1,1 +1,113 @@
-fn main(){}
+//! Octree benchmarks: `cargo bench -p treesph-octree`. Throughput is reported as particles
+//! (elements) per second. Positions are uniform in a unit sphere with a 1/r² density cusp
+//! mixed in (half the particles), a clustered distribution in the spirit of collapse problems.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use glam::DVec3;
+use rand::{rngs::StdRng, Rng, SeedableRng};
+use std::time::Duration;
+use treesph_core::Domain;
+use treesph_octree::{GravityParams, MultipoleOrder, Octree, Opening, TreeConfig};
+
+fn positions(n: usize) -> Vec<DVec3> {
+    let mut rng = StdRng::seed_from_u64(42);
+    (0..n)
+        .map(|k| loop {
+            let p = DVec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+            if p.length_squared() < 1.0 {
+                // Every other particle moved to radius r^2 (ρ ∝ r^{-3/2} cusp).
+                break if k % 2 == 0 { p * p.length() } else { p };
+            }
+        })
+        .collect()
+}
+
+const SIZES: [usize; 3] = [10_000, 100_000, 1_000_000];
+
+fn bench_build(c: &mut Criterion) {
+    let mut group = c.benchmark_group("tree_build");
+    group.sample_size(10).measurement_time(Duration::from_secs(5));
+    for n in SIZES {
+        let pos = positions(n);
+        let masses = vec![1.0 / n as f64; n];
+        group.throughput(Throughput::Elements(n as u64));
+        group.bench_with_input(BenchmarkId::new("with_multipoles", n), &n, |b, _| {
+            b.iter(|| Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 8, multipoles: true }).unwrap())
+        });
+        group.bench_with_input(BenchmarkId::new("neighbour_only", n), &n, |b, _| {
+            b.iter(|| Octree::build(&pos, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap())
+        });
+    }
+    group.finish();
+}
+
+/// Gather search with h chosen for ~50 neighbours from the exact local count: each particle's
+/// h is the distance to its 50th neighbour found by growing h on the tree once up front.
+fn bench_neighbours(c: &mut Criterion) {
+    let mut group = c.benchmark_group("neighbour_search");
+    group.sample_size(10).measurement_time(Duration::from_secs(5));
+    for n in SIZES {
+        let pos = positions(n);
+        let tree = Octree::build(&pos, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+        let domain = Domain::open();
+        // h for ~50 neighbours from the mean density of each particle's radius shell.
+        let radii: Vec<f64> = pos
+            .iter()
+            .map(|p| {
+                let r = p.length().max(1e-3);
+                // Mixture density: uniform part n/2 / (4π/3) plus cusp part (n/2)/(4π) · (1/2) r^{-3/2}.
+                let density = (n as f64 / 2.0) / (4.0 / 3.0 * std::f64::consts::PI)
+                    + (n as f64 / 2.0) / (8.0 * std::f64::consts::PI) * r.powf(-1.5);
+                (3.0 * 50.0 / (4.0 * std::f64::consts::PI * density)).cbrt()
+            })
+            .collect();
+        let mut total = 0usize;
+        for (i, p) in pos.iter().enumerate().step_by((n / 1000).max(1)) {
+            tree.for_each_within(&domain, *p, radii[i], |_, _, _| total += 1);
+        }
+        eprintln!("N = {n}: mean neighbour count {:.1}", total as f64 / (n as f64 / (n / 1000).max(1) as f64));
+        group.throughput(Throughput::Elements(n as u64));
+        group.bench_with_input(BenchmarkId::new("gather_50", n), &n, |b, _| {
+            use rayon::prelude::*;
+            b.iter(|| {
+                pos.par_iter()
+                    .zip(radii.par_iter())
+                    .map(|(p, h)| {
+                        let mut count = 0u32;
+                        tree.for_each_within(&domain, *p, *h, |_, _, r2| count += (r2 >= 0.0) as u32);
+                        count as u64
+                    })
+                    .sum::<u64>()
+            })
+        });
+    }
+    group.finish();
+}
+
+fn bench_gravity(c: &mut Criterion) {
+    let mut group = c.benchmark_group("gravity_quadrupole");
+    group.sample_size(10).measurement_time(Duration::from_secs(10));
+    for n in SIZES {
+        let pos = positions(n);
+        let masses = vec![1.0 / n as f64; n];
+        let tree = Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 8, multipoles: true }).unwrap();
+        let mut acc = vec![DVec3::ZERO; n];
+        let mut pot = vec![0.0; n];
+        group.throughput(Throughput::Elements(n as u64));
+        for theta in [0.5, 0.7] {
+            let params = GravityParams {
+                opening: Opening::Geometric { theta },
+                order: MultipoleOrder::Quadrupole,
+                softening: 1e-3,
+                ..Default::default()
+            };
+            group.bench_with_input(BenchmarkId::new(format!("theta_{theta}"), n), &n, |b, _| {
+                b.iter(|| tree.add_gravity(&params, None, &mut acc, &mut pot))
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_build, bench_neighbours, bench_gravity);
+criterion_main!(benches);

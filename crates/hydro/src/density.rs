@@ -1,0 +1,155 @@
+//! The density loop: ρ_i and h_i solved together (Springel & Hernquist 2002; Price 2012 §2.4).
+//!
+//! For each particle we seek `h_i` with `F(h) = (4π/3) h³ ρ_i(h) − N_ngb m_i = 0`, where
+//! `ρ_i(h) = Σ_j m_j W(r_ij, h)` (self-term included). `F` is non-decreasing in `h` (each
+//! `h³ W(r, h) = C w(r/h)` grows with `h`), so a bracket `[lo, hi]` with `F(lo) < 0 < F(hi)`
+//! always narrows: Newton–Raphson steps are taken while they stay inside the bracket and
+//! bisection otherwise. Neighbours are gathered once into a per-thread cache within
+//! `1.25 h` and re-gathered only if `h` outgrows it, so iterations cost no tree walk.
+
+use glam::DVec3;
+use treesph_core::{CoreError, Domain};
+use treesph_kernels::Kernel;
+use treesph_octree::Octree;
+
+/// Controls of the smoothing-length iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DensityParams {
+    /// `N_ngb` in `(4π/3) h³ ρ = N_ngb m`.
+    pub neighbours: f64,
+    /// Converged when `|Δh| / h` falls below this.
+    pub tolerance: f64,
+    /// Iteration limit; past it the particle is reported as not converged.
+    pub max_iterations: usize,
+    /// Upper bound on `h` (∞ for none). A particle that cannot reach `N_ngb` within it (an
+    /// isolated particle at a vacuum edge) takes `h = max_smoothing_length` and the density
+    /// that gives, instead of failing.
+    pub max_smoothing_length: f64,
+}
+
+impl Default for DensityParams {
+    fn default() -> Self {
+        Self { neighbours: 64.0, tolerance: 1e-6, max_iterations: 100, max_smoothing_length: f64::INFINITY }
+    }
+}
+
+/// One neighbour in the cache: index, separation `r_i − r_j`, `|r_ij|²`, mass.
+#[derive(Debug, Clone, Copy)]
+pub struct CachedNeighbour {
+    /// Caller's index of the neighbour.
+    pub index: u32,
+    /// `r_i − r_j` (minimum image).
+    pub separation: DVec3,
+    /// `|r_ij|²`.
+    pub distance2: f64,
+    /// `m_j`.
+    pub mass: f64,
+}
+
+/// Result of the solve for one particle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DensitySolution {
+    /// Smoothing length (support radius).
+    pub smoothing_length: f64,
+    /// Density.
+    pub density: f64,
+    /// `∂ρ/∂h` at fixed positions.
+    pub density_derivative: f64,
+    /// Neighbours inside `h` (self included).
+    pub neighbour_count: u32,
+    /// Tree walks spent (1 unless the cache had to grow).
+    pub walks: u32,
+}
+
+const CACHE_MARGIN: f64 = 1.25;
+
+fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f64], cache: &mut Vec<CachedNeighbour>) {
+    cache.clear();
+    tree.for_each_within(domain, point, radius, |j, dx, r2| {
+        cache.push(CachedNeighbour { index: j as u32, separation: dx, distance2: r2, mass: masses[j] });
+    });
+}
+
+/// `(ρ, ∂ρ/∂h, count)` over the cached neighbours at smoothing length `h`.
+#[inline]
+fn sums<K: Kernel>(kernel: &K, cache: &[CachedNeighbour], h: f64) -> (f64, f64, u32) {
+    let h2 = h * h;
+    let mut rho = 0.0;
+    let mut drho = 0.0;
+    let mut count = 0;
+    for nb in cache {
+        if nb.distance2 < h2 {
+            let r = nb.distance2.sqrt();
+            rho += nb.mass * kernel.value(r, h);
+            drho += nb.mass * kernel.derivative_wrt_h(r, h);
+            count += 1;
+        }
+    }
+    (rho, drho, count)
+}
+
+/// Solves `h_i` and `ρ_i` for the particle at `point` with mass `mass`, starting from
+/// `initial_h`. On return `cache` holds every neighbour within the final `h` (and possibly a
+/// few beyond), for the caller's velocity-derivative sums.
+#[allow(clippy::too_many_arguments)]
+pub fn solve<K: Kernel>(
+    kernel: &K,
+    params: &DensityParams,
+    tree: &Octree,
+    domain: &Domain,
+    masses: &[f64],
+    particle: usize,
+    point: DVec3,
+    initial_h: f64,
+    cache: &mut Vec<CachedNeighbour>,
+) -> Result<DensitySolution, CoreError> {
+    let mass = masses[particle];
+    let target = params.neighbours * mass;
+    let four_thirds_pi = 4.0 / 3.0 * std::f64::consts::PI;
+    let h_cap = params.max_smoothing_length;
+    let mut h = initial_h.min(h_cap);
+    let mut radius = CACHE_MARGIN * h;
+    gather(tree, domain, point, radius.min(h_cap), masses, cache);
+    let mut walks = 1;
+    let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
+    for _ in 0..params.max_iterations {
+        if h > radius {
+            radius = CACHE_MARGIN * h;
+            gather(tree, domain, point, radius.min(h_cap * (1.0 + 1e-12)), masses, cache);
+            walks += 1;
+        }
+        let (rho, drho, count) = sums(kernel, cache, h);
+        let h3 = h * h * h;
+        let f = four_thirds_pi * h3 * rho - target;
+        if f < 0.0 {
+            lo = lo.max(h);
+        } else {
+            hi = hi.min(h);
+        }
+        if f < 0.0 && h >= h_cap {
+            // Too few neighbours even at the cap: accept the cap (documented floor).
+            return Ok(DensitySolution { smoothing_length: h, density: rho, density_derivative: drho, neighbour_count: count, walks });
+        }
+        let df = four_thirds_pi * (3.0 * h * h * rho + h3 * drho);
+        let newton = h - f / df;
+        let mut next = if df > 0.0 && newton > lo && newton < hi && newton.is_finite() {
+            newton
+        } else if hi.is_finite() {
+            0.5 * (lo + hi)
+        } else {
+            2.0 * h
+        };
+        next = next.min(h_cap);
+        if (next - h).abs() <= params.tolerance * h {
+            let (rho, drho, count) = if next == h { (rho, drho, count) } else { sums(kernel, cache, next) };
+            if next > radius {
+                // Only when h sits at the cache edge: re-gather at the top of the loop.
+                h = next;
+                continue;
+            }
+            return Ok(DensitySolution { smoothing_length: next, density: rho, density_derivative: drho, neighbour_count: count, walks });
+        }
+        h = next;
+    }
+    Err(CoreError::SmoothingLengthNotConverged { particle, smoothing_length: h, iterations: params.max_iterations })
+}

@@ -1,0 +1,85 @@
+//! Equations of state.
+
+/// Equation of state: pressure and sound speed from density and specific internal energy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Eos {
+    /// `P = (γ − 1) ρ u`, `c = √(γ (γ − 1) u)`.
+    IdealGas {
+        /// Adiabatic index γ > 1.
+        gamma: f64,
+    },
+    /// `P = c_s² ρ`; internal energy is not evolved.
+    Isothermal {
+        /// Sound speed.
+        sound_speed: f64,
+    },
+    /// Barotropic star-formation EOS (Boss et al. 2000; GUIDE §5):
+    /// `P = c_s² ρ [1 + (ρ/ρ_c)^{4/3}]^{1/2}`: isothermal below `ρ_c`, `P ∝ ρ^{5/3}` above.
+    /// Internal energy is not evolved.
+    Barotropic {
+        /// Isothermal sound speed at low density.
+        sound_speed: f64,
+        /// Critical density where the gas stiffens.
+        critical_density: f64,
+    },
+}
+
+impl Eos {
+    /// `(P, c)` at density `rho` and specific internal energy `u` (negative `u` is read as 0).
+    #[inline(always)]
+    pub fn pressure_and_sound_speed(&self, rho: f64, u: f64) -> (f64, f64) {
+        match *self {
+            Eos::IdealGas { gamma } => {
+                let u = u.max(0.0);
+                ((gamma - 1.0) * rho * u, (gamma * (gamma - 1.0) * u).sqrt())
+            }
+            Eos::Isothermal { sound_speed } => (sound_speed * sound_speed * rho, sound_speed),
+            Eos::Barotropic { sound_speed, critical_density } => {
+                let x43 = (rho / critical_density).powf(4.0 / 3.0);
+                let s = 1.0 + x43;
+                let c2 = sound_speed * sound_speed;
+                // dP/dρ = c_s² [s^{1/2} + (2/3) x^{4/3} s^{-1/2}].
+                let dp_drho = c2 * (s.sqrt() + 2.0 / 3.0 * x43 / s.sqrt());
+                (c2 * rho * s.sqrt(), dp_drho.sqrt())
+            }
+        }
+    }
+
+    /// True if the EOS uses the specific internal energy (so `du/dt` must be integrated).
+    pub fn evolves_internal_energy(&self) -> bool {
+        matches!(self, Eos::IdealGas { .. })
+    }
+
+    /// Checks parameters; errors name the field.
+    pub fn validate(&self) -> Result<(), String> {
+        match *self {
+            Eos::IdealGas { gamma } if !(gamma.is_finite() && gamma > 1.0) => Err(format!("hydro.eos.gamma = {gamma} must be > 1")),
+            Eos::Isothermal { sound_speed } | Eos::Barotropic { sound_speed, .. } if !(sound_speed.is_finite() && sound_speed > 0.0) => {
+                Err(format!("hydro.eos.sound_speed = {sound_speed} must be positive"))
+            }
+            Eos::Barotropic { critical_density, .. } if !(critical_density.is_finite() && critical_density > 0.0) => {
+                Err(format!("hydro.eos.critical_density = {critical_density} must be positive"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn barotropic_sound_speed_is_the_pressure_derivative() {
+        let eos = Eos::Barotropic { sound_speed: 0.3, critical_density: 2.0 };
+        for rho in [0.01, 1.0, 2.0, 50.0] {
+            let d = 1e-6 * rho;
+            let dp = (eos.pressure_and_sound_speed(rho + d, 0.0).0 - eos.pressure_and_sound_speed(rho - d, 0.0).0) / (2.0 * d);
+            let c = eos.pressure_and_sound_speed(rho, 0.0).1;
+            assert!((c * c - dp).abs() < 1e-7 * dp, "ρ = {rho}");
+        }
+        let ideal = Eos::IdealGas { gamma: 5.0 / 3.0 };
+        let (p, c) = ideal.pressure_and_sound_speed(2.0, 0.3);
+        assert!((p - 0.4).abs() < 1e-15 && (c * c - 5.0 / 3.0 * p / 2.0).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,376 @@
+//! The SPH solver, generic over the kernel and the pair formula of the scheme.
+
+use crate::density::{self, CachedNeighbour, DensityParams};
+use crate::{Eos, Viscosity};
+use glam::DVec3;
+use rayon::prelude::*;
+use treesph_core::{CoreError, Counter, Domain, GasFields, HydroInput, HydroScheme, Module, WorkLog};
+use treesph_kernels::{with_kernel, Kernel, KernelKind};
+use treesph_octree::{Octree, TreeConfig};
+
+/// Which SPH scheme.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SchemeKind {
+    /// Grad-h density–energy SPH (Springel & Hernquist 2002; Price 2012 eqs. 35–36), derived from
+    /// the discrete Lagrangian: conserves energy exactly with a global step.
+    GradH,
+    /// The seed's classic TreeSPH (Hernquist & Katz 1989): symmetric `h_ij = (h_i + h_j)/2`, no
+    /// grad-h terms. Conserves momentum exactly, energy only to the accuracy of `h` variations.
+    Classic,
+}
+
+impl SchemeKind {
+    /// Scene-file name.
+    pub fn name(self) -> &'static str {
+        match self {
+            SchemeKind::GradH => "grad-h",
+            SchemeKind::Classic => "classic",
+        }
+    }
+}
+
+/// Everything an SPH scheme needs to know.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SphParams {
+    /// Smoothing kernel.
+    pub kernel: KernelKind,
+    /// Density / smoothing-length iteration.
+    pub density: DensityParams,
+    /// Equation of state.
+    pub eos: Eos,
+    /// Artificial viscosity.
+    pub viscosity: Viscosity,
+    /// Leaf size of the neighbour tree.
+    pub leaf_size: usize,
+}
+
+impl SphParams {
+    /// Defaults for a kernel: its design neighbour number, γ = 5/3, α = 1 with Balsara.
+    pub fn for_kernel(kernel: KernelKind) -> Self {
+        Self {
+            kernel,
+            density: DensityParams { neighbours: kernel.default_neighbours(), ..Default::default() },
+            eos: Eos::IdealGas { gamma: 5.0 / 3.0 },
+            viscosity: Viscosity::default(),
+            leaf_size: 8,
+        }
+    }
+
+    /// Checks every parameter; the error names the field.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let bad = |msg: String| Err(CoreError::InvalidInput(msg));
+        let d = &self.density;
+        if !(d.neighbours.is_finite() && d.neighbours >= 1.0) {
+            return bad(format!("hydro.neighbours = {} must be ≥ 1", d.neighbours));
+        }
+        if !(d.tolerance.is_finite() && d.tolerance > 0.0 && d.tolerance < 0.1) {
+            return bad(format!("hydro.h_tolerance = {} must be in (0, 0.1)", d.tolerance));
+        }
+        if d.max_iterations == 0 {
+            return bad("hydro.max_iterations must be ≥ 1".into());
+        }
+        if !(d.max_smoothing_length > 0.0) {
+            return bad(format!("hydro.max_smoothing_length = {} must be positive", d.max_smoothing_length));
+        }
+        self.eos.validate().map_err(CoreError::InvalidInput)?;
+        let v = &self.viscosity;
+        if !(v.alpha.is_finite() && v.alpha >= 0.0) {
+            return bad(format!("hydro.viscosity.alpha = {} must be ≥ 0", v.alpha));
+        }
+        if !(v.signal_velocity_beta.is_finite() && v.signal_velocity_beta >= 0.0) {
+            return bad(format!("hydro.viscosity.beta = {} must be ≥ 0", v.signal_velocity_beta));
+        }
+        if self.leaf_size == 0 {
+            return bad("hydro.leaf_size must be ≥ 1".into());
+        }
+        Ok(())
+    }
+}
+
+/// Per-particle inputs of the force loop, packed so a neighbour costs one or two cache lines.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ForceInput {
+    /// Velocity.
+    pub velocity: DVec3,
+    /// Mass.
+    pub mass: f64,
+    /// Smoothing length.
+    pub smoothing_length: f64,
+    /// Density.
+    pub density: f64,
+    /// `f P / ρ²` for grad-h, `P / ρ²` for classic.
+    pub pressure_term: f64,
+    /// Sound speed.
+    pub sound_speed: f64,
+    /// Balsara factor.
+    pub balsara: f64,
+}
+
+/// The pair formula of a scheme's momentum and energy equations.
+///
+/// `pair` returns the contribution of neighbour `j` to `dv_i/dt` and `du_i/dt`, and the pair's
+/// signal velocity. `dx = r_i − r_j`, `r = |dx| > 0`.
+pub trait PairForce: Copy + Send + Sync + 'static {
+    /// Scheme name.
+    const NAME: &'static str;
+    /// Whether the scheme uses the grad-h factor `f_i` in its pressure term.
+    const GRAD_H: bool;
+    /// Contribution of `j` to particle `i`.
+    fn pair<K: Kernel>(kernel: &K, viscosity: &Viscosity, i: &ForceInput, j: &ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64);
+}
+
+/// `w_ij = v_ij · r̂_ij` and the viscosity of the pair.
+#[inline(always)]
+fn approach<'a>(viscosity: &Viscosity, i: &'a ForceInput, j: &'a ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64) {
+    let v_ij = i.velocity - j.velocity;
+    let w = v_ij.dot(dx) / r;
+    let balsara = 0.5 * (i.balsara + j.balsara);
+    let (pi_ij, v_sig) = viscosity.pair(w, i.sound_speed, j.sound_speed, i.density, j.density, balsara);
+    (v_ij, pi_ij, v_sig)
+}
+
+/// Grad-h SPH pair terms (GUIDE §2; Springel & Hernquist 2002 eqs. 7, 9; Springel 2005 eq. 14):
+///
+/// `dv_i/dt = −Σ_j m_j [f_i P_i/ρ_i² ∇_i W_ij(h_i) + f_j P_j/ρ_j² ∇_i W_ij(h_j) + Π_ij ∇_i W̄_ij]`
+///
+/// `du_i/dt = f_i P_i/ρ_i² Σ_j m_j v_ij·∇_i W_ij(h_i) + ½ Σ_j m_j Π_ij v_ij·∇_i W̄_ij`
+#[derive(Debug, Clone, Copy, Default)]
+pub struct GradH;
+
+impl PairForce for GradH {
+    const NAME: &'static str = "grad-h";
+    const GRAD_H: bool = true;
+    #[inline(always)]
+    fn pair<K: Kernel>(kernel: &K, viscosity: &Viscosity, i: &ForceInput, j: &ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64) {
+        let g_i = kernel.gradient_factor(r, i.smoothing_length);
+        let g_j = kernel.gradient_factor(r, j.smoothing_length);
+        let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, r);
+        let g_mean = 0.5 * (g_i + g_j);
+        let vdx = v_ij.dot(dx);
+        let acc = -j.mass * (i.pressure_term * g_i + j.pressure_term * g_j + pi_ij * g_mean) * dx;
+        let du = j.mass * (i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx;
+        (acc, du, v_sig)
+    }
+}
+
+/// Classic TreeSPH pair terms (Hernquist & Katz 1989, eqs. 2.18 and 2.22 with h_ij = ½(h_i + h_j)):
+///
+/// `dv_i/dt = −Σ_j m_j (P_i/ρ_i² + P_j/ρ_j² + Π_ij) ∇_i W(r_ij, h_ij)`
+///
+/// `du_i/dt = Σ_j m_j (P_i/ρ_i² + ½ Π_ij) v_ij·∇_i W(r_ij, h_ij)`
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Classic;
+
+impl PairForce for Classic {
+    const NAME: &'static str = "classic";
+    const GRAD_H: bool = false;
+    #[inline(always)]
+    fn pair<K: Kernel>(kernel: &K, viscosity: &Viscosity, i: &ForceInput, j: &ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64) {
+        let h_ij = 0.5 * (i.smoothing_length + j.smoothing_length);
+        let g = kernel.gradient_factor(r, h_ij);
+        let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, r);
+        let acc = -j.mass * (i.pressure_term + j.pressure_term + pi_ij) * g * dx;
+        let du = j.mass * (i.pressure_term + 0.5 * pi_ij) * g * v_ij.dot(dx);
+        (acc, du, v_sig)
+    }
+}
+
+/// An SPH scheme: kernel `K`, pair formula `F`. Implements [`HydroScheme`].
+#[derive(Debug, Clone)]
+pub struct Sph<K: Kernel, F: PairForce> {
+    /// Parameters.
+    pub params: SphParams,
+    kernel: K,
+    _formula: F,
+    force_inputs: Vec<ForceInput>,
+}
+
+impl<K: Kernel, F: PairForce + Default> Sph<K, F> {
+    /// A solver with kernel `kernel` (whose kind must match `params.kernel`).
+    pub fn new(kernel: K, params: SphParams) -> Self {
+        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new() }
+    }
+}
+
+/// Builds the scheme named by `kind` with the kernel named in `params` (one generic
+/// instantiation per kernel, chosen here, once).
+pub fn make_scheme(kind: SchemeKind, params: SphParams) -> Box<dyn HydroScheme> {
+    with_kernel!(params.kernel, |k| match kind {
+        SchemeKind::GradH => Box::new(Sph::<_, GradH>::new(k, params)) as Box<dyn HydroScheme>,
+        SchemeKind::Classic => Box::new(Sph::<_, Classic>::new(k, params)) as Box<dyn HydroScheme>,
+    })
+}
+
+/// Per-particle output of the density loop.
+#[derive(Debug, Clone, Copy)]
+struct DensityOutput {
+    smoothing_length: f64,
+    density: f64,
+    grad_h_factor: f64,
+    divergence: f64,
+    curl: f64,
+    neighbour_count: u32,
+    walks: u32,
+}
+
+impl<K: Kernel, F: PairForce> Sph<K, F> {
+    fn density_loop(&self, tree: &Octree, input: &HydroInput<'_>, gas: &GasFields) -> Result<Vec<DensityOutput>, CoreError> {
+        let kernel = self.kernel;
+        let params = self.params.density;
+        (0..input.positions.len())
+            .into_par_iter()
+            .with_min_len(32)
+            .map_init(
+                || Vec::<CachedNeighbour>::with_capacity(256),
+                |cache, i| {
+                    let sol = density::solve(
+                        &kernel,
+                        &params,
+                        tree,
+                        input.domain,
+                        input.masses,
+                        i,
+                        input.positions[i],
+                        gas.smoothing_length[i],
+                        cache,
+                    )?;
+                    let h = sol.smoothing_length;
+                    let rho = sol.density;
+                    // Pairwise velocity derivatives (seed; Price 2012 eq. 79):
+                    // ∇·v_i = −(1/ρ_i) Σ m_j v_ij·∇W_ij,  ∇×v_i = (1/ρ_i) Σ m_j v_ij×∇W_ij.
+                    let mut div = 0.0;
+                    let mut curl = DVec3::ZERO;
+                    let h2 = h * h;
+                    for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
+                        let grad = kernel.gradient_factor(nb.distance2.sqrt(), h) * nb.separation;
+                        let v_ij = input.velocities[i] - input.velocities[nb.index as usize];
+                        div -= nb.mass * v_ij.dot(grad);
+                        curl += nb.mass * v_ij.cross(grad);
+                    }
+                    // f_i = [1 + (h/3ρ) ∂ρ/∂h]⁻¹ (Springel & Hernquist 2002 eq. 8). For a particle
+                    // alone in its kernel the bracket → 0; it is floored at 0.2 (f ≤ 5), a
+                    // documented limiter that leaves the energy identity intact.
+                    let omega = if F::GRAD_H { (1.0 + h / (3.0 * rho) * sol.density_derivative).max(0.2) } else { 1.0 };
+                    Ok(DensityOutput {
+                        smoothing_length: h,
+                        density: rho,
+                        grad_h_factor: 1.0 / omega,
+                        divergence: div / rho,
+                        curl: curl.length() / rho,
+                        neighbour_count: sol.neighbour_count,
+                        walks: sol.walks,
+                    })
+                },
+            )
+            .collect()
+    }
+}
+
+impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
+    fn name(&self) -> &str {
+        F::NAME
+    }
+
+    fn evolves_internal_energy(&self) -> bool {
+        self.params.eos.evolves_internal_energy()
+    }
+
+    fn compute(&mut self, input: HydroInput<'_>, gas: &mut GasFields, work: &mut WorkLog) -> Result<(), CoreError> {
+        self.params.validate()?;
+        let n = input.positions.len();
+        if gas.len() != n || input.velocities.len() != n || input.masses.len() != n {
+            return Err(CoreError::InvalidInput(format!(
+                "hydro input lengths differ: {} positions, {} velocities, {} masses, {} gas particles",
+                n,
+                input.velocities.len(),
+                input.masses.len(),
+                gas.len()
+            )));
+        }
+        if n == 0 {
+            return Ok(());
+        }
+        let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: false };
+        let mut tree = work.time(Module::TreeBuild, |_| Octree::build(input.positions, None, config))?;
+        work.count(Counter::TreeBuilds, 1);
+
+        // Density loop.
+        let start = std::time::Instant::now();
+        let dens = self.density_loop(&tree, &input, gas)?;
+        let eos = self.params.eos;
+        let viscosity = self.params.viscosity;
+        let mut walks = 0u64;
+        let mut pairs = 0u64;
+        for (i, d) in dens.iter().enumerate() {
+            gas.smoothing_length[i] = d.smoothing_length;
+            gas.density[i] = d.density;
+            gas.grad_h_factor[i] = d.grad_h_factor;
+            gas.velocity_divergence[i] = d.divergence;
+            gas.velocity_curl[i] = d.curl;
+            gas.neighbour_count[i] = d.neighbour_count;
+            let (p, c) = eos.pressure_and_sound_speed(d.density, gas.internal_energy[i]);
+            gas.pressure[i] = p;
+            gas.sound_speed[i] = c;
+            gas.balsara[i] = viscosity.balsara_factor(d.divergence, d.curl, c, d.smoothing_length);
+            walks += d.walks as u64;
+            pairs += d.neighbour_count as u64;
+        }
+        work.add_time(Module::Density, start.elapsed());
+        work.count(Counter::NeighbourSearches, walks);
+        work.count(Counter::HydroPairs, pairs);
+
+        // Force loop: gather over the symmetric neighbour set r < max(h_i, h_j).
+        let start = std::time::Instant::now();
+        tree.set_smoothing_lengths(&gas.smoothing_length);
+        self.force_inputs.clear();
+        self.force_inputs.extend((0..n).map(|i| ForceInput {
+            velocity: input.velocities[i],
+            mass: input.masses[i],
+            smoothing_length: gas.smoothing_length[i],
+            density: gas.density[i],
+            pressure_term: if F::GRAD_H { gas.grad_h_factor[i] } else { 1.0 } * gas.pressure[i] / (gas.density[i] * gas.density[i]),
+            sound_speed: gas.sound_speed[i],
+            balsara: gas.balsara[i],
+        }));
+        let kernel = self.kernel;
+        let inputs = &self.force_inputs;
+        let domain: &Domain = input.domain;
+        let results: Vec<(DVec3, f64, f64, u64)> = (0..n)
+            .into_par_iter()
+            .with_min_len(32)
+            .map(|i| {
+                let me = &inputs[i];
+                let mut acc = DVec3::ZERO;
+                let mut du = 0.0;
+                // A particle alone still has its own signal velocity 2c for the Courant step.
+                let mut v_sig_max = 2.0 * me.sound_speed;
+                let mut count = 0u64;
+                tree.for_each_symmetric(domain, input.positions[i], me.smoothing_length, |j, dx, r2| {
+                    if j == i || r2 == 0.0 {
+                        return;
+                    }
+                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, &inputs[j], dx, r2.sqrt());
+                    acc += a;
+                    du += d;
+                    v_sig_max = v_sig_max.max(v_sig);
+                    count += 1;
+                });
+                (acc, du, v_sig_max, count)
+            })
+            .collect();
+        let evolve = eos.evolves_internal_energy();
+        for (i, (a, du, v_sig, count)) in results.into_iter().enumerate() {
+            gas.acceleration[i] = a;
+            gas.internal_energy_rate[i] = if evolve { du } else { 0.0 };
+            gas.max_signal_velocity[i] = v_sig;
+            pairs += count;
+        }
+        work.add_time(Module::HydroForces, start.elapsed());
+        work.count(Counter::NeighbourSearches, n as u64);
+        work.count(Counter::HydroPairs, pairs);
+        if let Some(i) = gas.acceleration.iter().position(|a| !a.is_finite()) {
+            return Err(CoreError::NonFinite { field: "hydro acceleration", particle: i });
+        }
+        Ok(())
+    }
+}

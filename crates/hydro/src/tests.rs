@@ -1,0 +1,161 @@
+//! Unit tests of the SPH equations against exact properties.
+
+use crate::{make_scheme, Eos, SchemeKind, SphParams, Viscosity};
+use glam::DVec3;
+use rand::{rngs::StdRng, Rng, SeedableRng};
+use treesph_core::{Domain, GasFields, HydroInput, WorkLog};
+use treesph_kernels::KernelKind;
+
+struct Setup {
+    positions: Vec<DVec3>,
+    velocities: Vec<DVec3>,
+    masses: Vec<f64>,
+    gas: GasFields,
+    domain: Domain,
+}
+
+impl Setup {
+    fn run(&mut self, kind: SchemeKind, params: SphParams) {
+        let mut scheme = make_scheme(kind, params);
+        let input = HydroInput { positions: &self.positions, velocities: &self.velocities, masses: &self.masses, domain: &self.domain };
+        scheme.compute(input, &mut self.gas, &mut WorkLog::new()).unwrap();
+    }
+}
+
+/// A cubic lattice of `g³` unit-mass particles with spacing 1/g in a periodic unit box:
+/// density exactly g³.
+fn periodic_lattice(g: usize, u: f64) -> Setup {
+    let d = 1.0 / g as f64;
+    let mut positions = Vec::new();
+    for i in 0..g {
+        for j in 0..g {
+            for k in 0..g {
+                positions.push(DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * d);
+            }
+        }
+    }
+    let n = positions.len();
+    Setup {
+        velocities: vec![DVec3::ZERO; n],
+        masses: vec![1.0; n],
+        gas: GasFields::new(vec![u; n], vec![2.5 * d; n]),
+        positions,
+        domain: Domain::periodic_box(DVec3::ZERO, DVec3::ONE, [true; 3]),
+    }
+}
+
+fn random_gas(n: usize, seed: u64) -> Setup {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let positions: Vec<DVec3> = (0..n).map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen())).collect();
+    let velocities: Vec<DVec3> = (0..n).map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen()) - 0.5).collect();
+    let masses: Vec<f64> = (0..n).map(|_| rng.gen_range(0.5..1.5) / n as f64).collect();
+    let u: Vec<f64> = (0..n).map(|_| rng.gen_range(0.5..2.0)).collect();
+    Setup {
+        positions,
+        velocities,
+        masses,
+        gas: GasFields::new(u, vec![0.1; n]),
+        domain: Domain::periodic_box(DVec3::ZERO, DVec3::ONE, [true; 3]),
+    }
+}
+
+#[test]
+fn density_of_a_uniform_lattice_equals_the_lattice_density() {
+    // SPH density on a cubic lattice differs from the continuum value by the kernel's
+    // discretisation error, which for design neighbour numbers is below 0.5 % for every kernel
+    // here (measured: cubic 1.1e-3, quintic 1.1e-4, C2 3.7e-3, C4 6.1e-4, C6 1.5e-4; Wendland
+    // kernels are known to overestimate density, Dehnen & Aly 2012 §5); a wrong
+    // normalisation or a missing self-term is ≥ 2 % off.
+    for kernel in KernelKind::ALL {
+        let g = 16;
+        let mut s = periodic_lattice(g, 1.0);
+        s.run(SchemeKind::GradH, SphParams::for_kernel(kernel));
+        let exact = (g * g * g) as f64;
+        eprintln!("{}: lattice density error {:.2e}", kernel.name(), (s.gas.density[0] / exact - 1.0).abs());
+        for (i, rho) in s.gas.density.iter().enumerate() {
+            let err = (rho / exact - 1.0).abs();
+            assert!(err < 5e-3, "{}: particle {i} density error {err:.2e}", kernel.name());
+        }
+        // Lattice symmetry: every particle gets the same h, and N_ngb is met.
+        let h0 = s.gas.smoothing_length[0];
+        assert!(s.gas.smoothing_length.iter().all(|h| (h / h0 - 1.0).abs() < 1e-9));
+        let n_ngb = 4.0 / 3.0 * std::f64::consts::PI * h0.powi(3) * s.gas.density[0];
+        assert!((n_ngb / kernel.default_neighbours() - 1.0).abs() < 1e-5, "{}: N_ngb = {n_ngb}", kernel.name());
+    }
+}
+
+#[test]
+fn forces_on_a_uniform_periodic_lattice_vanish() {
+    // Uniform pressure on a symmetric lattice: every pair force has an opposite partner, so the
+    // sum cancels to round-off. Scale: P/(ρ h) per particle; bar 1e-10 of it.
+    for kind in [SchemeKind::GradH, SchemeKind::Classic] {
+        let mut s = periodic_lattice(12, 1.5);
+        s.run(kind, SphParams::for_kernel(KernelKind::CubicSpline));
+        let scale = s.gas.pressure[0] / (s.gas.density[0] * s.gas.smoothing_length[0]);
+        let worst = s.gas.acceleration.iter().map(|a| a.length()).fold(0.0, f64::max);
+        assert!(worst < 1e-10 * scale, "{kind:?}: |a| = {worst:e} vs scale {scale:e}");
+        assert!(s.gas.internal_energy_rate.iter().all(|du| du.abs() < 1e-10 * scale));
+    }
+}
+
+#[test]
+fn grad_h_scheme_conserves_energy_to_round_off_without_viscosity() {
+    // Σ m (v·dv/dt + du/dt) = 0 is an algebraic identity of the grad-h equations (GUIDE §2);
+    // Phantom checks it to 5e-12. Bar: 1e-10 of Σ m (|v·a| + |du/dt|).
+    for kernel in [KernelKind::CubicSpline, KernelKind::WendlandC2] {
+        let mut s = random_gas(2000, 9);
+        let mut params = SphParams::for_kernel(kernel);
+        params.viscosity.alpha = 0.0;
+        s.run(SchemeKind::GradH, params);
+        let (mut total, mut scale) = (0.0, 0.0);
+        for i in 0..s.masses.len() {
+            let kinetic = s.masses[i] * s.velocities[i].dot(s.gas.acceleration[i]);
+            let thermal = s.masses[i] * s.gas.internal_energy_rate[i];
+            total += kinetic + thermal;
+            scale += kinetic.abs() + thermal.abs();
+        }
+        assert!(total.abs() < 1e-10 * scale, "{}: dE/dt = {total:e}, scale {scale:e}", kernel.name());
+    }
+}
+
+#[test]
+fn hydro_forces_conserve_momentum_to_round_off() {
+    // Every pair term is antisymmetric in i ↔ j (both schemes, with viscosity): Σ m a = 0.
+    for kind in [SchemeKind::GradH, SchemeKind::Classic] {
+        let mut s = random_gas(2000, 10);
+        s.run(kind, SphParams::for_kernel(KernelKind::CubicSpline));
+        let total: DVec3 = (0..s.masses.len()).map(|i| s.masses[i] * s.gas.acceleration[i]).sum();
+        let scale: f64 = (0..s.masses.len()).map(|i| s.masses[i] * s.gas.acceleration[i].length()).sum();
+        assert!(total.length() < 1e-12 * scale, "{kind:?}: |Σ m a| = {:e} vs {scale:e}", total.length());
+    }
+}
+
+#[test]
+fn viscosity_only_heats() {
+    // Π_ij > 0 only for approaching pairs, where v_ij·∇W̄ > 0: the viscous du/dt of every
+    // particle is ≥ 0. Compare each particle's du/dt with and without viscosity.
+    let mut params = SphParams::for_kernel(KernelKind::CubicSpline);
+    params.viscosity = Viscosity { alpha: 1.0, balsara: false, ..Default::default() };
+    let mut with = random_gas(1500, 11);
+    with.run(SchemeKind::GradH, params);
+    params.viscosity.alpha = 0.0;
+    let mut without = random_gas(1500, 11);
+    without.run(SchemeKind::GradH, params);
+    let mut heated = 0;
+    for i in 0..1500 {
+        let viscous = with.gas.internal_energy_rate[i] - without.gas.internal_energy_rate[i];
+        assert!(viscous >= -1e-12 * without.gas.internal_energy_rate[i].abs().max(1.0), "particle {i} cooled by viscosity: {viscous:e}");
+        heated += (viscous > 0.0) as usize;
+    }
+    assert!(heated > 100, "a random velocity field must have approaching pairs");
+}
+
+#[test]
+fn isothermal_gas_has_no_energy_equation() {
+    let mut s = random_gas(500, 12);
+    let mut params = SphParams::for_kernel(KernelKind::CubicSpline);
+    params.eos = Eos::Isothermal { sound_speed: 0.7 };
+    s.run(SchemeKind::GradH, params);
+    assert!(s.gas.internal_energy_rate.iter().all(|&du| du == 0.0));
+    assert!((s.gas.pressure[3] - 0.49 * s.gas.density[3]).abs() < 1e-12 * s.gas.pressure[3]);
+}
