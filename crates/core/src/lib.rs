@@ -29,7 +29,7 @@ mod work;
 pub use domain::Domain;
 pub use error::CoreError;
 pub use particles::{GasFields, GravityFields, Particles};
-pub use traits::{GravitySolver, HydroInput, HydroScheme};
+pub use traits::{ForceModel, GravitySolver, HydroInput, HydroScheme};
 pub use work::{Counter, Module, WorkLog};
 
 pub use glam::DVec3;

@@ -76,3 +76,17 @@ pub trait HydroScheme: Send {
         true
     }
 }
+
+/// Everything that produces forces for the integrator: the driver composes gravity and hydro
+/// solvers into one `ForceModel`; the integrator sees nothing else.
+pub trait ForceModel {
+    /// Writes `particles.accelerations` (total) and, for gas, `internal_energy_rate`,
+    /// `max_signal_velocity` and the other gas fields, at the current positions and velocities.
+    fn evaluate(&mut self, particles: &mut crate::Particles, work: &mut WorkLog) -> Result<(), CoreError>;
+
+    /// Plummer-equivalent gravitational softening for the `√(2ηε/|a|)` criterion; 0 if none.
+    fn softening_length(&self) -> f64;
+
+    /// Whether `internal_energy` is integrated (false without gas or for isothermal gas).
+    fn evolves_internal_energy(&self) -> bool;
+}

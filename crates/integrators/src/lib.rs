@@ -1,1 +1,265 @@
+//! # treesph-integrators
+//!
+//! Owns time integration: the kick–drift–kick leapfrog and the timestep criteria. It sees
+//! forces only through [`treesph_core::ForceModel`] and must not know about trees, kernels or
+//! any particular solver.
+//!
+//! ## The step (Springel 2005 §4; GUIDE §4)
+//! With forces `a_n`, `(du/dt)_n` known at `t_n`:
+//! 1. kick: `v ← v + a_n Δt/2`, `u ← u + (du/dt)_n Δt/2`;
+//! 2. drift: `x ← x + v Δt` (wrapped into a periodic box);
+//! 3. predict `v, u` to `t_{n+1}` with the old rates (the force loop needs full-step values for
+//!    viscosity and pressure), evaluate forces, then replace the prediction by the second
+//!    half kick with the new rates. The result is exactly KDK; at fixed Δt it is symplectic
+//!    and time-reversible.
+//!
+//! ## Timesteps
+//! Per particle, [`TimestepCriteria::particle_timestep`] returns the smallest of the Courant
+//! step `2 C h / v_sig` (GADGET-2's form with `h` the support radius and
+//! `v_sig = max_j (c_i + c_j − 3 w_ij)`; for a gas at rest it is `C h / c`), the gravity step
+//! `√(2 η ε / |a|)`, and `max_step`. The global step is the minimum over particles. Hierarchical
+//! power-of-two bins can replace the minimum later: they need only the per-particle steps,
+//! which is why the criterion is per particle, and no change to any force crate.
+//!
+//! ## Internal-energy limiter
+//! A half kick may not remove more than half of a particle's internal energy
+//! (`u ← max(u + Δu, u/2)`), as GADGET-2 limits entropy changes; it only acts where the
+//! timestep is too long for adiabatic cooling and keeps `u` positive.
+#![warn(missing_docs)]
 
+use glam::DVec3;
+use rayon::prelude::*;
+use treesph_core::{CoreError, ForceModel, Module, Particles, WorkLog};
+
+/// Timestep criteria.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimestepCriteria {
+    /// Courant factor `C` in `Δt = 2 C h / v_sig` (GADGET-2 `CourantFac`; 0.15 typical).
+    pub courant: f64,
+    /// η in `Δt = √(2 η ε / |a|)` (GADGET `ErrTolIntAccuracy`; 0.025 typical).
+    pub gravity_eta: f64,
+    /// Largest allowed step.
+    pub max_step: f64,
+    /// Smallest allowed step: a step below it is an error (the run is stuck), not silently
+    /// accepted.
+    pub min_step: f64,
+}
+
+impl Default for TimestepCriteria {
+    fn default() -> Self {
+        Self { courant: 0.15, gravity_eta: 0.025, max_step: 0.01, min_step: 1e-12 }
+    }
+}
+
+impl TimestepCriteria {
+    /// Checks the parameters; the error names the field.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let bad = |name: &str, v: f64| Err(CoreError::InvalidInput(format!("integrator.{name} = {v} must be positive and finite")));
+        if !(self.courant.is_finite() && self.courant > 0.0) {
+            return bad("courant", self.courant);
+        }
+        if !(self.gravity_eta.is_finite() && self.gravity_eta > 0.0) {
+            return bad("gravity_eta", self.gravity_eta);
+        }
+        if !(self.max_step.is_finite() && self.max_step > 0.0) {
+            return bad("max_step", self.max_step);
+        }
+        if !(self.min_step.is_finite() && self.min_step > 0.0 && self.min_step <= self.max_step) {
+            return bad("min_step", self.min_step);
+        }
+        Ok(())
+    }
+
+    /// The timestep particle `i` asks for.
+    #[inline]
+    pub fn particle_timestep(&self, particles: &Particles, softening: f64, i: usize) -> f64 {
+        let mut dt = self.max_step;
+        if let Some(gas) = &particles.gas {
+            let v_sig = gas.max_signal_velocity[i];
+            if v_sig > 0.0 {
+                dt = dt.min(2.0 * self.courant * gas.smoothing_length[i] / v_sig);
+            }
+        }
+        if softening > 0.0 {
+            let a = particles.accelerations[i].length();
+            if a > 0.0 {
+                dt = dt.min((2.0 * self.gravity_eta * softening / a).sqrt());
+            }
+        }
+        dt
+    }
+
+    /// The global step: the minimum over particles (`max_step` for zero particles).
+    pub fn global_timestep(&self, particles: &Particles, softening: f64) -> f64 {
+        (0..particles.len()).into_par_iter().map(|i| self.particle_timestep(particles, softening, i)).reduce(|| self.max_step, f64::min)
+    }
+}
+
+/// Kick–drift–kick leapfrog with a global step. Keeps scratch copies of the old rates.
+#[derive(Debug, Clone, Default)]
+pub struct Leapfrog {
+    old_acceleration: Vec<DVec3>,
+    old_energy_rate: Vec<f64>,
+}
+
+fn half_kick_energy(u: &mut [f64], rate: &[f64], half_dt: f64) {
+    u.par_iter_mut().zip(rate.par_iter()).for_each(|(u, du)| *u = (*u + du * half_dt).max(0.5 * *u));
+}
+
+impl Leapfrog {
+    /// A new integrator.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Evaluates the forces at the initial state (needed before the first step).
+    pub fn initialise(&mut self, particles: &mut Particles, forces: &mut dyn ForceModel, work: &mut WorkLog) -> Result<(), CoreError> {
+        forces.evaluate(particles, work)
+    }
+
+    /// Advances the particles by `dt` (forces at the current time must already be evaluated).
+    pub fn step(&mut self, particles: &mut Particles, forces: &mut dyn ForceModel, dt: f64, work: &mut WorkLog) -> Result<(), CoreError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(CoreError::InvalidInput(format!("timestep {dt} must be positive and finite")));
+        }
+        let half = 0.5 * dt;
+        let evolve_u = forces.evolves_internal_energy();
+        work.time(Module::Integration, |_| {
+            // Kick, drift, predict: v ← v + a Δt/2, x ← x + v Δt, v ← v + a Δt/2 (prediction).
+            let domain = particles.domain;
+            particles
+                .velocities
+                .par_iter_mut()
+                .zip(particles.positions.par_iter_mut())
+                .zip(particles.accelerations.par_iter())
+                .for_each(|((v, x), a)| {
+                    *v += half * *a;
+                    *x = domain.wrap(*x + dt * *v);
+                    *v += half * *a;
+                });
+            self.old_acceleration.clear();
+            self.old_acceleration.extend_from_slice(&particles.accelerations);
+            if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
+                half_kick_energy(&mut gas.internal_energy, &gas.internal_energy_rate, half);
+                self.old_energy_rate.clear();
+                self.old_energy_rate.extend_from_slice(&gas.internal_energy_rate);
+                // Predict u with the old rate as well; corrected after the force evaluation.
+                gas.internal_energy.par_iter_mut().zip(self.old_energy_rate.par_iter()).for_each(|(u, du)| *u += du * half);
+            }
+        });
+        forces.evaluate(particles, work)?;
+        work.time(Module::Integration, |_| {
+            // Replace the predicted half kick by the one with the new rates.
+            particles
+                .velocities
+                .par_iter_mut()
+                .zip(particles.accelerations.par_iter().zip(self.old_acceleration.par_iter()))
+                .for_each(|(v, (a_new, a_old))| *v += half * (*a_new - *a_old));
+            if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
+                gas.internal_energy
+                    .par_iter_mut()
+                    .zip(gas.internal_energy_rate.par_iter().zip(self.old_energy_rate.par_iter()))
+                    .for_each(|(u, (du_new, du_old))| *u = (*u + half * (du_new - du_old)).max(0.0));
+            }
+        });
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use treesph_core::DVec3;
+
+    /// A test particle around a fixed point mass M = 1 (G = 1): a = −x/|x|³.
+    struct Kepler;
+
+    impl ForceModel for Kepler {
+        fn evaluate(&mut self, p: &mut Particles, _: &mut WorkLog) -> Result<(), CoreError> {
+            for (a, x) in p.accelerations.iter_mut().zip(&p.positions) {
+                *a = -*x / x.length().powi(3);
+            }
+            Ok(())
+        }
+        fn softening_length(&self) -> f64 {
+            0.0
+        }
+        fn evolves_internal_energy(&self) -> bool {
+            false
+        }
+    }
+
+    fn energy(p: &Particles) -> f64 {
+        0.5 * p.velocities[0].length_squared() - 1.0 / p.positions[0].length()
+    }
+
+    /// Orbit with eccentricity 0.5, semi-major axis 1 (period 2π), started at apocentre.
+    fn orbit() -> Particles {
+        let e: f64 = 0.5;
+        let r_apo = 1.0 + e;
+        let v_apo = ((1.0 - e) / (1.0 + e)).sqrt();
+        Particles::new(vec![DVec3::new(r_apo, 0.0, 0.0)], vec![DVec3::new(0.0, v_apo, 0.0)], vec![1e-9])
+    }
+
+    fn max_energy_error(steps_per_orbit: usize, orbits: usize) -> f64 {
+        let mut p = orbit();
+        let e0 = energy(&p);
+        let mut lf = Leapfrog::new();
+        let mut work = WorkLog::new();
+        lf.initialise(&mut p, &mut Kepler, &mut work).unwrap();
+        let dt = std::f64::consts::TAU / steps_per_orbit as f64;
+        let mut worst: f64 = 0.0;
+        for _ in 0..steps_per_orbit * orbits {
+            lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
+            worst = worst.max(((energy(&p) - e0) / e0).abs());
+        }
+        worst
+    }
+
+    #[test]
+    fn kepler_energy_error_is_bounded_and_second_order() {
+        // Leapfrog is symplectic: the energy error oscillates without secular drift, and its
+        // amplitude scales as Δt². Halving Δt must cut it by 4 (3.5–4.5 allows for the
+        // pericentre sampling), and over 20 orbits it must not grow beyond the 2-orbit value.
+        let coarse = max_energy_error(500, 2);
+        let fine = max_energy_error(1000, 2);
+        let ratio = coarse / fine;
+        assert!((3.5..4.5).contains(&ratio), "energy error ratio {ratio} for Δt halved (coarse {coarse:e}, fine {fine:e})");
+        assert!(coarse < 1e-3, "energy error {coarse:e} at 500 steps per orbit");
+        let long = max_energy_error(500, 20);
+        assert!(long < 1.1 * coarse, "secular drift: {long:e} after 20 orbits vs {coarse:e} after 2");
+    }
+
+    #[test]
+    fn kepler_orbit_is_time_reversible() {
+        // Integrate forward, flip velocities, integrate the same number of steps: KDK returns
+        // to the start up to round-off accumulated over 2000 steps (~1e-12 here).
+        let mut p = orbit();
+        let start = p.positions[0];
+        let mut lf = Leapfrog::new();
+        let mut work = WorkLog::new();
+        lf.initialise(&mut p, &mut Kepler, &mut work).unwrap();
+        let dt = std::f64::consts::TAU / 700.0;
+        for _ in 0..1000 {
+            lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
+        }
+        assert!((p.positions[0] - start).length() > 0.5, "the orbit must have moved");
+        p.velocities[0] = -p.velocities[0];
+        for _ in 0..1000 {
+            lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
+        }
+        let err = (p.positions[0] - start).length();
+        assert!(err < 1e-10, "returned {err:e} away from the start");
+    }
+
+    #[test]
+    fn timestep_criteria_pick_the_smallest() {
+        let c = TimestepCriteria { courant: 0.1, gravity_eta: 0.02, max_step: 1.0, min_step: 1e-9 };
+        let mut p = Particles::new(vec![DVec3::ZERO], vec![DVec3::ZERO], vec![1.0]);
+        p.accelerations[0] = DVec3::new(4.0, 0.0, 0.0);
+        assert!((c.global_timestep(&p, 0.5) - (2.0f64 * 0.02 * 0.5 / 4.0).sqrt()).abs() < 1e-15);
+        assert_eq!(c.global_timestep(&p, 0.0), 1.0);
+        assert!(c.validate().is_ok());
+        assert!(TimestepCriteria { courant: -1.0, ..c }.validate().is_err());
+    }
+}
