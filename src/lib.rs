@@ -4,10 +4,27 @@
 //! the physics crates (treesph-octree for gravity, treesph-hydro for SPH, treesph-integrators
 //! for time stepping) through the traits in treesph-core and is the only crate that knows all
 //! of them.
+//!
+//! Data flows one way: [`scene::Scene`] → [`ics`] → [`treesph_core::Particles`] → each step:
+//! trees and neighbours → density → forces (as the scene asks) → integrator → diagnostics and
+//! outputs ([`diagnostics`], [`snapshot`], [`plots`]).
 #![warn(missing_docs)]
 
+pub mod cli;
+pub mod diagnostics;
+pub mod error;
 pub mod ics;
+pub mod physics;
+pub mod plots;
+pub mod profiles;
+pub mod scene;
+pub mod simulation;
+pub mod snapshot;
 pub mod study;
+
+pub use error::{Error, Result};
+pub use scene::Scene;
+pub use simulation::{RunSummary, Simulation};
 
 pub use treesph_core as core;
 pub use treesph_hydro as hydro;

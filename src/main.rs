@@ -1,1 +1,60 @@
-fn main(){}
+//! `treesph`: run scenes from the command line.
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use treesph::Scene;
+
+#[derive(Parser)]
+#[command(name = "treesph", version, about = "SPH + Barnes–Hut tree gravity for astrophysical gas dynamics")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene (default: the embedded Evrard collapse).
+    Run {
+        /// Scene file (JSON). Omit for the embedded Evrard scene.
+        scene: Option<PathBuf>,
+        /// Output directory (default: runs/<scene name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Check a scene file and print it with every default filled in.
+    Check {
+        /// Scene file (JSON).
+        scene: PathBuf,
+    },
+    /// Print the embedded default scene.
+    DefaultScene,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run { scene, out } => (|| {
+            let scene = match scene {
+                Some(path) => Scene::from_file(&path)?,
+                None => Scene::evrard(),
+            };
+            let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&scene.name));
+            treesph::cli::run_with_progress(scene, &out).map(|_| ())
+        })(),
+        Command::Check { scene } => Scene::from_file(&scene).map(|s| {
+            println!("{}", serde_json::to_string_pretty(&s).expect("scenes serialise"));
+        }),
+        Command::DefaultScene => {
+            print!("{}", treesph::scene::EVRARD_SCENE_JSON);
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("treesph: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,46 @@
+//! The command-line front end shared by the `treesph` binary and the examples.
+
+use crate::{Result, RunSummary, Scene, Simulation};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::Path;
+
+/// Runs a scene into `out_dir` with a progress bar (simulated time and ETA) on stderr, then
+/// prints the work table and where the outputs are.
+pub fn run_with_progress(scene: Scene, out_dir: &Path) -> Result<RunSummary> {
+    let end = scene.end_time;
+    let mut sim = Simulation::from_scene(scene)?;
+    eprintln!(
+        "treesph: scene `{}`: {} particles, gravity {}, hydro {}, to t = {end}",
+        sim.scene.name,
+        sim.particles.len(),
+        sim.physics.gravity.first().map_or("off", |g| g.name()),
+        sim.physics.hydro.as_ref().map_or("off", |h| h.name()),
+    );
+    const TICKS: u64 = 10_000;
+    let bar = ProgressBar::new(TICKS);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} t = {msg} [{elapsed_precise} elapsed, ETA {eta}]").expect("valid template").progress_chars("=> "),
+    );
+    let mut progress = |s: &Simulation| {
+        bar.set_position((s.time / end * TICKS as f64) as u64);
+        let dt = s.diagnostics.last().map_or(0.0, |d| d.dt);
+        bar.set_message(format!("{:.4} / {end}, step {}, dt {:.2e}", s.time, s.step, dt));
+    };
+    let summary = sim.run(out_dir, &mut progress);
+    bar.finish();
+    let summary = summary?;
+    eprintln!("{}", sim.work.report());
+    println!(
+        "finished: {} steps, {} particles, {:.1} s wall ({:.3e} particle-steps/s); max |ΔE/E0| = {:.3e}",
+        summary.steps,
+        summary.particles,
+        summary.wall_seconds,
+        summary.steps as f64 * summary.particles as f64 / summary.wall_seconds,
+        summary.max_energy_error
+    );
+    println!("outputs in {}:", out_dir.display());
+    for f in &summary.files {
+        println!("  {}", f.display());
+    }
+    Ok(summary)
+}

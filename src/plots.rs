@@ -1,0 +1,183 @@
+//! PNG plots (plotters, bitmap backend). Text uses DejaVu Sans embedded in the binary, so
+//! plots render on machines without system fonts.
+
+use crate::diagnostics::Diagnostics;
+use crate::error::{Error, Result};
+use crate::profiles::{evrard_ppm_reference, RadialProfiles};
+use crate::scene::Scene;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+static FONT: Once = Once::new();
+
+/// Registers the embedded font under the family name `sans-serif` (once per process).
+pub fn register_embedded_font() {
+    FONT.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).ok().expect("embedded DejaVu Sans is a valid TTF");
+    });
+}
+
+fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Plot { path: path.to_path_buf(), message: e.to_string() }
+}
+
+/// Range of a set of values padded by 5 %, never empty.
+fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if lo > hi {
+        return (0.0, 1.0);
+    }
+    let pad = 0.05 * (hi - lo).max(1e-12 * hi.abs().max(1.0));
+    (lo - pad, hi + pad)
+}
+
+/// A set of named curves on one linear chart.
+pub struct Curves<'a> {
+    /// Chart title.
+    pub title: &'a str,
+    /// X axis label.
+    pub x_label: &'a str,
+    /// Y axis label.
+    pub y_label: &'a str,
+    /// (name, colour, points).
+    pub series: Vec<(&'a str, RGBColor, Vec<(f64, f64)>)>,
+    /// Logarithmic y axis.
+    pub log_y: bool,
+}
+
+/// Draws curves into a PNG of the given size.
+pub fn line_chart(path: &Path, size: (u32, u32), curves: &Curves<'_>) -> Result<PathBuf> {
+    register_embedded_font();
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
+    let (x0, x1) = padded_range(curves.series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
+    let mut builder = ChartBuilder::on(&root);
+    builder.caption(curves.title, ("sans-serif", 22)).margin(12).x_label_area_size(45).y_label_area_size(80);
+    if curves.log_y {
+        let positive = curves.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)).filter(|&v| v > 0.0);
+        let (lo, hi) = positive.fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let (lo, hi) = if lo > hi { (1e-16, 1.0) } else { (lo * 0.8, hi * 1.25) };
+        let mut chart = builder.build_cartesian_2d(x0..x1, (lo..hi).log_scale()).map_err(|e| plot_error(path, e))?;
+        chart.configure_mesh().x_desc(curves.x_label).y_desc(curves.y_label).label_style(("sans-serif", 15)).draw().map_err(|e| plot_error(path, e))?;
+        for (name, colour, points) in &curves.series {
+            let colour = *colour;
+            chart
+                .draw_series(LineSeries::new(points.iter().copied().filter(|p| p.1 > 0.0), colour.stroke_width(2)))
+                .map_err(|e| plot_error(path, e))?
+                .label(*name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        chart.configure_series_labels().label_font(("sans-serif", 15)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| plot_error(path, e))?;
+    } else {
+        let (y0, y1) = padded_range(curves.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+        let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(|e| plot_error(path, e))?;
+        chart.configure_mesh().x_desc(curves.x_label).y_desc(curves.y_label).label_style(("sans-serif", 15)).draw().map_err(|e| plot_error(path, e))?;
+        for (name, colour, points) in &curves.series {
+            let colour = *colour;
+            chart
+                .draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(2)))
+                .map_err(|e| plot_error(path, e))?
+                .label(*name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
+        }
+        chart.configure_series_labels().label_font(("sans-serif", 15)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| plot_error(path, e))?;
+    }
+    root.present().map_err(|e| plot_error(path, e))?;
+    Ok(path.to_path_buf())
+}
+
+/// `energy.png` (K, U, W, E against time) and `energy_error.png` (|E − E₀|/|E₀|).
+pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<Vec<PathBuf>> {
+    let series = |f: fn(&Diagnostics) -> f64| rows.iter().map(|d| (d.time, f(d))).collect::<Vec<_>>();
+    let title = format!("{name}: energies");
+    let energies = Curves {
+        title: &title,
+        x_label: "time",
+        y_label: "energy",
+        series: vec![
+            ("kinetic", RGBColor(214, 39, 40), series(|d| d.kinetic)),
+            ("thermal", RGBColor(255, 127, 14), series(|d| d.thermal)),
+            ("potential", RGBColor(31, 119, 180), series(|d| d.potential)),
+            ("total", BLACK, series(|d| d.total)),
+        ],
+        log_y: false,
+    };
+    let a = line_chart(&out_dir.join("energy.png"), (900, 600), &energies)?;
+    let e0 = rows.first().map_or(1.0, |d| d.total.abs().max(f64::MIN_POSITIVE));
+    let e_first = rows.first().map_or(0.0, |d| d.total);
+    let title = format!("{name}: relative total-energy error");
+    let error = Curves {
+        title: &title,
+        x_label: "time",
+        y_label: "|E - E0| / |E0|",
+        series: vec![("|ΔE/E0|", BLACK, rows.iter().skip(1).map(|d| (d.time, (d.total - e_first).abs() / e0)).collect())],
+        log_y: true,
+    };
+    let b = line_chart(&out_dir.join("energy_error.png"), (900, 600), &error)?;
+    Ok(vec![a, b])
+}
+
+/// Three panels (density, radial velocity, entropy against radius, log radius) of the binned
+/// particle profiles, with the Evrard PPM solution when the time is 0.8.
+pub fn profile_plot(out_dir: &Path, scene: &Scene, profiles: &RadialProfiles, time: f64) -> Result<PathBuf> {
+    register_embedded_font();
+    let path = out_dir.join(format!("profiles_t{time:.2}.png"));
+    let gamma = match scene.hydro.as_ref().map(|h| &h.eos) {
+        Some(crate::scene::EosSpec::IdealGas { gamma }) => *gamma,
+        _ => 5.0 / 3.0,
+    };
+    let reference = if (time - 0.8).abs() < 1e-9 && scene.name.starts_with("evrard") { Some(evrard_ppm_reference(gamma)) } else { None };
+    let root = BitMapBackend::new(&path, (1500, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_error(&path, e))?;
+    let panels = root.split_evenly((1, 3));
+    type Column = fn(&RadialProfiles) -> &Vec<f64>;
+    let columns: [(&str, Column, bool); 3] = [
+        ("density", |p| &p.density, true),
+        ("radial velocity", |p| &p.radial_velocity, false),
+        ("entropy P/rho^gamma", |p| &p.entropy, true),
+    ];
+    for (panel, (label, column, log_y)) in panels.iter().zip(columns) {
+        let sim: Vec<(f64, f64)> = profiles.radius.iter().copied().zip(column(profiles).iter().copied()).collect();
+        let refp: Vec<(f64, f64)> =
+            reference.as_ref().map(|r| r.radius.iter().copied().zip(column(r).iter().copied()).filter(|p| p.0 > 0.005).collect()).unwrap_or_default();
+        let all = || sim.iter().chain(refp.iter()).map(|p| p.1);
+        let title = format!("{} at t = {time}", label);
+        let mut builder = ChartBuilder::on(panel);
+        builder.caption(&title, ("sans-serif", 20)).margin(10).x_label_area_size(40).y_label_area_size(70);
+        let x_range = (0.005f64..1.5f64).log_scale();
+        macro_rules! draw {
+            ($chart:expr) => {{
+                let mut chart = $chart;
+                chart.configure_mesh().x_desc("r").y_desc(label).label_style(("sans-serif", 14)).draw().map_err(|e| plot_error(&path, e))?;
+                if !refp.is_empty() {
+                    chart
+                        .draw_series(LineSeries::new(refp.iter().copied().filter(|p| !log_y || p.1 > 0.0), RED.stroke_width(2)))
+                        .map_err(|e| plot_error(&path, e))?
+                        .label("PPM (Steinmetz & Müller 1993)")
+                        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+                }
+                chart
+                    .draw_series(sim.iter().filter(|p| !log_y || p.1 > 0.0).map(|&p| Circle::new(p, 3, BLUE.filled())))
+                    .map_err(|e| plot_error(&path, e))?
+                    .label("treesph (binned)")
+                    .legend(|(x, y)| Circle::new((x + 10, y), 3, BLUE.filled()));
+                chart.configure_series_labels().label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| plot_error(&path, e))?;
+            }};
+        }
+        if log_y {
+            let (lo, hi) = all().filter(|&v| v > 0.0).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+            let (lo, hi) = if lo > hi { (1e-3, 1.0) } else { (lo * 0.7, hi * 1.4) };
+            draw!(builder.build_cartesian_2d(x_range, (lo..hi).log_scale()).map_err(|e| plot_error(&path, e))?);
+        } else {
+            let (lo, hi) = padded_range(all());
+            draw!(builder.build_cartesian_2d(x_range, lo..hi).map_err(|e| plot_error(&path, e))?);
+        }
+    }
+    root.present().map_err(|e| plot_error(&path, e))?;
+    drop(panels);
+    drop(root);
+    Ok(path)
+}

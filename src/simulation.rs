@@ -1,0 +1,337 @@
+//! Building a simulation from a scene, and the run loop.
+
+use crate::diagnostics::{csv, Diagnostics};
+use crate::error::{write_atomically, Error, Result};
+use crate::ics::{self, InitialConditions};
+use crate::physics::Physics;
+use crate::scene::{EosSpec, InitialConditionsSpec, Scene};
+use crate::snapshot::{self, Precision};
+use glam::DVec3;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use treesph_core::{Counter, ForceModel, GasFields, GravitySolver, Module, Particles, WorkLog};
+use treesph_hydro::{density::DensityParams, make_scheme, Eos, SchemeKind, SphParams, Viscosity};
+use treesph_integrators::{Leapfrog, TimestepCriteria};
+use treesph_kernels::KernelKind;
+use treesph_octree::{morton_order, BarnesHut, DirectSummation, GravityParams, MultipoleOrder, Opening};
+
+/// A simulation in progress.
+pub struct Simulation {
+    /// The scene it runs.
+    pub scene: Scene,
+    /// The particles (kept in Morton order).
+    pub particles: Particles,
+    /// The force solvers.
+    pub physics: Physics,
+    /// Time integrator.
+    pub integrator: Leapfrog,
+    /// Timestep criteria.
+    pub criteria: TimestepCriteria,
+    /// Simulated time.
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Wall time and work per module.
+    pub work: WorkLog,
+    /// Diagnostics rows so far.
+    pub diagnostics: Vec<Diagnostics>,
+    started: bool,
+    wall_start: Instant,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// Steps taken.
+    pub steps: u64,
+    /// Particles.
+    pub particles: usize,
+    /// Wall time of the whole run, seconds.
+    pub wall_seconds: f64,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+    /// First and last diagnostics.
+    pub first: Diagnostics,
+    /// Last diagnostics.
+    pub last: Diagnostics,
+    /// Largest |E − E₀| / |E₀| over the run.
+    pub max_energy_error: f64,
+}
+
+/// Builds the initial conditions a scene asks for.
+pub fn initial_conditions(spec: &InitialConditionsSpec) -> InitialConditions {
+    match *spec {
+        InitialConditionsSpec::EvrardLattice { particles } => ics::evrard_lattice(ics::evrard_lattice_grid_for(particles)),
+        InitialConditionsSpec::EvrardRandom { particles, seed } => ics::evrard_random(particles, seed),
+        InitialConditionsSpec::Plummer { particles, mass, scale_radius, seed } => ics::plummer_sphere(particles, mass, scale_radius, seed),
+    }
+}
+
+/// SPH parameters of a scene's hydro block.
+pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
+    let h = scene.hydro.as_ref()?;
+    let kernel = KernelKind::from_name(&h.kernel)?;
+    let scheme = if h.scheme == "classic" { SchemeKind::Classic } else { SchemeKind::GradH };
+    let eos = match h.eos {
+        EosSpec::IdealGas { gamma } => Eos::IdealGas { gamma },
+        EosSpec::Isothermal { sound_speed } => Eos::Isothermal { sound_speed },
+        EosSpec::Barotropic { sound_speed, critical_density } => Eos::Barotropic { sound_speed, critical_density },
+    };
+    Some((
+        scheme,
+        SphParams {
+            kernel,
+            density: DensityParams {
+                neighbours: h.neighbours.unwrap_or(kernel.default_neighbours()),
+                tolerance: h.h_tolerance,
+                max_smoothing_length: h.max_smoothing_length.unwrap_or(f64::INFINITY),
+                ..Default::default()
+            },
+            eos,
+            viscosity: Viscosity { alpha: h.viscosity.alpha, signal_velocity_beta: h.viscosity.beta, balsara: h.viscosity.balsara },
+            leaf_size: 8,
+        },
+    ))
+}
+
+/// The self-gravity solver of a scene's gravity block.
+pub fn gravity_solver(scene: &Scene) -> Option<Box<dyn GravitySolver>> {
+    let g = scene.gravity.as_ref()?;
+    if g.solver == "direct" {
+        return Some(Box::new(DirectSummation::new(g.gravitational_constant, g.softening)));
+    }
+    let opening = if g.opening.criterion == "relative" {
+        Opening::Relative { alpha: g.opening.alpha, fallback_theta: g.opening.theta }
+    } else {
+        Opening::Geometric { theta: g.opening.theta }
+    };
+    let order = if g.multipole == "monopole" { MultipoleOrder::Monopole } else { MultipoleOrder::Quadrupole };
+    Some(Box::new(BarnesHut::new(GravityParams {
+        gravitational_constant: g.gravitational_constant,
+        softening: g.softening,
+        opening,
+        order,
+        leaf_size: g.leaf_size,
+    })))
+}
+
+/// Particles from initial conditions; gas fields only if the scene has hydro. The first
+/// smoothing-length guess comes from the mean interparticle spacing at the particle's
+/// distance from the centre of mass is not known yet, so a crude global guess is used and
+/// the density solve (bracketing) fixes it.
+pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) -> Result<Particles> {
+    if ic.is_empty() {
+        return Err(Error::field("initial_conditions.particles", "the initial conditions hold zero particles"));
+    }
+    let n = ic.len();
+    let mut p = Particles::new(ic.positions, ic.velocities, ic.masses);
+    p.domain = ic.domain;
+    if let Some((_, params)) = sph_params(scene) {
+        let u = ic.internal_energy.unwrap_or_else(|| vec![0.0; n]);
+        // Initial h guess: the radius holding N_ngb particles at the mean density of the
+        // bounding box. The solver brackets from there, so only the order of magnitude matters.
+        let (lo, hi) = p.positions.iter().fold((DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)), |(lo, hi), x| (lo.min(*x), hi.max(*x)));
+        let volume = (hi - lo).max(DVec3::splat(1e-12)).element_product();
+        let h0 = (3.0 * params.density.neighbours * volume / (4.0 * std::f64::consts::PI * n as f64)).cbrt();
+        p.gas = Some(GasFields::new(u, vec![h0; n]));
+        work.count(Counter::GasAllocations, 1);
+    }
+    p.validate().map_err(|source| Error::Physics { time: 0.0, step: 0, source })?;
+    Ok(p)
+}
+
+impl Simulation {
+    /// Builds the simulation a scene describes (no force evaluation yet).
+    pub fn from_scene(scene: Scene) -> Result<Self> {
+        scene.validate()?;
+        let ic = initial_conditions(&scene.initial_conditions);
+        Self::with_initial_conditions(scene, ic)
+    }
+
+    /// Builds a simulation of `scene`'s physics on given initial conditions.
+    pub fn with_initial_conditions(scene: Scene, ic: InitialConditions) -> Result<Self> {
+        let mut work = WorkLog::new();
+        let particles = particles_from(ic, &scene, &mut work)?;
+        let gravity: Vec<Box<dyn GravitySolver>> = gravity_solver(&scene).into_iter().collect();
+        let hydro = sph_params(&scene).map(|(kind, params)| make_scheme(kind, params));
+        let i = &scene.integrator;
+        let criteria = TimestepCriteria { courant: i.courant, gravity_eta: i.gravity_eta, max_step: i.max_step, min_step: i.min_step };
+        Ok(Self {
+            scene,
+            particles,
+            physics: Physics::new(gravity, hydro),
+            integrator: Leapfrog::new(),
+            criteria,
+            time: 0.0,
+            step: 0,
+            work,
+            diagnostics: Vec::new(),
+            started: false,
+            wall_start: Instant::now(),
+        })
+    }
+
+    fn physics_error(&self, source: treesph_core::CoreError) -> Error {
+        Error::Physics { time: self.time, step: self.step, source }
+    }
+
+    /// Sorts particles into Morton order (neighbours in space become neighbours in memory).
+    fn reorder(&mut self) {
+        let start = Instant::now();
+        let order = morton_order(&self.particles.positions);
+        self.particles.reorder(&order);
+        self.work.add_time(Module::Integration, start.elapsed());
+    }
+
+    /// Evaluates forces at t = 0 and records the first diagnostics row.
+    pub fn start(&mut self) -> Result<()> {
+        if self.started {
+            return Ok(());
+        }
+        self.wall_start = Instant::now();
+        self.reorder();
+        self.integrator.initialise(&mut self.particles, &mut self.physics, &mut self.work).map_err(|e| self.physics_error(e))?;
+        self.started = true;
+        self.record_diagnostics(0.0);
+        Ok(())
+    }
+
+    fn record_diagnostics(&mut self, dt: f64) {
+        let d = Diagnostics::measure(&self.particles, self.time, self.step, dt, self.wall_start.elapsed().as_secs_f64());
+        self.diagnostics.push(d);
+    }
+
+    /// The next step size: the criteria's global step, shortened to land exactly on `until`.
+    pub fn next_timestep(&self, until: f64) -> f64 {
+        let dt = self.criteria.global_timestep(&self.particles, self.physics.softening_length());
+        let remaining = until - self.time;
+        // Avoid a sliver step: if the step would leave less than 1e-3 of itself, take it all.
+        if dt >= remaining * (1.0 - 1e-9) || remaining - dt < 1e-3 * dt {
+            remaining
+        } else {
+            dt
+        }
+    }
+
+    /// Advances to `until` (or to `end_time`, whichever is first), calling `progress` after
+    /// each step. Records diagnostics at the scene's interval.
+    pub fn advance_to(&mut self, until: f64, progress: &mut dyn FnMut(&Simulation)) -> Result<()> {
+        self.start()?;
+        let until = until.min(self.scene.end_time);
+        let interval = self.scene.output.diagnostics_interval;
+        while self.time < until * (1.0 - 1e-12) {
+            let dt = self.next_timestep(until);
+            if dt < self.criteria.min_step && until - self.time > self.criteria.min_step {
+                return Err(self.physics_error(treesph_core::CoreError::InvalidInput(format!(
+                    "timestep {dt:e} fell below integrator.min_step = {:e}",
+                    self.criteria.min_step
+                ))));
+            }
+            self.integrator.step(&mut self.particles, &mut self.physics, dt, &mut self.work).map_err(|e| self.physics_error(e))?;
+            self.time += dt;
+            if (until - self.time).abs() < 1e-12 * until.max(1.0) {
+                self.time = until;
+            }
+            self.step += 1;
+            self.reorder();
+            let last = self.diagnostics.last().map_or(f64::NEG_INFINITY, |d| d.time);
+            if interval == 0.0 || self.time >= last + interval * (1.0 - 1e-9) || self.time >= self.scene.end_time {
+                let start = Instant::now();
+                self.record_diagnostics(dt);
+                self.work.add_time(Module::Output, start.elapsed());
+            }
+            progress(self);
+        }
+        Ok(())
+    }
+
+    /// Runs the whole scene, writing outputs into `out_dir` (created if needed): `energy.csv`
+    /// (rewritten atomically as the run goes), snapshots, plots, `work.txt`.
+    pub fn run(&mut self, out_dir: &Path, progress: &mut dyn FnMut(&Simulation)) -> Result<RunSummary> {
+        std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+        let precision = if self.scene.output.snapshot_precision == "float64" { Precision::Double } else { Precision::Single };
+        let kernel = self.scene.hydro.as_ref().map_or("none".to_string(), |h| h.kernel.clone());
+        let mut events: Vec<f64> = self.scene.output.snapshot_times.clone();
+        if let Some(t) = self.scene.output.profile_time {
+            events.push(t);
+        }
+        events.push(self.scene.end_time);
+        events.sort_by(f64::total_cmp);
+        events.dedup();
+        let mut files = Vec::new();
+        let mut profiles = None;
+        let mut last_flush = Instant::now();
+        let energy_path = out_dir.join("energy.csv");
+        self.start()?;
+        for &t in &events {
+            let mut flush = |sim: &Simulation| {
+                progress(sim);
+                if last_flush.elapsed().as_secs_f64() > 10.0 {
+                    // Keep a readable energy.csv on disk during long runs (atomic rewrite).
+                    let _ = write_atomically(&energy_path, csv(&sim.diagnostics).as_bytes());
+                    last_flush = Instant::now();
+                }
+            };
+            self.advance_to(t, &mut flush)?;
+            let start = Instant::now();
+            if self.scene.output.snapshot_times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
+                let path = out_dir.join(format!("snapshot_t{t:.3}.gadget"));
+                snapshot::write(&path, &self.particles, self.time, &kernel, precision)?;
+                files.push(path);
+            }
+            if self.scene.output.profile_time.is_some_and(|p| (p - t).abs() <= 1e-12 * t.max(1.0)) {
+                profiles = Some(crate::profiles::radial_profiles(&self.particles, self.gamma(), 40));
+            }
+            self.work.add_time(Module::Output, start.elapsed());
+        }
+        let start = Instant::now();
+        write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
+        files.push(energy_path);
+        if self.scene.output.plots {
+            files.extend(crate::plots::energy_plots(out_dir, &self.scene.name, &self.diagnostics)?);
+            if let (Some(p), Some(t)) = (&profiles, self.scene.output.profile_time) {
+                files.push(crate::plots::profile_plot(out_dir, &self.scene, p, t)?);
+            }
+        }
+        if let Some(p) = &profiles {
+            let path = out_dir.join("profiles.csv");
+            write_atomically(&path, p.to_csv().as_bytes())?;
+            files.push(path);
+        }
+        self.work.add_time(Module::Output, start.elapsed());
+        let path = out_dir.join("work.txt");
+        write_atomically(&path, self.work.report().as_bytes())?;
+        files.push(path);
+        let first = self.diagnostics[0];
+        let last = *self.diagnostics.last().unwrap();
+        Ok(RunSummary {
+            steps: self.step,
+            particles: self.particles.len(),
+            wall_seconds: self.wall_start.elapsed().as_secs_f64(),
+            files,
+            first,
+            last,
+            max_energy_error: max_energy_error(&self.diagnostics),
+        })
+    }
+
+    /// γ of an ideal-gas scene (5/3 otherwise, used only for entropy plots).
+    pub fn gamma(&self) -> f64 {
+        match self.scene.hydro.as_ref().map(|h| &h.eos) {
+            Some(EosSpec::IdealGas { gamma }) => *gamma,
+            _ => 5.0 / 3.0,
+        }
+    }
+}
+
+/// Largest |E − E₀| / |E₀| over a run's diagnostics.
+pub fn max_energy_error(rows: &[Diagnostics]) -> f64 {
+    let Some(first) = rows.first() else { return 0.0 };
+    let e0 = first.total.abs().max(f64::MIN_POSITIVE);
+    rows.iter().map(|d| (d.total - first.total).abs() / e0).fold(0.0, f64::max)
+}
+
+/// Keeps `ForceModel` in scope for callers that evaluate forces on a simulation directly.
+pub fn evaluate_forces(sim: &mut Simulation) -> Result<()> {
+    sim.physics.evaluate(&mut sim.particles, &mut sim.work).map_err(|source| Error::Physics { time: sim.time, step: sim.step, source })
+}
