@@ -1,4 +1,5 @@
 //! One integration-test binary (links once): physics checked against truth.
 
+mod evrard;
 mod gravity;
 mod neighbours;
