@@ -6,7 +6,11 @@ use std::process::ExitCode;
 use treesph::Scene;
 
 #[derive(Parser)]
-#[command(name = "treesph", version, about = "SPH + Barnes–Hut tree gravity for astrophysical gas dynamics")]
+#[command(
+    name = "treesph",
+    version,
+    about = "SPH + Barnes–Hut tree gravity for astrophysical gas dynamics"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -43,7 +47,10 @@ fn main() -> ExitCode {
             treesph::cli::run_with_progress(scene, &out).map(|_| ())
         })(),
         Command::Check { scene } => Scene::from_file(&scene).map(|s| {
-            println!("{}", serde_json::to_string_pretty(&s).expect("scenes serialise"));
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&s).expect("scenes serialise")
+            );
         }),
         Command::DefaultScene => {
             print!("{}", treesph::scene::EVRARD_SCENE_JSON);

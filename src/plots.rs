@@ -16,17 +16,24 @@ static FONT: Once = Once::new();
 pub fn register_embedded_font() {
     FONT.call_once(|| {
         let bytes: &'static [u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
-        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).ok().expect("embedded DejaVu Sans is a valid TTF");
+        plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+            .ok()
+            .expect("embedded DejaVu Sans is a valid TTF");
     });
 }
 
 fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Plot { path: path.to_path_buf(), message: e.to_string() }
+    Error::Plot {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
 }
 
 /// Range of a set of values padded by 5 %, never empty.
 fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
     if lo > hi {
         return (0.0, 1.0);
     }
@@ -34,7 +41,17 @@ fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// A set of named curves on one linear chart.
+/// One named curve.
+pub struct Series<'a> {
+    /// Legend entry.
+    pub name: &'a str,
+    /// Line colour.
+    pub colour: RGBColor,
+    /// (x, y) points.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A set of named curves on one chart.
 pub struct Curves<'a> {
     /// Chart title.
     pub title: &'a str,
@@ -42,8 +59,8 @@ pub struct Curves<'a> {
     pub x_label: &'a str,
     /// Y axis label.
     pub y_label: &'a str,
-    /// (name, colour, points).
-    pub series: Vec<(&'a str, RGBColor, Vec<(f64, f64)>)>,
+    /// The curves.
+    pub series: Vec<Series<'a>>,
     /// Logarithmic y axis.
     pub log_y: bool,
 }
@@ -53,67 +70,135 @@ pub fn line_chart(path: &Path, size: (u32, u32), curves: &Curves<'_>) -> Result<
     register_embedded_font();
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
-    let (x0, x1) = padded_range(curves.series.iter().flat_map(|s| s.2.iter().map(|p| p.0)));
+    let xs = || {
+        curves
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.0))
+    };
+    let ys = || {
+        curves
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1))
+    };
+    let (x0, x1) = padded_range(xs());
     let mut builder = ChartBuilder::on(&root);
-    builder.caption(curves.title, ("sans-serif", 22)).margin(12).x_label_area_size(45).y_label_area_size(80);
+    builder
+        .caption(curves.title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(80);
+    // The two axis types give different chart types, so the drawing is shared by a macro.
+    macro_rules! draw {
+        ($chart:expr) => {{
+            let mut chart = $chart.map_err(|e| plot_error(path, e))?;
+            chart
+                .configure_mesh()
+                .x_desc(curves.x_label)
+                .y_desc(curves.y_label)
+                .label_style(("sans-serif", 15))
+                .draw()
+                .map_err(|e| plot_error(path, e))?;
+            for series in &curves.series {
+                let colour = series.colour;
+                let points = series
+                    .points
+                    .iter()
+                    .copied()
+                    .filter(|p| !curves.log_y || p.1 > 0.0);
+                chart
+                    .draw_series(LineSeries::new(points, colour.stroke_width(2)))
+                    .map_err(|e| plot_error(path, e))?
+                    .label(series.name)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .label_font(("sans-serif", 15))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| plot_error(path, e))?;
+        }};
+    }
     if curves.log_y {
-        let positive = curves.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)).filter(|&v| v > 0.0);
-        let (lo, hi) = positive.fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
-        let (lo, hi) = if lo > hi { (1e-16, 1.0) } else { (lo * 0.8, hi * 1.25) };
-        let mut chart = builder.build_cartesian_2d(x0..x1, (lo..hi).log_scale()).map_err(|e| plot_error(path, e))?;
-        chart.configure_mesh().x_desc(curves.x_label).y_desc(curves.y_label).label_style(("sans-serif", 15)).draw().map_err(|e| plot_error(path, e))?;
-        for (name, colour, points) in &curves.series {
-            let colour = *colour;
-            chart
-                .draw_series(LineSeries::new(points.iter().copied().filter(|p| p.1 > 0.0), colour.stroke_width(2)))
-                .map_err(|e| plot_error(path, e))?
-                .label(*name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
-        }
-        chart.configure_series_labels().label_font(("sans-serif", 15)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| plot_error(path, e))?;
+        let (lo, hi) = positive_range(ys());
+        draw!(builder.build_cartesian_2d(x0..x1, (lo..hi).log_scale()));
     } else {
-        let (y0, y1) = padded_range(curves.series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
-        let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(|e| plot_error(path, e))?;
-        chart.configure_mesh().x_desc(curves.x_label).y_desc(curves.y_label).label_style(("sans-serif", 15)).draw().map_err(|e| plot_error(path, e))?;
-        for (name, colour, points) in &curves.series {
-            let colour = *colour;
-            chart
-                .draw_series(LineSeries::new(points.iter().copied(), colour.stroke_width(2)))
-                .map_err(|e| plot_error(path, e))?
-                .label(*name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
-        }
-        chart.configure_series_labels().label_font(("sans-serif", 15)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| plot_error(path, e))?;
+        let (y0, y1) = padded_range(ys());
+        draw!(builder.build_cartesian_2d(x0..x1, y0..y1));
     }
     root.present().map_err(|e| plot_error(path, e))?;
     Ok(path.to_path_buf())
 }
 
+/// Range of the positive values, padded by a factor 1.25 each side, for log axes.
+fn positive_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|&v| v > 0.0 && v.is_finite())
+        .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if lo > hi {
+        (1e-16, 1.0)
+    } else {
+        (lo / 1.25, hi * 1.25)
+    }
+}
+
 /// `energy.png` (K, U, W, E against time) and `energy_error.png` (|E − E₀|/|E₀|).
 pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<Vec<PathBuf>> {
-    let series = |f: fn(&Diagnostics) -> f64| rows.iter().map(|d| (d.time, f(d))).collect::<Vec<_>>();
+    let series =
+        |f: fn(&Diagnostics) -> f64| rows.iter().map(|d| (d.time, f(d))).collect::<Vec<_>>();
     let title = format!("{name}: energies");
     let energies = Curves {
         title: &title,
         x_label: "time",
         y_label: "energy",
         series: vec![
-            ("kinetic", RGBColor(214, 39, 40), series(|d| d.kinetic)),
-            ("thermal", RGBColor(255, 127, 14), series(|d| d.thermal)),
-            ("potential", RGBColor(31, 119, 180), series(|d| d.potential)),
-            ("total", BLACK, series(|d| d.total)),
+            Series {
+                name: "kinetic",
+                colour: RGBColor(214, 39, 40),
+                points: series(|d| d.kinetic),
+            },
+            Series {
+                name: "thermal",
+                colour: RGBColor(255, 127, 14),
+                points: series(|d| d.thermal),
+            },
+            Series {
+                name: "potential",
+                colour: RGBColor(31, 119, 180),
+                points: series(|d| d.potential),
+            },
+            Series {
+                name: "total",
+                colour: BLACK,
+                points: series(|d| d.total),
+            },
         ],
         log_y: false,
     };
     let a = line_chart(&out_dir.join("energy.png"), (900, 600), &energies)?;
-    let e0 = rows.first().map_or(1.0, |d| d.total.abs().max(f64::MIN_POSITIVE));
+    let e0 = rows
+        .first()
+        .map_or(1.0, |d| d.total.abs().max(f64::MIN_POSITIVE));
     let e_first = rows.first().map_or(0.0, |d| d.total);
     let title = format!("{name}: relative total-energy error");
     let error = Curves {
         title: &title,
         x_label: "time",
         y_label: "|E - E0| / |E0|",
-        series: vec![("|ΔE/E0|", BLACK, rows.iter().skip(1).map(|d| (d.time, (d.total - e_first).abs() / e0)).collect())],
+        series: vec![Series {
+            name: "|ΔE/E0|",
+            colour: BLACK,
+            points: rows
+                .iter()
+                .skip(1)
+                .map(|d| (d.time, (d.total - e_first).abs() / e0))
+                .collect(),
+        }],
         log_y: true,
     };
     let b = line_chart(&out_dir.join("energy_error.png"), (900, 600), &error)?;
@@ -122,14 +207,23 @@ pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<
 
 /// Three panels (density, radial velocity, entropy against radius, log radius) of the binned
 /// particle profiles, with the Evrard PPM solution when the time is 0.8.
-pub fn profile_plot(out_dir: &Path, scene: &Scene, profiles: &RadialProfiles, time: f64) -> Result<PathBuf> {
+pub fn profile_plot(
+    out_dir: &Path,
+    scene: &Scene,
+    profiles: &RadialProfiles,
+    time: f64,
+) -> Result<PathBuf> {
     register_embedded_font();
     let path = out_dir.join(format!("profiles_t{time:.2}.png"));
     let gamma = match scene.hydro.as_ref().map(|h| &h.eos) {
         Some(crate::scene::EosSpec::IdealGas { gamma }) => *gamma,
         _ => 5.0 / 3.0,
     };
-    let reference = if (time - 0.8).abs() < 1e-9 && scene.name.starts_with("evrard") { Some(evrard_ppm_reference(gamma)) } else { None };
+    let reference = if (time - 0.8).abs() < 1e-9 && scene.name.starts_with("evrard") {
+        Some(evrard_ppm_reference(gamma))
+    } else {
+        None
+    };
     let root = BitMapBackend::new(&path, (1500, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_error(&path, e))?;
     let panels = root.split_evenly((1, 3));
@@ -140,40 +234,89 @@ pub fn profile_plot(out_dir: &Path, scene: &Scene, profiles: &RadialProfiles, ti
         ("entropy P/rho^gamma", |p| &p.entropy, true),
     ];
     for (panel, (label, column, log_y)) in panels.iter().zip(columns) {
-        let sim: Vec<(f64, f64)> = profiles.radius.iter().copied().zip(column(profiles).iter().copied()).collect();
-        let refp: Vec<(f64, f64)> =
-            reference.as_ref().map(|r| r.radius.iter().copied().zip(column(r).iter().copied()).filter(|p| p.0 > 0.005).collect()).unwrap_or_default();
+        let sim: Vec<(f64, f64)> = profiles
+            .radius
+            .iter()
+            .copied()
+            .zip(column(profiles).iter().copied())
+            .collect();
+        let refp: Vec<(f64, f64)> = reference
+            .as_ref()
+            .map(|r| {
+                r.radius
+                    .iter()
+                    .copied()
+                    .zip(column(r).iter().copied())
+                    .filter(|p| p.0 > 0.005)
+                    .collect()
+            })
+            .unwrap_or_default();
         let all = || sim.iter().chain(refp.iter()).map(|p| p.1);
         let title = format!("{} at t = {time}", label);
         let mut builder = ChartBuilder::on(panel);
-        builder.caption(&title, ("sans-serif", 20)).margin(10).x_label_area_size(40).y_label_area_size(70);
+        builder
+            .caption(&title, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70);
         let x_range = (0.005f64..1.5f64).log_scale();
         macro_rules! draw {
             ($chart:expr) => {{
                 let mut chart = $chart;
-                chart.configure_mesh().x_desc("r").y_desc(label).label_style(("sans-serif", 14)).draw().map_err(|e| plot_error(&path, e))?;
+                chart
+                    .configure_mesh()
+                    .x_desc("r")
+                    .y_desc(label)
+                    .label_style(("sans-serif", 14))
+                    .draw()
+                    .map_err(|e| plot_error(&path, e))?;
                 if !refp.is_empty() {
                     chart
-                        .draw_series(LineSeries::new(refp.iter().copied().filter(|p| !log_y || p.1 > 0.0), RED.stroke_width(2)))
+                        .draw_series(LineSeries::new(
+                            refp.iter().copied().filter(|p| !log_y || p.1 > 0.0),
+                            RED.stroke_width(2),
+                        ))
                         .map_err(|e| plot_error(&path, e))?
                         .label("PPM (Steinmetz & Müller 1993)")
-                        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+                        .legend(|(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2))
+                        });
                 }
                 chart
-                    .draw_series(sim.iter().filter(|p| !log_y || p.1 > 0.0).map(|&p| Circle::new(p, 3, BLUE.filled())))
+                    .draw_series(
+                        sim.iter()
+                            .filter(|p| !log_y || p.1 > 0.0)
+                            .map(|&p| Circle::new(p, 3, BLUE.filled())),
+                    )
                     .map_err(|e| plot_error(&path, e))?
                     .label("treesph (binned)")
                     .legend(|(x, y)| Circle::new((x + 10, y), 3, BLUE.filled()));
-                chart.configure_series_labels().label_font(("sans-serif", 13)).background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| plot_error(&path, e))?;
+                chart
+                    .configure_series_labels()
+                    .label_font(("sans-serif", 13))
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(|e| plot_error(&path, e))?;
             }};
         }
         if log_y {
-            let (lo, hi) = all().filter(|&v| v > 0.0).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
-            let (lo, hi) = if lo > hi { (1e-3, 1.0) } else { (lo * 0.7, hi * 1.4) };
-            draw!(builder.build_cartesian_2d(x_range, (lo..hi).log_scale()).map_err(|e| plot_error(&path, e))?);
+            let (lo, hi) = all()
+                .filter(|&v| v > 0.0)
+                .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+            let (lo, hi) = if lo > hi {
+                (1e-3, 1.0)
+            } else {
+                (lo * 0.7, hi * 1.4)
+            };
+            draw!(builder
+                .build_cartesian_2d(x_range, (lo..hi).log_scale())
+                .map_err(|e| plot_error(&path, e))?);
         } else {
             let (lo, hi) = padded_range(all());
-            draw!(builder.build_cartesian_2d(x_range, lo..hi).map_err(|e| plot_error(&path, e))?);
+            draw!(builder
+                .build_cartesian_2d(x_range, lo..hi)
+                .map_err(|e| plot_error(&path, e))?);
         }
     }
     root.present().map_err(|e| plot_error(&path, e))?;

@@ -131,7 +131,11 @@ pub struct OpeningSpec {
 
 impl Default for OpeningSpec {
     fn default() -> Self {
-        Self { criterion: default_criterion(), theta: default_theta(), alpha: default_alpha() }
+        Self {
+            criterion: default_criterion(),
+            theta: default_theta(),
+            alpha: default_alpha(),
+        }
     }
 }
 
@@ -221,7 +225,11 @@ pub struct ViscositySpec {
 
 impl Default for ViscositySpec {
     fn default() -> Self {
-        Self { alpha: 1.0, beta: 3.0, balsara: true }
+        Self {
+            alpha: 1.0,
+            beta: 3.0,
+            balsara: true,
+        }
     }
 }
 
@@ -252,7 +260,12 @@ pub struct IntegratorSpec {
 
 impl Default for IntegratorSpec {
     fn default() -> Self {
-        Self { courant: default_courant(), gravity_eta: default_eta(), max_step: default_max_step(), min_step: default_min_step() }
+        Self {
+            courant: default_courant(),
+            gravity_eta: default_eta(),
+            max_step: default_max_step(),
+            min_step: default_min_step(),
+        }
     }
 }
 
@@ -313,7 +326,10 @@ fn positive(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(Error::field(field, format!("must be positive and finite, got {v}")))
+        Err(Error::field(
+            field,
+            format!("must be positive and finite, got {v}"),
+        ))
     }
 }
 
@@ -321,7 +337,10 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(Error::field(field, format!("must be non-negative and finite, got {v}")))
+        Err(Error::field(
+            field,
+            format!("must be non-negative and finite, got {v}"),
+        ))
     }
 }
 
@@ -329,20 +348,26 @@ fn one_of(field: &str, v: &str, allowed: &[&str]) -> Result<()> {
     if allowed.contains(&v) {
         Ok(())
     } else {
-        Err(Error::field(field, format!("`{v}` is not one of {allowed:?}")))
+        Err(Error::field(
+            field,
+            format!("`{v}` is not one of {allowed:?}"),
+        ))
     }
 }
 
 impl Scene {
     /// The embedded Evrard scene.
     pub fn evrard() -> Self {
-        Self::from_json(EVRARD_SCENE_JSON, "<embedded evrard.json>").expect("the embedded scene is valid")
+        Self::from_json(EVRARD_SCENE_JSON, "<embedded evrard.json>")
+            .expect("the embedded scene is valid")
     }
 
     /// Parses and validates a scene.
     pub fn from_json(text: &str, source_name: &str) -> Result<Self> {
-        let scene: Scene =
-            serde_json::from_str(text).map_err(|e| Error::SceneParse { source_name: source_name.into(), message: e.to_string() })?;
+        let scene: Scene = serde_json::from_str(text).map_err(|e| Error::SceneParse {
+            source_name: source_name.into(),
+            message: e.to_string(),
+        })?;
         scene.validate()?;
         Ok(scene)
     }
@@ -356,32 +381,58 @@ impl Scene {
     /// Range and consistency checks; the error names the field.
     pub fn validate(&self) -> Result<()> {
         if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
-            return Err(Error::field("name", "must be a non-empty name without path separators"));
+            return Err(Error::field(
+                "name",
+                "must be a non-empty name without path separators",
+            ));
         }
         positive("end_time", self.end_time)?;
         let particles = match &self.initial_conditions {
-            InitialConditionsSpec::EvrardLattice { particles } | InitialConditionsSpec::EvrardRandom { particles, .. } => {
+            InitialConditionsSpec::EvrardLattice { particles }
+            | InitialConditionsSpec::EvrardRandom { particles, .. } => {
                 if self.hydro.is_none() {
-                    return Err(Error::field("hydro", "Evrard initial conditions are gas: the scene needs a hydro block"));
+                    return Err(Error::field(
+                        "hydro",
+                        "Evrard initial conditions are gas: the scene needs a hydro block",
+                    ));
                 }
                 *particles
             }
-            InitialConditionsSpec::Plummer { particles, mass, scale_radius, .. } => {
+            InitialConditionsSpec::Plummer {
+                particles,
+                mass,
+                scale_radius,
+                ..
+            } => {
                 positive("initial_conditions.mass", *mass)?;
                 positive("initial_conditions.scale_radius", *scale_radius)?;
                 if self.hydro.is_some() {
-                    return Err(Error::field("hydro", "a Plummer sphere is collisionless: remove the hydro block"));
+                    return Err(Error::field(
+                        "hydro",
+                        "a Plummer sphere is collisionless: remove the hydro block",
+                    ));
                 }
                 *particles
             }
         };
         if particles == 0 {
-            return Err(Error::field("initial_conditions.particles", "must be at least 1"));
+            return Err(Error::field(
+                "initial_conditions.particles",
+                "must be at least 1",
+            ));
         }
         if let Some(g) = &self.gravity {
             one_of("gravity.solver", &g.solver, &["barnes-hut", "direct"])?;
-            one_of("gravity.opening.criterion", &g.opening.criterion, &["geometric", "relative"])?;
-            one_of("gravity.multipole", &g.multipole, &["monopole", "quadrupole"])?;
+            one_of(
+                "gravity.opening.criterion",
+                &g.opening.criterion,
+                &["geometric", "relative"],
+            )?;
+            one_of(
+                "gravity.multipole",
+                &g.multipole,
+                &["monopole", "quadrupole"],
+            )?;
             non_negative("gravity.softening", g.softening)?;
             positive("gravity.gravitational_constant", g.gravitational_constant)?;
             non_negative("gravity.opening.theta", g.opening.theta)?;
@@ -390,28 +441,45 @@ impl Scene {
                 return Err(Error::field("gravity.leaf_size", "must be at least 1"));
             }
             if g.solver == "direct" && g.opening != OpeningSpec::default() {
-                return Err(Error::field("gravity.opening", "direct summation opens nothing: remove the opening block"));
+                return Err(Error::field(
+                    "gravity.opening",
+                    "direct summation opens nothing: remove the opening block",
+                ));
             }
         }
         if let Some(h) = &self.hydro {
             one_of("hydro.scheme", &h.scheme, &["grad-h", "classic"])?;
             if KernelKind::from_name(&h.kernel).is_none() {
                 let names: Vec<&str> = KernelKind::ALL.iter().map(|k| k.name()).collect();
-                return Err(Error::field("hydro.kernel", format!("`{}` is not one of {names:?}", h.kernel)));
+                return Err(Error::field(
+                    "hydro.kernel",
+                    format!("`{}` is not one of {names:?}", h.kernel),
+                ));
             }
             if let Some(n) = h.neighbours {
                 if !(n.is_finite() && n >= 8.0) {
-                    return Err(Error::field("hydro.neighbours", format!("must be at least 8, got {n}")));
+                    return Err(Error::field(
+                        "hydro.neighbours",
+                        format!("must be at least 8, got {n}"),
+                    ));
                 }
             }
             match h.eos {
                 EosSpec::IdealGas { gamma } => {
                     if !(gamma.is_finite() && gamma > 1.0) {
-                        return Err(Error::field("hydro.eos.gamma", format!("must be > 1, got {gamma}")));
+                        return Err(Error::field(
+                            "hydro.eos.gamma",
+                            format!("must be > 1, got {gamma}"),
+                        ));
                     }
                 }
-                EosSpec::Isothermal { sound_speed } => positive("hydro.eos.sound_speed", sound_speed)?,
-                EosSpec::Barotropic { sound_speed, critical_density } => {
+                EosSpec::Isothermal { sound_speed } => {
+                    positive("hydro.eos.sound_speed", sound_speed)?
+                }
+                EosSpec::Barotropic {
+                    sound_speed,
+                    critical_density,
+                } => {
                     positive("hydro.eos.sound_speed", sound_speed)?;
                     positive("hydro.eos.critical_density", critical_density)?;
                 }
@@ -422,11 +490,17 @@ impl Scene {
                 positive("hydro.max_smoothing_length", m)?;
             }
             if !(h.h_tolerance > 0.0 && h.h_tolerance < 0.1) {
-                return Err(Error::field("hydro.h_tolerance", format!("must be in (0, 0.1), got {}", h.h_tolerance)));
+                return Err(Error::field(
+                    "hydro.h_tolerance",
+                    format!("must be in (0, 0.1), got {}", h.h_tolerance),
+                ));
             }
         }
         if self.gravity.is_none() && self.hydro.is_none() {
-            return Err(Error::field("gravity", "a scene needs at least one of `gravity` and `hydro`"));
+            return Err(Error::field(
+                "gravity",
+                "a scene needs at least one of `gravity` and `hydro`",
+            ));
         }
         let i = &self.integrator;
         positive("integrator.courant", i.courant)?;
@@ -434,22 +508,38 @@ impl Scene {
         positive("integrator.max_step", i.max_step)?;
         positive("integrator.min_step", i.min_step)?;
         if i.min_step > i.max_step {
-            return Err(Error::field("integrator.min_step", "must not exceed integrator.max_step"));
+            return Err(Error::field(
+                "integrator.min_step",
+                "must not exceed integrator.max_step",
+            ));
         }
         let o = &self.output;
         non_negative("output.diagnostics_interval", o.diagnostics_interval)?;
-        one_of("output.snapshot_precision", &o.snapshot_precision, &["float32", "float64"])?;
+        one_of(
+            "output.snapshot_precision",
+            &o.snapshot_precision,
+            &["float32", "float64"],
+        )?;
         for (k, &t) in o.snapshot_times.iter().enumerate() {
             if !(t.is_finite() && t >= 0.0 && t <= self.end_time) {
-                return Err(Error::field(format!("output.snapshot_times[{k}]"), format!("{t} is outside [0, end_time = {}]", self.end_time)));
+                return Err(Error::field(
+                    format!("output.snapshot_times[{k}]"),
+                    format!("{t} is outside [0, end_time = {}]", self.end_time),
+                ));
             }
         }
         if let Some(t) = o.profile_time {
             if !(t.is_finite() && t >= 0.0 && t <= self.end_time) {
-                return Err(Error::field("output.profile_time", format!("{t} is outside [0, end_time]")));
+                return Err(Error::field(
+                    "output.profile_time",
+                    format!("{t} is outside [0, end_time]"),
+                ));
             }
             if self.hydro.is_none() {
-                return Err(Error::field("output.profile_time", "radial gas profiles need a hydro block"));
+                return Err(Error::field(
+                    "output.profile_time",
+                    "radial gas profiles need a hydro block",
+                ));
             }
         }
         Ok(())

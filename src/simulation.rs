@@ -13,7 +13,9 @@ use treesph_core::{Counter, ForceModel, GasFields, GravitySolver, Module, Partic
 use treesph_hydro::{density::DensityParams, make_scheme, Eos, SchemeKind, SphParams, Viscosity};
 use treesph_integrators::{Leapfrog, TimestepCriteria};
 use treesph_kernels::KernelKind;
-use treesph_octree::{morton_order, BarnesHut, DirectSummation, GravityParams, MultipoleOrder, Opening};
+use treesph_octree::{
+    morton_order, BarnesHut, DirectSummation, GravityParams, MultipoleOrder, Opening,
+};
 
 /// A simulation in progress.
 pub struct Simulation {
@@ -61,9 +63,18 @@ pub struct RunSummary {
 /// Builds the initial conditions a scene asks for.
 pub fn initial_conditions(spec: &InitialConditionsSpec) -> InitialConditions {
     match *spec {
-        InitialConditionsSpec::EvrardLattice { particles } => ics::evrard_lattice(ics::evrard_lattice_grid_for(particles)),
-        InitialConditionsSpec::EvrardRandom { particles, seed } => ics::evrard_random(particles, seed),
-        InitialConditionsSpec::Plummer { particles, mass, scale_radius, seed } => ics::plummer_sphere(particles, mass, scale_radius, seed),
+        InitialConditionsSpec::EvrardLattice { particles } => {
+            ics::evrard_lattice(ics::evrard_lattice_grid_for(particles))
+        }
+        InitialConditionsSpec::EvrardRandom { particles, seed } => {
+            ics::evrard_random(particles, seed)
+        }
+        InitialConditionsSpec::Plummer {
+            particles,
+            mass,
+            scale_radius,
+            seed,
+        } => ics::plummer_sphere(particles, mass, scale_radius, seed),
     }
 }
 
@@ -71,11 +82,21 @@ pub fn initial_conditions(spec: &InitialConditionsSpec) -> InitialConditions {
 pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
     let h = scene.hydro.as_ref()?;
     let kernel = KernelKind::from_name(&h.kernel)?;
-    let scheme = if h.scheme == "classic" { SchemeKind::Classic } else { SchemeKind::GradH };
+    let scheme = if h.scheme == "classic" {
+        SchemeKind::Classic
+    } else {
+        SchemeKind::GradH
+    };
     let eos = match h.eos {
         EosSpec::IdealGas { gamma } => Eos::IdealGas { gamma },
         EosSpec::Isothermal { sound_speed } => Eos::Isothermal { sound_speed },
-        EosSpec::Barotropic { sound_speed, critical_density } => Eos::Barotropic { sound_speed, critical_density },
+        EosSpec::Barotropic {
+            sound_speed,
+            critical_density,
+        } => Eos::Barotropic {
+            sound_speed,
+            critical_density,
+        },
     };
     Some((
         scheme,
@@ -88,7 +109,11 @@ pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
                 ..Default::default()
             },
             eos,
-            viscosity: Viscosity { alpha: h.viscosity.alpha, signal_velocity_beta: h.viscosity.beta, balsara: h.viscosity.balsara },
+            viscosity: Viscosity {
+                alpha: h.viscosity.alpha,
+                signal_velocity_beta: h.viscosity.beta,
+                balsara: h.viscosity.balsara,
+            },
             leaf_size: 8,
         },
     ))
@@ -98,14 +123,26 @@ pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
 pub fn gravity_solver(scene: &Scene) -> Option<Box<dyn GravitySolver>> {
     let g = scene.gravity.as_ref()?;
     if g.solver == "direct" {
-        return Some(Box::new(DirectSummation::new(g.gravitational_constant, g.softening)));
+        return Some(Box::new(DirectSummation::new(
+            g.gravitational_constant,
+            g.softening,
+        )));
     }
     let opening = if g.opening.criterion == "relative" {
-        Opening::Relative { alpha: g.opening.alpha, fallback_theta: g.opening.theta }
+        Opening::Relative {
+            alpha: g.opening.alpha,
+            fallback_theta: g.opening.theta,
+        }
     } else {
-        Opening::Geometric { theta: g.opening.theta }
+        Opening::Geometric {
+            theta: g.opening.theta,
+        }
     };
-    let order = if g.multipole == "monopole" { MultipoleOrder::Monopole } else { MultipoleOrder::Quadrupole };
+    let order = if g.multipole == "monopole" {
+        MultipoleOrder::Monopole
+    } else {
+        MultipoleOrder::Quadrupole
+    };
     Some(Box::new(BarnesHut::new(GravityParams {
         gravitational_constant: g.gravitational_constant,
         softening: g.softening,
@@ -119,9 +156,16 @@ pub fn gravity_solver(scene: &Scene) -> Option<Box<dyn GravitySolver>> {
 /// smoothing-length guess comes from the mean interparticle spacing at the particle's
 /// distance from the centre of mass is not known yet, so a crude global guess is used and
 /// the density solve (bracketing) fixes it.
-pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) -> Result<Particles> {
+pub fn particles_from(
+    ic: InitialConditions,
+    scene: &Scene,
+    work: &mut WorkLog,
+) -> Result<Particles> {
     if ic.is_empty() {
-        return Err(Error::field("initial_conditions.particles", "the initial conditions hold zero particles"));
+        return Err(Error::field(
+            "initial_conditions.particles",
+            "the initial conditions hold zero particles",
+        ));
     }
     let n = ic.len();
     let mut p = Particles::new(ic.positions, ic.velocities, ic.masses);
@@ -130,13 +174,22 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
         let u = ic.internal_energy.unwrap_or_else(|| vec![0.0; n]);
         // Initial h guess: the radius holding N_ngb particles at the mean density of the
         // bounding box. The solver brackets from there, so only the order of magnitude matters.
-        let (lo, hi) = p.positions.iter().fold((DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)), |(lo, hi), x| (lo.min(*x), hi.max(*x)));
+        let (lo, hi) = p.positions.iter().fold(
+            (DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)),
+            |(lo, hi), x| (lo.min(*x), hi.max(*x)),
+        );
         let volume = (hi - lo).max(DVec3::splat(1e-12)).element_product();
-        let h0 = (3.0 * params.density.neighbours * volume / (4.0 * std::f64::consts::PI * n as f64)).cbrt();
+        let h0 = (3.0 * params.density.neighbours * volume
+            / (4.0 * std::f64::consts::PI * n as f64))
+            .cbrt();
         p.gas = Some(GasFields::new(u, vec![h0; n]));
         work.count(Counter::GasAllocations, 1);
     }
-    p.validate().map_err(|source| Error::Physics { time: 0.0, step: 0, source })?;
+    p.validate().map_err(|source| Error::Physics {
+        time: 0.0,
+        step: 0,
+        source,
+    })?;
     Ok(p)
 }
 
@@ -155,7 +208,12 @@ impl Simulation {
         let gravity: Vec<Box<dyn GravitySolver>> = gravity_solver(&scene).into_iter().collect();
         let hydro = sph_params(&scene).map(|(kind, params)| make_scheme(kind, params));
         let i = &scene.integrator;
-        let criteria = TimestepCriteria { courant: i.courant, gravity_eta: i.gravity_eta, max_step: i.max_step, min_step: i.min_step };
+        let criteria = TimestepCriteria {
+            courant: i.courant,
+            gravity_eta: i.gravity_eta,
+            max_step: i.max_step,
+            min_step: i.min_step,
+        };
         Ok(Self {
             scene,
             particles,
@@ -172,7 +230,11 @@ impl Simulation {
     }
 
     fn physics_error(&self, source: treesph_core::CoreError) -> Error {
-        Error::Physics { time: self.time, step: self.step, source }
+        Error::Physics {
+            time: self.time,
+            step: self.step,
+            source,
+        }
     }
 
     /// Sorts particles into Morton order (neighbours in space become neighbours in memory).
@@ -190,20 +252,30 @@ impl Simulation {
         }
         self.wall_start = Instant::now();
         self.reorder();
-        self.integrator.initialise(&mut self.particles, &mut self.physics, &mut self.work).map_err(|e| self.physics_error(e))?;
+        self.integrator
+            .initialise(&mut self.particles, &mut self.physics, &mut self.work)
+            .map_err(|e| self.physics_error(e))?;
         self.started = true;
         self.record_diagnostics(0.0);
         Ok(())
     }
 
     fn record_diagnostics(&mut self, dt: f64) {
-        let d = Diagnostics::measure(&self.particles, self.time, self.step, dt, self.wall_start.elapsed().as_secs_f64());
+        let d = Diagnostics::measure(
+            &self.particles,
+            self.time,
+            self.step,
+            dt,
+            self.wall_start.elapsed().as_secs_f64(),
+        );
         self.diagnostics.push(d);
     }
 
     /// The next step size: the criteria's global step, shortened to land exactly on `until`.
     pub fn next_timestep(&self, until: f64) -> f64 {
-        let dt = self.criteria.global_timestep(&self.particles, self.physics.softening_length());
+        let dt = self
+            .criteria
+            .global_timestep(&self.particles, self.physics.softening_length());
         let remaining = until - self.time;
         // Avoid a sliver step: if the step would leave less than 1e-3 of itself, take it all.
         if dt >= remaining * (1.0 - 1e-9) || remaining - dt < 1e-3 * dt {
@@ -222,20 +294,30 @@ impl Simulation {
         while self.time < until * (1.0 - 1e-12) {
             let dt = self.next_timestep(until);
             if dt < self.criteria.min_step && until - self.time > self.criteria.min_step {
-                return Err(self.physics_error(treesph_core::CoreError::InvalidInput(format!(
-                    "timestep {dt:e} fell below integrator.min_step = {:e}",
-                    self.criteria.min_step
-                ))));
+                return Err(
+                    self.physics_error(treesph_core::CoreError::InvalidInput(format!(
+                        "timestep {dt:e} fell below integrator.min_step = {:e}",
+                        self.criteria.min_step
+                    ))),
+                );
             }
-            self.integrator.step(&mut self.particles, &mut self.physics, dt, &mut self.work).map_err(|e| self.physics_error(e))?;
+            self.integrator
+                .step(&mut self.particles, &mut self.physics, dt, &mut self.work)
+                .map_err(|e| self.physics_error(e))?;
             self.time += dt;
             if (until - self.time).abs() < 1e-12 * until.max(1.0) {
                 self.time = until;
             }
             self.step += 1;
             self.reorder();
-            let last = self.diagnostics.last().map_or(f64::NEG_INFINITY, |d| d.time);
-            if interval == 0.0 || self.time >= last + interval * (1.0 - 1e-9) || self.time >= self.scene.end_time {
+            let last = self
+                .diagnostics
+                .last()
+                .map_or(f64::NEG_INFINITY, |d| d.time);
+            if interval == 0.0
+                || self.time >= last + interval * (1.0 - 1e-9)
+                || self.time >= self.scene.end_time
+            {
                 let start = Instant::now();
                 self.record_diagnostics(dt);
                 self.work.add_time(Module::Output, start.elapsed());
@@ -247,10 +329,22 @@ impl Simulation {
 
     /// Runs the whole scene, writing outputs into `out_dir` (created if needed): `energy.csv`
     /// (rewritten atomically as the run goes), snapshots, plots, `work.txt`.
-    pub fn run(&mut self, out_dir: &Path, progress: &mut dyn FnMut(&Simulation)) -> Result<RunSummary> {
+    pub fn run(
+        &mut self,
+        out_dir: &Path,
+        progress: &mut dyn FnMut(&Simulation),
+    ) -> Result<RunSummary> {
         std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-        let precision = if self.scene.output.snapshot_precision == "float64" { Precision::Double } else { Precision::Single };
-        let kernel = self.scene.hydro.as_ref().map_or("none".to_string(), |h| h.kernel.clone());
+        let precision = if self.scene.output.snapshot_precision == "float64" {
+            Precision::Double
+        } else {
+            Precision::Single
+        };
+        let kernel = self
+            .scene
+            .hydro
+            .as_ref()
+            .map_or("none".to_string(), |h| h.kernel.clone());
         let mut events: Vec<f64> = self.scene.output.snapshot_times.clone();
         if let Some(t) = self.scene.output.profile_time {
             events.push(t);
@@ -274,13 +368,28 @@ impl Simulation {
             };
             self.advance_to(t, &mut flush)?;
             let start = Instant::now();
-            if self.scene.output.snapshot_times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
+            if self
+                .scene
+                .output
+                .snapshot_times
+                .iter()
+                .any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0))
+            {
                 let path = out_dir.join(format!("snapshot_t{t:.3}.gadget"));
                 snapshot::write(&path, &self.particles, self.time, &kernel, precision)?;
                 files.push(path);
             }
-            if self.scene.output.profile_time.is_some_and(|p| (p - t).abs() <= 1e-12 * t.max(1.0)) {
-                profiles = Some(crate::profiles::radial_profiles(&self.particles, self.gamma(), 40));
+            if self
+                .scene
+                .output
+                .profile_time
+                .is_some_and(|p| (p - t).abs() <= 1e-12 * t.max(1.0))
+            {
+                profiles = Some(crate::profiles::radial_profiles(
+                    &self.particles,
+                    self.gamma(),
+                    40,
+                ));
             }
             self.work.add_time(Module::Output, start.elapsed());
         }
@@ -288,7 +397,11 @@ impl Simulation {
         write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
         files.push(energy_path);
         if self.scene.output.plots {
-            files.extend(crate::plots::energy_plots(out_dir, &self.scene.name, &self.diagnostics)?);
+            files.extend(crate::plots::energy_plots(
+                out_dir,
+                &self.scene.name,
+                &self.diagnostics,
+            )?);
             if let (Some(p), Some(t)) = (&profiles, self.scene.output.profile_time) {
                 files.push(crate::plots::profile_plot(out_dir, &self.scene, p, t)?);
             }
@@ -326,12 +439,22 @@ impl Simulation {
 
 /// Largest |E − E₀| / |E₀| over a run's diagnostics.
 pub fn max_energy_error(rows: &[Diagnostics]) -> f64 {
-    let Some(first) = rows.first() else { return 0.0 };
+    let Some(first) = rows.first() else {
+        return 0.0;
+    };
     let e0 = first.total.abs().max(f64::MIN_POSITIVE);
-    rows.iter().map(|d| (d.total - first.total).abs() / e0).fold(0.0, f64::max)
+    rows.iter()
+        .map(|d| (d.total - first.total).abs() / e0)
+        .fold(0.0, f64::max)
 }
 
 /// Keeps `ForceModel` in scope for callers that evaluate forces on a simulation directly.
 pub fn evaluate_forces(sim: &mut Simulation) -> Result<()> {
-    sim.physics.evaluate(&mut sim.particles, &mut sim.work).map_err(|source| Error::Physics { time: sim.time, step: sim.step, source })
+    sim.physics
+        .evaluate(&mut sim.particles, &mut sim.work)
+        .map_err(|source| Error::Physics {
+            time: sim.time,
+            step: sim.step,
+            source,
+        })
 }

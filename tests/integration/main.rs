@@ -2,4 +2,5 @@
 
 mod evrard;
 mod gravity;
+mod io;
 mod neighbours;

@@ -29,7 +29,12 @@ pub struct DensityParams {
 
 impl Default for DensityParams {
     fn default() -> Self {
-        Self { neighbours: 64.0, tolerance: 1e-6, max_iterations: 100, max_smoothing_length: f64::INFINITY }
+        Self {
+            neighbours: 64.0,
+            tolerance: 1e-6,
+            max_iterations: 100,
+            max_smoothing_length: f64::INFINITY,
+        }
     }
 }
 
@@ -63,10 +68,22 @@ pub struct DensitySolution {
 
 const CACHE_MARGIN: f64 = 1.25;
 
-fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f64], cache: &mut Vec<CachedNeighbour>) {
+fn gather(
+    tree: &Octree,
+    domain: &Domain,
+    point: DVec3,
+    radius: f64,
+    masses: &[f64],
+    cache: &mut Vec<CachedNeighbour>,
+) {
     cache.clear();
     tree.for_each_within(domain, point, radius, |j, dx, r2| {
-        cache.push(CachedNeighbour { index: j as u32, separation: dx, distance2: r2, mass: masses[j] });
+        cache.push(CachedNeighbour {
+            index: j as u32,
+            separation: dx,
+            distance2: r2,
+            mass: masses[j],
+        });
     });
 }
 
@@ -115,7 +132,14 @@ pub fn solve<K: Kernel>(
     for _ in 0..params.max_iterations {
         if h > radius {
             radius = CACHE_MARGIN * h;
-            gather(tree, domain, point, radius.min(h_cap * (1.0 + 1e-12)), masses, cache);
+            gather(
+                tree,
+                domain,
+                point,
+                radius.min(h_cap * (1.0 + 1e-12)),
+                masses,
+                cache,
+            );
             walks += 1;
         }
         let (rho, drho, count) = sums(kernel, cache, h);
@@ -128,7 +152,13 @@ pub fn solve<K: Kernel>(
         }
         if f < 0.0 && h >= h_cap {
             // Too few neighbours even at the cap: accept the cap (documented floor).
-            return Ok(DensitySolution { smoothing_length: h, density: rho, density_derivative: drho, neighbour_count: count, walks });
+            return Ok(DensitySolution {
+                smoothing_length: h,
+                density: rho,
+                density_derivative: drho,
+                neighbour_count: count,
+                walks,
+            });
         }
         let df = four_thirds_pi * (3.0 * h * h * rho + h3 * drho);
         let newton = h - f / df;
@@ -141,15 +171,29 @@ pub fn solve<K: Kernel>(
         };
         next = next.min(h_cap);
         if (next - h).abs() <= params.tolerance * h {
-            let (rho, drho, count) = if next == h { (rho, drho, count) } else { sums(kernel, cache, next) };
+            let (rho, drho, count) = if next == h {
+                (rho, drho, count)
+            } else {
+                sums(kernel, cache, next)
+            };
             if next > radius {
                 // Only when h sits at the cache edge: re-gather at the top of the loop.
                 h = next;
                 continue;
             }
-            return Ok(DensitySolution { smoothing_length: next, density: rho, density_derivative: drho, neighbour_count: count, walks });
+            return Ok(DensitySolution {
+                smoothing_length: next,
+                density: rho,
+                density_derivative: drho,
+                neighbour_count: count,
+                walks,
+            });
         }
         h = next;
     }
-    Err(CoreError::SmoothingLengthNotConverged { particle, smoothing_length: h, iterations: params.max_iterations })
+    Err(CoreError::SmoothingLengthNotConverged {
+        particle,
+        smoothing_length: h,
+        iterations: params.max_iterations,
+    })
 }

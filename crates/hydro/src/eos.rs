@@ -34,7 +34,10 @@ impl Eos {
                 ((gamma - 1.0) * rho * u, (gamma * (gamma - 1.0) * u).sqrt())
             }
             Eos::Isothermal { sound_speed } => (sound_speed * sound_speed * rho, sound_speed),
-            Eos::Barotropic { sound_speed, critical_density } => {
+            Eos::Barotropic {
+                sound_speed,
+                critical_density,
+            } => {
                 let x43 = (rho / critical_density).powf(4.0 / 3.0);
                 let s = 1.0 + x43;
                 let c2 = sound_speed * sound_speed;
@@ -53,13 +56,21 @@ impl Eos {
     /// Checks parameters; errors name the field.
     pub fn validate(&self) -> Result<(), String> {
         match *self {
-            Eos::IdealGas { gamma } if !(gamma.is_finite() && gamma > 1.0) => Err(format!("hydro.eos.gamma = {gamma} must be > 1")),
-            Eos::Isothermal { sound_speed } | Eos::Barotropic { sound_speed, .. } if !(sound_speed.is_finite() && sound_speed > 0.0) => {
-                Err(format!("hydro.eos.sound_speed = {sound_speed} must be positive"))
+            Eos::IdealGas { gamma } if !(gamma.is_finite() && gamma > 1.0) => {
+                Err(format!("hydro.eos.gamma = {gamma} must be > 1"))
             }
-            Eos::Barotropic { critical_density, .. } if !(critical_density.is_finite() && critical_density > 0.0) => {
-                Err(format!("hydro.eos.critical_density = {critical_density} must be positive"))
+            Eos::Isothermal { sound_speed } | Eos::Barotropic { sound_speed, .. }
+                if !(sound_speed.is_finite() && sound_speed > 0.0) =>
+            {
+                Err(format!(
+                    "hydro.eos.sound_speed = {sound_speed} must be positive"
+                ))
             }
+            Eos::Barotropic {
+                critical_density, ..
+            } if !(critical_density.is_finite() && critical_density > 0.0) => Err(format!(
+                "hydro.eos.critical_density = {critical_density} must be positive"
+            )),
             _ => Ok(()),
         }
     }
@@ -71,10 +82,15 @@ mod tests {
 
     #[test]
     fn barotropic_sound_speed_is_the_pressure_derivative() {
-        let eos = Eos::Barotropic { sound_speed: 0.3, critical_density: 2.0 };
+        let eos = Eos::Barotropic {
+            sound_speed: 0.3,
+            critical_density: 2.0,
+        };
         for rho in [0.01, 1.0, 2.0, 50.0] {
             let d = 1e-6 * rho;
-            let dp = (eos.pressure_and_sound_speed(rho + d, 0.0).0 - eos.pressure_and_sound_speed(rho - d, 0.0).0) / (2.0 * d);
+            let dp = (eos.pressure_and_sound_speed(rho + d, 0.0).0
+                - eos.pressure_and_sound_speed(rho - d, 0.0).0)
+                / (2.0 * d);
             let c = eos.pressure_and_sound_speed(rho, 0.0).1;
             assert!((c * c - dp).abs() < 1e-7 * dp, "ρ = {rho}");
         }

@@ -4,7 +4,9 @@ use crate::density::{self, CachedNeighbour, DensityParams};
 use crate::{Eos, Viscosity};
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{CoreError, Counter, Domain, GasFields, HydroInput, HydroScheme, Module, WorkLog};
+use treesph_core::{
+    CoreError, Counter, Domain, GasFields, HydroInput, HydroScheme, Module, WorkLog,
+};
 use treesph_kernels::{with_kernel, Kernel, KernelKind};
 use treesph_octree::{Octree, TreeConfig};
 
@@ -49,7 +51,10 @@ impl SphParams {
     pub fn for_kernel(kernel: KernelKind) -> Self {
         Self {
             kernel,
-            density: DensityParams { neighbours: kernel.default_neighbours(), ..Default::default() },
+            density: DensityParams {
+                neighbours: kernel.default_neighbours(),
+                ..Default::default()
+            },
             eos: Eos::IdealGas { gamma: 5.0 / 3.0 },
             viscosity: Viscosity::default(),
             leaf_size: 8,
@@ -64,13 +69,19 @@ impl SphParams {
             return bad(format!("hydro.neighbours = {} must be ≥ 1", d.neighbours));
         }
         if !(d.tolerance.is_finite() && d.tolerance > 0.0 && d.tolerance < 0.1) {
-            return bad(format!("hydro.h_tolerance = {} must be in (0, 0.1)", d.tolerance));
+            return bad(format!(
+                "hydro.h_tolerance = {} must be in (0, 0.1)",
+                d.tolerance
+            ));
         }
         if d.max_iterations == 0 {
             return bad("hydro.max_iterations must be ≥ 1".into());
         }
-        if !(d.max_smoothing_length > 0.0) {
-            return bad(format!("hydro.max_smoothing_length = {} must be positive", d.max_smoothing_length));
+        if d.max_smoothing_length.is_nan() || d.max_smoothing_length <= 0.0 {
+            return bad(format!(
+                "hydro.max_smoothing_length = {} must be positive",
+                d.max_smoothing_length
+            ));
         }
         self.eos.validate().map_err(CoreError::InvalidInput)?;
         let v = &self.viscosity;
@@ -78,7 +89,10 @@ impl SphParams {
             return bad(format!("hydro.viscosity.alpha = {} must be ≥ 0", v.alpha));
         }
         if !(v.signal_velocity_beta.is_finite() && v.signal_velocity_beta >= 0.0) {
-            return bad(format!("hydro.viscosity.beta = {} must be ≥ 0", v.signal_velocity_beta));
+            return bad(format!(
+                "hydro.viscosity.beta = {} must be ≥ 0",
+                v.signal_velocity_beta
+            ));
         }
         if self.leaf_size == 0 {
             return bad("hydro.leaf_size must be ≥ 1".into());
@@ -116,16 +130,36 @@ pub trait PairForce: Copy + Send + Sync + 'static {
     /// Whether the scheme uses the grad-h factor `f_i` in its pressure term.
     const GRAD_H: bool;
     /// Contribution of `j` to particle `i`.
-    fn pair<K: Kernel>(kernel: &K, viscosity: &Viscosity, i: &ForceInput, j: &ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64);
+    fn pair<K: Kernel>(
+        kernel: &K,
+        viscosity: &Viscosity,
+        i: &ForceInput,
+        j: &ForceInput,
+        dx: DVec3,
+        r: f64,
+    ) -> (DVec3, f64, f64);
 }
 
 /// `w_ij = v_ij · r̂_ij` and the viscosity of the pair.
 #[inline(always)]
-fn approach<'a>(viscosity: &Viscosity, i: &'a ForceInput, j: &'a ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64) {
+fn approach<'a>(
+    viscosity: &Viscosity,
+    i: &'a ForceInput,
+    j: &'a ForceInput,
+    dx: DVec3,
+    r: f64,
+) -> (DVec3, f64, f64) {
     let v_ij = i.velocity - j.velocity;
     let w = v_ij.dot(dx) / r;
     let balsara = 0.5 * (i.balsara + j.balsara);
-    let (pi_ij, v_sig) = viscosity.pair(w, i.sound_speed, j.sound_speed, i.density, j.density, balsara);
+    let (pi_ij, v_sig) = viscosity.pair(
+        w,
+        i.sound_speed,
+        j.sound_speed,
+        i.density,
+        j.density,
+        balsara,
+    );
     (v_ij, pi_ij, v_sig)
 }
 
@@ -141,7 +175,14 @@ impl PairForce for GradH {
     const NAME: &'static str = "grad-h";
     const GRAD_H: bool = true;
     #[inline(always)]
-    fn pair<K: Kernel>(kernel: &K, viscosity: &Viscosity, i: &ForceInput, j: &ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64) {
+    fn pair<K: Kernel>(
+        kernel: &K,
+        viscosity: &Viscosity,
+        i: &ForceInput,
+        j: &ForceInput,
+        dx: DVec3,
+        r: f64,
+    ) -> (DVec3, f64, f64) {
         let g_i = kernel.gradient_factor(r, i.smoothing_length);
         let g_j = kernel.gradient_factor(r, j.smoothing_length);
         let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, r);
@@ -165,7 +206,14 @@ impl PairForce for Classic {
     const NAME: &'static str = "classic";
     const GRAD_H: bool = false;
     #[inline(always)]
-    fn pair<K: Kernel>(kernel: &K, viscosity: &Viscosity, i: &ForceInput, j: &ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64) {
+    fn pair<K: Kernel>(
+        kernel: &K,
+        viscosity: &Viscosity,
+        i: &ForceInput,
+        j: &ForceInput,
+        dx: DVec3,
+        r: f64,
+    ) -> (DVec3, f64, f64) {
         let h_ij = 0.5 * (i.smoothing_length + j.smoothing_length);
         let g = kernel.gradient_factor(r, h_ij);
         let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, r);
@@ -188,7 +236,12 @@ pub struct Sph<K: Kernel, F: PairForce> {
 impl<K: Kernel, F: PairForce + Default> Sph<K, F> {
     /// A solver with kernel `kernel` (whose kind must match `params.kernel`).
     pub fn new(kernel: K, params: SphParams) -> Self {
-        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new() }
+        Self {
+            params,
+            kernel,
+            _formula: F::default(),
+            force_inputs: Vec::new(),
+        }
     }
 }
 
@@ -214,7 +267,12 @@ struct DensityOutput {
 }
 
 impl<K: Kernel, F: PairForce> Sph<K, F> {
-    fn density_loop(&self, tree: &Octree, input: &HydroInput<'_>, gas: &GasFields) -> Result<Vec<DensityOutput>, CoreError> {
+    fn density_loop(
+        &self,
+        tree: &Octree,
+        input: &HydroInput<'_>,
+        gas: &GasFields,
+    ) -> Result<Vec<DensityOutput>, CoreError> {
         let kernel = self.kernel;
         let params = self.params.density;
         (0..input.positions.len())
@@ -241,7 +299,10 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                     let mut div = 0.0;
                     let mut curl = DVec3::ZERO;
                     let h2 = h * h;
-                    for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
+                    for nb in cache
+                        .iter()
+                        .filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0)
+                    {
                         let grad = kernel.gradient_factor(nb.distance2.sqrt(), h) * nb.separation;
                         let v_ij = input.velocities[i] - input.velocities[nb.index as usize];
                         div -= nb.mass * v_ij.dot(grad);
@@ -250,7 +311,11 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                     // f_i = [1 + (h/3ρ) ∂ρ/∂h]⁻¹ (Springel & Hernquist 2002 eq. 8). For a particle
                     // alone in its kernel the bracket → 0; it is floored at 0.2 (f ≤ 5), a
                     // documented limiter that leaves the energy identity intact.
-                    let omega = if F::GRAD_H { (1.0 + h / (3.0 * rho) * sol.density_derivative).max(0.2) } else { 1.0 };
+                    let omega = if F::GRAD_H {
+                        (1.0 + h / (3.0 * rho) * sol.density_derivative).max(0.2)
+                    } else {
+                        1.0
+                    };
                     Ok(DensityOutput {
                         smoothing_length: h,
                         density: rho,
@@ -275,7 +340,12 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         self.params.eos.evolves_internal_energy()
     }
 
-    fn compute(&mut self, input: HydroInput<'_>, gas: &mut GasFields, work: &mut WorkLog) -> Result<(), CoreError> {
+    fn compute(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
         self.params.validate()?;
         let n = input.positions.len();
         if gas.len() != n || input.velocities.len() != n || input.masses.len() != n {
@@ -290,8 +360,13 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         if n == 0 {
             return Ok(());
         }
-        let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: false };
-        let mut tree = work.time(Module::TreeBuild, |_| Octree::build(input.positions, None, config))?;
+        let config = TreeConfig {
+            leaf_size: self.params.leaf_size,
+            multipoles: false,
+        };
+        let mut tree = work.time(Module::TreeBuild, |_| {
+            Octree::build(input.positions, None, config)
+        })?;
         work.count(Counter::TreeBuilds, 1);
 
         // Density loop.
@@ -328,7 +403,8 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             mass: input.masses[i],
             smoothing_length: gas.smoothing_length[i],
             density: gas.density[i],
-            pressure_term: if F::GRAD_H { gas.grad_h_factor[i] } else { 1.0 } * gas.pressure[i] / (gas.density[i] * gas.density[i]),
+            pressure_term: if F::GRAD_H { gas.grad_h_factor[i] } else { 1.0 } * gas.pressure[i]
+                / (gas.density[i] * gas.density[i]),
             sound_speed: gas.sound_speed[i],
             balsara: gas.balsara[i],
         }));
@@ -345,16 +421,22 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 // A particle alone still has its own signal velocity 2c for the Courant step.
                 let mut v_sig_max = 2.0 * me.sound_speed;
                 let mut count = 0u64;
-                tree.for_each_symmetric(domain, input.positions[i], me.smoothing_length, |j, dx, r2| {
-                    if j == i || r2 == 0.0 {
-                        return;
-                    }
-                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, &inputs[j], dx, r2.sqrt());
-                    acc += a;
-                    du += d;
-                    v_sig_max = v_sig_max.max(v_sig);
-                    count += 1;
-                });
+                tree.for_each_symmetric(
+                    domain,
+                    input.positions[i],
+                    me.smoothing_length,
+                    |j, dx, r2| {
+                        if j == i || r2 == 0.0 {
+                            return;
+                        }
+                        let (a, d, v_sig) =
+                            F::pair(&kernel, &viscosity, me, &inputs[j], dx, r2.sqrt());
+                        acc += a;
+                        du += d;
+                        v_sig_max = v_sig_max.max(v_sig);
+                        count += 1;
+                    },
+                );
                 (acc, du, v_sig_max, count)
             })
             .collect();
@@ -369,7 +451,10 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         work.count(Counter::NeighbourSearches, n as u64);
         work.count(Counter::HydroPairs, pairs);
         if let Some(i) = gas.acceleration.iter().position(|a| !a.is_finite()) {
-            return Err(CoreError::NonFinite { field: "hydro acceleration", particle: i });
+            return Err(CoreError::NonFinite {
+                field: "hydro acceleration",
+                particle: i,
+            });
         }
         Ok(())
     }

@@ -47,14 +47,23 @@ pub struct TimestepCriteria {
 
 impl Default for TimestepCriteria {
     fn default() -> Self {
-        Self { courant: 0.15, gravity_eta: 0.025, max_step: 0.01, min_step: 1e-12 }
+        Self {
+            courant: 0.15,
+            gravity_eta: 0.025,
+            max_step: 0.01,
+            min_step: 1e-12,
+        }
     }
 }
 
 impl TimestepCriteria {
     /// Checks the parameters; the error names the field.
     pub fn validate(&self) -> Result<(), CoreError> {
-        let bad = |name: &str, v: f64| Err(CoreError::InvalidInput(format!("integrator.{name} = {v} must be positive and finite")));
+        let bad = |name: &str, v: f64| {
+            Err(CoreError::InvalidInput(format!(
+                "integrator.{name} = {v} must be positive and finite"
+            )))
+        };
         if !(self.courant.is_finite() && self.courant > 0.0) {
             return bad("courant", self.courant);
         }
@@ -91,7 +100,10 @@ impl TimestepCriteria {
 
     /// The global step: the minimum over particles (`max_step` for zero particles).
     pub fn global_timestep(&self, particles: &Particles, softening: f64) -> f64 {
-        (0..particles.len()).into_par_iter().map(|i| self.particle_timestep(particles, softening, i)).reduce(|| self.max_step, f64::min)
+        (0..particles.len())
+            .into_par_iter()
+            .map(|i| self.particle_timestep(particles, softening, i))
+            .reduce(|| self.max_step, f64::min)
     }
 }
 
@@ -103,7 +115,9 @@ pub struct Leapfrog {
 }
 
 fn half_kick_energy(u: &mut [f64], rate: &[f64], half_dt: f64) {
-    u.par_iter_mut().zip(rate.par_iter()).for_each(|(u, du)| *u = (*u + du * half_dt).max(0.5 * *u));
+    u.par_iter_mut()
+        .zip(rate.par_iter())
+        .for_each(|(u, du)| *u = (*u + du * half_dt).max(0.5 * *u));
 }
 
 impl Leapfrog {
@@ -113,14 +127,27 @@ impl Leapfrog {
     }
 
     /// Evaluates the forces at the initial state (needed before the first step).
-    pub fn initialise(&mut self, particles: &mut Particles, forces: &mut dyn ForceModel, work: &mut WorkLog) -> Result<(), CoreError> {
+    pub fn initialise(
+        &mut self,
+        particles: &mut Particles,
+        forces: &mut dyn ForceModel,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
         forces.evaluate(particles, work)
     }
 
     /// Advances the particles by `dt` (forces at the current time must already be evaluated).
-    pub fn step(&mut self, particles: &mut Particles, forces: &mut dyn ForceModel, dt: f64, work: &mut WorkLog) -> Result<(), CoreError> {
+    pub fn step(
+        &mut self,
+        particles: &mut Particles,
+        forces: &mut dyn ForceModel,
+        dt: f64,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(CoreError::InvalidInput(format!("timestep {dt} must be positive and finite")));
+            return Err(CoreError::InvalidInput(format!(
+                "timestep {dt} must be positive and finite"
+            )));
         }
         let half = 0.5 * dt;
         let evolve_u = forces.evolves_internal_energy();
@@ -138,13 +165,18 @@ impl Leapfrog {
                     *v += half * *a;
                 });
             self.old_acceleration.clear();
-            self.old_acceleration.extend_from_slice(&particles.accelerations);
+            self.old_acceleration
+                .extend_from_slice(&particles.accelerations);
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 half_kick_energy(&mut gas.internal_energy, &gas.internal_energy_rate, half);
                 self.old_energy_rate.clear();
-                self.old_energy_rate.extend_from_slice(&gas.internal_energy_rate);
+                self.old_energy_rate
+                    .extend_from_slice(&gas.internal_energy_rate);
                 // Predict u with the old rate as well; corrected after the force evaluation.
-                gas.internal_energy.par_iter_mut().zip(self.old_energy_rate.par_iter()).for_each(|(u, du)| *u += du * half);
+                gas.internal_energy
+                    .par_iter_mut()
+                    .zip(self.old_energy_rate.par_iter())
+                    .for_each(|(u, du)| *u += du * half);
             }
         });
         forces.evaluate(particles, work)?;
@@ -153,13 +185,24 @@ impl Leapfrog {
             particles
                 .velocities
                 .par_iter_mut()
-                .zip(particles.accelerations.par_iter().zip(self.old_acceleration.par_iter()))
+                .zip(
+                    particles
+                        .accelerations
+                        .par_iter()
+                        .zip(self.old_acceleration.par_iter()),
+                )
                 .for_each(|(v, (a_new, a_old))| *v += half * (*a_new - *a_old));
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 gas.internal_energy
                     .par_iter_mut()
-                    .zip(gas.internal_energy_rate.par_iter().zip(self.old_energy_rate.par_iter()))
-                    .for_each(|(u, (du_new, du_old))| *u = (*u + half * (du_new - du_old)).max(0.0));
+                    .zip(
+                        gas.internal_energy_rate
+                            .par_iter()
+                            .zip(self.old_energy_rate.par_iter()),
+                    )
+                    .for_each(|(u, (du_new, du_old))| {
+                        *u = (*u + half * (du_new - du_old)).max(0.0)
+                    });
             }
         });
         Ok(())
@@ -198,7 +241,11 @@ mod tests {
         let e: f64 = 0.5;
         let r_apo = 1.0 + e;
         let v_apo = ((1.0 - e) / (1.0 + e)).sqrt();
-        Particles::new(vec![DVec3::new(r_apo, 0.0, 0.0)], vec![DVec3::new(0.0, v_apo, 0.0)], vec![1e-9])
+        Particles::new(
+            vec![DVec3::new(r_apo, 0.0, 0.0)],
+            vec![DVec3::new(0.0, v_apo, 0.0)],
+            vec![1e-9],
+        )
     }
 
     fn max_energy_error(steps_per_orbit: usize, orbits: usize) -> f64 {
@@ -224,10 +271,19 @@ mod tests {
         let coarse = max_energy_error(500, 2);
         let fine = max_energy_error(1000, 2);
         let ratio = coarse / fine;
-        assert!((3.5..4.5).contains(&ratio), "energy error ratio {ratio} for Δt halved (coarse {coarse:e}, fine {fine:e})");
-        assert!(coarse < 1e-3, "energy error {coarse:e} at 500 steps per orbit");
+        assert!(
+            (3.5..4.5).contains(&ratio),
+            "energy error ratio {ratio} for Δt halved (coarse {coarse:e}, fine {fine:e})"
+        );
+        assert!(
+            coarse < 1e-3,
+            "energy error {coarse:e} at 500 steps per orbit"
+        );
         let long = max_energy_error(500, 20);
-        assert!(long < 1.1 * coarse, "secular drift: {long:e} after 20 orbits vs {coarse:e} after 2");
+        assert!(
+            long < 1.1 * coarse,
+            "secular drift: {long:e} after 20 orbits vs {coarse:e} after 2"
+        );
     }
 
     #[test]
@@ -243,7 +299,10 @@ mod tests {
         for _ in 0..1000 {
             lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
         }
-        assert!((p.positions[0] - start).length() > 0.5, "the orbit must have moved");
+        assert!(
+            (p.positions[0] - start).length() > 0.5,
+            "the orbit must have moved"
+        );
         p.velocities[0] = -p.velocities[0];
         for _ in 0..1000 {
             lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
@@ -254,7 +313,12 @@ mod tests {
 
     #[test]
     fn timestep_criteria_pick_the_smallest() {
-        let c = TimestepCriteria { courant: 0.1, gravity_eta: 0.02, max_step: 1.0, min_step: 1e-9 };
+        let c = TimestepCriteria {
+            courant: 0.1,
+            gravity_eta: 0.02,
+            max_step: 1.0,
+            min_step: 1e-9,
+        };
         let mut p = Particles::new(vec![DVec3::ZERO], vec![DVec3::ZERO], vec![1.0]);
         p.accelerations[0] = DVec3::new(4.0, 0.0, 0.0);
         assert!((c.global_timestep(&p, 0.5) - (2.0f64 * 0.02 * 0.5 / 4.0).sqrt()).abs() < 1e-15);

@@ -81,7 +81,10 @@ pub trait Kernel: Copy + Send + Sync + 'static {
         let inv_h = 1.0 / h;
         let inv_h2 = inv_h * inv_h;
         let q = r * inv_h;
-        -self.normalisation() * inv_h2 * inv_h2 * (3.0 * self.shape(q) + q * self.shape_derivative(q))
+        -self.normalisation()
+            * inv_h2
+            * inv_h2
+            * (3.0 * self.shape(q) + q * self.shape_derivative(q))
     }
 }
 
@@ -390,24 +393,17 @@ mod tests {
         total
     }
 
-    fn check_all(check: &dyn Fn(&dyn Fn(f64, f64) -> f64, &dyn Fn(f64, f64) -> f64, &str)) {
-        fn run<K: Kernel>(k: K, check: &dyn Fn(&dyn Fn(f64, f64) -> f64, &dyn Fn(f64, f64) -> f64, &str)) {
-            check(&|r, h| k.value(r, h), &|r, h| k.radial_derivative(r, h), k.name());
-        }
-        run(CubicSpline, check);
-        run(QuinticSpline, check);
-        run(WendlandC2, check);
-        run(WendlandC4, check);
-        run(WendlandC6, check);
-    }
-
     #[test]
     fn every_kernel_is_normalised_to_one_by_quadrature() {
         // Tolerance 1e-8 (the bar); Simpson on smooth pieces reaches ~1e-14.
         for kind in KernelKind::ALL {
             for h in [0.37, 1.0, 2.5] {
                 let integral = with_kernel!(kind, |k| radial_integral(k, h));
-                assert!((integral - 1.0).abs() < 1e-8, "{}: ∫W dV = {integral} at h = {h}", kind.name());
+                assert!(
+                    (integral - 1.0).abs() < 1e-8,
+                    "{}: ∫W dV = {integral} at h = {h}",
+                    kind.name()
+                );
             }
         }
     }
@@ -417,17 +413,26 @@ mod tests {
         // Central differences with step δ = 1e-5 h have truncation error O(δ²) ~ 1e-10 relative
         // to W'' h² and round-off ~ 1e-16/δ ~ 1e-11; 2e-6 relative to max|W'| is a safe bar
         // that any wrong coefficient (errors ≥ 1e-3) fails. Phantom tests to 2e-5.
-        check_all(&|w, dw, name| {
-            let h = 1.3;
-            let scale = (0..=100).map(|i| dw(i as f64 / 100.0 * h, h).abs()).fold(0.0, f64::max);
-            let d = 1e-5 * h;
-            for i in 1..200 {
-                let r = i as f64 / 200.0 * h;
-                let numeric = (w(r + d, h) - w(r - d, h)) / (2.0 * d);
-                let err = (numeric - dw(r, h)).abs() / scale;
-                assert!(err < 2e-6, "{name}: dW/dr at q = {} off by {err}", r / h);
-            }
-        });
+        for kind in KernelKind::ALL {
+            with_kernel!(kind, |k| {
+                let h = 1.3;
+                let scale = (0..=100)
+                    .map(|i| k.radial_derivative(i as f64 / 100.0 * h, h).abs())
+                    .fold(0.0, f64::max);
+                let d = 1e-5 * h;
+                for i in 1..200 {
+                    let r = i as f64 / 200.0 * h;
+                    let numeric = (k.value(r + d, h) - k.value(r - d, h)) / (2.0 * d);
+                    let err = (numeric - k.radial_derivative(r, h)).abs() / scale;
+                    assert!(
+                        err < 2e-6,
+                        "{}: dW/dr at q = {} off by {err}",
+                        k.name(),
+                        r / h
+                    );
+                }
+            })
+        }
     }
 
     #[test]
@@ -441,7 +446,12 @@ mod tests {
                     let numeric = (k.value(r, h + d) - k.value(r, h - d)) / (2.0 * d);
                     let analytic = k.derivative_wrt_h(r, h);
                     let scale = k.derivative_wrt_h(0.0, h).abs();
-                    assert!((numeric - analytic).abs() / scale < 1e-6, "{}: dW/dh at q = {}", k.name(), r / h);
+                    assert!(
+                        (numeric - analytic).abs() / scale < 1e-6,
+                        "{}: dW/dh at q = {}",
+                        k.name(),
+                        r / h
+                    );
                 }
             })
         }
@@ -449,20 +459,34 @@ mod tests {
 
     #[test]
     fn kernels_have_compact_support_are_nonnegative_and_decreasing() {
-        check_all(&|w, dw, name| {
-            let h = 0.9;
-            for i in 0..=1000 {
-                let r = i as f64 / 1000.0 * h;
-                assert!(w(r, h) >= 0.0, "{name}: W < 0 at q = {}", r / h);
-                assert!(dw(r, h) <= 0.0, "{name}: dW/dr > 0 at q = {}", r / h);
-            }
-            for r in [h, 1.0000001 * h, 2.0 * h, 1e3 * h] {
-                assert_eq!(w(r, h), 0.0, "{name}: W ≠ 0 at r = {r} ≥ h");
-                assert_eq!(dw(r, h), 0.0, "{name}: W' ≠ 0 at r = {r} ≥ h");
-            }
-            // The kernel must also be continuous at the support edge (W → 0 as r → h⁻).
-            assert!(w(0.999999 * h, h) < 1e-12 * w(0.0, h).max(1.0), "{name}: W jumps at r = h");
-        });
+        for kind in KernelKind::ALL {
+            with_kernel!(kind, |k| {
+                let h = 0.9;
+                let name = k.name();
+                for i in 0..=1000 {
+                    let r = i as f64 / 1000.0 * h;
+                    assert!(k.value(r, h) >= 0.0, "{name}: W < 0 at q = {}", r / h);
+                    assert!(
+                        k.radial_derivative(r, h) <= 0.0,
+                        "{name}: dW/dr > 0 at q = {}",
+                        r / h
+                    );
+                }
+                for r in [h, 1.0000001 * h, 2.0 * h, 1e3 * h] {
+                    assert_eq!(k.value(r, h), 0.0, "{name}: W ≠ 0 at r = {r} ≥ h");
+                    assert_eq!(
+                        k.radial_derivative(r, h),
+                        0.0,
+                        "{name}: W' ≠ 0 at r = {r} ≥ h"
+                    );
+                }
+                // Continuous at the support edge (W → 0 as r → h⁻).
+                assert!(
+                    k.value(0.999999 * h, h) < 1e-12 * k.value(0.0, h).max(1.0),
+                    "{name}: W jumps at r = h"
+                );
+            })
+        }
     }
 
     #[test]

@@ -1,0 +1,119 @@
+//! Scenes, snapshots and bad input.
+
+use treesph::snapshot::{self, Precision};
+use treesph::{Error, Scene, Simulation};
+
+fn scene_error(json: &str) -> String {
+    match Scene::from_json(json, "test.json") {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("scene was accepted: {json}"),
+    }
+}
+
+fn evrard_json_with(from: &str, to: &str) -> String {
+    let text = treesph::scene::EVRARD_SCENE_JSON;
+    assert!(
+        text.contains(from),
+        "fixture: `{from}` not in the embedded scene"
+    );
+    text.replacen(from, to, 1)
+}
+
+#[test]
+fn bad_scenes_are_rejected_with_the_offending_field_named() {
+    let e = scene_error(&evrard_json_with(
+        "\"softening\": 0.01",
+        "\"softening\": 0.01, \"thta\": 0.4",
+    ));
+    assert!(e.contains("thta"), "{e}");
+    let e = scene_error(&evrard_json_with(
+        "\"softening\": 0.01",
+        "\"softening\": -1",
+    ));
+    assert!(e.contains("gravity.softening"), "{e}");
+    let e = scene_error(&evrard_json_with(
+        "\"particles\": 10000",
+        "\"particles\": 0",
+    ));
+    assert!(e.contains("initial_conditions.particles"), "{e}");
+    let e = scene_error(&evrard_json_with(
+        "\"kernel\": \"cubic_spline\"",
+        "\"kernel\": \"gaussian\"",
+    ));
+    assert!(e.contains("hydro.kernel"), "{e}");
+    let e = scene_error(&evrard_json_with(
+        "\"end_time\": 3.0",
+        "\"end_time\": 3.0e400",
+    ));
+    assert!(e.contains("end_time") || e.contains("number"), "{e}");
+    let e = scene_error(&evrard_json_with("\"courant\": 0.15", "\"courant\": 0"));
+    assert!(e.contains("integrator.courant"), "{e}");
+    let e = scene_error(&evrard_json_with(
+        "\"snapshot_times\": [0.8]",
+        "\"snapshot_times\": [4.0]",
+    ));
+    assert!(e.contains("output.snapshot_times[0]"), "{e}");
+    let e = scene_error("{ \"name\": \"x\", ");
+    assert!(e.contains("test.json"), "{e}");
+}
+
+#[test]
+fn non_finite_particles_are_an_error_naming_the_particle() {
+    let mut scene = Scene::evrard();
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 500 };
+    let mut ic = treesph::simulation::initial_conditions(&scene.initial_conditions);
+    ic.positions[42].x = f64::NAN;
+    let err = Simulation::with_initial_conditions(scene, ic)
+        .err()
+        .expect("NaN must be rejected");
+    let text = err.to_string();
+    assert!(
+        matches!(err, Error::Physics { .. })
+            && text.contains("particle 42")
+            && text.contains("position"),
+        "{text}"
+    );
+}
+
+#[test]
+fn gadget_snapshots_round_trip_in_single_and_double_precision() {
+    let mut scene = Scene::evrard();
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 800 };
+    let mut sim = Simulation::from_scene(scene).unwrap();
+    sim.start().unwrap();
+    let dir = std::env::temp_dir().join(format!("treesph-snap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (precision, tol) in [(Precision::Single, 1e-6), (Precision::Double, 0.0)] {
+        let path = dir.join("snap.gadget");
+        snapshot::write(&path, &sim.particles, 0.25, "cubic_spline", precision).unwrap();
+        let snap = snapshot::read(&path).unwrap();
+        let p = &sim.particles;
+        assert_eq!(snap.counts[0] as usize, p.len());
+        assert_eq!(snap.ids, p.ids);
+        assert_eq!(snap.time, 0.25);
+        assert!(snap.note.contains("h=support") && snap.note.contains("cubic_spline"));
+        let (u, rho, hsml) = snap.gas.clone().unwrap();
+        let gas = p.gas.as_ref().unwrap();
+        for i in 0..p.len() {
+            assert!((snap.positions[i] - p.positions[i]).length() <= tol * 2.0);
+            assert!((snap.masses[i] - p.masses[i]).abs() <= tol * p.masses[i]);
+            assert!((rho[i] - gas.density[i]).abs() <= tol * gas.density[i]);
+            assert!((hsml[i] - gas.smoothing_length[i]).abs() <= tol * gas.smoothing_length[i]);
+            assert!((u[i] - gas.internal_energy[i]).abs() <= tol * gas.internal_energy[i]);
+        }
+        // File size: header and 7 blocks with their 8-byte markers.
+        let w = if precision == Precision::Single { 4 } else { 8 };
+        let n = p.len() as u64;
+        let expected = 264 + 8 * 7 + n * (3 * w + 3 * w + 4 + w + 3 * w);
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), expected);
+    }
+    // A truncated file is a clear error with a byte offset, not a panic.
+    let path = dir.join("snap.gadget");
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let err = snapshot::read(&path).unwrap_err().to_string();
+    assert!(err.contains("byte"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
