@@ -91,9 +91,10 @@ fn bench_neighbours(c: &mut Criterion) {
             .iter()
             .map(|p| {
                 let r = p.length().max(1e-3);
-                // Mixture density: uniform part n/2 / (4π/3) plus cusp part (n/2)/(4π) · (1/2) r^{-3/2}.
+                // Mixture density: uniform part (n/2)/(4π/3) plus cusp part 3(n/2)/(8π) r^{-3/2}
+                // (a uniform sphere mapped r → r² has M(<s) ∝ s^{3/2}).
                 let density = (n as f64 / 2.0) / (4.0 / 3.0 * std::f64::consts::PI)
-                    + (n as f64 / 2.0) / (8.0 * std::f64::consts::PI) * r.powf(-1.5);
+                    + 3.0 * (n as f64 / 2.0) / (8.0 * std::f64::consts::PI) * r.powf(-1.5);
                 (3.0 * 50.0 / (4.0 * std::f64::consts::PI * density)).cbrt()
             })
             .collect();

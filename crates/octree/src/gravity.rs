@@ -169,8 +169,8 @@ impl Octree {
             let moments = &self.moments[n];
             let dx = point - moments.centre_of_mass;
             let r2 = dx.length_squared();
-            let side = 2.0 * node.half_size;
-            let inside = (point - node.centre).abs().max_element() < 0.6 * side;
+            let side = moments.cube_side;
+            let inside = (point - moments.cube_centre).abs().max_element() < 0.6 * side;
             let accept = !inside
                 && r2 > support2
                 && match relative_bound {

@@ -30,16 +30,6 @@ pub enum NeighbourMode {
 }
 
 impl Octree {
-    /// Squared distance from `point` to the tight box of node `n` (minimum image).
-    #[inline(always)]
-    fn box_distance2(&self, domain: &Domain, n: usize, point: DVec3) -> f64 {
-        let node = &self.nodes[n];
-        let centre = 0.5 * (node.lo + node.hi);
-        let half = 0.5 * (node.hi - node.lo);
-        let d = (domain.separation(point, centre).abs() - half).max(DVec3::ZERO);
-        d.length_squared()
-    }
-
     /// Calls `f(j, r_i − r_j, |r_ij|²)` for every particle `j` with `|r_ij| < radius`.
     #[inline]
     pub fn for_each_within(
@@ -47,29 +37,25 @@ impl Octree {
         domain: &Domain,
         point: DVec3,
         radius: f64,
-        mut f: impl FnMut(usize, DVec3, f64),
+        f: impl FnMut(usize, DVec3, f64),
     ) {
-        let r2max = radius * radius;
-        let mut n = 0;
-        let end = self.nodes.len();
-        while n < end {
-            let node = &self.nodes[n];
-            if self.box_distance2(domain, n, point) >= r2max {
-                n = node.next as usize;
-                continue;
-            }
-            if node.leaf {
-                for s in node.first as usize..(node.first + node.count) as usize {
-                    let dx = domain.separation(point, self.positions[s]);
-                    let r2 = dx.length_squared();
-                    if r2 < r2max {
-                        f(self.order[s] as usize, dx, r2);
-                    }
-                }
-                n = node.next as usize;
-            } else {
-                n += 1;
-            }
+        // Open space skips the minimum-image arithmetic entirely (one branch per query).
+        if domain.is_periodic() {
+            self.walk(
+                point,
+                |a, b| domain.separation(a, b),
+                |_| radius,
+                |_, r2| r2 < radius * radius,
+                f,
+            )
+        } else {
+            self.walk(
+                point,
+                |a, b| a - b,
+                |_| radius,
+                |_, r2| r2 < radius * radius,
+                f,
+            )
         }
     }
 
@@ -82,7 +68,7 @@ impl Octree {
         domain: &Domain,
         point: DVec3,
         smoothing_length: f64,
-        mut f: impl FnMut(usize, DVec3, f64),
+        f: impl FnMut(usize, DVec3, f64),
     ) {
         assert_eq!(
             self.smoothing_lengths.len(),
@@ -90,21 +76,43 @@ impl Octree {
             "set_smoothing_lengths must be called before symmetric queries"
         );
         let hi2 = smoothing_length * smoothing_length;
+        let hmax = &self.max_smoothing_length;
+        let hs = &self.smoothing_lengths;
+        let reach = |n: usize| smoothing_length.max(hmax[n]);
+        let accept = |s: usize, r2: f64| r2 < hi2 || r2 < hs[s] * hs[s];
+        if domain.is_periodic() {
+            self.walk(point, |a, b| domain.separation(a, b), reach, accept, f)
+        } else {
+            self.walk(point, |a, b| a - b, reach, accept, f)
+        }
+    }
+
+    /// The one neighbour walk: prunes node `n` when its box is at least `reach(n)` away, and
+    /// calls `f` for each particle (slot `s`) with `accept(s, r²)`.
+    #[inline(always)]
+    fn walk(
+        &self,
+        point: DVec3,
+        separation: impl Fn(DVec3, DVec3) -> DVec3,
+        reach: impl Fn(usize) -> f64,
+        accept: impl Fn(usize, f64) -> bool,
+        mut f: impl FnMut(usize, DVec3, f64),
+    ) {
         let mut n = 0;
         let end = self.nodes.len();
         while n < end {
             let node = &self.nodes[n];
-            let reach = smoothing_length.max(self.max_smoothing_length[n]);
-            if self.box_distance2(domain, n, point) >= reach * reach {
+            let d = (separation(point, node.box_centre).abs() - node.box_half).max(DVec3::ZERO);
+            let r = reach(n);
+            if d.length_squared() >= r * r {
                 n = node.next as usize;
                 continue;
             }
             if node.leaf {
                 for s in node.first as usize..(node.first + node.count) as usize {
-                    let dx = domain.separation(point, self.positions[s]);
+                    let dx = separation(point, self.positions[s]);
                     let r2 = dx.length_squared();
-                    let hj = self.smoothing_lengths[s];
-                    if r2 < hi2 || r2 < hj * hj {
+                    if accept(s, r2) {
                         f(self.order[s] as usize, dx, r2);
                     }
                 }

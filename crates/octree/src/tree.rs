@@ -24,17 +24,16 @@ impl Default for TreeConfig {
     }
 }
 
-/// Geometry and particle range of one node.
+/// What a walk needs of one node: its particles' tight bounding box (as centre and half
+/// extents, so a box–point distance is three subtractions) and its particle range. Exactly one
+/// 64-byte cache line.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(64))]
 pub(crate) struct Node {
-    /// Centre of the node's cube.
-    pub centre: DVec3,
-    /// Half the cube's edge.
-    pub half_size: f64,
-    /// Tight bounding box of the node's particles.
-    pub lo: DVec3,
-    /// Tight bounding box of the node's particles.
-    pub hi: DVec3,
+    /// Centre of the tight bounding box.
+    pub box_centre: DVec3,
+    /// Half extents of the tight bounding box.
+    pub box_half: DVec3,
     /// First particle slot.
     pub first: u32,
     /// Number of particles.
@@ -45,13 +44,17 @@ pub(crate) struct Node {
     pub leaf: bool,
 }
 
-/// Mass moments of one node (only with [`TreeConfig::multipoles`]).
+/// Mass moments and cube geometry of one node (only with [`TreeConfig::multipoles`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub(crate) struct Moments {
     pub mass: f64,
     pub centre_of_mass: DVec3,
     /// Traceless quadrupole about the centre of mass: xx, yy, zz, xy, xz, yz.
     pub quadrupole: [f64; 6],
+    /// Centre of the node's cube (for GADGET's "target inside the node" test).
+    pub cube_centre: DVec3,
+    /// Edge of the node's cube (`l` in the opening criteria).
+    pub cube_side: f64,
 }
 
 /// A Morton-ordered octree over a set of points.
@@ -276,23 +279,29 @@ impl Builder<'_> {
         let index = nodes.len();
         let leaf = count <= self.config.leaf_size || level >= BITS_PER_AXIS;
         let mut node = Node {
-            centre,
-            half_size,
-            lo: DVec3::splat(f64::INFINITY),
-            hi: DVec3::splat(f64::NEG_INFINITY),
+            box_centre: DVec3::ZERO,
+            box_half: DVec3::ZERO,
             first: first as u32,
             count: count as u32,
             next: index as u32 + 1,
             leaf,
         };
+        let geometry = |mut m: Moments| {
+            m.cube_centre = centre;
+            m.cube_side = 2.0 * half_size;
+            m
+        };
         if leaf {
+            let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
             for p in &self.positions[first..end] {
-                node.lo = node.lo.min(*p);
-                node.hi = node.hi.max(*p);
+                lo = lo.min(*p);
+                hi = hi.max(*p);
             }
+            node.box_centre = 0.5 * (lo + hi);
+            node.box_half = 0.5 * (hi - lo);
             nodes.push(node);
             if self.config.multipoles {
-                moments.push(self.leaf_moments(first, end));
+                moments.push(geometry(self.leaf_moments(first, end)));
             }
             return;
         }
@@ -358,13 +367,16 @@ impl Builder<'_> {
         let child_roots = &child_roots[..child_count];
         let mut root = nodes[index];
         root.next = nodes.len() as u32;
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
         for &c in child_roots {
-            root.lo = root.lo.min(nodes[c].lo);
-            root.hi = root.hi.max(nodes[c].hi);
+            lo = lo.min(nodes[c].box_centre - nodes[c].box_half);
+            hi = hi.max(nodes[c].box_centre + nodes[c].box_half);
         }
+        root.box_centre = 0.5 * (lo + hi);
+        root.box_half = 0.5 * (hi - lo);
         nodes[index] = root;
         if self.config.multipoles {
-            moments[index] = combine_moments(child_roots.iter().map(|&c| moments[c]));
+            moments[index] = geometry(combine_moments(child_roots.iter().map(|&c| moments[c])));
         }
     }
 
@@ -384,6 +396,7 @@ impl Builder<'_> {
             mass,
             centre_of_mass: com,
             quadrupole: q,
+            ..Default::default()
         }
     }
 }
@@ -420,6 +433,7 @@ fn combine_moments(children: impl Iterator<Item = Moments> + Clone) -> Moments {
         mass,
         centre_of_mass: com,
         quadrupole: q,
+        ..Default::default()
     }
 }
 
@@ -458,7 +472,9 @@ mod tests {
             for s in node.first..node.first + node.count {
                 seen[tree.order[s as usize] as usize] += 1;
                 let p = tree.positions[s as usize];
-                assert!(p.cmpge(node.lo).all() && p.cmple(node.hi).all());
+                let lo = node.box_centre - node.box_half;
+                let hi = node.box_centre + node.box_half;
+                assert!(p.cmpge(lo - 1e-12).all() && p.cmple(hi + 1e-12).all());
             }
         }
         assert!(seen.iter().all(|&c| c == 1));
