@@ -13,6 +13,7 @@
 pub mod cli;
 pub mod diagnostics;
 pub mod error;
+pub mod external;
 pub mod ics;
 pub mod physics;
 pub mod plots;

@@ -111,7 +111,7 @@ fn default_multipole() -> String {
     "quadrupole".into()
 }
 fn default_leaf() -> usize {
-    8
+    4
 }
 
 /// Tree opening criterion.

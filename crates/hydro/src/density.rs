@@ -5,7 +5,7 @@
 //! `h³ W(r, h) = C w(r/h)` grows with `h`), so a bracket `[lo, hi]` with `F(lo) < 0 < F(hi)`
 //! always narrows: Newton–Raphson steps are taken while they stay inside the bracket and
 //! bisection otherwise. Neighbours are gathered once into a per-thread cache within
-//! `1.25 h` and re-gathered only if `h` outgrows it, so iterations cost no tree walk.
+//! `1.1 h` and re-gathered only if `h` outgrows it, so iterations cost no tree walk.
 
 use glam::DVec3;
 use treesph_core::{CoreError, Domain};
@@ -66,7 +66,9 @@ pub struct DensitySolution {
     pub walks: u32,
 }
 
-const CACHE_MARGIN: f64 = 1.25;
+/// The neighbour cache reaches `CACHE_MARGIN · h`: enough for the few per cent h changes per
+/// step once the integrator predicts h, at a 33 % larger volume than h itself.
+const CACHE_MARGIN: f64 = 1.1;
 
 fn gather(
     tree: &Octree,

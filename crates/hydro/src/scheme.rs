@@ -110,6 +110,8 @@ pub struct ForceInput {
     pub mass: f64,
     /// Smoothing length.
     pub smoothing_length: f64,
+    /// `1 / smoothing_length`.
+    pub inv_smoothing_length: f64,
     /// Density.
     pub density: f64,
     /// `f P / ρ²` for grad-h, `P / ρ²` for classic.
@@ -402,6 +404,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             velocity: input.velocities[i],
             mass: input.masses[i],
             smoothing_length: gas.smoothing_length[i],
+            inv_smoothing_length: 1.0 / gas.smoothing_length[i],
             density: gas.density[i],
             pressure_term: if F::GRAD_H { gas.grad_h_factor[i] } else { 1.0 } * gas.pressure[i]
                 / (gas.density[i] * gas.density[i]),

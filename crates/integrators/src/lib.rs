@@ -167,6 +167,15 @@ impl Leapfrog {
             self.old_acceleration.clear();
             self.old_acceleration
                 .extend_from_slice(&particles.accelerations);
+            if let Some(gas) = &mut particles.gas {
+                // Predict h with the continuity equation, dh/dt = (h/3) ∇·v (GADGET-2 drifts
+                // Hsml the same way): only the density solve's first guess, so it saves
+                // iterations and never changes the converged result.
+                gas.smoothing_length
+                    .par_iter_mut()
+                    .zip(gas.velocity_divergence.par_iter())
+                    .for_each(|(h, div)| *h *= (div * dt / 3.0).clamp(-1.0, 1.0).exp());
+            }
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 half_kick_energy(&mut gas.internal_energy, &gas.internal_energy_rate, half);
                 self.old_energy_rate.clear();

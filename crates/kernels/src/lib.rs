@@ -74,6 +74,14 @@ pub trait Kernel: Copy + Send + Sync + 'static {
         }
     }
 
+    /// [`Kernel::gradient_factor`] from precomputed `1/r` and `1/h`: no divisions, for the
+    /// force loop's hot path. `inv_r` must be finite (callers skip r = 0).
+    #[inline(always)]
+    fn gradient_factor_inv(&self, r: f64, inv_r: f64, inv_h: f64) -> f64 {
+        let inv_h2 = inv_h * inv_h;
+        self.normalisation() * inv_h2 * inv_h2 * self.shape_derivative(r * inv_h) * inv_r
+    }
+
     /// `∂W/∂h (r, h) = −(C / h⁴) [3 w(q) + q w'(q)]`, needed for the grad-h terms
     /// (Springel & Hernquist 2002, eq. 8).
     #[inline(always)]

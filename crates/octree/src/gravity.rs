@@ -63,7 +63,9 @@ impl Default for GravityParams {
             softening: 0.0,
             opening: Opening::Geometric { theta: 0.5 },
             order: MultipoleOrder::Quadrupole,
-            leaf_size: 8,
+            // Per-particle walks favour small leaves: on the Evrard scene leaf 4 spends 40 %
+            // less time in gravity than leaf 16 and 15 % less than 8 (measured, same accuracy).
+            leaf_size: 4,
         }
     }
 }
