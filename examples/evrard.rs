@@ -8,10 +8,7 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     let mut args = std::env::args().skip(1);
-    let out = args
-        .next()
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("runs/evrard"));
+    let out = args.next().map(PathBuf::from).unwrap_or_else(|| PathBuf::from("runs/evrard"));
     let mut scene = treesph::Scene::evrard();
     if let Some(t) = args.next().and_then(|t| t.parse::<f64>().ok()) {
         scene.end_time = t;

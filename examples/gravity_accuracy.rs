@@ -11,7 +11,9 @@ use treesph::octree::{DirectSummation, GravityParams, MultipoleOrder, Octree, Op
 use treesph::study::relative_force_errors;
 
 fn tree(ic: &InitialConditions, params: &GravityParams, previous: Option<&[DVec3]>) -> Vec<DVec3> {
-    let t = Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: params.leaf_size, multipoles: true }).unwrap();
+    let t =
+        Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: params.leaf_size, multipoles: true })
+            .unwrap();
     let mut acc = vec![DVec3::ZERO; ic.len()];
     let mut pot = vec![0.0; ic.len()];
     t.add_gravity(params, previous, &mut acc, &mut pot);
@@ -27,14 +29,25 @@ fn main() {
         let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
         for order in [MultipoleOrder::Monopole, MultipoleOrder::Quadrupole] {
             for theta in [0.3, 0.5, 0.7] {
-                let params = GravityParams { opening: Opening::Geometric { theta }, order, softening, ..Default::default() };
+                let params =
+                    GravityParams { opening: Opening::Geometric { theta }, order, softening, ..Default::default() };
                 let e = relative_force_errors(&tree(&ic, &params, None), &exact);
-                println!("| {name} N={n} | θ = {theta} | {order:?} | {:.1e} | {:.1e} | {:.1e} | {:.1e} |", e.p50, e.p90, e.p99, e.max);
+                println!(
+                    "| {name} N={n} | θ = {theta} | {order:?} | {:.1e} | {:.1e} | {:.1e} | {:.1e} |",
+                    e.p50, e.p90, e.p99, e.max
+                );
             }
         }
         let first = tree(&ic, &GravityParams { softening, ..Default::default() }, None);
-        let params = GravityParams { opening: Opening::Relative { alpha: 0.005, fallback_theta: 0.5 }, softening, ..Default::default() };
+        let params = GravityParams {
+            opening: Opening::Relative { alpha: 0.005, fallback_theta: 0.5 },
+            softening,
+            ..Default::default()
+        };
         let e = relative_force_errors(&tree(&ic, &params, Some(&first)), &exact);
-        println!("| {name} N={n} | relative α = 0.005 | Quadrupole | {:.1e} | {:.1e} | {:.1e} | {:.1e} |", e.p50, e.p90, e.p99, e.max);
+        println!(
+            "| {name} N={n} | relative α = 0.005 | Quadrupole | {:.1e} | {:.1e} | {:.1e} | {:.1e} |",
+            e.p50, e.p90, e.p99, e.max
+        );
     }
 }

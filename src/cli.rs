@@ -26,10 +26,7 @@ pub fn run_with_progress(scene: Scene, out_dir: &Path) -> Result<RunSummary> {
     let mut progress = |s: &Simulation| {
         bar.set_position((s.time / end * TICKS as f64) as u64);
         let dt = s.diagnostics.last().map_or(0.0, |d| d.dt);
-        bar.set_message(format!(
-            "{:.4} / {end}, step {}, dt {:.2e}",
-            s.time, s.step, dt
-        ));
+        bar.set_message(format!("{:.4} / {end}, step {}, dt {:.2e}", s.time, s.step, dt));
     };
     let summary = sim.run(out_dir, &mut progress);
     bar.finish();

@@ -29,20 +29,13 @@ pub struct Diagnostics {
 }
 
 /// Column header of `energy.csv`.
-pub const CSV_HEADER: &str =
-    "time,step,dt,kinetic,thermal,potential,total,px,py,pz,lx,ly,lz,wall_seconds";
+pub const CSV_HEADER: &str = "time,step,dt,kinetic,thermal,potential,total,px,py,pz,lx,ly,lz,wall_seconds";
 
 impl Diagnostics {
     /// Measures the particles (velocities and potentials must be synchronised, as after a
     /// full KDK step).
     pub fn measure(particles: &Particles, time: f64, step: u64, dt: f64, wall_time: f64) -> Self {
-        let mut d = Diagnostics {
-            time,
-            step,
-            dt,
-            wall_time,
-            ..Default::default()
-        };
+        let mut d = Diagnostics { time, step, dt, wall_time, ..Default::default() };
         for i in 0..particles.len() {
             let m = particles.masses[i];
             let v = particles.velocities[i];
@@ -51,12 +44,7 @@ impl Diagnostics {
             d.angular_momentum += m * particles.positions[i].cross(v);
         }
         if let Some(gas) = &particles.gas {
-            d.thermal = gas
-                .internal_energy
-                .iter()
-                .zip(&particles.masses)
-                .map(|(u, m)| u * m)
-                .sum();
+            d.thermal = gas.internal_energy.iter().zip(&particles.masses).map(|(u, m)| u * m).sum();
         }
         if let Some(g) = &particles.gravity {
             d.potential = particles
@@ -109,25 +97,9 @@ pub fn csv(rows: &[Diagnostics]) -> String {
 /// `time,kinetic,thermal,potential,total`). Returns `(time, kinetic, thermal, potential, total)`.
 pub fn parse_energy_csv(text: &str) -> Result<Vec<[f64; 5]>, String> {
     let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .ok_or("empty file")?
-        .split(',')
-        .map(str::trim)
-        .collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .ok_or(format!("no `{name}` column"))
-    };
-    let idx = [
-        col("time")?,
-        col("kinetic")?,
-        col("thermal")?,
-        col("potential")?,
-        col("total")?,
-    ];
+    let header: Vec<&str> = lines.next().ok_or("empty file")?.split(',').map(str::trim).collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).ok_or(format!("no `{name}` column"));
+    let idx = [col("time")?, col("kinetic")?, col("thermal")?, col("potential")?, col("total")?];
     let mut rows = Vec::new();
     for (k, line) in lines.enumerate() {
         if line.trim().is_empty() {

@@ -71,7 +71,10 @@ impl ExternalPotential {
                 positive("mass", *mass)?;
                 finite("centre", centre)?;
                 if !(softening.is_finite() && *softening >= 0.0) {
-                    return Err(("external_potential.softening".into(), format!("must be non-negative, got {softening}")));
+                    return Err((
+                        "external_potential.softening".into(),
+                        format!("must be non-negative, got {softening}"),
+                    ));
                 }
                 Ok(())
             }
@@ -146,11 +149,13 @@ impl GravitySolver for ExternalField {
     ) -> Result<(), CoreError> {
         let field = self.0;
         work.time(Module::Gravity, |_| {
-            acceleration.par_iter_mut().zip(potential.par_iter_mut()).zip(positions.par_iter()).for_each(|((a, p), x)| {
-                let (da, dp) = field.field(*x);
-                *a += da;
-                *p += dp;
-            })
+            acceleration.par_iter_mut().zip(potential.par_iter_mut()).zip(positions.par_iter()).for_each(
+                |((a, p), x)| {
+                    let (da, dp) = field.field(*x);
+                    *a += da;
+                    *p += dp;
+                },
+            )
         });
         work.count(Counter::ExternalPotentialEvaluations, positions.len() as u64);
         if let Some(i) = acceleration.iter().position(|a| !a.is_finite()) {

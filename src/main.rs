@@ -6,11 +6,7 @@ use std::process::ExitCode;
 use treesph::Scene;
 
 #[derive(Parser)]
-#[command(
-    name = "treesph",
-    version,
-    about = "SPH + Barnes–Hut tree gravity for astrophysical gas dynamics"
-)]
+#[command(name = "treesph", version, about = "SPH + Barnes–Hut tree gravity for astrophysical gas dynamics")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -31,8 +27,13 @@ enum Command {
         /// Scene file (JSON).
         scene: PathBuf,
     },
-    /// Print the embedded default scene.
-    DefaultScene,
+    /// Print the embedded default scene, or with --explain every scene field, its unit and
+    /// default.
+    Scene {
+        /// List every field with unit and default.
+        #[arg(long)]
+        explain: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -47,13 +48,10 @@ fn main() -> ExitCode {
             treesph::cli::run_with_progress(scene, &out).map(|_| ())
         })(),
         Command::Check { scene } => Scene::from_file(&scene).map(|s| {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&s).expect("scenes serialise")
-            );
+            println!("{}", serde_json::to_string_pretty(&s).expect("scenes serialise"));
         }),
-        Command::DefaultScene => {
-            print!("{}", treesph::scene::EVRARD_SCENE_JSON);
+        Command::Scene { explain } => {
+            print!("{}", if explain { treesph::scene::EXPLAIN } else { treesph::scene::EVRARD_SCENE_JSON });
             Ok(())
         }
     };

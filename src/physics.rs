@@ -1,9 +1,7 @@
 //! Composition of the force solvers a scene turns on, as one [`ForceModel`].
 
 use glam::DVec3;
-use treesph_core::{
-    CoreError, ForceModel, GravitySolver, HydroInput, HydroScheme, Particles, WorkLog,
-};
+use treesph_core::{CoreError, ForceModel, GravitySolver, HydroInput, HydroScheme, Particles, WorkLog};
 
 /// The solvers of one scene. Empty `gravity` and `None` hydro mean those physics are off and
 /// cost nothing.
@@ -19,12 +17,7 @@ pub struct Physics {
 impl Physics {
     /// Composes the given solvers.
     pub fn new(gravity: Vec<Box<dyn GravitySolver>>, hydro: Option<Box<dyn HydroScheme>>) -> Self {
-        Self {
-            gravity,
-            hydro,
-            previous_gravity: Vec::new(),
-            has_previous: false,
-        }
+        Self { gravity, hydro, previous_gravity: Vec::new(), has_previous: false }
     }
 
     /// Forgets the previous gravitational accelerations (after particles are replaced).
@@ -39,24 +32,15 @@ impl ForceModel for Physics {
         // the particle, instead of spreading silently.
         particles.validate()?;
         let n = particles.len();
-        particles
-            .accelerations
-            .iter_mut()
-            .for_each(|a| *a = DVec3::ZERO);
+        particles.accelerations.iter_mut().for_each(|a| *a = DVec3::ZERO);
         if !self.gravity.is_empty() {
-            let g = particles
-                .gravity
-                .get_or_insert_with(|| treesph_core::GravityFields::new(n));
+            let g = particles.gravity.get_or_insert_with(|| treesph_core::GravityFields::new(n));
             self.previous_gravity.clear();
             self.previous_gravity.extend_from_slice(&g.acceleration);
             g.acceleration.iter_mut().for_each(|a| *a = DVec3::ZERO);
             g.potential.iter_mut().for_each(|p| *p = 0.0);
             g.external_potential.iter_mut().for_each(|p| *p = 0.0);
-            let previous = if self.has_previous {
-                Some(self.previous_gravity.as_slice())
-            } else {
-                None
-            };
+            let previous = if self.has_previous { Some(self.previous_gravity.as_slice()) } else { None };
             for solver in &mut self.gravity {
                 if solver.is_external() {
                     solver.accumulate(
@@ -85,9 +69,7 @@ impl ForceModel for Physics {
         }
         if let Some(hydro) = &mut self.hydro {
             let gas = particles.gas.as_mut().ok_or_else(|| {
-                CoreError::InvalidInput(
-                    "a hydro scheme is on but the particles carry no gas fields".into(),
-                )
+                CoreError::InvalidInput("a hydro scheme is on but the particles carry no gas fields".into())
             })?;
             let input = HydroInput {
                 positions: &particles.positions,
@@ -104,16 +86,16 @@ impl ForceModel for Physics {
     }
 
     fn softening_length(&self) -> f64 {
-        self.gravity
-            .iter()
-            .map(|g| g.softening_length())
-            .filter(|&e| e > 0.0)
-            .fold(0.0, |a: f64, e| if a == 0.0 { e } else { a.min(e) })
+        self.gravity.iter().map(|g| g.softening_length()).filter(|&e| e > 0.0).fold(0.0, |a: f64, e| {
+            if a == 0.0 {
+                e
+            } else {
+                a.min(e)
+            }
+        })
     }
 
     fn evolves_internal_energy(&self) -> bool {
-        self.hydro
-            .as_ref()
-            .is_some_and(|h| h.evolves_internal_energy())
+        self.hydro.as_ref().is_some_and(|h| h.evolves_internal_energy())
     }
 }

@@ -23,17 +23,12 @@ pub fn register_embedded_font() {
 }
 
 fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Plot {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
+    Error::Plot { path: path.to_path_buf(), message: e.to_string() }
 }
 
 /// Range of a set of values padded by 5 %, never empty.
 fn padded_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
     if lo > hi {
         return (0.0, 1.0);
     }
@@ -70,25 +65,11 @@ pub fn line_chart(path: &Path, size: (u32, u32), curves: &Curves<'_>) -> Result<
     register_embedded_font();
     let root = BitMapBackend::new(path, size).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
-    let xs = || {
-        curves
-            .series
-            .iter()
-            .flat_map(|s| s.points.iter().map(|p| p.0))
-    };
-    let ys = || {
-        curves
-            .series
-            .iter()
-            .flat_map(|s| s.points.iter().map(|p| p.1))
-    };
+    let xs = || curves.series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+    let ys = || curves.series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
     let (x0, x1) = padded_range(xs());
     let mut builder = ChartBuilder::on(&root);
-    builder
-        .caption(curves.title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(80);
+    builder.caption(curves.title, ("sans-serif", 22)).margin(12).x_label_area_size(45).y_label_area_size(80);
     // The two axis types give different chart types, so the drawing is shared by a macro.
     macro_rules! draw {
         ($chart:expr) => {{
@@ -102,18 +83,12 @@ pub fn line_chart(path: &Path, size: (u32, u32), curves: &Curves<'_>) -> Result<
                 .map_err(|e| plot_error(path, e))?;
             for series in &curves.series {
                 let colour = series.colour;
-                let points = series
-                    .points
-                    .iter()
-                    .copied()
-                    .filter(|p| !curves.log_y || p.1 > 0.0);
+                let points = series.points.iter().copied().filter(|p| !curves.log_y || p.1 > 0.0);
                 chart
                     .draw_series(LineSeries::new(points, colour.stroke_width(2)))
                     .map_err(|e| plot_error(path, e))?
                     .label(series.name)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                    });
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2)));
             }
             chart
                 .configure_series_labels()
@@ -137,9 +112,8 @@ pub fn line_chart(path: &Path, size: (u32, u32), curves: &Curves<'_>) -> Result<
 
 /// Range of the positive values, padded by a factor 1.25 each side, for log axes.
 fn positive_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values
-        .filter(|&v| v > 0.0 && v.is_finite())
-        .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) =
+        values.filter(|&v| v > 0.0 && v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
     if lo > hi {
         (1e-16, 1.0)
     } else {
@@ -149,41 +123,22 @@ fn positive_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 /// `energy.png` (K, U, W, E against time) and `energy_error.png` (|E − E₀|/|E₀|).
 pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<Vec<PathBuf>> {
-    let series =
-        |f: fn(&Diagnostics) -> f64| rows.iter().map(|d| (d.time, f(d))).collect::<Vec<_>>();
+    let series = |f: fn(&Diagnostics) -> f64| rows.iter().map(|d| (d.time, f(d))).collect::<Vec<_>>();
     let title = format!("{name}: energies");
     let energies = Curves {
         title: &title,
         x_label: "time",
         y_label: "energy",
         series: vec![
-            Series {
-                name: "kinetic",
-                colour: RGBColor(214, 39, 40),
-                points: series(|d| d.kinetic),
-            },
-            Series {
-                name: "thermal",
-                colour: RGBColor(255, 127, 14),
-                points: series(|d| d.thermal),
-            },
-            Series {
-                name: "potential",
-                colour: RGBColor(31, 119, 180),
-                points: series(|d| d.potential),
-            },
-            Series {
-                name: "total",
-                colour: BLACK,
-                points: series(|d| d.total),
-            },
+            Series { name: "kinetic", colour: RGBColor(214, 39, 40), points: series(|d| d.kinetic) },
+            Series { name: "thermal", colour: RGBColor(255, 127, 14), points: series(|d| d.thermal) },
+            Series { name: "potential", colour: RGBColor(31, 119, 180), points: series(|d| d.potential) },
+            Series { name: "total", colour: BLACK, points: series(|d| d.total) },
         ],
         log_y: false,
     };
     let a = line_chart(&out_dir.join("energy.png"), (900, 600), &energies)?;
-    let e0 = rows
-        .first()
-        .map_or(1.0, |d| d.total.abs().max(f64::MIN_POSITIVE));
+    let e0 = rows.first().map_or(1.0, |d| d.total.abs().max(f64::MIN_POSITIVE));
     let e_first = rows.first().map_or(0.0, |d| d.total);
     let title = format!("{name}: relative total-energy error");
     let error = Curves {
@@ -193,11 +148,7 @@ pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<
         series: vec![Series {
             name: "|ΔE/E0|",
             colour: BLACK,
-            points: rows
-                .iter()
-                .skip(1)
-                .map(|d| (d.time, (d.total - e_first).abs() / e0))
-                .collect(),
+            points: rows.iter().skip(1).map(|d| (d.time, (d.total - e_first).abs() / e0)).collect(),
         }],
         log_y: true,
     };
@@ -207,18 +158,10 @@ pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<
 
 /// Three panels (density, radial velocity, entropy against radius, log radius) of the binned
 /// particle profiles, with the Evrard PPM solution when the time is 0.8.
-pub fn profile_plot(
-    out_dir: &Path,
-    scene: &Scene,
-    profiles: &RadialProfiles,
-    time: f64,
-) -> Result<PathBuf> {
+pub fn profile_plot(out_dir: &Path, scene: &Scene, profiles: &RadialProfiles, time: f64) -> Result<PathBuf> {
     register_embedded_font();
     let path = out_dir.join(format!("profiles_t{time:.2}.png"));
-    let gamma = match scene.hydro.as_ref().map(|h| &h.eos) {
-        Some(crate::scene::EosSpec::IdealGas { gamma }) => *gamma,
-        _ => 5.0 / 3.0,
-    };
+    let gamma = crate::simulation::scene_gamma(scene);
     let reference = if (time - 0.8).abs() < 1e-9 && scene.name.starts_with("evrard") {
         Some(evrard_ppm_reference(gamma))
     } else {
@@ -234,31 +177,15 @@ pub fn profile_plot(
         ("entropy P/rho^gamma", |p| &p.entropy, true),
     ];
     for (panel, (label, column, log_y)) in panels.iter().zip(columns) {
-        let sim: Vec<(f64, f64)> = profiles
-            .radius
-            .iter()
-            .copied()
-            .zip(column(profiles).iter().copied())
-            .collect();
+        let sim: Vec<(f64, f64)> = profiles.radius.iter().copied().zip(column(profiles).iter().copied()).collect();
         let refp: Vec<(f64, f64)> = reference
             .as_ref()
-            .map(|r| {
-                r.radius
-                    .iter()
-                    .copied()
-                    .zip(column(r).iter().copied())
-                    .filter(|p| p.0 > 0.005)
-                    .collect()
-            })
+            .map(|r| r.radius.iter().copied().zip(column(r).iter().copied()).filter(|p| p.0 > 0.005).collect())
             .unwrap_or_default();
         let all = || sim.iter().chain(refp.iter()).map(|p| p.1);
         let title = format!("{} at t = {time}", label);
         let mut builder = ChartBuilder::on(panel);
-        builder
-            .caption(&title, ("sans-serif", 20))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(70);
+        builder.caption(&title, ("sans-serif", 20)).margin(10).x_label_area_size(40).y_label_area_size(70);
         let x_range = (0.005f64..1.5f64).log_scale();
         macro_rules! draw {
             ($chart:expr) => {{
@@ -278,16 +205,10 @@ pub fn profile_plot(
                         ))
                         .map_err(|e| plot_error(&path, e))?
                         .label("PPM (Steinmetz & Müller 1993)")
-                        .legend(|(x, y)| {
-                            PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2))
-                        });
+                        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
                 }
                 chart
-                    .draw_series(
-                        sim.iter()
-                            .filter(|p| !log_y || p.1 > 0.0)
-                            .map(|&p| Circle::new(p, 3, BLUE.filled())),
-                    )
+                    .draw_series(sim.iter().filter(|p| !log_y || p.1 > 0.0).map(|&p| Circle::new(p, 3, BLUE.filled())))
                     .map_err(|e| plot_error(&path, e))?
                     .label("treesph (binned)")
                     .legend(|(x, y)| Circle::new((x + 10, y), 3, BLUE.filled()));
@@ -301,26 +222,106 @@ pub fn profile_plot(
             }};
         }
         if log_y {
-            let (lo, hi) = all()
-                .filter(|&v| v > 0.0)
-                .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
-            let (lo, hi) = if lo > hi {
-                (1e-3, 1.0)
-            } else {
-                (lo * 0.7, hi * 1.4)
-            };
-            draw!(builder
-                .build_cartesian_2d(x_range, (lo..hi).log_scale())
-                .map_err(|e| plot_error(&path, e))?);
+            let (lo, hi) = all().filter(|&v| v > 0.0).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+            let (lo, hi) = if lo > hi { (1e-3, 1.0) } else { (lo * 0.7, hi * 1.4) };
+            draw!(builder.build_cartesian_2d(x_range, (lo..hi).log_scale()).map_err(|e| plot_error(&path, e))?);
         } else {
             let (lo, hi) = padded_range(all());
-            draw!(builder
-                .build_cartesian_2d(x_range, lo..hi)
-                .map_err(|e| plot_error(&path, e))?);
+            draw!(builder.build_cartesian_2d(x_range, lo..hi).map_err(|e| plot_error(&path, e))?);
         }
     }
     root.present().map_err(|e| plot_error(&path, e))?;
     drop(panels);
     drop(root);
     Ok(path)
+}
+
+/// Column-density map Σ(x, y) = Σ_j m_j W₂(|R − R_j|, h_j) of gas particles projected along
+/// z, on a `pixels` × `pixels` grid covering `[−extent, extent]²`, where W₂ is the kernel
+/// integrated through z (tabulated once by quadrature). Returns the grid, row-major from
+/// y = −extent.
+pub fn column_density(
+    particles: &treesph_core::Particles,
+    kernel: treesph_kernels::KernelKind,
+    extent: f64,
+    pixels: usize,
+) -> Vec<f64> {
+    // W₂(q) h² for q ∈ [0, 1]: ∫ W(√(R² + z²), h) dz with h = 1, 1024 samples, 512 z steps.
+    const TABLE: usize = 1024;
+    let table: Vec<f64> = (0..=TABLE)
+        .map(|k| {
+            let q = k as f64 / TABLE as f64;
+            let zmax = (1.0 - q * q).max(0.0).sqrt();
+            let steps = 512;
+            let dz = zmax / steps as f64;
+            2.0 * (0..steps)
+                .map(|s| kernel.value((q * q + ((s as f64 + 0.5) * dz).powi(2)).sqrt(), 1.0) * dz)
+                .sum::<f64>()
+        })
+        .collect();
+    let mut grid = vec![0.0; pixels * pixels];
+    let Some(gas) = &particles.gas else { return grid };
+    let cell = 2.0 * extent / pixels as f64;
+    let mut deposited = Vec::new();
+    for i in 0..particles.len() {
+        let p = particles.positions[i];
+        let h = gas.smoothing_length[i].max(0.5 * cell);
+        let (x0, x1) = (
+            ((p.x - h + extent) / cell).floor().max(0.0) as usize,
+            (((p.x + h + extent) / cell).ceil() as usize).min(pixels),
+        );
+        let (y0, y1) = (
+            ((p.y - h + extent) / cell).floor().max(0.0) as usize,
+            (((p.y + h + extent) / cell).ceil() as usize).min(pixels),
+        );
+        let norm = particles.masses[i] / (h * h);
+        deposited.clear();
+        let mut total = 0.0;
+        for iy in y0..y1 {
+            for ix in x0..x1 {
+                let cx = -extent + (ix as f64 + 0.5) * cell;
+                let cy = -extent + (iy as f64 + 0.5) * cell;
+                let q = ((cx - p.x).powi(2) + (cy - p.y).powi(2)).sqrt() / h;
+                if q < 1.0 {
+                    let w = norm * table[(q * TABLE as f64) as usize];
+                    deposited.push((iy * pixels + ix, w));
+                    total += w * cell * cell;
+                }
+            }
+        }
+        // Renormalise so each particle deposits exactly its mass (matters when h ~ a pixel).
+        if total > 0.0 {
+            let scale = particles.masses[i] / total;
+            for &(k, w) in &deposited {
+                grid[k] += w * scale;
+            }
+        }
+    }
+    grid
+}
+
+/// Writes a column-density image (log₁₀ Σ, viridis colours, with a title) as PNG.
+pub fn column_density_image(path: &Path, title: &str, grid: &[f64], pixels: usize, extent: f64) -> Result<PathBuf> {
+    register_embedded_font();
+    let margin_top = 40u32;
+    let root = BitMapBackend::new(path, (pixels as u32, pixels as u32 + margin_top)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
+    let positive = grid.iter().copied().filter(|v| *v > 0.0);
+    let max = positive.clone().fold(f64::MIN, f64::max);
+    let min = (max * 1e-4).max(positive.fold(f64::MAX, f64::min));
+    let (lmin, lmax) = (min.log10(), max.log10());
+    for iy in 0..pixels {
+        for ix in 0..pixels {
+            let v = grid[iy * pixels + ix];
+            let t = if v > 0.0 { ((v.log10() - lmin) / (lmax - lmin)).clamp(0.0, 1.0) } else { 0.0 };
+            let colour = ViridisRGB::get_color(t);
+            // Image row 0 is the top: y = +extent.
+            root.draw_pixel((ix as i32, (margin_top as usize + pixels - 1 - iy) as i32), &colour)
+                .map_err(|e| plot_error(path, e))?;
+        }
+    }
+    let caption = format!("{title}   [-{extent}, {extent}]²,  log Σ from {lmin:.2} to {lmax:.2}");
+    root.draw(&Text::new(caption, (10, 10), ("sans-serif", 18))).map_err(|e| plot_error(path, e))?;
+    root.present().map_err(|e| plot_error(path, e))?;
+    Ok(path.to_path_buf())
 }

@@ -24,11 +24,7 @@ impl RadialProfiles {
         for k in 0..self.radius.len() {
             s.push_str(&format!(
                 "{:.6e},{:.6e},{:.6e},{:.6e},{}\n",
-                self.radius[k],
-                self.density[k],
-                self.radial_velocity[k],
-                self.entropy[k],
-                self.count[k]
+                self.radius[k], self.density[k], self.radial_velocity[k], self.entropy[k], self.count[k]
             ));
         }
         s
@@ -91,10 +87,7 @@ pub fn evrard_ppm_reference(gamma: f64) -> RadialProfiles {
     let e_st = 1.054811e-1 / 1.05;
     let mut p = RadialProfiles::default();
     for line in TEXT.lines().skip(1) {
-        let f: Vec<f64> = line
-            .split_whitespace()
-            .filter_map(|t| t.parse().ok())
-            .collect();
+        let f: Vec<f64> = line.split_whitespace().filter_map(|t| t.parse().ok()).collect();
         if f.len() < 5 {
             continue;
         }
@@ -125,11 +118,7 @@ mod tests {
         assert!(p.radius.len() > 300);
         assert!(p.radius.windows(2).all(|w| w[1] > w[0]));
         // Central density of hundreds, outer infall at a fraction of the virial speed.
-        assert!(
-            p.density[0] > 100.0 && p.density[0] < 2000.0,
-            "ρ(0) = {}",
-            p.density[0]
-        );
+        assert!(p.density[0] > 100.0 && p.density[0] < 2000.0, "ρ(0) = {}", p.density[0]);
         let v_outer = RadialProfiles::interpolate(&p.radius, &p.radial_velocity, 0.8).unwrap();
         assert!(v_outer < -0.5 && v_outer > -2.0, "v(0.8) = {v_outer}");
     }

@@ -7,7 +7,10 @@
 //! in the binary from `scenes/evrard.json`.
 
 use crate::error::{Error, Result};
+use crate::external::ExternalPotential;
+use crate::ics::LatticeKind;
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
 use treesph_kernels::KernelKind;
 
 /// The embedded default scene (Evrard collapse, N ≈ 10⁴, to t = 3).
@@ -30,6 +33,9 @@ pub struct Scene {
     /// Hydrodynamics; absent = collisionless particles.
     #[serde(default)]
     pub hydro: Option<HydroSpec>,
+    /// A fixed external potential (alone or on top of self-gravity).
+    #[serde(default)]
+    pub external_potential: Option<ExternalPotential>,
     /// Time integration.
     #[serde(default)]
     pub integrator: IntegratorSpec,
@@ -72,6 +78,149 @@ pub enum InitialConditionsSpec {
         #[serde(default = "default_seed")]
         seed: u64,
     },
+    /// Uniform gas sphere at rest (the seed's cold collapse when `internal_energy` ≈ 0).
+    UniformSphere {
+        /// Approximate particle count.
+        particles: usize,
+        /// Total mass.
+        #[serde(default = "one")]
+        mass: f64,
+        /// Radius.
+        #[serde(default = "one")]
+        radius: f64,
+        /// Specific internal energy.
+        #[serde(default)]
+        internal_energy: f64,
+        /// Lattice.
+        #[serde(default)]
+        lattice: LatticeKind,
+    },
+    /// Sod shock tube, periodic, two mirror tubes in x ∈ [−½, 3/2); standard one at x = ½.
+    SodTube {
+        /// Dense-side particle spacing.
+        spacing: f64,
+        /// Cross-section edge.
+        #[serde(default = "default_sod_width")]
+        width: f64,
+        /// Lattice.
+        #[serde(default)]
+        lattice: LatticeKind,
+    },
+    /// Sedov–Taylor blast in the periodic unit box.
+    SedovBlast {
+        /// Particle spacing.
+        spacing: f64,
+        /// Blast energy.
+        #[serde(default = "one")]
+        energy: f64,
+        /// Background pressure.
+        #[serde(default = "default_cold_pressure")]
+        background_pressure: f64,
+        /// Particles sharing the injected energy.
+        #[serde(default = "default_injection")]
+        injection_neighbours: usize,
+        /// Lattice.
+        #[serde(default)]
+        lattice: LatticeKind,
+    },
+    /// Noh implosion of a sphere.
+    NohImplosion {
+        /// Particle spacing.
+        spacing: f64,
+        /// Sphere radius.
+        #[serde(default = "one")]
+        radius: f64,
+        /// Specific internal energy (≈ 0).
+        #[serde(default = "default_cold_energy")]
+        internal_energy: f64,
+        /// Lattice.
+        #[serde(default)]
+        lattice: LatticeKind,
+    },
+    /// Gresho–Chan vortex in a periodic slab.
+    GreshoVortex {
+        /// Particle spacing.
+        spacing: f64,
+        /// Slab depth (z).
+        #[serde(default = "default_depth")]
+        depth: f64,
+        /// Lattice.
+        #[serde(default)]
+        lattice: LatticeKind,
+    },
+    /// Kelvin–Helmholtz instability, McNally et al. (2012) smooth interface, periodic slab.
+    KelvinHelmholtz {
+        /// Dense-layer particle spacing.
+        spacing: f64,
+        /// Slab depth (z).
+        #[serde(default = "default_depth")]
+        depth: f64,
+        /// Lattice.
+        #[serde(default)]
+        lattice: LatticeKind,
+    },
+    /// n = 1 polytrope in hydrostatic equilibrium (γ = 2).
+    PolytropeN1 {
+        /// Approximate particle count.
+        particles: usize,
+        /// Mass.
+        #[serde(default = "one")]
+        mass: f64,
+        /// Radius.
+        #[serde(default = "one")]
+        radius: f64,
+        /// Lattice.
+        #[serde(default)]
+        lattice: LatticeKind,
+    },
+    /// Boss & Bodenheimer (1979) rotating cloud with an m = 2 perturbation (Bate & Burkert
+    /// 1997), code units M = R = G = 1.
+    BossBodenheimer {
+        /// Approximate particle count.
+        particles: usize,
+        /// Solid-body angular velocity (0.6987 = 7.2e-13 s⁻¹ for M☉ and 5e16 cm).
+        #[serde(default = "default_bb_omega")]
+        omega: f64,
+        /// Amplitude of the cos 2φ density perturbation.
+        #[serde(default = "default_bb_amplitude")]
+        amplitude: f64,
+        /// Isothermal sound speed (0.3222 = 1.66e4 cm/s).
+        #[serde(default = "default_bb_sound_speed")]
+        sound_speed: f64,
+        /// Lattice.
+        #[serde(default)]
+        lattice: LatticeKind,
+    },
+    /// Particles read from a GADGET format-1 snapshot (gas if it holds type-0 particles).
+    GadgetFile {
+        /// File path (relative to the working directory).
+        path: PathBuf,
+    },
+}
+
+fn default_sod_width() -> f64 {
+    0.1
+}
+fn default_cold_pressure() -> f64 {
+    1e-6
+}
+fn default_cold_energy() -> f64 {
+    1e-6
+}
+fn default_injection() -> usize {
+    32
+}
+fn default_depth() -> f64 {
+    0.1
+}
+fn default_bb_omega() -> f64 {
+    0.6987
+}
+fn default_bb_amplitude() -> f64 {
+    0.1
+}
+fn default_bb_sound_speed() -> f64 {
+    0.3222
 }
 
 fn default_seed() -> u64 {
@@ -131,11 +280,7 @@ pub struct OpeningSpec {
 
 impl Default for OpeningSpec {
     fn default() -> Self {
-        Self {
-            criterion: default_criterion(),
-            theta: default_theta(),
-            alpha: default_alpha(),
-        }
+        Self { criterion: default_criterion(), theta: default_theta(), alpha: default_alpha() }
     }
 }
 
@@ -225,11 +370,7 @@ pub struct ViscositySpec {
 
 impl Default for ViscositySpec {
     fn default() -> Self {
-        Self {
-            alpha: 1.0,
-            beta: 3.0,
-            balsara: true,
-        }
+        Self { alpha: 1.0, beta: 3.0, balsara: true }
     }
 }
 
@@ -301,6 +442,26 @@ pub struct OutputSpec {
     /// Write PNG plots at the end.
     #[serde(default = "yes")]
     pub plots: bool,
+    /// Column-density images (gas projected along z) at given times.
+    #[serde(default)]
+    pub column_density: Option<ColumnDensitySpec>,
+}
+
+/// Column-density images.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ColumnDensitySpec {
+    /// Times of the images.
+    pub times: Vec<f64>,
+    /// Half-width of the square imaged, centred on the origin.
+    pub extent: f64,
+    /// Image size in pixels.
+    #[serde(default = "default_pixels")]
+    pub pixels: usize,
+}
+
+fn default_pixels() -> usize {
+    512
 }
 
 impl Default for OutputSpec {
@@ -311,6 +472,7 @@ impl Default for OutputSpec {
             snapshot_precision: default_precision(),
             profile_time: None,
             plots: true,
+            column_density: None,
         }
     }
 }
@@ -326,10 +488,7 @@ fn positive(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(Error::field(
-            field,
-            format!("must be positive and finite, got {v}"),
-        ))
+        Err(Error::field(field, format!("must be positive and finite, got {v}")))
     }
 }
 
@@ -337,10 +496,7 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(Error::field(
-            field,
-            format!("must be non-negative and finite, got {v}"),
-        ))
+        Err(Error::field(field, format!("must be non-negative and finite, got {v}")))
     }
 }
 
@@ -348,26 +504,20 @@ fn one_of(field: &str, v: &str, allowed: &[&str]) -> Result<()> {
     if allowed.contains(&v) {
         Ok(())
     } else {
-        Err(Error::field(
-            field,
-            format!("`{v}` is not one of {allowed:?}"),
-        ))
+        Err(Error::field(field, format!("`{v}` is not one of {allowed:?}")))
     }
 }
 
 impl Scene {
     /// The embedded Evrard scene.
     pub fn evrard() -> Self {
-        Self::from_json(EVRARD_SCENE_JSON, "<embedded evrard.json>")
-            .expect("the embedded scene is valid")
+        Self::from_json(EVRARD_SCENE_JSON, "<embedded evrard.json>").expect("the embedded scene is valid")
     }
 
     /// Parses and validates a scene.
     pub fn from_json(text: &str, source_name: &str) -> Result<Self> {
-        let scene: Scene = serde_json::from_str(text).map_err(|e| Error::SceneParse {
-            source_name: source_name.into(),
-            message: e.to_string(),
-        })?;
+        let scene: Scene = serde_json::from_str(text)
+            .map_err(|e| Error::SceneParse { source_name: source_name.into(), message: e.to_string() })?;
         scene.validate()?;
         Ok(scene)
     }
@@ -378,61 +528,119 @@ impl Scene {
         Self::from_json(&text, &path.display().to_string())
     }
 
-    /// Range and consistency checks; the error names the field.
-    pub fn validate(&self) -> Result<()> {
-        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
-            return Err(Error::field(
-                "name",
-                "must be a non-empty name without path separators",
-            ));
-        }
-        positive("end_time", self.end_time)?;
-        let particles = match &self.initial_conditions {
-            InitialConditionsSpec::EvrardLattice { particles }
-            | InitialConditionsSpec::EvrardRandom { particles, .. } => {
-                if self.hydro.is_none() {
-                    return Err(Error::field(
-                        "hydro",
-                        "Evrard initial conditions are gas: the scene needs a hydro block",
-                    ));
-                }
-                *particles
+    fn validate_initial_conditions(&self) -> Result<()> {
+        use InitialConditionsSpec as Ic;
+        let gas_needed = |what: &str| {
+            if self.hydro.is_none() {
+                Err(Error::field("hydro", format!("{what} initial conditions are gas: the scene needs a hydro block")))
+            } else {
+                Ok(())
             }
-            InitialConditionsSpec::Plummer {
-                particles,
-                mass,
-                scale_radius,
-                ..
-            } => {
+        };
+        let count = |n: usize| {
+            if n == 0 {
+                Err(Error::field("initial_conditions.particles", "must be at least 1"))
+            } else {
+                Ok(())
+            }
+        };
+        let spacing = |d: f64, limit: f64| {
+            positive("initial_conditions.spacing", d)?;
+            if d > limit {
+                Err(Error::field(
+                    "initial_conditions.spacing",
+                    format!("{d} leaves fewer than a few particles across the problem (≤ {limit})"),
+                ))
+            } else if d < 1e-3 {
+                Err(Error::field("initial_conditions.spacing", format!("{d} would make more than 10⁹ particles")))
+            } else {
+                Ok(())
+            }
+        };
+        match &self.initial_conditions {
+            Ic::EvrardLattice { particles } | Ic::EvrardRandom { particles, .. } => {
+                gas_needed("Evrard")?;
+                count(*particles)
+            }
+            Ic::Plummer { particles, mass, scale_radius, .. } => {
                 positive("initial_conditions.mass", *mass)?;
                 positive("initial_conditions.scale_radius", *scale_radius)?;
                 if self.hydro.is_some() {
+                    return Err(Error::field("hydro", "a Plummer sphere is collisionless: remove the hydro block"));
+                }
+                count(*particles)
+            }
+            Ic::UniformSphere { particles, mass, radius, internal_energy, .. } => {
+                gas_needed("uniform-sphere")?;
+                positive("initial_conditions.mass", *mass)?;
+                positive("initial_conditions.radius", *radius)?;
+                non_negative("initial_conditions.internal_energy", *internal_energy)?;
+                count(*particles)
+            }
+            Ic::SodTube { spacing: d, width, .. } => {
+                gas_needed("Sod")?;
+                spacing(*d, 0.1)?;
+                positive("initial_conditions.width", *width)
+            }
+            Ic::SedovBlast { spacing: d, energy, background_pressure, injection_neighbours, .. } => {
+                gas_needed("Sedov")?;
+                spacing(*d, 0.1)?;
+                positive("initial_conditions.energy", *energy)?;
+                non_negative("initial_conditions.background_pressure", *background_pressure)?;
+                if *injection_neighbours == 0 {
+                    return Err(Error::field("initial_conditions.injection_neighbours", "must be at least 1"));
+                }
+                Ok(())
+            }
+            Ic::NohImplosion { spacing: d, radius, internal_energy, .. } => {
+                gas_needed("Noh")?;
+                positive("initial_conditions.radius", *radius)?;
+                spacing(*d, 0.1 * radius)?;
+                non_negative("initial_conditions.internal_energy", *internal_energy)
+            }
+            Ic::GreshoVortex { spacing: d, depth, .. } | Ic::KelvinHelmholtz { spacing: d, depth, .. } => {
+                gas_needed("vortex / shear-layer")?;
+                spacing(*d, 0.05)?;
+                positive("initial_conditions.depth", *depth)
+            }
+            Ic::PolytropeN1 { particles, mass, radius, .. } => {
+                gas_needed("polytrope")?;
+                positive("initial_conditions.mass", *mass)?;
+                positive("initial_conditions.radius", *radius)?;
+                count(*particles)
+            }
+            Ic::BossBodenheimer { particles, omega, amplitude, sound_speed, .. } => {
+                gas_needed("Boss–Bodenheimer")?;
+                non_negative("initial_conditions.omega", *omega)?;
+                if !(amplitude.is_finite() && (0.0..1.0).contains(amplitude)) {
                     return Err(Error::field(
-                        "hydro",
-                        "a Plummer sphere is collisionless: remove the hydro block",
+                        "initial_conditions.amplitude",
+                        format!("must be in [0, 1), got {amplitude}"),
                     ));
                 }
-                *particles
+                positive("initial_conditions.sound_speed", *sound_speed)?;
+                count(*particles)
             }
-        };
-        if particles == 0 {
-            return Err(Error::field(
-                "initial_conditions.particles",
-                "must be at least 1",
-            ));
+            Ic::GadgetFile { path } => {
+                if path.as_os_str().is_empty() {
+                    return Err(Error::field("initial_conditions.path", "must name a file"));
+                }
+                Ok(())
+            }
         }
+    }
+
+    /// Range and consistency checks; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.name.trim().is_empty() || self.name.contains(['/', '\\']) {
+            return Err(Error::field("name", "must be a non-empty name without path separators"));
+        }
+        positive("end_time", self.end_time)?;
+        self.validate_initial_conditions()?;
         if let Some(g) = &self.gravity {
             one_of("gravity.solver", &g.solver, &["barnes-hut", "direct"])?;
-            one_of(
-                "gravity.opening.criterion",
-                &g.opening.criterion,
-                &["geometric", "relative"],
-            )?;
-            one_of(
-                "gravity.multipole",
-                &g.multipole,
-                &["monopole", "quadrupole"],
-            )?;
+            one_of("gravity.opening.criterion", &g.opening.criterion, &["geometric", "relative"])?;
+            one_of("gravity.multipole", &g.multipole, &["monopole", "quadrupole"])?;
             non_negative("gravity.softening", g.softening)?;
             positive("gravity.gravitational_constant", g.gravitational_constant)?;
             non_negative("gravity.opening.theta", g.opening.theta)?;
@@ -451,35 +659,21 @@ impl Scene {
             one_of("hydro.scheme", &h.scheme, &["grad-h", "classic"])?;
             if KernelKind::from_name(&h.kernel).is_none() {
                 let names: Vec<&str> = KernelKind::ALL.iter().map(|k| k.name()).collect();
-                return Err(Error::field(
-                    "hydro.kernel",
-                    format!("`{}` is not one of {names:?}", h.kernel),
-                ));
+                return Err(Error::field("hydro.kernel", format!("`{}` is not one of {names:?}", h.kernel)));
             }
             if let Some(n) = h.neighbours {
                 if !(n.is_finite() && n >= 8.0) {
-                    return Err(Error::field(
-                        "hydro.neighbours",
-                        format!("must be at least 8, got {n}"),
-                    ));
+                    return Err(Error::field("hydro.neighbours", format!("must be at least 8, got {n}")));
                 }
             }
             match h.eos {
                 EosSpec::IdealGas { gamma } => {
                     if !(gamma.is_finite() && gamma > 1.0) {
-                        return Err(Error::field(
-                            "hydro.eos.gamma",
-                            format!("must be > 1, got {gamma}"),
-                        ));
+                        return Err(Error::field("hydro.eos.gamma", format!("must be > 1, got {gamma}")));
                     }
                 }
-                EosSpec::Isothermal { sound_speed } => {
-                    positive("hydro.eos.sound_speed", sound_speed)?
-                }
-                EosSpec::Barotropic {
-                    sound_speed,
-                    critical_density,
-                } => {
+                EosSpec::Isothermal { sound_speed } => positive("hydro.eos.sound_speed", sound_speed)?,
+                EosSpec::Barotropic { sound_speed, critical_density } => {
                     positive("hydro.eos.sound_speed", sound_speed)?;
                     positive("hydro.eos.critical_density", critical_density)?;
                 }
@@ -490,17 +684,14 @@ impl Scene {
                 positive("hydro.max_smoothing_length", m)?;
             }
             if !(h.h_tolerance > 0.0 && h.h_tolerance < 0.1) {
-                return Err(Error::field(
-                    "hydro.h_tolerance",
-                    format!("must be in (0, 0.1), got {}", h.h_tolerance),
-                ));
+                return Err(Error::field("hydro.h_tolerance", format!("must be in (0, 0.1), got {}", h.h_tolerance)));
             }
         }
-        if self.gravity.is_none() && self.hydro.is_none() {
-            return Err(Error::field(
-                "gravity",
-                "a scene needs at least one of `gravity` and `hydro`",
-            ));
+        if self.gravity.is_none() && self.hydro.is_none() && self.external_potential.is_none() {
+            return Err(Error::field("gravity", "a scene needs at least one of `gravity`, `hydro` and `external_potential`"));
+        }
+        if let Some(p) = &self.external_potential {
+            p.validate().map_err(|(field, message)| Error::field(field, message))?;
         }
         let i = &self.integrator;
         positive("integrator.courant", i.courant)?;
@@ -508,18 +699,11 @@ impl Scene {
         positive("integrator.max_step", i.max_step)?;
         positive("integrator.min_step", i.min_step)?;
         if i.min_step > i.max_step {
-            return Err(Error::field(
-                "integrator.min_step",
-                "must not exceed integrator.max_step",
-            ));
+            return Err(Error::field("integrator.min_step", "must not exceed integrator.max_step"));
         }
         let o = &self.output;
         non_negative("output.diagnostics_interval", o.diagnostics_interval)?;
-        one_of(
-            "output.snapshot_precision",
-            &o.snapshot_precision,
-            &["float32", "float64"],
-        )?;
+        one_of("output.snapshot_precision", &o.snapshot_precision, &["float32", "float64"])?;
         for (k, &t) in o.snapshot_times.iter().enumerate() {
             if !(t.is_finite() && t >= 0.0 && t <= self.end_time) {
                 return Err(Error::field(
@@ -528,20 +712,115 @@ impl Scene {
                 ));
             }
         }
-        if let Some(t) = o.profile_time {
-            if !(t.is_finite() && t >= 0.0 && t <= self.end_time) {
+        if let Some(c) = &o.column_density {
+            positive("output.column_density.extent", c.extent)?;
+            if !(16..=4096).contains(&c.pixels) {
                 return Err(Error::field(
-                    "output.profile_time",
-                    format!("{t} is outside [0, end_time]"),
+                    "output.column_density.pixels",
+                    format!("must be in 16..=4096, got {}", c.pixels),
                 ));
             }
+            for (k, &t) in c.times.iter().enumerate() {
+                if !(t.is_finite() && t >= 0.0 && t <= self.end_time) {
+                    return Err(Error::field(
+                        format!("output.column_density.times[{k}]"),
+                        format!("{t} is outside [0, end_time]"),
+                    ));
+                }
+            }
             if self.hydro.is_none() {
-                return Err(Error::field(
-                    "output.profile_time",
-                    "radial gas profiles need a hydro block",
-                ));
+                return Err(Error::field("output.column_density", "column densities need a hydro block"));
+            }
+        }
+        if let Some(t) = o.profile_time {
+            if !(t.is_finite() && t >= 0.0 && t <= self.end_time) {
+                return Err(Error::field("output.profile_time", format!("{t} is outside [0, end_time]")));
+            }
+            if self.hydro.is_none() {
+                return Err(Error::field("output.profile_time", "radial gas profiles need a hydro block"));
             }
         }
         Ok(())
     }
 }
+
+/// Every scene field with its unit and default, printed by `treesph scene --explain`.
+pub const EXPLAIN: &str = r#"treesph scene fields (JSON). Code units: G = 1 unless gravity.gravitational_constant says
+otherwise; lengths, masses and times in the scene's own units. h is the kernel SUPPORT radius.
+Unknown fields are errors.
+
+field                                   unit / type        default        meaning
+name                                    string             (required)     run directory name
+description                             string             ""             free text
+end_time                                time               (required)     simulated end time
+initial_conditions.type                 string             (required)     evrard_lattice | evrard_random | plummer |
+                                                                          uniform_sphere | sod_tube | sedov_blast |
+                                                                          noh_implosion | gresho_vortex |
+                                                                          kelvin_helmholtz | polytrope_n1 |
+                                                                          boss_bodenheimer | gadget_file
+  .particles                            count              (required)     evrard_*, plummer, uniform_sphere,
+                                                                          polytrope_n1, boss_bodenheimer
+  .seed                                 integer            1              evrard_random, plummer
+  .mass                                 mass               1              plummer, uniform_sphere, polytrope_n1
+  .scale_radius                         length             1              plummer
+  .radius                               length             1              uniform_sphere, noh_implosion, polytrope_n1
+  .internal_energy                      energy/mass        0 (1e-6 Noh)   uniform_sphere, noh_implosion
+  .spacing                              length             (required)     sod_tube (dense side), sedov_blast,
+                                                                          noh_implosion, gresho_vortex, kelvin_helmholtz
+  .width                                length             0.1            sod_tube cross-section
+  .depth                                length             0.1            gresho_vortex, kelvin_helmholtz slab depth
+  .energy                               energy             1              sedov_blast
+  .background_pressure                  pressure           1e-6           sedov_blast
+  .injection_neighbours                 count              32             sedov_blast
+  .omega                                1/time             0.6987         boss_bodenheimer (7.2e-13 /s)
+  .amplitude                            -                  0.1            boss_bodenheimer m = 2 perturbation
+  .sound_speed                          velocity           0.3222         boss_bodenheimer (1.66e4 cm/s)
+  .lattice                              string             cubic          cubic | glass
+  .path                                 file               (required)     gadget_file (format 1)
+gravity                                 block              absent         self-gravity off when absent
+  .solver                               string             barnes-hut     barnes-hut | direct
+  .opening.criterion                    string             geometric      geometric (l/r < theta) | relative
+                                                                          (G M l^2/r^4 <= alpha |a_old|)
+  .opening.theta                        -                  0.5            opening angle (also relative's first step)
+  .opening.alpha                        -                  0.005          relative criterion tolerance
+  .multipole                            string             quadrupole     monopole | quadrupole
+  .softening                            length             (required)     Plummer-equivalent eps (spline support 2.8 eps)
+  .gravitational_constant               -                  1              G
+  .leaf_size                            count              4              tree leaf size
+hydro                                   block              absent         no gas fields allocated when absent
+  .scheme                               string             grad-h         grad-h | classic
+  .kernel                               string             cubic_spline   cubic_spline | quintic_spline | wendland_c2 |
+                                                                          wendland_c4 | wendland_c6
+  .neighbours                           count              kernel's       N_ngb = (4 pi/3) h^3 rho / m (cubic 64,
+                                                                          quintic 128, C2 100, C4 200, C6 300)
+  .eos.type                             string             (required)     ideal_gas | isothermal | barotropic
+  .eos.gamma                            -                  (required)     ideal_gas adiabatic index
+  .eos.sound_speed                      velocity           (required)     isothermal, barotropic
+  .eos.critical_density                 density            (required)     barotropic (P = c^2 rho [1 + (rho/rho_c)^(4/3)]^(1/2))
+  .viscosity.alpha                      -                  1              Monaghan (1997) viscosity strength (0 = off)
+  .viscosity.beta                       -                  3              v_sig = c_i + c_j - beta w_ij
+  .viscosity.balsara                    bool               true           Balsara (1995) shear switch
+  .max_smoothing_length                 length             none           cap on h (isolated particles take the cap)
+  .h_tolerance                          -                  1e-6           relative tolerance of the h iteration
+external_potential                      block              absent         fixed potential, added to self-gravity if any
+  .type                                 string             (required)     point_mass | plummer | isothermal | uniform_field
+  .mass                                 G*mass             (required)     point_mass, plummer
+  .centre                               length[3]          [0,0,0]        point_mass, plummer, isothermal
+  .softening                            length             0              point_mass (Plummer softening)
+  .scale_radius                         length             (required)     plummer
+  .circular_velocity                    velocity           (required)     isothermal (phi = v_c^2/2 ln(r^2 + r_c^2))
+  .core_radius                          length             (required)     isothermal
+  .acceleration                         accel.[3]          (required)     uniform_field
+integrator.courant                      -                  0.15           dt = 2 C h / v_sig (GADGET-2 CourantFac)
+integrator.gravity_eta                  -                  0.025          dt = sqrt(2 eta eps / |a|)
+integrator.max_step                     time               0.01           largest step
+integrator.min_step                     time               1e-10          a smaller step stops the run with an error
+output.diagnostics_interval             time               0.01           energy.csv row spacing (0 = every step)
+output.snapshot_times                   time[]             []             GADGET format-1 snapshots
+output.snapshot_precision               string             float32        float32 | float64
+output.profile_time                     time               none           radial profiles (PNG + CSV)
+output.plots                            bool               true           energy plots at the end
+output.column_density.times             time[]             (required)     column-density PNGs (projection along z)
+output.column_density.extent            length             (required)     half-width of the imaged square
+output.column_density.pixels            count              512            image size
+"#;

@@ -13,9 +13,7 @@ use treesph_core::{Counter, ForceModel, GasFields, GravitySolver, Module, Partic
 use treesph_hydro::{density::DensityParams, make_scheme, Eos, SchemeKind, SphParams, Viscosity};
 use treesph_integrators::{Leapfrog, TimestepCriteria};
 use treesph_kernels::KernelKind;
-use treesph_octree::{
-    morton_order, BarnesHut, DirectSummation, GravityParams, MultipoleOrder, Opening,
-};
+use treesph_octree::{morton_order, BarnesHut, DirectSummation, GravityParams, MultipoleOrder, Opening};
 
 /// A simulation in progress.
 pub struct Simulation {
@@ -60,43 +58,76 @@ pub struct RunSummary {
     pub max_energy_error: f64,
 }
 
-/// Builds the initial conditions a scene asks for.
-pub fn initial_conditions(spec: &InitialConditionsSpec) -> InitialConditions {
-    match *spec {
-        InitialConditionsSpec::EvrardLattice { particles } => {
-            ics::evrard_lattice(ics::evrard_lattice_grid_for(particles))
-        }
-        InitialConditionsSpec::EvrardRandom { particles, seed } => {
-            ics::evrard_random(particles, seed)
-        }
-        InitialConditionsSpec::Plummer {
-            particles,
-            mass,
-            scale_radius,
-            seed,
-        } => ics::plummer_sphere(particles, mass, scale_radius, seed),
+/// γ of a scene's ideal-gas EOS (5/3 when there is none; ICs use it to turn pressures into
+/// internal energies).
+pub fn scene_gamma(scene: &Scene) -> f64 {
+    match scene.hydro.as_ref().map(|h| &h.eos) {
+        Some(EosSpec::IdealGas { gamma }) => *gamma,
+        _ => 5.0 / 3.0,
     }
+}
+
+/// Builds the initial conditions a scene asks for.
+pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
+    use crate::ics::problems as p;
+    use InitialConditionsSpec as Ic;
+    let gamma = scene_gamma(scene);
+    Ok(match scene.initial_conditions {
+        Ic::EvrardLattice { particles } => ics::evrard_lattice(ics::evrard_lattice_grid_for(particles)),
+        Ic::EvrardRandom { particles, seed } => ics::evrard_random(particles, seed),
+        Ic::Plummer { particles, mass, scale_radius, seed } => ics::plummer_sphere(particles, mass, scale_radius, seed),
+        Ic::UniformSphere { particles, mass, radius, internal_energy, lattice } => {
+            p::uniform_sphere(particles, mass, radius, internal_energy, lattice)
+        }
+        Ic::SodTube { spacing, width, lattice } => p::sod_tube(spacing, width, gamma, lattice),
+        Ic::SedovBlast { spacing, energy, background_pressure, injection_neighbours, lattice } => {
+            p::sedov_blast(spacing, energy, background_pressure, gamma, injection_neighbours, lattice)
+        }
+        Ic::NohImplosion { spacing, radius, internal_energy, lattice } => {
+            p::noh_implosion(spacing, radius, internal_energy, lattice)
+        }
+        Ic::GreshoVortex { spacing, depth, lattice } => p::gresho_vortex(spacing, depth, gamma, lattice),
+        Ic::KelvinHelmholtz { spacing, depth, lattice } => p::kelvin_helmholtz(spacing, depth, gamma, lattice),
+        Ic::PolytropeN1 { particles, mass, radius, lattice } => p::polytrope_n1(particles, mass, radius, lattice),
+        Ic::BossBodenheimer { particles, omega, amplitude, sound_speed, lattice } => {
+            p::boss_bodenheimer(particles, omega, amplitude, sound_speed, lattice)
+        }
+        Ic::GadgetFile { ref path } => {
+            let snap = snapshot::read(path)?;
+            let n_gas = snap.counts[0] as usize;
+            if n_gas > 0 && n_gas != snap.positions.len() {
+                return Err(Error::field(
+                    "initial_conditions.path",
+                    format!("{}: mixed gas and collisionless particles are not supported yet", path.display()),
+                ));
+            }
+            if (n_gas > 0) != scene.hydro.is_some() {
+                let need = if n_gas > 0 { "present" } else { "absent" };
+                return Err(Error::field(
+                    "hydro",
+                    format!("{} holds {n_gas} gas particles: the scene's hydro block must be {need}", path.display()),
+                ));
+            }
+            InitialConditions {
+                positions: snap.positions,
+                velocities: snap.velocities,
+                masses: snap.masses,
+                internal_energy: snap.gas.map(|g| g.0),
+                domain: treesph_core::Domain::open(),
+            }
+        }
+    })
 }
 
 /// SPH parameters of a scene's hydro block.
 pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
     let h = scene.hydro.as_ref()?;
     let kernel = KernelKind::from_name(&h.kernel)?;
-    let scheme = if h.scheme == "classic" {
-        SchemeKind::Classic
-    } else {
-        SchemeKind::GradH
-    };
+    let scheme = if h.scheme == "classic" { SchemeKind::Classic } else { SchemeKind::GradH };
     let eos = match h.eos {
         EosSpec::IdealGas { gamma } => Eos::IdealGas { gamma },
         EosSpec::Isothermal { sound_speed } => Eos::Isothermal { sound_speed },
-        EosSpec::Barotropic {
-            sound_speed,
-            critical_density,
-        } => Eos::Barotropic {
-            sound_speed,
-            critical_density,
-        },
+        EosSpec::Barotropic { sound_speed, critical_density } => Eos::Barotropic { sound_speed, critical_density },
     };
     Some((
         scheme,
@@ -123,26 +154,14 @@ pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
 pub fn gravity_solver(scene: &Scene) -> Option<Box<dyn GravitySolver>> {
     let g = scene.gravity.as_ref()?;
     if g.solver == "direct" {
-        return Some(Box::new(DirectSummation::new(
-            g.gravitational_constant,
-            g.softening,
-        )));
+        return Some(Box::new(DirectSummation::new(g.gravitational_constant, g.softening)));
     }
     let opening = if g.opening.criterion == "relative" {
-        Opening::Relative {
-            alpha: g.opening.alpha,
-            fallback_theta: g.opening.theta,
-        }
+        Opening::Relative { alpha: g.opening.alpha, fallback_theta: g.opening.theta }
     } else {
-        Opening::Geometric {
-            theta: g.opening.theta,
-        }
+        Opening::Geometric { theta: g.opening.theta }
     };
-    let order = if g.multipole == "monopole" {
-        MultipoleOrder::Monopole
-    } else {
-        MultipoleOrder::Quadrupole
-    };
+    let order = if g.multipole == "monopole" { MultipoleOrder::Monopole } else { MultipoleOrder::Quadrupole };
     Some(Box::new(BarnesHut::new(GravityParams {
         gravitational_constant: g.gravitational_constant,
         softening: g.softening,
@@ -153,19 +172,11 @@ pub fn gravity_solver(scene: &Scene) -> Option<Box<dyn GravitySolver>> {
 }
 
 /// Particles from initial conditions; gas fields only if the scene has hydro. The first
-/// smoothing-length guess comes from the mean interparticle spacing at the particle's
-/// distance from the centre of mass is not known yet, so a crude global guess is used and
-/// the density solve (bracketing) fixes it.
-pub fn particles_from(
-    ic: InitialConditions,
-    scene: &Scene,
-    work: &mut WorkLog,
-) -> Result<Particles> {
+/// smoothing-length guess is global (from the bounding box's mean density); the density
+/// solve's bracketing corrects it in a few iterations.
+pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) -> Result<Particles> {
     if ic.is_empty() {
-        return Err(Error::field(
-            "initial_conditions.particles",
-            "the initial conditions hold zero particles",
-        ));
+        return Err(Error::field("initial_conditions.particles", "the initial conditions hold zero particles"));
     }
     let n = ic.len();
     let mut p = Particles::new(ic.positions, ic.velocities, ic.masses);
@@ -174,22 +185,16 @@ pub fn particles_from(
         let u = ic.internal_energy.unwrap_or_else(|| vec![0.0; n]);
         // Initial h guess: the radius holding N_ngb particles at the mean density of the
         // bounding box. The solver brackets from there, so only the order of magnitude matters.
-        let (lo, hi) = p.positions.iter().fold(
-            (DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)),
-            |(lo, hi), x| (lo.min(*x), hi.max(*x)),
-        );
+        let (lo, hi) = p
+            .positions
+            .iter()
+            .fold((DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)), |(lo, hi), x| (lo.min(*x), hi.max(*x)));
         let volume = (hi - lo).max(DVec3::splat(1e-12)).element_product();
-        let h0 = (3.0 * params.density.neighbours * volume
-            / (4.0 * std::f64::consts::PI * n as f64))
-            .cbrt();
+        let h0 = (3.0 * params.density.neighbours * volume / (4.0 * std::f64::consts::PI * n as f64)).cbrt();
         p.gas = Some(GasFields::new(u, vec![h0; n]));
         work.count(Counter::GasAllocations, 1);
     }
-    p.validate().map_err(|source| Error::Physics {
-        time: 0.0,
-        step: 0,
-        source,
-    })?;
+    p.validate().map_err(|source| Error::Physics { time: 0.0, step: 0, source })?;
     Ok(p)
 }
 
@@ -197,7 +202,7 @@ impl Simulation {
     /// Builds the simulation a scene describes (no force evaluation yet).
     pub fn from_scene(scene: Scene) -> Result<Self> {
         scene.validate()?;
-        let ic = initial_conditions(&scene.initial_conditions);
+        let ic = initial_conditions(&scene)?;
         Self::with_initial_conditions(scene, ic)
     }
 
@@ -205,7 +210,10 @@ impl Simulation {
     pub fn with_initial_conditions(scene: Scene, ic: InitialConditions) -> Result<Self> {
         let mut work = WorkLog::new();
         let particles = particles_from(ic, &scene, &mut work)?;
-        let gravity: Vec<Box<dyn GravitySolver>> = gravity_solver(&scene).into_iter().collect();
+        let mut gravity: Vec<Box<dyn GravitySolver>> = gravity_solver(&scene).into_iter().collect();
+        if let Some(p) = scene.external_potential {
+            gravity.push(Box::new(crate::external::ExternalField(p)));
+        }
         let hydro = sph_params(&scene).map(|(kind, params)| make_scheme(kind, params));
         let i = &scene.integrator;
         let criteria = TimestepCriteria {
@@ -230,11 +238,7 @@ impl Simulation {
     }
 
     fn physics_error(&self, source: treesph_core::CoreError) -> Error {
-        Error::Physics {
-            time: self.time,
-            step: self.step,
-            source,
-        }
+        Error::Physics { time: self.time, step: self.step, source }
     }
 
     /// Sorts particles into Morton order (neighbours in space become neighbours in memory).
@@ -261,21 +265,14 @@ impl Simulation {
     }
 
     fn record_diagnostics(&mut self, dt: f64) {
-        let d = Diagnostics::measure(
-            &self.particles,
-            self.time,
-            self.step,
-            dt,
-            self.wall_start.elapsed().as_secs_f64(),
-        );
+        let d =
+            Diagnostics::measure(&self.particles, self.time, self.step, dt, self.wall_start.elapsed().as_secs_f64());
         self.diagnostics.push(d);
     }
 
     /// The next step size: the criteria's global step, shortened to land exactly on `until`.
     pub fn next_timestep(&self, until: f64) -> f64 {
-        let dt = self
-            .criteria
-            .global_timestep(&self.particles, self.physics.softening_length());
+        let dt = self.criteria.global_timestep(&self.particles, self.physics.softening_length());
         let remaining = until - self.time;
         // Avoid a sliver step: if the step would leave less than 1e-3 of itself, take it all.
         if dt >= remaining * (1.0 - 1e-9) || remaining - dt < 1e-3 * dt {
@@ -294,12 +291,10 @@ impl Simulation {
         while self.time < until * (1.0 - 1e-12) {
             let dt = self.next_timestep(until);
             if dt < self.criteria.min_step && until - self.time > self.criteria.min_step {
-                return Err(
-                    self.physics_error(treesph_core::CoreError::InvalidInput(format!(
-                        "timestep {dt:e} fell below integrator.min_step = {:e}",
-                        self.criteria.min_step
-                    ))),
-                );
+                return Err(self.physics_error(treesph_core::CoreError::InvalidInput(format!(
+                    "timestep {dt:e} fell below integrator.min_step = {:e}",
+                    self.criteria.min_step
+                ))));
             }
             self.integrator
                 .step(&mut self.particles, &mut self.physics, dt, &mut self.work)
@@ -310,14 +305,8 @@ impl Simulation {
             }
             self.step += 1;
             self.reorder();
-            let last = self
-                .diagnostics
-                .last()
-                .map_or(f64::NEG_INFINITY, |d| d.time);
-            if interval == 0.0
-                || self.time >= last + interval * (1.0 - 1e-9)
-                || self.time >= self.scene.end_time
-            {
+            let last = self.diagnostics.last().map_or(f64::NEG_INFINITY, |d| d.time);
+            if interval == 0.0 || self.time >= last + interval * (1.0 - 1e-9) || self.time >= self.scene.end_time {
                 let start = Instant::now();
                 self.record_diagnostics(dt);
                 self.work.add_time(Module::Output, start.elapsed());
@@ -329,25 +318,17 @@ impl Simulation {
 
     /// Runs the whole scene, writing outputs into `out_dir` (created if needed): `energy.csv`
     /// (rewritten atomically as the run goes), snapshots, plots, `work.txt`.
-    pub fn run(
-        &mut self,
-        out_dir: &Path,
-        progress: &mut dyn FnMut(&Simulation),
-    ) -> Result<RunSummary> {
+    pub fn run(&mut self, out_dir: &Path, progress: &mut dyn FnMut(&Simulation)) -> Result<RunSummary> {
         std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-        let precision = if self.scene.output.snapshot_precision == "float64" {
-            Precision::Double
-        } else {
-            Precision::Single
-        };
-        let kernel = self
-            .scene
-            .hydro
-            .as_ref()
-            .map_or("none".to_string(), |h| h.kernel.clone());
+        let precision =
+            if self.scene.output.snapshot_precision == "float64" { Precision::Double } else { Precision::Single };
+        let kernel = self.scene.hydro.as_ref().map_or("none".to_string(), |h| h.kernel.clone());
         let mut events: Vec<f64> = self.scene.output.snapshot_times.clone();
         if let Some(t) = self.scene.output.profile_time {
             events.push(t);
+        }
+        if let Some(c) = &self.scene.output.column_density {
+            events.extend(c.times.iter().copied());
         }
         events.push(self.scene.end_time);
         events.sort_by(f64::total_cmp);
@@ -368,28 +349,22 @@ impl Simulation {
             };
             self.advance_to(t, &mut flush)?;
             let start = Instant::now();
-            if self
-                .scene
-                .output
-                .snapshot_times
-                .iter()
-                .any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0))
-            {
+            if self.scene.output.snapshot_times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
                 let path = out_dir.join(format!("snapshot_t{t:.3}.gadget"));
                 snapshot::write(&path, &self.particles, self.time, &kernel, precision)?;
                 files.push(path);
             }
-            if self
-                .scene
-                .output
-                .profile_time
-                .is_some_and(|p| (p - t).abs() <= 1e-12 * t.max(1.0))
-            {
-                profiles = Some(crate::profiles::radial_profiles(
-                    &self.particles,
-                    self.gamma(),
-                    40,
-                ));
+            if let Some(c) = self.scene.output.column_density.clone() {
+                if c.times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
+                    let kind = KernelKind::from_name(&kernel).unwrap_or(KernelKind::CubicSpline);
+                    let grid = crate::plots::column_density(&self.particles, kind, c.extent, c.pixels);
+                    let path = out_dir.join(format!("column_density_t{t:.3}.png"));
+                    let title = format!("{}: column density at t = {t}", self.scene.name);
+                    files.push(crate::plots::column_density_image(&path, &title, &grid, c.pixels, c.extent)?);
+                }
+            }
+            if self.scene.output.profile_time.is_some_and(|p| (p - t).abs() <= 1e-12 * t.max(1.0)) {
+                profiles = Some(crate::profiles::radial_profiles(&self.particles, self.gamma(), 40));
             }
             self.work.add_time(Module::Output, start.elapsed());
         }
@@ -397,11 +372,7 @@ impl Simulation {
         write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
         files.push(energy_path);
         if self.scene.output.plots {
-            files.extend(crate::plots::energy_plots(
-                out_dir,
-                &self.scene.name,
-                &self.diagnostics,
-            )?);
+            files.extend(crate::plots::energy_plots(out_dir, &self.scene.name, &self.diagnostics)?);
             if let (Some(p), Some(t)) = (&profiles, self.scene.output.profile_time) {
                 files.push(crate::plots::profile_plot(out_dir, &self.scene, p, t)?);
             }
@@ -430,10 +401,7 @@ impl Simulation {
 
     /// γ of an ideal-gas scene (5/3 otherwise, used only for entropy plots).
     pub fn gamma(&self) -> f64 {
-        match self.scene.hydro.as_ref().map(|h| &h.eos) {
-            Some(EosSpec::IdealGas { gamma }) => *gamma,
-            _ => 5.0 / 3.0,
-        }
+        scene_gamma(&self.scene)
     }
 }
 
@@ -443,18 +411,14 @@ pub fn max_energy_error(rows: &[Diagnostics]) -> f64 {
         return 0.0;
     };
     let e0 = first.total.abs().max(f64::MIN_POSITIVE);
-    rows.iter()
-        .map(|d| (d.total - first.total).abs() / e0)
-        .fold(0.0, f64::max)
+    rows.iter().map(|d| (d.total - first.total).abs() / e0).fold(0.0, f64::max)
 }
 
 /// Keeps `ForceModel` in scope for callers that evaluate forces on a simulation directly.
 pub fn evaluate_forces(sim: &mut Simulation) -> Result<()> {
-    sim.physics
-        .evaluate(&mut sim.particles, &mut sim.work)
-        .map_err(|source| Error::Physics {
-            time: sim.time,
-            step: sim.step,
-            source,
-        })
+    sim.physics.evaluate(&mut sim.particles, &mut sim.work).map_err(|source| Error::Physics {
+        time: sim.time,
+        step: sim.step,
+        source,
+    })
 }

@@ -85,12 +85,7 @@ fn vectors(values: &[DVec3], precision: Precision) -> Vec<u8> {
 }
 
 /// Encodes particles as a GADGET format-1 file image.
-pub fn encode(
-    particles: &Particles,
-    time: f64,
-    kernel_name: &str,
-    precision: Precision,
-) -> Vec<u8> {
+pub fn encode(particles: &Particles, time: f64, kernel_name: &str, precision: Precision) -> Vec<u8> {
     let n = particles.len();
     let gas = particles.gas.is_some();
     let mut counts = [0u32; 6];
@@ -112,11 +107,7 @@ pub fn encode(
     }
     header.extend_from_slice(&0i32.to_le_bytes()); // flag_cooling
     header.extend_from_slice(&1i32.to_le_bytes()); // num_files
-    let box_size = if particles.domain.is_periodic() {
-        particles.domain.length.max_element()
-    } else {
-        0.0
-    };
+    let box_size = if particles.domain.is_periodic() { particles.domain.length.max_element() } else { 0.0 };
     for v in [box_size, 0.0, 0.0, 1.0] {
         header.extend_from_slice(&v.to_le_bytes());
     }
@@ -144,38 +135,18 @@ pub fn encode(
         }
     }
     record(&mut out, &ids);
-    record(
-        &mut out,
-        &floats(particles.masses.iter().copied(), precision),
-    );
+    record(&mut out, &floats(particles.masses.iter().copied(), precision));
     if let Some(g) = &particles.gas {
-        let GasFields {
-            internal_energy,
-            density,
-            smoothing_length,
-            ..
-        } = g;
-        record(
-            &mut out,
-            &floats(internal_energy.iter().copied(), precision),
-        );
+        let GasFields { internal_energy, density, smoothing_length, .. } = g;
+        record(&mut out, &floats(internal_energy.iter().copied(), precision));
         record(&mut out, &floats(density.iter().copied(), precision));
-        record(
-            &mut out,
-            &floats(smoothing_length.iter().copied(), precision),
-        );
+        record(&mut out, &floats(smoothing_length.iter().copied(), precision));
     }
     out
 }
 
 /// Writes a snapshot atomically.
-pub fn write(
-    path: &Path,
-    particles: &Particles,
-    time: f64,
-    kernel_name: &str,
-    precision: Precision,
-) -> Result<()> {
+pub fn write(path: &Path, particles: &Particles, time: f64, kernel_name: &str, precision: Precision) -> Result<()> {
     write_atomically(path, &encode(particles, time, kernel_name, precision))
 }
 
@@ -187,10 +158,7 @@ struct Reader<'a> {
 
 impl<'a> Reader<'a> {
     fn fail(&self, message: String) -> Error {
-        Error::Format {
-            path: self.path.to_path_buf(),
-            message: format!("byte {}: {message}", self.at),
-        }
+        Error::Format { path: self.path.to_path_buf(), message: format!("byte {}: {message}", self.at) }
     }
 
     fn u32_at(&self, at: usize) -> Result<u32> {
@@ -206,11 +174,7 @@ impl<'a> Reader<'a> {
         let end = start
             .checked_add(n)
             .filter(|&e| e + 4 <= self.bytes.len())
-            .ok_or_else(|| {
-                self.fail(format!(
-                    "{name} record of {n} bytes runs past the end of the file"
-                ))
-            })?;
+            .ok_or_else(|| self.fail(format!("{name} record of {n} bytes runs past the end of the file")))?;
         let closing = self.u32_at(end)? as usize;
         if closing != n {
             return Err(self.fail(format!("{name} record markers disagree ({n} vs {closing})")));
@@ -222,41 +186,26 @@ impl<'a> Reader<'a> {
 
 fn decode_floats(body: &[u8], count: usize, name: &str, path: &Path) -> Result<Vec<f64>> {
     if body.len() == 4 * count {
-        Ok(body
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
-            .collect())
+        Ok(body.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64).collect())
     } else if body.len() == 8 * count {
-        Ok(body
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-            .collect())
+        Ok(body.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect())
     } else {
         Err(Error::Format {
             path: path.to_path_buf(),
-            message: format!(
-                "{name} block holds {} bytes, not {count} floats",
-                body.len()
-            ),
+            message: format!("{name} block holds {} bytes, not {count} floats", body.len()),
         })
     }
 }
 
 fn to_vectors(v: Vec<f64>) -> Vec<DVec3> {
-    v.chunks_exact(3)
-        .map(|c| DVec3::new(c[0], c[1], c[2]))
-        .collect()
+    v.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()
 }
 
 /// Reads a GADGET format-1 snapshot (single file; f32 or f64 blocks; u32 or u64 ids). Blocks
 /// after MASS are read as gas fields only for the gas particles (type 0).
 pub fn read(path: &Path) -> Result<Snapshot> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let mut r = Reader {
-        bytes: &bytes,
-        at: 0,
-        path,
-    };
+    let mut r = Reader { bytes: &bytes, at: 0, path };
     let header = r.record("header")?;
     if header.len() != HEADER_BYTES {
         return Err(Error::Format {
@@ -281,79 +230,43 @@ pub fn read(path: &Path) -> Result<Snapshot> {
     let time = f64_at(72);
     let box_size = f64_at(120);
     let note_bytes = &header[196..];
-    let note = String::from_utf8_lossy(
-        &note_bytes[..note_bytes
-            .iter()
-            .position(|&b| b == 0)
-            .unwrap_or(note_bytes.len())],
-    )
-    .into_owned();
+    let note =
+        String::from_utf8_lossy(&note_bytes[..note_bytes.iter().position(|&b| b == 0).unwrap_or(note_bytes.len())])
+            .into_owned();
     let n: usize = counts.iter().map(|&c| c as usize).sum();
     let positions = to_vectors(decode_floats(r.record("POS")?, 3 * n, "POS", path)?);
     let velocities = to_vectors(decode_floats(r.record("VEL")?, 3 * n, "VEL", path)?);
     let id_block = r.record("ID")?;
     let ids: Vec<u64> = if id_block.len() == 4 * n {
-        id_block
-            .chunks_exact(4)
-            .map(|c| u32::from_le_bytes(c.try_into().unwrap()) as u64)
-            .collect()
+        id_block.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap()) as u64).collect()
     } else if id_block.len() == 8 * n {
-        id_block
-            .chunks_exact(8)
-            .map(|c| u64::from_le_bytes(c.try_into().unwrap()))
-            .collect()
+        id_block.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect()
     } else {
         return Err(Error::Format {
             path: path.into(),
             message: format!("ID block holds {} bytes for {n} particles", id_block.len()),
         });
     };
-    let with_mass_block: usize = (0..6)
-        .filter(|&k| mass_table[k] == 0.0)
-        .map(|k| counts[k] as usize)
-        .sum();
-    let block_masses = if with_mass_block > 0 {
-        decode_floats(r.record("MASS")?, with_mass_block, "MASS", path)?
-    } else {
-        Vec::new()
-    };
+    let with_mass_block: usize = (0..6).filter(|&k| mass_table[k] == 0.0).map(|k| counts[k] as usize).sum();
+    let block_masses =
+        if with_mass_block > 0 { decode_floats(r.record("MASS")?, with_mass_block, "MASS", path)? } else { Vec::new() };
     let mut masses = Vec::with_capacity(n);
     let mut next = block_masses.into_iter();
     for k in 0..6 {
         for _ in 0..counts[k] {
-            masses.push(if mass_table[k] == 0.0 {
-                next.next().unwrap_or(0.0)
-            } else {
-                mass_table[k]
-            });
+            masses.push(if mass_table[k] == 0.0 { next.next().unwrap_or(0.0) } else { mass_table[k] });
         }
     }
     let n_gas = counts[0] as usize;
     let gas = if n_gas > 0 {
         let u = decode_floats(r.record("U")?, n_gas, "U", path)?;
-        let rho = if r.at < bytes.len() {
-            decode_floats(r.record("RHO")?, n_gas, "RHO", path)?
-        } else {
-            vec![0.0; n_gas]
-        };
-        let hsml = if r.at < bytes.len() {
-            decode_floats(r.record("HSML")?, n_gas, "HSML", path)?
-        } else {
-            vec![0.0; n_gas]
-        };
+        let rho =
+            if r.at < bytes.len() { decode_floats(r.record("RHO")?, n_gas, "RHO", path)? } else { vec![0.0; n_gas] };
+        let hsml =
+            if r.at < bytes.len() { decode_floats(r.record("HSML")?, n_gas, "HSML", path)? } else { vec![0.0; n_gas] };
         Some((u, rho, hsml))
     } else {
         None
     };
-    Ok(Snapshot {
-        time,
-        box_size,
-        counts,
-        positions,
-        velocities,
-        ids,
-        masses,
-        gas,
-        note,
-    })
+    Ok(Snapshot { time, box_size, counts, positions, velocities, ids, masses, gas, note })
 }

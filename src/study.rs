@@ -19,22 +19,11 @@ impl ErrorPercentiles {
     /// Percentiles (nearest rank) of `errors`; all zero for an empty set.
     pub fn of(mut errors: Vec<f64>) -> Self {
         if errors.is_empty() {
-            return Self {
-                p50: 0.0,
-                p90: 0.0,
-                p99: 0.0,
-                max: 0.0,
-            };
+            return Self { p50: 0.0, p90: 0.0, p99: 0.0, max: 0.0 };
         }
         errors.sort_by(f64::total_cmp);
-        let at =
-            |q: f64| errors[((q * errors.len() as f64).ceil() as usize).clamp(1, errors.len()) - 1];
-        Self {
-            p50: at(0.5),
-            p90: at(0.9),
-            p99: at(0.99),
-            max: *errors.last().unwrap(),
-        }
+        let at = |q: f64| errors[((q * errors.len() as f64).ceil() as usize).clamp(1, errors.len()) - 1];
+        Self { p50: at(0.5), p90: at(0.9), p99: at(0.99), max: *errors.last().unwrap() }
     }
 }
 
@@ -42,10 +31,6 @@ impl ErrorPercentiles {
 pub fn relative_force_errors(approx: &[DVec3], exact: &[DVec3]) -> ErrorPercentiles {
     assert_eq!(approx.len(), exact.len());
     ErrorPercentiles::of(
-        approx
-            .iter()
-            .zip(exact)
-            .map(|(a, e)| (*a - *e).length() / e.length().max(f64::MIN_POSITIVE))
-            .collect(),
+        approx.iter().zip(exact).map(|(a, e)| (*a - *e).length() / e.length().max(f64::MIN_POSITIVE)).collect(),
     )
 }

@@ -20,8 +20,7 @@ pub fn evrard_lattice(grid: usize) -> InitialConditions {
     for i in 0..grid {
         for j in 0..grid {
             for k in 0..grid {
-                let x = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * spacing
-                    - DVec3::ONE;
+                let x = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * spacing - DVec3::ONE;
                 let r = x.length();
                 if r < 1.0 {
                     positions.push(x * r.sqrt());
@@ -35,9 +34,7 @@ pub fn evrard_lattice(grid: usize) -> InitialConditions {
 /// The lattice size whose [`evrard_lattice`] holds about `n` particles:
 /// `(4π/3)(G/2)³ ≈ n`.
 pub fn evrard_lattice_grid_for(n: usize) -> usize {
-    ((6.0 * n as f64 / std::f64::consts::PI).cbrt())
-        .round()
-        .max(1.0) as usize
+    ((6.0 * n as f64 / std::f64::consts::PI).cbrt()).round().max(1.0) as usize
 }
 
 /// `n` particles sampling ρ ∝ 1/r at random: `M(<r) = r²` so `r = √U`, isotropic directions.
@@ -84,16 +81,8 @@ mod tests {
         let mut r: Vec<f64> = ic.positions.iter().map(|p| p.length()).collect();
         r.sort_by(f64::total_cmp);
         let n = r.len() as f64;
-        let ks = r
-            .iter()
-            .enumerate()
-            .map(|(i, &ri)| ((i as f64 + 0.5) / n - ri * ri).abs())
-            .fold(0.0, f64::max);
+        let ks = r.iter().enumerate().map(|(i, &ri)| ((i as f64 + 0.5) / n - ri * ri).abs()).fold(0.0, f64::max);
         assert!(ks < 0.014, "KS distance {ks}");
-        assert_eq!(
-            evrard_random(100, 3),
-            evrard_random(100, 3),
-            "same seed, same particles"
-        );
+        assert_eq!(evrard_random(100, 3), evrard_random(100, 3), "same seed, same particles");
     }
 }

@@ -2,9 +2,13 @@
 //! (rand's `StdRng` seeded with `seed_from_u64`; the lock file pins the generator).
 
 mod evrard;
+pub mod glass;
+pub mod lattice;
 mod plummer;
+pub mod problems;
 
 pub use evrard::{evrard_lattice, evrard_lattice_grid_for, evrard_random, EVRARD_INTERNAL_ENERGY};
+pub use lattice::LatticeKind;
 pub use plummer::plummer_sphere;
 
 use glam::DVec3;

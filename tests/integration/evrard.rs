@@ -36,27 +36,13 @@ fn gadget_lattice_has_the_published_initial_potential_energy() {
     let w_plummer = plummer_softened_potential_energy(0.04);
     let w_spline = potential_energy(0.04);
     assert!((w_newton + 0.652).abs() < 1e-3, "W₀ = {w_newton}");
-    assert!(
-        (w_plummer + 0.649).abs() < 1e-3,
-        "W₀(Plummer ε = 0.04) = {w_plummer}"
-    );
-    assert!(
-        w_spline > w_newton && w_spline < w_plummer,
-        "spline-softened W₀ = {w_spline}"
-    );
-    assert!(
-        w_spline - w_newton < 1e-3,
-        "spline softening changes W₀ by {}",
-        w_spline - w_newton
-    );
+    assert!((w_plummer + 0.649).abs() < 1e-3, "W₀(Plummer ε = 0.04) = {w_plummer}");
+    assert!(w_spline > w_newton && w_spline < w_plummer, "spline-softened W₀ = {w_spline}");
+    assert!(w_spline - w_newton < 1e-3, "spline softening changes W₀ by {}", w_spline - w_newton);
 }
 
 pub fn gadget_scene() -> Scene {
-    Scene::from_json(
-        include_str!("../../scenes/evrard_gadget_1472.json"),
-        "evrard_gadget_1472.json",
-    )
-    .unwrap()
+    Scene::from_json(include_str!("../../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json").unwrap()
 }
 
 /// Runs the GADGET 1472 scene to `t_end` with an optional tweak, returning the energy rows.
@@ -66,28 +52,18 @@ pub fn run_1472(t_end: f64, tweak: impl FnOnce(&mut Scene)) -> Vec<[f64; 5]> {
     tweak(&mut scene);
     let mut sim = Simulation::from_scene(scene).unwrap();
     sim.advance_to(t_end, &mut |_| {}).unwrap();
-    sim.diagnostics
-        .iter()
-        .map(|d| [d.time, d.kinetic, d.thermal, d.potential, d.total])
-        .collect()
+    sim.diagnostics.iter().map(|d| [d.time, d.kinetic, d.thermal, d.potential, d.total]).collect()
 }
 
 /// Largest deviation of each energy (K, U, W, E) from the stored curve over `rows`, by linear
 /// interpolation of the stored curve (one row per step, so interpolation error ≲ 1e-4).
 fn deviation_from_stored(rows: &[[f64; 5]]) -> [f64; 4] {
-    let stored =
-        parse_energy_csv(include_str!("../../validation/evrard/regression_1472.csv")).unwrap();
+    let stored = parse_energy_csv(include_str!("../../validation/evrard/regression_1472.csv")).unwrap();
     let mut worst = [0.0f64; 4];
     for row in rows {
-        let k = stored
-            .partition_point(|s| s[0] < row[0])
-            .clamp(1, stored.len() - 1);
+        let k = stored.partition_point(|s| s[0] < row[0]).clamp(1, stored.len() - 1);
         let (a, b) = (stored[k - 1], stored[k]);
-        let t = if b[0] > a[0] {
-            (row[0] - a[0]) / (b[0] - a[0])
-        } else {
-            0.0
-        };
+        let t = if b[0] > a[0] { (row[0] - a[0]) / (b[0] - a[0]) } else { 0.0 };
         for c in 0..4 {
             let reference = a[c + 1] + t * (b[c + 1] - a[c + 1]);
             worst[c] = worst[c].max((row[c + 1] - reference).abs());
@@ -109,32 +85,23 @@ fn evrard_1472_energy_curves_match_the_stored_reference() {
     let rows = run_1472(REGRESSION_END, |_| {});
     let dev = deviation_from_stored(&rows);
     eprintln!("deviation from stored curve (K, U, W, E): {dev:?}");
-    assert!(
-        dev.iter().all(|&d| d < REGRESSION_TOLERANCE),
-        "energies left the stored curve: {dev:?}"
-    );
+    assert!(dev.iter().all(|&d| d < REGRESSION_TOLERANCE), "energies left the stored curve: {dev:?}");
 }
 
 #[test]
 fn regression_check_fails_without_viscosity_or_with_other_softening() {
     // The regression test must be able to fail: switching viscosity off or changing the
     // softening moves the curves by more than the tolerance.
-    let no_viscosity = deviation_from_stored(&run_1472(REGRESSION_END, |s| {
-        s.hydro.as_mut().unwrap().viscosity.alpha = 0.0
-    }));
+    let no_viscosity =
+        deviation_from_stored(&run_1472(REGRESSION_END, |s| s.hydro.as_mut().unwrap().viscosity.alpha = 0.0));
     eprintln!("no viscosity: {no_viscosity:?}");
     assert!(
         no_viscosity.iter().any(|&d| d > 2.0 * REGRESSION_TOLERANCE),
         "viscosity off went unnoticed: {no_viscosity:?}"
     );
-    let softer = deviation_from_stored(&run_1472(REGRESSION_END, |s| {
-        s.gravity.as_mut().unwrap().softening = 0.02
-    }));
+    let softer = deviation_from_stored(&run_1472(REGRESSION_END, |s| s.gravity.as_mut().unwrap().softening = 0.02));
     eprintln!("softening 0.02: {softer:?}");
-    assert!(
-        softer.iter().any(|&d| d > 2.0 * REGRESSION_TOLERANCE),
-        "softening change went unnoticed: {softer:?}"
-    );
+    assert!(softer.iter().any(|&d| d > 2.0 * REGRESSION_TOLERANCE), "softening change went unnoticed: {softer:?}");
 }
 
 #[test]
@@ -142,11 +109,7 @@ fn results_do_not_depend_on_the_thread_count() {
     // Every parallel loop is gather-only with per-particle sums in a fixed order, and the only
     // reductions are min/max, so 1 and 2 threads must give bit-identical energies.
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| run_1472(0.1, |_| {}))
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run_1472(0.1, |_| {}))
     };
     assert_eq!(run(1), run(2));
 }

@@ -2,25 +2,13 @@
 
 use treesph::core::DVec3;
 use treesph::ics::{evrard_random, plummer_sphere, InitialConditions};
-use treesph::octree::{
-    DirectSummation, GravityParams, MultipoleOrder, Octree, Opening, TreeConfig,
-};
+use treesph::octree::{DirectSummation, GravityParams, MultipoleOrder, Octree, Opening, TreeConfig};
 use treesph::study::{relative_force_errors, ErrorPercentiles};
 
-fn tree_accelerations(
-    ic: &InitialConditions,
-    params: &GravityParams,
-    previous: Option<&[DVec3]>,
-) -> Vec<DVec3> {
-    let tree = Octree::build(
-        &ic.positions,
-        Some(&ic.masses),
-        TreeConfig {
-            leaf_size: params.leaf_size,
-            multipoles: true,
-        },
-    )
-    .unwrap();
+fn tree_accelerations(ic: &InitialConditions, params: &GravityParams, previous: Option<&[DVec3]>) -> Vec<DVec3> {
+    let tree =
+        Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: params.leaf_size, multipoles: true })
+            .unwrap();
     let mut acc = vec![DVec3::ZERO; ic.len()];
     let mut pot = vec![0.0; ic.len()];
     tree.add_gravity(params, previous, &mut acc, &mut pot);
@@ -28,12 +16,7 @@ fn tree_accelerations(
 }
 
 fn geometric(theta: f64, order: MultipoleOrder, softening: f64) -> GravityParams {
-    GravityParams {
-        opening: Opening::Geometric { theta },
-        order,
-        softening,
-        ..Default::default()
-    }
+    GravityParams { opening: Opening::Geometric { theta }, order, softening, ..Default::default() }
 }
 
 /// Percentile table for θ ∈ {0.3, 0.5, 0.7} × {monopole, quadrupole}.
@@ -55,50 +38,23 @@ fn table(ic: &InitialConditions, softening: f64) -> Vec<(f64, MultipoleOrder, Er
 /// (monopole alone is 3–4× worse), so they bite.
 fn check_table(rows: &[(f64, MultipoleOrder, ErrorPercentiles)], label: &str) {
     for (theta, order, e) in rows {
-        eprintln!(
-            "{label}: θ = {theta}, {order:?}: p50 {:.2e} p99 {:.2e} max {:.2e}",
-            e.p50, e.p99, e.max
-        );
+        eprintln!("{label}: θ = {theta}, {order:?}: p50 {:.2e} p99 {:.2e} max {:.2e}", e.p50, e.p99, e.max);
         assert!(e.p50.is_finite() && e.max.is_finite());
     }
-    let get = |theta: f64, order: MultipoleOrder| {
-        rows.iter()
-            .find(|r| r.0 == theta && r.1 == order)
-            .unwrap()
-            .2
-    };
+    let get = |theta: f64, order: MultipoleOrder| rows.iter().find(|r| r.0 == theta && r.1 == order).unwrap().2;
     for order in [MultipoleOrder::Monopole, MultipoleOrder::Quadrupole] {
         let (a, b, c) = (get(0.3, order), get(0.5, order), get(0.7, order));
-        assert!(
-            a.p50 < b.p50 && b.p50 < c.p50,
-            "{label} {order:?}: median error must fall as θ falls"
-        );
-        assert!(
-            a.p99 < b.p99 && b.p99 < c.p99,
-            "{label} {order:?}: 99 % error must fall as θ falls"
-        );
+        assert!(a.p50 < b.p50 && b.p50 < c.p50, "{label} {order:?}: median error must fall as θ falls");
+        assert!(a.p99 < b.p99 && b.p99 < c.p99, "{label} {order:?}: 99 % error must fall as θ falls");
     }
     for theta in [0.3, 0.5, 0.7] {
-        let (m, q) = (
-            get(theta, MultipoleOrder::Monopole),
-            get(theta, MultipoleOrder::Quadrupole),
-        );
-        assert!(
-            q.p50 < m.p50 && q.p99 < m.p99,
-            "{label} θ = {theta}: quadrupole must beat monopole"
-        );
+        let (m, q) = (get(theta, MultipoleOrder::Monopole), get(theta, MultipoleOrder::Quadrupole));
+        assert!(q.p50 < m.p50 && q.p99 < m.p99, "{label} θ = {theta}: quadrupole must beat monopole");
     }
     let q5 = get(0.5, MultipoleOrder::Quadrupole);
-    assert!(
-        q5.p50 < 1e-3 && q5.p99 < 4e-3,
-        "{label}: quadrupole θ = 0.5 errors {q5:?} above the GUIDE anchors"
-    );
+    assert!(q5.p50 < 1e-3 && q5.p99 < 4e-3, "{label}: quadrupole θ = 0.5 errors {q5:?} above the GUIDE anchors");
     let q7 = get(0.7, MultipoleOrder::Quadrupole);
-    assert!(
-        q7.p99 < 1.5e-2,
-        "{label}: quadrupole θ = 0.7 99 % error {:.2e}",
-        q7.p99
-    );
+    assert!(q7.p99 < 1.5e-2, "{label}: quadrupole θ = 0.7 99 % error {:.2e}", q7.p99);
 }
 
 /// GADGET's relative criterion with α = 0.005, seeded by a θ = 0.5 first evaluation as in a
@@ -106,36 +62,18 @@ fn check_table(rows: &[(f64, MultipoleOrder, ErrorPercentiles)], label: &str) {
 /// tighter guard of 4e-3 is asserted as well.
 fn check_relative(ic: &InitialConditions, softening: f64, label: &str) {
     let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
-    let first = tree_accelerations(
-        ic,
-        &geometric(0.5, MultipoleOrder::Quadrupole, softening),
-        None,
-    );
+    let first = tree_accelerations(ic, &geometric(0.5, MultipoleOrder::Quadrupole, softening), None);
     let params = GravityParams {
-        opening: Opening::Relative {
-            alpha: 0.005,
-            fallback_theta: 0.5,
-        },
+        opening: Opening::Relative { alpha: 0.005, fallback_theta: 0.5 },
         order: MultipoleOrder::Quadrupole,
         softening,
         ..Default::default()
     };
     let acc = tree_accelerations(ic, &params, Some(&first));
     let e = relative_force_errors(&acc, &exact);
-    eprintln!(
-        "{label}: relative α = 0.005: p50 {:.2e} p99 {:.2e} max {:.2e}",
-        e.p50, e.p99, e.max
-    );
-    assert!(
-        e.p99 <= 0.01,
-        "{label}: relative criterion 99 % error {:.2e} > 1 %",
-        e.p99
-    );
-    assert!(
-        e.p99 <= 4e-3,
-        "{label}: relative criterion 99 % error {:.2e} regressed",
-        e.p99
-    );
+    eprintln!("{label}: relative α = 0.005: p50 {:.2e} p99 {:.2e} max {:.2e}", e.p50, e.p99, e.max);
+    assert!(e.p99 <= 0.01, "{label}: relative criterion 99 % error {:.2e} > 1 %", e.p99);
+    assert!(e.p99 <= 4e-3, "{label}: relative criterion 99 % error {:.2e} regressed", e.p99);
 }
 
 #[test]
@@ -157,12 +95,7 @@ fn degenerate_gravity_inputs_give_finite_results() {
     // All particles at one point with softening: zero force, finite potential −(N−1) m/ε.
     let positions = vec![DVec3::new(1.0, 2.0, 3.0); 50];
     let masses = vec![0.02; 50];
-    let ic = InitialConditions {
-        positions,
-        velocities: vec![DVec3::ZERO; 50],
-        masses,
-        ..Default::default()
-    };
+    let ic = InitialConditions { positions, velocities: vec![DVec3::ZERO; 50], masses, ..Default::default() };
     let acc = tree_accelerations(&ic, &geometric(0.5, MultipoleOrder::Quadrupole, 0.1), None);
     assert!(acc.iter().all(|a| a.length() == 0.0));
     // A single particle feels nothing.
@@ -172,8 +105,5 @@ fn degenerate_gravity_inputs_give_finite_results() {
         masses: vec![1.0],
         ..Default::default()
     };
-    assert_eq!(
-        tree_accelerations(&one, &GravityParams::default(), None),
-        vec![DVec3::ZERO]
-    );
+    assert_eq!(tree_accelerations(&one, &GravityParams::default(), None), vec![DVec3::ZERO]);
 }

@@ -12,46 +12,25 @@ fn scene_error(json: &str) -> String {
 
 fn evrard_json_with(from: &str, to: &str) -> String {
     let text = treesph::scene::EVRARD_SCENE_JSON;
-    assert!(
-        text.contains(from),
-        "fixture: `{from}` not in the embedded scene"
-    );
+    assert!(text.contains(from), "fixture: `{from}` not in the embedded scene");
     text.replacen(from, to, 1)
 }
 
 #[test]
 fn bad_scenes_are_rejected_with_the_offending_field_named() {
-    let e = scene_error(&evrard_json_with(
-        "\"softening\": 0.01",
-        "\"softening\": 0.01, \"thta\": 0.4",
-    ));
+    let e = scene_error(&evrard_json_with("\"softening\": 0.01", "\"softening\": 0.01, \"thta\": 0.4"));
     assert!(e.contains("thta"), "{e}");
-    let e = scene_error(&evrard_json_with(
-        "\"softening\": 0.01",
-        "\"softening\": -1",
-    ));
+    let e = scene_error(&evrard_json_with("\"softening\": 0.01", "\"softening\": -1"));
     assert!(e.contains("gravity.softening"), "{e}");
-    let e = scene_error(&evrard_json_with(
-        "\"particles\": 10000",
-        "\"particles\": 0",
-    ));
+    let e = scene_error(&evrard_json_with("\"particles\": 10000", "\"particles\": 0"));
     assert!(e.contains("initial_conditions.particles"), "{e}");
-    let e = scene_error(&evrard_json_with(
-        "\"kernel\": \"cubic_spline\"",
-        "\"kernel\": \"gaussian\"",
-    ));
+    let e = scene_error(&evrard_json_with("\"kernel\": \"cubic_spline\"", "\"kernel\": \"gaussian\""));
     assert!(e.contains("hydro.kernel"), "{e}");
-    let e = scene_error(&evrard_json_with(
-        "\"end_time\": 3.0",
-        "\"end_time\": 3.0e400",
-    ));
+    let e = scene_error(&evrard_json_with("\"end_time\": 3.0", "\"end_time\": 3.0e400"));
     assert!(e.contains("end_time") || e.contains("number"), "{e}");
     let e = scene_error(&evrard_json_with("\"courant\": 0.15", "\"courant\": 0"));
     assert!(e.contains("integrator.courant"), "{e}");
-    let e = scene_error(&evrard_json_with(
-        "\"snapshot_times\": [0.8]",
-        "\"snapshot_times\": [4.0]",
-    ));
+    let e = scene_error(&evrard_json_with("\"snapshot_times\": [0.8]", "\"snapshot_times\": [4.0]"));
     assert!(e.contains("output.snapshot_times[0]"), "{e}");
     let e = scene_error("{ \"name\": \"x\", ");
     assert!(e.contains("test.json"), "{e}");
@@ -60,18 +39,13 @@ fn bad_scenes_are_rejected_with_the_offending_field_named() {
 #[test]
 fn non_finite_particles_are_an_error_naming_the_particle() {
     let mut scene = Scene::evrard();
-    scene.initial_conditions =
-        treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 500 };
-    let mut ic = treesph::simulation::initial_conditions(&scene.initial_conditions);
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 500 };
+    let mut ic = treesph::simulation::initial_conditions(&scene).unwrap();
     ic.positions[42].x = f64::NAN;
-    let err = Simulation::with_initial_conditions(scene, ic)
-        .err()
-        .expect("NaN must be rejected");
+    let err = Simulation::with_initial_conditions(scene, ic).err().expect("NaN must be rejected");
     let text = err.to_string();
     assert!(
-        matches!(err, Error::Physics { .. })
-            && text.contains("particle 42")
-            && text.contains("position"),
+        matches!(err, Error::Physics { .. }) && text.contains("particle 42") && text.contains("position"),
         "{text}"
     );
 }
@@ -79,8 +53,7 @@ fn non_finite_particles_are_an_error_naming_the_particle() {
 #[test]
 fn gadget_snapshots_round_trip_in_single_and_double_precision() {
     let mut scene = Scene::evrard();
-    scene.initial_conditions =
-        treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 800 };
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 800 };
     let mut sim = Simulation::from_scene(scene).unwrap();
     sim.start().unwrap();
     let dir = std::env::temp_dir().join(format!("treesph-snap-{}", std::process::id()));

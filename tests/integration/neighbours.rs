@@ -5,12 +5,7 @@ use treesph::core::{DVec3, Domain};
 use treesph::ics::plummer_sphere;
 use treesph::octree::{NeighbourMode, Octree, TreeConfig};
 
-fn brute_force(
-    positions: &[DVec3],
-    radii: &[f64],
-    domain: &Domain,
-    mode: NeighbourMode,
-) -> Vec<Vec<u32>> {
+fn brute_force(positions: &[DVec3], radii: &[f64], domain: &Domain, mode: NeighbourMode) -> Vec<Vec<u32>> {
     (0..positions.len())
         .map(|i| {
             (0..positions.len())
@@ -28,29 +23,13 @@ fn brute_force(
 }
 
 /// The tree must return exactly the brute-force sets: there is no tolerance in a set.
-fn assert_identical_neighbour_sets(
-    positions: &[DVec3],
-    radii: &[f64],
-    domain: Domain,
-    leaf_size: usize,
-) {
-    let mut tree = Octree::build(
-        positions,
-        None,
-        TreeConfig {
-            leaf_size,
-            multipoles: false,
-        },
-    )
-    .unwrap();
+fn assert_identical_neighbour_sets(positions: &[DVec3], radii: &[f64], domain: Domain, leaf_size: usize) {
+    let mut tree = Octree::build(positions, None, TreeConfig { leaf_size, multipoles: false }).unwrap();
     for mode in [NeighbourMode::Gather, NeighbourMode::Symmetric] {
         let from_tree = tree.neighbour_lists(&domain, radii, mode);
         let truth = brute_force(positions, radii, &domain, mode);
         for i in 0..positions.len() {
-            assert_eq!(
-                from_tree[i], truth[i],
-                "{mode:?}: neighbours of particle {i} differ"
-            );
+            assert_eq!(from_tree[i], truth[i], "{mode:?}: neighbours of particle {i} differ");
         }
         let mean = truth.iter().map(Vec::len).sum::<usize>() as f64 / truth.len() as f64;
         assert!(mean > 20.0, "test must probe many neighbours, got {mean}");
@@ -67,9 +46,7 @@ fn jittered_radii(base: &[f64], rng: &mut StdRng) -> Vec<f64> {
 fn neighbour_sets_match_brute_force_in_a_uniform_cube_with_coincident_points() {
     let mut rng = StdRng::seed_from_u64(1);
     let n = 4000;
-    let mut positions: Vec<DVec3> = (0..n)
-        .map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen()))
-        .collect();
+    let mut positions: Vec<DVec3> = (0..n).map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen())).collect();
     // 40 exact duplicates and a cluster of 30 coincident points.
     for k in 0..40 {
         positions.push(positions[k * 7]);
@@ -90,8 +67,7 @@ fn neighbour_sets_match_brute_force_in_a_clustered_plummer_sphere() {
         .positions
         .iter()
         .map(|p| {
-            let n_local =
-                3.0 * 4000.0 / (4.0 * std::f64::consts::PI) * (1.0 + p.length_squared()).powf(-2.5);
+            let n_local = 3.0 * 4000.0 / (4.0 * std::f64::consts::PI) * (1.0 + p.length_squared()).powf(-2.5);
             (3.0 * 50.0 / (4.0 * std::f64::consts::PI * n_local)).cbrt()
         })
         .collect();
@@ -104,15 +80,8 @@ fn neighbour_sets_match_brute_force_in_a_periodic_box_including_faces() {
     let mut rng = StdRng::seed_from_u64(4);
     let length = DVec3::new(1.0, 0.5, 0.5);
     let n = 3000;
-    let mut positions: Vec<DVec3> = (0..n)
-        .map(|_| {
-            DVec3::new(
-                rng.gen::<f64>(),
-                0.5 * rng.gen::<f64>(),
-                0.5 * rng.gen::<f64>(),
-            )
-        })
-        .collect();
+    let mut positions: Vec<DVec3> =
+        (0..n).map(|_| DVec3::new(rng.gen::<f64>(), 0.5 * rng.gen::<f64>(), 0.5 * rng.gen::<f64>())).collect();
     // Particles exactly on the lower faces and corners.
     positions.push(DVec3::ZERO);
     positions.push(DVec3::new(0.0, 0.25, 0.0));

@@ -22,20 +22,12 @@ impl Default for Domain {
 impl Domain {
     /// Open (non-periodic) space.
     pub const fn open() -> Self {
-        Self {
-            min: DVec3::ZERO,
-            length: DVec3::ONE,
-            periodic: [false; 3],
-        }
+        Self { min: DVec3::ZERO, length: DVec3::ONE, periodic: [false; 3] }
     }
 
     /// A box periodic along the flagged axes.
     pub fn periodic_box(min: DVec3, length: DVec3, periodic: [bool; 3]) -> Self {
-        Self {
-            min,
-            length,
-            periodic,
-        }
+        Self { min, length, periodic }
     }
 
     /// True if any axis is periodic.

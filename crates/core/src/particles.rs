@@ -72,11 +72,7 @@ impl GasFields {
     /// at `initial_smoothing_length` and are solved for by the hydro scheme.
     pub fn new(internal_energy: Vec<f64>, initial_smoothing_length: Vec<f64>) -> Self {
         let n = internal_energy.len();
-        assert_eq!(
-            n,
-            initial_smoothing_length.len(),
-            "one smoothing length per particle"
-        );
+        assert_eq!(n, initial_smoothing_length.len(), "one smoothing length per particle");
         Self {
             internal_energy,
             internal_energy_rate: vec![0.0; n],
@@ -124,11 +120,7 @@ impl GasFields {
 impl GravityFields {
     /// Zeroed gravity fields for `n` particles.
     pub fn new(n: usize) -> Self {
-        Self {
-            acceleration: vec![DVec3::ZERO; n],
-            potential: vec![0.0; n],
-            external_potential: vec![0.0; n],
-        }
+        Self { acceleration: vec![DVec3::ZERO; n], potential: vec![0.0; n], external_potential: vec![0.0; n] }
     }
 
     fn reorder(&mut self, order: &[u32]) {
@@ -201,30 +193,17 @@ impl Particles {
     pub fn validate(&self) -> Result<(), CoreError> {
         for i in 0..self.len() {
             if !self.positions[i].is_finite() {
-                return Err(CoreError::NonFinite {
-                    field: "position",
-                    particle: i,
-                });
+                return Err(CoreError::NonFinite { field: "position", particle: i });
             }
             if !self.velocities[i].is_finite() {
-                return Err(CoreError::NonFinite {
-                    field: "velocity",
-                    particle: i,
-                });
+                return Err(CoreError::NonFinite { field: "velocity", particle: i });
             }
             let m = self.masses[i];
             if !m.is_finite() {
-                return Err(CoreError::NonFinite {
-                    field: "mass",
-                    particle: i,
-                });
+                return Err(CoreError::NonFinite { field: "mass", particle: i });
             }
             if m <= 0.0 {
-                return Err(CoreError::NotPositive {
-                    field: "mass",
-                    particle: i,
-                    value: m,
-                });
+                return Err(CoreError::NotPositive { field: "mass", particle: i, value: m });
             }
         }
         if let Some(gas) = &self.gas {
@@ -238,31 +217,17 @@ impl Particles {
             for i in 0..gas.len() {
                 let u = gas.internal_energy[i];
                 if !u.is_finite() {
-                    return Err(CoreError::NonFinite {
-                        field: "internal energy",
-                        particle: i,
-                    });
+                    return Err(CoreError::NonFinite { field: "internal energy", particle: i });
                 }
                 if u < 0.0 {
-                    return Err(CoreError::NotPositive {
-                        field: "internal energy",
-                        particle: i,
-                        value: u,
-                    });
+                    return Err(CoreError::NotPositive { field: "internal energy", particle: i, value: u });
                 }
                 let h = gas.smoothing_length[i];
                 if !h.is_finite() {
-                    return Err(CoreError::NonFinite {
-                        field: "smoothing length",
-                        particle: i,
-                    });
+                    return Err(CoreError::NonFinite { field: "smoothing length", particle: i });
                 }
                 if h <= 0.0 {
-                    return Err(CoreError::NotPositive {
-                        field: "smoothing length",
-                        particle: i,
-                        value: h,
-                    });
+                    return Err(CoreError::NotPositive { field: "smoothing length", particle: i, value: h });
                 }
             }
         }
@@ -293,27 +258,11 @@ mod tests {
 
     #[test]
     fn validate_names_the_bad_particle() {
-        let mut p = Particles::new(
-            vec![DVec3::ZERO, DVec3::new(f64::NAN, 0.0, 0.0)],
-            vec![DVec3::ZERO; 2],
-            vec![1.0; 2],
-        );
-        assert_eq!(
-            p.validate(),
-            Err(CoreError::NonFinite {
-                field: "position",
-                particle: 1
-            })
-        );
+        let mut p =
+            Particles::new(vec![DVec3::ZERO, DVec3::new(f64::NAN, 0.0, 0.0)], vec![DVec3::ZERO; 2], vec![1.0; 2]);
+        assert_eq!(p.validate(), Err(CoreError::NonFinite { field: "position", particle: 1 }));
         p.positions[1] = DVec3::ONE;
         p.masses[0] = -1.0;
-        assert!(matches!(
-            p.validate(),
-            Err(CoreError::NotPositive {
-                field: "mass",
-                particle: 0,
-                ..
-            })
-        ));
+        assert!(matches!(p.validate(), Err(CoreError::NotPositive { field: "mass", particle: 0, .. })));
     }
 }

@@ -68,12 +68,7 @@ pub trait HydroScheme: Send {
     fn name(&self) -> &str;
 
     /// Evaluates density, pressure and hydro forces for all gas particles.
-    fn compute(
-        &mut self,
-        input: HydroInput<'_>,
-        gas: &mut GasFields,
-        work: &mut WorkLog,
-    ) -> Result<(), CoreError>;
+    fn compute(&mut self, input: HydroInput<'_>, gas: &mut GasFields, work: &mut WorkLog) -> Result<(), CoreError>;
 
     /// False for EOS without an energy equation (isothermal, barotropic): the integrator then
     /// leaves `internal_energy` untouched.
@@ -87,11 +82,7 @@ pub trait HydroScheme: Send {
 pub trait ForceModel {
     /// Writes `particles.accelerations` (total) and, for gas, `internal_energy_rate`,
     /// `max_signal_velocity` and the other gas fields, at the current positions and velocities.
-    fn evaluate(
-        &mut self,
-        particles: &mut crate::Particles,
-        work: &mut WorkLog,
-    ) -> Result<(), CoreError>;
+    fn evaluate(&mut self, particles: &mut crate::Particles, work: &mut WorkLog) -> Result<(), CoreError>;
 
     /// Plummer-equivalent gravitational softening for the `√(2ηε/|a|)` criterion; 0 if none.
     fn softening_length(&self) -> f64;

@@ -152,12 +152,7 @@ impl WorkLog {
         for m in Module::ALL {
             let t = self.elapsed(m).as_secs_f64();
             let share = if total > 0.0 { 100.0 * t / total } else { 0.0 };
-            s.push_str(&format!(
-                "{:<18}  {:>13.3}  {:>5.1} %\n",
-                m.name(),
-                t,
-                share
-            ));
+            s.push_str(&format!("{:<18}  {:>13.3}  {:>5.1} %\n", m.name(), t, share));
         }
         s.push_str(&format!("{:<18}  {:>13.3}\n", "total", total));
         s.push_str("counter                             count\n");

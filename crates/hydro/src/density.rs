@@ -29,12 +29,7 @@ pub struct DensityParams {
 
 impl Default for DensityParams {
     fn default() -> Self {
-        Self {
-            neighbours: 64.0,
-            tolerance: 1e-6,
-            max_iterations: 100,
-            max_smoothing_length: f64::INFINITY,
-        }
+        Self { neighbours: 64.0, tolerance: 1e-6, max_iterations: 100, max_smoothing_length: f64::INFINITY }
     }
 }
 
@@ -70,22 +65,10 @@ pub struct DensitySolution {
 /// step once the integrator predicts h, at a 33 % larger volume than h itself.
 const CACHE_MARGIN: f64 = 1.1;
 
-fn gather(
-    tree: &Octree,
-    domain: &Domain,
-    point: DVec3,
-    radius: f64,
-    masses: &[f64],
-    cache: &mut Vec<CachedNeighbour>,
-) {
+fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f64], cache: &mut Vec<CachedNeighbour>) {
     cache.clear();
     tree.for_each_within(domain, point, radius, |j, dx, r2| {
-        cache.push(CachedNeighbour {
-            index: j as u32,
-            separation: dx,
-            distance2: r2,
-            mass: masses[j],
-        });
+        cache.push(CachedNeighbour { index: j as u32, separation: dx, distance2: r2, mass: masses[j] });
     });
 }
 
@@ -134,14 +117,7 @@ pub fn solve<K: Kernel>(
     for _ in 0..params.max_iterations {
         if h > radius {
             radius = CACHE_MARGIN * h;
-            gather(
-                tree,
-                domain,
-                point,
-                radius.min(h_cap * (1.0 + 1e-12)),
-                masses,
-                cache,
-            );
+            gather(tree, domain, point, radius.min(h_cap * (1.0 + 1e-12)), masses, cache);
             walks += 1;
         }
         let (rho, drho, count) = sums(kernel, cache, h);
@@ -173,11 +149,7 @@ pub fn solve<K: Kernel>(
         };
         next = next.min(h_cap);
         if (next - h).abs() <= params.tolerance * h {
-            let (rho, drho, count) = if next == h {
-                (rho, drho, count)
-            } else {
-                sums(kernel, cache, next)
-            };
+            let (rho, drho, count) = if next == h { (rho, drho, count) } else { sums(kernel, cache, next) };
             if next > radius {
                 // Only when h sits at the cache edge: re-gather at the top of the loop.
                 h = next;
@@ -193,9 +165,5 @@ pub fn solve<K: Kernel>(
         }
         h = next;
     }
-    Err(CoreError::SmoothingLengthNotConverged {
-        particle,
-        smoothing_length: h,
-        iterations: params.max_iterations,
-    })
+    Err(CoreError::SmoothingLengthNotConverged { particle, smoothing_length: h, iterations: params.max_iterations })
 }

@@ -34,10 +34,7 @@ impl Eos {
                 ((gamma - 1.0) * rho * u, (gamma * (gamma - 1.0) * u).sqrt())
             }
             Eos::Isothermal { sound_speed } => (sound_speed * sound_speed * rho, sound_speed),
-            Eos::Barotropic {
-                sound_speed,
-                critical_density,
-            } => {
+            Eos::Barotropic { sound_speed, critical_density } => {
                 let x43 = (rho / critical_density).powf(4.0 / 3.0);
                 let s = 1.0 + x43;
                 let c2 = sound_speed * sound_speed;
@@ -62,15 +59,11 @@ impl Eos {
             Eos::Isothermal { sound_speed } | Eos::Barotropic { sound_speed, .. }
                 if !(sound_speed.is_finite() && sound_speed > 0.0) =>
             {
-                Err(format!(
-                    "hydro.eos.sound_speed = {sound_speed} must be positive"
-                ))
+                Err(format!("hydro.eos.sound_speed = {sound_speed} must be positive"))
             }
-            Eos::Barotropic {
-                critical_density, ..
-            } if !(critical_density.is_finite() && critical_density > 0.0) => Err(format!(
-                "hydro.eos.critical_density = {critical_density} must be positive"
-            )),
+            Eos::Barotropic { critical_density, .. } if !(critical_density.is_finite() && critical_density > 0.0) => {
+                Err(format!("hydro.eos.critical_density = {critical_density} must be positive"))
+            }
             _ => Ok(()),
         }
     }
@@ -82,14 +75,10 @@ mod tests {
 
     #[test]
     fn barotropic_sound_speed_is_the_pressure_derivative() {
-        let eos = Eos::Barotropic {
-            sound_speed: 0.3,
-            critical_density: 2.0,
-        };
+        let eos = Eos::Barotropic { sound_speed: 0.3, critical_density: 2.0 };
         for rho in [0.01, 1.0, 2.0, 50.0] {
             let d = 1e-6 * rho;
-            let dp = (eos.pressure_and_sound_speed(rho + d, 0.0).0
-                - eos.pressure_and_sound_speed(rho - d, 0.0).0)
+            let dp = (eos.pressure_and_sound_speed(rho + d, 0.0).0 - eos.pressure_and_sound_speed(rho - d, 0.0).0)
                 / (2.0 * d);
             let c = eos.pressure_and_sound_speed(rho, 0.0).1;
             assert!((c * c - dp).abs() < 1e-7 * dp, "ρ = {rho}");

@@ -4,9 +4,7 @@ use crate::density::{self, CachedNeighbour, DensityParams};
 use crate::{Eos, Viscosity};
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{
-    CoreError, Counter, Domain, GasFields, HydroInput, HydroScheme, Module, WorkLog,
-};
+use treesph_core::{CoreError, Counter, Domain, GasFields, HydroInput, HydroScheme, Module, WorkLog};
 use treesph_kernels::{with_kernel, Kernel, KernelKind};
 use treesph_octree::{Octree, TreeConfig};
 
@@ -51,10 +49,7 @@ impl SphParams {
     pub fn for_kernel(kernel: KernelKind) -> Self {
         Self {
             kernel,
-            density: DensityParams {
-                neighbours: kernel.default_neighbours(),
-                ..Default::default()
-            },
+            density: DensityParams { neighbours: kernel.default_neighbours(), ..Default::default() },
             eos: Eos::IdealGas { gamma: 5.0 / 3.0 },
             viscosity: Viscosity::default(),
             leaf_size: 8,
@@ -69,19 +64,13 @@ impl SphParams {
             return bad(format!("hydro.neighbours = {} must be ≥ 1", d.neighbours));
         }
         if !(d.tolerance.is_finite() && d.tolerance > 0.0 && d.tolerance < 0.1) {
-            return bad(format!(
-                "hydro.h_tolerance = {} must be in (0, 0.1)",
-                d.tolerance
-            ));
+            return bad(format!("hydro.h_tolerance = {} must be in (0, 0.1)", d.tolerance));
         }
         if d.max_iterations == 0 {
             return bad("hydro.max_iterations must be ≥ 1".into());
         }
         if d.max_smoothing_length.is_nan() || d.max_smoothing_length <= 0.0 {
-            return bad(format!(
-                "hydro.max_smoothing_length = {} must be positive",
-                d.max_smoothing_length
-            ));
+            return bad(format!("hydro.max_smoothing_length = {} must be positive", d.max_smoothing_length));
         }
         self.eos.validate().map_err(CoreError::InvalidInput)?;
         let v = &self.viscosity;
@@ -89,10 +78,7 @@ impl SphParams {
             return bad(format!("hydro.viscosity.alpha = {} must be ≥ 0", v.alpha));
         }
         if !(v.signal_velocity_beta.is_finite() && v.signal_velocity_beta >= 0.0) {
-            return bad(format!(
-                "hydro.viscosity.beta = {} must be ≥ 0",
-                v.signal_velocity_beta
-            ));
+            return bad(format!("hydro.viscosity.beta = {} must be ≥ 0", v.signal_velocity_beta));
         }
         if self.leaf_size == 0 {
             return bad("hydro.leaf_size must be ≥ 1".into());
@@ -144,24 +130,11 @@ pub trait PairForce: Copy + Send + Sync + 'static {
 
 /// `w_ij = v_ij · r̂_ij` and the viscosity of the pair.
 #[inline(always)]
-fn approach<'a>(
-    viscosity: &Viscosity,
-    i: &'a ForceInput,
-    j: &'a ForceInput,
-    dx: DVec3,
-    r: f64,
-) -> (DVec3, f64, f64) {
+fn approach<'a>(viscosity: &Viscosity, i: &'a ForceInput, j: &'a ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64) {
     let v_ij = i.velocity - j.velocity;
     let w = v_ij.dot(dx) / r;
     let balsara = 0.5 * (i.balsara + j.balsara);
-    let (pi_ij, v_sig) = viscosity.pair(
-        w,
-        i.sound_speed,
-        j.sound_speed,
-        i.density,
-        j.density,
-        balsara,
-    );
+    let (pi_ij, v_sig) = viscosity.pair(w, i.sound_speed, j.sound_speed, i.density, j.density, balsara);
     (v_ij, pi_ij, v_sig)
 }
 
@@ -238,12 +211,7 @@ pub struct Sph<K: Kernel, F: PairForce> {
 impl<K: Kernel, F: PairForce + Default> Sph<K, F> {
     /// A solver with kernel `kernel` (whose kind must match `params.kernel`).
     pub fn new(kernel: K, params: SphParams) -> Self {
-        Self {
-            params,
-            kernel,
-            _formula: F::default(),
-            force_inputs: Vec::new(),
-        }
+        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new() }
     }
 }
 
@@ -301,10 +269,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                     let mut div = 0.0;
                     let mut curl = DVec3::ZERO;
                     let h2 = h * h;
-                    for nb in cache
-                        .iter()
-                        .filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0)
-                    {
+                    for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
                         let grad = kernel.gradient_factor(nb.distance2.sqrt(), h) * nb.separation;
                         let v_ij = input.velocities[i] - input.velocities[nb.index as usize];
                         div -= nb.mass * v_ij.dot(grad);
@@ -313,11 +278,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                     // f_i = [1 + (h/3ρ) ∂ρ/∂h]⁻¹ (Springel & Hernquist 2002 eq. 8). For a particle
                     // alone in its kernel the bracket → 0; it is floored at 0.2 (f ≤ 5), a
                     // documented limiter that leaves the energy identity intact.
-                    let omega = if F::GRAD_H {
-                        (1.0 + h / (3.0 * rho) * sol.density_derivative).max(0.2)
-                    } else {
-                        1.0
-                    };
+                    let omega = if F::GRAD_H { (1.0 + h / (3.0 * rho) * sol.density_derivative).max(0.2) } else { 1.0 };
                     Ok(DensityOutput {
                         smoothing_length: h,
                         density: rho,
@@ -342,12 +303,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         self.params.eos.evolves_internal_energy()
     }
 
-    fn compute(
-        &mut self,
-        input: HydroInput<'_>,
-        gas: &mut GasFields,
-        work: &mut WorkLog,
-    ) -> Result<(), CoreError> {
+    fn compute(&mut self, input: HydroInput<'_>, gas: &mut GasFields, work: &mut WorkLog) -> Result<(), CoreError> {
         self.params.validate()?;
         let n = input.positions.len();
         if gas.len() != n || input.velocities.len() != n || input.masses.len() != n {
@@ -362,13 +318,8 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         if n == 0 {
             return Ok(());
         }
-        let config = TreeConfig {
-            leaf_size: self.params.leaf_size,
-            multipoles: false,
-        };
-        let mut tree = work.time(Module::TreeBuild, |_| {
-            Octree::build(input.positions, None, config)
-        })?;
+        let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: false };
+        let mut tree = work.time(Module::TreeBuild, |_| Octree::build(input.positions, None, config))?;
         work.count(Counter::TreeBuilds, 1);
 
         // Density loop.
@@ -424,22 +375,16 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 // A particle alone still has its own signal velocity 2c for the Courant step.
                 let mut v_sig_max = 2.0 * me.sound_speed;
                 let mut count = 0u64;
-                tree.for_each_symmetric(
-                    domain,
-                    input.positions[i],
-                    me.smoothing_length,
-                    |j, dx, r2| {
-                        if j == i || r2 == 0.0 {
-                            return;
-                        }
-                        let (a, d, v_sig) =
-                            F::pair(&kernel, &viscosity, me, &inputs[j], dx, r2.sqrt());
-                        acc += a;
-                        du += d;
-                        v_sig_max = v_sig_max.max(v_sig);
-                        count += 1;
-                    },
-                );
+                tree.for_each_symmetric(domain, input.positions[i], me.smoothing_length, |j, dx, r2| {
+                    if j == i || r2 == 0.0 {
+                        return;
+                    }
+                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, &inputs[j], dx, r2.sqrt());
+                    acc += a;
+                    du += d;
+                    v_sig_max = v_sig_max.max(v_sig);
+                    count += 1;
+                });
                 (acc, du, v_sig_max, count)
             })
             .collect();
@@ -454,10 +399,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         work.count(Counter::NeighbourSearches, n as u64);
         work.count(Counter::HydroPairs, pairs);
         if let Some(i) = gas.acceleration.iter().position(|a| !a.is_finite()) {
-            return Err(CoreError::NonFinite {
-                field: "hydro acceleration",
-                particle: i,
-            });
+            return Err(CoreError::NonFinite { field: "hydro acceleration", particle: i });
         }
         Ok(())
     }

@@ -23,9 +23,7 @@ impl Setup {
             masses: &self.masses,
             domain: &self.domain,
         };
-        scheme
-            .compute(input, &mut self.gas, &mut WorkLog::new())
-            .unwrap();
+        scheme.compute(input, &mut self.gas, &mut WorkLog::new()).unwrap();
     }
 }
 
@@ -53,12 +51,8 @@ fn periodic_lattice(g: usize, u: f64) -> Setup {
 
 fn random_gas(n: usize, seed: u64) -> Setup {
     let mut rng = StdRng::seed_from_u64(seed);
-    let positions: Vec<DVec3> = (0..n)
-        .map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen()))
-        .collect();
-    let velocities: Vec<DVec3> = (0..n)
-        .map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen()) - 0.5)
-        .collect();
+    let positions: Vec<DVec3> = (0..n).map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen())).collect();
+    let velocities: Vec<DVec3> = (0..n).map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen()) - 0.5).collect();
     let masses: Vec<f64> = (0..n).map(|_| rng.gen_range(0.5..1.5) / n as f64).collect();
     let u: Vec<f64> = (0..n).map(|_| rng.gen_range(0.5..2.0)).collect();
     Setup {
@@ -82,32 +76,16 @@ fn density_of_a_uniform_lattice_equals_the_lattice_density() {
         let mut s = periodic_lattice(g, 1.0);
         s.run(SchemeKind::GradH, SphParams::for_kernel(kernel));
         let exact = (g * g * g) as f64;
-        eprintln!(
-            "{}: lattice density error {:.2e}",
-            kernel.name(),
-            (s.gas.density[0] / exact - 1.0).abs()
-        );
+        eprintln!("{}: lattice density error {:.2e}", kernel.name(), (s.gas.density[0] / exact - 1.0).abs());
         for (i, rho) in s.gas.density.iter().enumerate() {
             let err = (rho / exact - 1.0).abs();
-            assert!(
-                err < 5e-3,
-                "{}: particle {i} density error {err:.2e}",
-                kernel.name()
-            );
+            assert!(err < 5e-3, "{}: particle {i} density error {err:.2e}", kernel.name());
         }
         // Lattice symmetry: every particle gets the same h, and N_ngb is met.
         let h0 = s.gas.smoothing_length[0];
-        assert!(s
-            .gas
-            .smoothing_length
-            .iter()
-            .all(|h| (h / h0 - 1.0).abs() < 1e-9));
+        assert!(s.gas.smoothing_length.iter().all(|h| (h / h0 - 1.0).abs() < 1e-9));
         let n_ngb = 4.0 / 3.0 * std::f64::consts::PI * h0.powi(3) * s.gas.density[0];
-        assert!(
-            (n_ngb / kernel.default_neighbours() - 1.0).abs() < 1e-5,
-            "{}: N_ngb = {n_ngb}",
-            kernel.name()
-        );
+        assert!((n_ngb / kernel.default_neighbours() - 1.0).abs() < 1e-5, "{}: N_ngb = {n_ngb}", kernel.name());
     }
 }
 
@@ -119,21 +97,9 @@ fn forces_on_a_uniform_periodic_lattice_vanish() {
         let mut s = periodic_lattice(12, 1.5);
         s.run(kind, SphParams::for_kernel(KernelKind::CubicSpline));
         let scale = s.gas.pressure[0] / (s.gas.density[0] * s.gas.smoothing_length[0]);
-        let worst = s
-            .gas
-            .acceleration
-            .iter()
-            .map(|a| a.length())
-            .fold(0.0, f64::max);
-        assert!(
-            worst < 1e-10 * scale,
-            "{kind:?}: |a| = {worst:e} vs scale {scale:e}"
-        );
-        assert!(s
-            .gas
-            .internal_energy_rate
-            .iter()
-            .all(|du| du.abs() < 1e-10 * scale));
+        let worst = s.gas.acceleration.iter().map(|a| a.length()).fold(0.0, f64::max);
+        assert!(worst < 1e-10 * scale, "{kind:?}: |a| = {worst:e} vs scale {scale:e}");
+        assert!(s.gas.internal_energy_rate.iter().all(|du| du.abs() < 1e-10 * scale));
     }
 }
 
@@ -153,11 +119,7 @@ fn grad_h_scheme_conserves_energy_to_round_off_without_viscosity() {
             total += kinetic + thermal;
             scale += kinetic.abs() + thermal.abs();
         }
-        assert!(
-            total.abs() < 1e-10 * scale,
-            "{}: dE/dt = {total:e}, scale {scale:e}",
-            kernel.name()
-        );
+        assert!(total.abs() < 1e-10 * scale, "{}: dE/dt = {total:e}, scale {scale:e}", kernel.name());
     }
 }
 
@@ -167,17 +129,9 @@ fn hydro_forces_conserve_momentum_to_round_off() {
     for kind in [SchemeKind::GradH, SchemeKind::Classic] {
         let mut s = random_gas(2000, 10);
         s.run(kind, SphParams::for_kernel(KernelKind::CubicSpline));
-        let total: DVec3 = (0..s.masses.len())
-            .map(|i| s.masses[i] * s.gas.acceleration[i])
-            .sum();
-        let scale: f64 = (0..s.masses.len())
-            .map(|i| s.masses[i] * s.gas.acceleration[i].length())
-            .sum();
-        assert!(
-            total.length() < 1e-12 * scale,
-            "{kind:?}: |Σ m a| = {:e} vs {scale:e}",
-            total.length()
-        );
+        let total: DVec3 = (0..s.masses.len()).map(|i| s.masses[i] * s.gas.acceleration[i]).sum();
+        let scale: f64 = (0..s.masses.len()).map(|i| s.masses[i] * s.gas.acceleration[i].length()).sum();
+        assert!(total.length() < 1e-12 * scale, "{kind:?}: |Σ m a| = {:e} vs {scale:e}", total.length());
     }
 }
 
@@ -186,11 +140,7 @@ fn viscosity_only_heats() {
     // Π_ij > 0 only for approaching pairs, where v_ij·∇W̄ > 0: the viscous du/dt of every
     // particle is ≥ 0. Compare each particle's du/dt with and without viscosity.
     let mut params = SphParams::for_kernel(KernelKind::CubicSpline);
-    params.viscosity = Viscosity {
-        alpha: 1.0,
-        balsara: false,
-        ..Default::default()
-    };
+    params.viscosity = Viscosity { alpha: 1.0, balsara: false, ..Default::default() };
     let mut with = random_gas(1500, 11);
     with.run(SchemeKind::GradH, params);
     params.viscosity.alpha = 0.0;
@@ -205,10 +155,7 @@ fn viscosity_only_heats() {
         );
         heated += (viscous > 0.0) as usize;
     }
-    assert!(
-        heated > 100,
-        "a random velocity field must have approaching pairs"
-    );
+    assert!(heated > 100, "a random velocity field must have approaching pairs");
 }
 
 #[test]

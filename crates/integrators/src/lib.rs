@@ -47,12 +47,7 @@ pub struct TimestepCriteria {
 
 impl Default for TimestepCriteria {
     fn default() -> Self {
-        Self {
-            courant: 0.15,
-            gravity_eta: 0.025,
-            max_step: 0.01,
-            min_step: 1e-12,
-        }
+        Self { courant: 0.15, gravity_eta: 0.025, max_step: 0.01, min_step: 1e-12 }
     }
 }
 
@@ -60,9 +55,7 @@ impl TimestepCriteria {
     /// Checks the parameters; the error names the field.
     pub fn validate(&self) -> Result<(), CoreError> {
         let bad = |name: &str, v: f64| {
-            Err(CoreError::InvalidInput(format!(
-                "integrator.{name} = {v} must be positive and finite"
-            )))
+            Err(CoreError::InvalidInput(format!("integrator.{name} = {v} must be positive and finite")))
         };
         if !(self.courant.is_finite() && self.courant > 0.0) {
             return bad("courant", self.courant);
@@ -115,9 +108,7 @@ pub struct Leapfrog {
 }
 
 fn half_kick_energy(u: &mut [f64], rate: &[f64], half_dt: f64) {
-    u.par_iter_mut()
-        .zip(rate.par_iter())
-        .for_each(|(u, du)| *u = (*u + du * half_dt).max(0.5 * *u));
+    u.par_iter_mut().zip(rate.par_iter()).for_each(|(u, du)| *u = (*u + du * half_dt).max(0.5 * *u));
 }
 
 impl Leapfrog {
@@ -145,9 +136,7 @@ impl Leapfrog {
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(CoreError::InvalidInput(format!(
-                "timestep {dt} must be positive and finite"
-            )));
+            return Err(CoreError::InvalidInput(format!("timestep {dt} must be positive and finite")));
         }
         let half = 0.5 * dt;
         let evolve_u = forces.evolves_internal_energy();
@@ -165,8 +154,7 @@ impl Leapfrog {
                     *v += half * *a;
                 });
             self.old_acceleration.clear();
-            self.old_acceleration
-                .extend_from_slice(&particles.accelerations);
+            self.old_acceleration.extend_from_slice(&particles.accelerations);
             if let Some(gas) = &mut particles.gas {
                 // Predict h with the continuity equation, dh/dt = (h/3) ∇·v (GADGET-2 drifts
                 // Hsml the same way): only the density solve's first guess, so it saves
@@ -179,8 +167,7 @@ impl Leapfrog {
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 half_kick_energy(&mut gas.internal_energy, &gas.internal_energy_rate, half);
                 self.old_energy_rate.clear();
-                self.old_energy_rate
-                    .extend_from_slice(&gas.internal_energy_rate);
+                self.old_energy_rate.extend_from_slice(&gas.internal_energy_rate);
                 // Predict u with the old rate as well; corrected after the force evaluation.
                 gas.internal_energy
                     .par_iter_mut()
@@ -194,24 +181,13 @@ impl Leapfrog {
             particles
                 .velocities
                 .par_iter_mut()
-                .zip(
-                    particles
-                        .accelerations
-                        .par_iter()
-                        .zip(self.old_acceleration.par_iter()),
-                )
+                .zip(particles.accelerations.par_iter().zip(self.old_acceleration.par_iter()))
                 .for_each(|(v, (a_new, a_old))| *v += half * (*a_new - *a_old));
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 gas.internal_energy
                     .par_iter_mut()
-                    .zip(
-                        gas.internal_energy_rate
-                            .par_iter()
-                            .zip(self.old_energy_rate.par_iter()),
-                    )
-                    .for_each(|(u, (du_new, du_old))| {
-                        *u = (*u + half * (du_new - du_old)).max(0.0)
-                    });
+                    .zip(gas.internal_energy_rate.par_iter().zip(self.old_energy_rate.par_iter()))
+                    .for_each(|(u, (du_new, du_old))| *u = (*u + half * (du_new - du_old)).max(0.0));
             }
         });
         Ok(())
@@ -250,11 +226,7 @@ mod tests {
         let e: f64 = 0.5;
         let r_apo = 1.0 + e;
         let v_apo = ((1.0 - e) / (1.0 + e)).sqrt();
-        Particles::new(
-            vec![DVec3::new(r_apo, 0.0, 0.0)],
-            vec![DVec3::new(0.0, v_apo, 0.0)],
-            vec![1e-9],
-        )
+        Particles::new(vec![DVec3::new(r_apo, 0.0, 0.0)], vec![DVec3::new(0.0, v_apo, 0.0)], vec![1e-9])
     }
 
     fn max_energy_error(steps_per_orbit: usize, orbits: usize) -> f64 {
@@ -284,15 +256,9 @@ mod tests {
             (3.5..4.5).contains(&ratio),
             "energy error ratio {ratio} for Δt halved (coarse {coarse:e}, fine {fine:e})"
         );
-        assert!(
-            coarse < 1e-3,
-            "energy error {coarse:e} at 500 steps per orbit"
-        );
+        assert!(coarse < 1e-3, "energy error {coarse:e} at 500 steps per orbit");
         let long = max_energy_error(500, 20);
-        assert!(
-            long < 1.1 * coarse,
-            "secular drift: {long:e} after 20 orbits vs {coarse:e} after 2"
-        );
+        assert!(long < 1.1 * coarse, "secular drift: {long:e} after 20 orbits vs {coarse:e} after 2");
     }
 
     #[test]
@@ -308,10 +274,7 @@ mod tests {
         for _ in 0..1000 {
             lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
         }
-        assert!(
-            (p.positions[0] - start).length() > 0.5,
-            "the orbit must have moved"
-        );
+        assert!((p.positions[0] - start).length() > 0.5, "the orbit must have moved");
         p.velocities[0] = -p.velocities[0];
         for _ in 0..1000 {
             lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
@@ -322,12 +285,7 @@ mod tests {
 
     #[test]
     fn timestep_criteria_pick_the_smallest() {
-        let c = TimestepCriteria {
-            courant: 0.1,
-            gravity_eta: 0.02,
-            max_step: 1.0,
-            min_step: 1e-9,
-        };
+        let c = TimestepCriteria { courant: 0.1, gravity_eta: 0.02, max_step: 1.0, min_step: 1e-9 };
         let mut p = Particles::new(vec![DVec3::ZERO], vec![DVec3::ZERO], vec![1.0]);
         p.accelerations[0] = DVec3::new(4.0, 0.0, 0.0);
         assert!((c.global_timestep(&p, 0.5) - (2.0f64 * 0.02 * 0.5 / 4.0).sqrt()).abs() < 1e-15);

@@ -89,10 +89,7 @@ pub trait Kernel: Copy + Send + Sync + 'static {
         let inv_h = 1.0 / h;
         let inv_h2 = inv_h * inv_h;
         let q = r * inv_h;
-        -self.normalisation()
-            * inv_h2
-            * inv_h2
-            * (3.0 * self.shape(q) + q * self.shape_derivative(q))
+        -self.normalisation() * inv_h2 * inv_h2 * (3.0 * self.shape(q) + q * self.shape_derivative(q))
     }
 }
 
@@ -407,11 +404,7 @@ mod tests {
         for kind in KernelKind::ALL {
             for h in [0.37, 1.0, 2.5] {
                 let integral = with_kernel!(kind, |k| radial_integral(k, h));
-                assert!(
-                    (integral - 1.0).abs() < 1e-8,
-                    "{}: ∫W dV = {integral} at h = {h}",
-                    kind.name()
-                );
+                assert!((integral - 1.0).abs() < 1e-8, "{}: ∫W dV = {integral} at h = {h}", kind.name());
             }
         }
     }
@@ -424,20 +417,13 @@ mod tests {
         for kind in KernelKind::ALL {
             with_kernel!(kind, |k| {
                 let h = 1.3;
-                let scale = (0..=100)
-                    .map(|i| k.radial_derivative(i as f64 / 100.0 * h, h).abs())
-                    .fold(0.0, f64::max);
+                let scale = (0..=100).map(|i| k.radial_derivative(i as f64 / 100.0 * h, h).abs()).fold(0.0, f64::max);
                 let d = 1e-5 * h;
                 for i in 1..200 {
                     let r = i as f64 / 200.0 * h;
                     let numeric = (k.value(r + d, h) - k.value(r - d, h)) / (2.0 * d);
                     let err = (numeric - k.radial_derivative(r, h)).abs() / scale;
-                    assert!(
-                        err < 2e-6,
-                        "{}: dW/dr at q = {} off by {err}",
-                        k.name(),
-                        r / h
-                    );
+                    assert!(err < 2e-6, "{}: dW/dr at q = {} off by {err}", k.name(), r / h);
                 }
             })
         }
@@ -454,12 +440,7 @@ mod tests {
                     let numeric = (k.value(r, h + d) - k.value(r, h - d)) / (2.0 * d);
                     let analytic = k.derivative_wrt_h(r, h);
                     let scale = k.derivative_wrt_h(0.0, h).abs();
-                    assert!(
-                        (numeric - analytic).abs() / scale < 1e-6,
-                        "{}: dW/dh at q = {}",
-                        k.name(),
-                        r / h
-                    );
+                    assert!((numeric - analytic).abs() / scale < 1e-6, "{}: dW/dh at q = {}", k.name(), r / h);
                 }
             })
         }
@@ -474,25 +455,14 @@ mod tests {
                 for i in 0..=1000 {
                     let r = i as f64 / 1000.0 * h;
                     assert!(k.value(r, h) >= 0.0, "{name}: W < 0 at q = {}", r / h);
-                    assert!(
-                        k.radial_derivative(r, h) <= 0.0,
-                        "{name}: dW/dr > 0 at q = {}",
-                        r / h
-                    );
+                    assert!(k.radial_derivative(r, h) <= 0.0, "{name}: dW/dr > 0 at q = {}", r / h);
                 }
                 for r in [h, 1.0000001 * h, 2.0 * h, 1e3 * h] {
                     assert_eq!(k.value(r, h), 0.0, "{name}: W ≠ 0 at r = {r} ≥ h");
-                    assert_eq!(
-                        k.radial_derivative(r, h),
-                        0.0,
-                        "{name}: W' ≠ 0 at r = {r} ≥ h"
-                    );
+                    assert_eq!(k.radial_derivative(r, h), 0.0, "{name}: W' ≠ 0 at r = {r} ≥ h");
                 }
                 // Continuous at the support edge (W → 0 as r → h⁻).
-                assert!(
-                    k.value(0.999999 * h, h) < 1e-12 * k.value(0.0, h).max(1.0),
-                    "{name}: W jumps at r = h"
-                );
+                assert!(k.value(0.999999 * h, h) < 1e-12 * k.value(0.0, h).max(1.0), "{name}: W jumps at r = h");
             })
         }
     }

@@ -13,11 +13,7 @@ fn positions(n: usize) -> Vec<DVec3> {
     let mut rng = StdRng::seed_from_u64(42);
     (0..n)
         .map(|k| loop {
-            let p = DVec3::new(
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-1.0..1.0),
-            );
+            let p = DVec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
             if p.length_squared() < 1.0 {
                 // Every other particle moved to radius r^2 (ρ ∝ r^{-3/2} cusp).
                 break if k % 2 == 0 { p * p.length() } else { p };
@@ -30,38 +26,16 @@ const SIZES: [usize; 3] = [10_000, 100_000, 1_000_000];
 
 fn bench_build(c: &mut Criterion) {
     let mut group = c.benchmark_group("tree_build");
-    group
-        .sample_size(10)
-        .measurement_time(Duration::from_secs(5));
+    group.sample_size(10).measurement_time(Duration::from_secs(5));
     for n in SIZES {
         let pos = positions(n);
         let masses = vec![1.0 / n as f64; n];
         group.throughput(Throughput::Elements(n as u64));
         group.bench_with_input(BenchmarkId::new("with_multipoles", n), &n, |b, _| {
-            b.iter(|| {
-                Octree::build(
-                    &pos,
-                    Some(&masses),
-                    TreeConfig {
-                        leaf_size: 8,
-                        multipoles: true,
-                    },
-                )
-                .unwrap()
-            })
+            b.iter(|| Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 8, multipoles: true }).unwrap())
         });
         group.bench_with_input(BenchmarkId::new("neighbour_only", n), &n, |b, _| {
-            b.iter(|| {
-                Octree::build(
-                    &pos,
-                    None,
-                    TreeConfig {
-                        leaf_size: 8,
-                        multipoles: false,
-                    },
-                )
-                .unwrap()
-            })
+            b.iter(|| Octree::build(&pos, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap())
         });
     }
     group.finish();
@@ -71,20 +45,10 @@ fn bench_build(c: &mut Criterion) {
 /// h is the distance to its 50th neighbour found by growing h on the tree once up front.
 fn bench_neighbours(c: &mut Criterion) {
     let mut group = c.benchmark_group("neighbour_search");
-    group
-        .sample_size(10)
-        .measurement_time(Duration::from_secs(5));
+    group.sample_size(10).measurement_time(Duration::from_secs(5));
     for n in SIZES {
         let pos = positions(n);
-        let tree = Octree::build(
-            &pos,
-            None,
-            TreeConfig {
-                leaf_size: 8,
-                multipoles: false,
-            },
-        )
-        .unwrap();
+        let tree = Octree::build(&pos, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
         let domain = Domain::open();
         // h for ~50 neighbours from the mean density of each particle's radius shell.
         let radii: Vec<f64> = pos
@@ -102,10 +66,7 @@ fn bench_neighbours(c: &mut Criterion) {
         for (i, p) in pos.iter().enumerate().step_by((n / 1000).max(1)) {
             tree.for_each_within(&domain, *p, radii[i], |_, _, _| total += 1);
         }
-        eprintln!(
-            "N = {n}: mean neighbour count {:.1}",
-            total as f64 / (n as f64 / (n / 1000).max(1) as f64)
-        );
+        eprintln!("N = {n}: mean neighbour count {:.1}", total as f64 / (n as f64 / (n / 1000).max(1) as f64));
         group.throughput(Throughput::Elements(n as u64));
         group.bench_with_input(BenchmarkId::new("gather_50", n), &n, |b, _| {
             use rayon::prelude::*;
@@ -114,9 +75,7 @@ fn bench_neighbours(c: &mut Criterion) {
                     .zip(radii.par_iter())
                     .map(|(p, h)| {
                         let mut count = 0u32;
-                        tree.for_each_within(&domain, *p, *h, |_, _, r2| {
-                            count += (r2 >= 0.0) as u32
-                        });
+                        tree.for_each_within(&domain, *p, *h, |_, _, r2| count += (r2 >= 0.0) as u32);
                         count as u64
                     })
                     .sum::<u64>()
@@ -128,21 +87,11 @@ fn bench_neighbours(c: &mut Criterion) {
 
 fn bench_gravity(c: &mut Criterion) {
     let mut group = c.benchmark_group("gravity_quadrupole");
-    group
-        .sample_size(10)
-        .measurement_time(Duration::from_secs(10));
+    group.sample_size(10).measurement_time(Duration::from_secs(10));
     for n in SIZES {
         let pos = positions(n);
         let masses = vec![1.0 / n as f64; n];
-        let tree = Octree::build(
-            &pos,
-            Some(&masses),
-            TreeConfig {
-                leaf_size: 8,
-                multipoles: true,
-            },
-        )
-        .unwrap();
+        let tree = Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 8, multipoles: true }).unwrap();
         let mut acc = vec![DVec3::ZERO; n];
         let mut pot = vec![0.0; n];
         group.throughput(Throughput::Elements(n as u64));

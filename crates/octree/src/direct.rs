@@ -18,10 +18,7 @@ pub struct DirectSummation {
 impl DirectSummation {
     /// A solver with constant `g` and softening `softening`.
     pub fn new(gravitational_constant: f64, softening: f64) -> Self {
-        Self {
-            gravitational_constant,
-            softening,
-        }
+        Self { gravitational_constant, softening }
     }
 
     /// Acceleration and potential at every particle (no accumulation), for tests.
@@ -66,16 +63,10 @@ impl GravitySolver for DirectSummation {
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
         if !(self.softening.is_finite() && self.softening >= 0.0) {
-            return Err(CoreError::InvalidInput(format!(
-                "gravity softening = {} is out of range",
-                self.softening
-            )));
+            return Err(CoreError::InvalidInput(format!("gravity softening = {} is out of range", self.softening)));
         }
         if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
-            return Err(CoreError::NonFinite {
-                field: "position",
-                particle: i,
-            });
+            return Err(CoreError::NonFinite { field: "position", particle: i });
         }
         let (acc, pot) = work.time(Module::Gravity, |_| self.evaluate(positions, masses));
         for i in 0..positions.len() {

@@ -73,11 +73,7 @@ impl Default for GravityParams {
 impl GravityParams {
     /// Checks that every parameter is finite and in range; errors name the parameter.
     pub fn validate(&self) -> Result<(), CoreError> {
-        let bad = |name: &str, v: f64| {
-            Err(CoreError::InvalidInput(format!(
-                "gravity {name} = {v} is out of range"
-            )))
-        };
+        let bad = |name: &str, v: f64| Err(CoreError::InvalidInput(format!("gravity {name} = {v} is out of range")));
         if !(self.gravitational_constant.is_finite() && self.gravitational_constant > 0.0) {
             return bad("gravitational_constant", self.gravitational_constant);
         }
@@ -85,13 +81,8 @@ impl GravityParams {
             return bad("softening", self.softening);
         }
         match self.opening {
-            Opening::Geometric { theta } if !(theta.is_finite() && theta >= 0.0) => {
-                return bad("theta", theta)
-            }
-            Opening::Relative {
-                alpha,
-                fallback_theta,
-            } => {
+            Opening::Geometric { theta } if !(theta.is_finite() && theta >= 0.0) => return bad("theta", theta),
+            Opening::Relative { alpha, fallback_theta } => {
                 if !(alpha.is_finite() && alpha > 0.0) {
                     return bad("alpha", alpha);
                 }
@@ -102,9 +93,7 @@ impl GravityParams {
             _ => {}
         }
         if self.leaf_size == 0 {
-            return Err(CoreError::InvalidInput(
-                "gravity leaf_size must be at least 1".into(),
-            ));
+            return Err(CoreError::InvalidInput("gravity leaf_size must be at least 1".into()));
         }
         Ok(())
     }
@@ -114,12 +103,7 @@ impl Octree {
     /// One target's tree walk: returns acceleration and potential (without G) and the number
     /// of interactions. `slot` is the target's own slot (excluded from the sum).
     #[inline]
-    fn gravity_walk(
-        &self,
-        slot: usize,
-        params: &GravityParams,
-        previous_acceleration: f64,
-    ) -> (DVec3, f64, u64) {
+    fn gravity_walk(&self, slot: usize, params: &GravityParams, previous_acceleration: f64) -> (DVec3, f64, u64) {
         let point = self.positions[slot];
         let support = SPLINE_SOFTENING_FACTOR * params.softening;
         let support2 = support * support;
@@ -127,15 +111,9 @@ impl Octree {
         // Either θ² (geometric) or α|a_old|/G (relative) decides acceptance.
         let (theta2, relative_bound) = match params.opening {
             Opening::Geometric { theta } => (theta * theta, None),
-            Opening::Relative {
-                alpha,
-                fallback_theta,
-            } => {
+            Opening::Relative { alpha, fallback_theta } => {
                 if previous_acceleration > 0.0 {
-                    (
-                        0.0,
-                        Some(alpha * previous_acceleration / params.gravitational_constant),
-                    )
+                    (0.0, Some(alpha * previous_acceleration / params.gravitational_constant))
                 } else {
                     (fallback_theta * fallback_theta, None)
                 }
@@ -216,10 +194,7 @@ impl Octree {
         acceleration: &mut [DVec3],
         potential: &mut [f64],
     ) -> u64 {
-        assert!(
-            self.has_multipoles(),
-            "gravity needs a tree built with multipoles"
-        );
+        assert!(self.has_multipoles(), "gravity needs a tree built with multipoles");
         assert_eq!(acceleration.len(), self.len());
         assert_eq!(potential.len(), self.len());
         let g = params.gravitational_constant;
@@ -227,8 +202,7 @@ impl Octree {
             .into_par_iter()
             .with_min_len(16)
             .map(|s| {
-                let a_old =
-                    previous_acceleration.map_or(0.0, |a| a[self.order[s] as usize].length());
+                let a_old = previous_acceleration.map_or(0.0, |a| a[self.order[s] as usize].length());
                 self.gravity_walk(s, params, a_old)
             })
             .collect();
@@ -273,19 +247,13 @@ impl GravitySolver for BarnesHut {
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
         self.params.validate()?;
-        let config = TreeConfig {
-            leaf_size: self.params.leaf_size,
-            multipoles: true,
-        };
-        let tree = work.time(Module::TreeBuild, |_| {
-            Octree::build(positions, Some(masses), config)
-        })?;
+        let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: true };
+        let tree = work.time(Module::TreeBuild, |_| Octree::build(positions, Some(masses), config))?;
         work.count(Counter::TreeBuilds, 1);
         work.count(Counter::MultipoleNodes, tree.node_count() as u64);
         let params = self.params;
-        let interactions = work.time(Module::Gravity, |_| {
-            tree.add_gravity(&params, previous_acceleration, acceleration, potential)
-        });
+        let interactions =
+            work.time(Module::Gravity, |_| tree.add_gravity(&params, previous_acceleration, acceleration, potential));
         work.count(Counter::GravityInteractions, interactions);
         Ok(())
     }

@@ -24,8 +24,7 @@ fn spread(v: u64) -> u64 {
 #[inline(always)]
 pub fn morton_key(p: DVec3, corner: DVec3, size: f64) -> u64 {
     let scale = CELLS / size;
-    let cell =
-        |x: f64| -> u64 { ((x * scale).floor().max(0.0) as u64).min((1 << BITS_PER_AXIS) - 1) };
+    let cell = |x: f64| -> u64 { ((x * scale).floor().max(0.0) as u64).min((1 << BITS_PER_AXIS) - 1) };
     let d = p - corner;
     (spread(cell(d.x)) << 2) | (spread(cell(d.y)) << 1) | spread(cell(d.z))
 }
@@ -38,14 +37,8 @@ pub fn bounding_cube(points: &[DVec3]) -> (DVec3, f64) {
     }
     let (lo, hi) = points
         .par_iter()
-        .fold(
-            || (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-            |(lo, hi), p| (lo.min(*p), hi.max(*p)),
-        )
-        .reduce(
-            || (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
-            |a, b| (a.0.min(b.0), a.1.max(b.1)),
-        );
+        .fold(|| (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(lo, hi), p| (lo.min(*p), hi.max(*p)))
+        .reduce(|| (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |a, b| (a.0.min(b.0), a.1.max(b.1)));
     let centre = 0.5 * (lo + hi);
     let extent = (hi - lo).max_element();
     // Pad by a relative 1e-9 so that the largest coordinate maps below the last cell edge;
@@ -66,11 +59,8 @@ pub fn bounding_cube(points: &[DVec3]) -> (DVec3, f64) {
 /// deterministic. Positions must be finite.
 pub fn morton_order(points: &[DVec3]) -> Vec<u32> {
     let (corner, size) = bounding_cube(points);
-    let mut keyed: Vec<(u64, u32)> = points
-        .par_iter()
-        .enumerate()
-        .map(|(i, p)| (morton_key(*p, corner, size), i as u32))
-        .collect();
+    let mut keyed: Vec<(u64, u32)> =
+        points.par_iter().enumerate().map(|(i, p)| (morton_key(*p, corner, size), i as u32)).collect();
     keyed.par_sort_unstable();
     keyed.into_iter().map(|(_, i)| i).collect()
 }
@@ -84,25 +74,13 @@ mod tests {
         let size = 1.0;
         let half = DVec3::splat(0.5);
         // The first octant split is the top bit triple: x=1 → bit 62, y=1 → bit 61, z=1 → bit 60.
-        assert_eq!(
-            morton_key(DVec3::new(0.75, 0.25, 0.25), DVec3::ZERO, size) >> 60,
-            0b100
-        );
-        assert_eq!(
-            morton_key(DVec3::new(0.25, 0.75, 0.25), DVec3::ZERO, size) >> 60,
-            0b010
-        );
-        assert_eq!(
-            morton_key(DVec3::new(0.25, 0.25, 0.75), DVec3::ZERO, size) >> 60,
-            0b001
-        );
+        assert_eq!(morton_key(DVec3::new(0.75, 0.25, 0.25), DVec3::ZERO, size) >> 60, 0b100);
+        assert_eq!(morton_key(DVec3::new(0.25, 0.75, 0.25), DVec3::ZERO, size) >> 60, 0b010);
+        assert_eq!(morton_key(DVec3::new(0.25, 0.25, 0.75), DVec3::ZERO, size) >> 60, 0b001);
         assert_eq!(morton_key(half + 0.1, DVec3::ZERO, size) >> 60, 0b111);
         // Clamping: outside points map to the edge cells instead of overflowing.
         assert_eq!(morton_key(DVec3::splat(-5.0), DVec3::ZERO, size), 0);
-        assert_eq!(
-            morton_key(DVec3::splat(5.0), DVec3::ZERO, size),
-            (1u64 << 63) - 1
-        );
+        assert_eq!(morton_key(DVec3::splat(5.0), DVec3::ZERO, size), (1u64 << 63) - 1);
     }
 
     #[test]

@@ -32,30 +32,12 @@ pub enum NeighbourMode {
 impl Octree {
     /// Calls `f(j, r_i − r_j, |r_ij|²)` for every particle `j` with `|r_ij| < radius`.
     #[inline]
-    pub fn for_each_within(
-        &self,
-        domain: &Domain,
-        point: DVec3,
-        radius: f64,
-        f: impl FnMut(usize, DVec3, f64),
-    ) {
+    pub fn for_each_within(&self, domain: &Domain, point: DVec3, radius: f64, f: impl FnMut(usize, DVec3, f64)) {
         // Open space skips the minimum-image arithmetic entirely (one branch per query).
         if domain.is_periodic() {
-            self.walk(
-                point,
-                |a, b| domain.separation(a, b),
-                |_| radius,
-                |_, r2| r2 < radius * radius,
-                f,
-            )
+            self.walk(point, |a, b| domain.separation(a, b), |_| radius, |_, r2| r2 < radius * radius, f)
         } else {
-            self.walk(
-                point,
-                |a, b| a - b,
-                |_| radius,
-                |_, r2| r2 < radius * radius,
-                f,
-            )
+            self.walk(point, |a, b| a - b, |_| radius, |_, r2| r2 < radius * radius, f)
         }
     }
 
@@ -130,12 +112,7 @@ impl Octree {
     /// `radii` are the smoothing lengths `h` in the caller's order. In
     /// [`NeighbourMode::Symmetric`] they are also recorded as with
     /// [`Octree::set_smoothing_lengths`].
-    pub fn neighbour_lists(
-        &mut self,
-        domain: &Domain,
-        radii: &[f64],
-        mode: NeighbourMode,
-    ) -> Vec<Vec<u32>> {
+    pub fn neighbour_lists(&mut self, domain: &Domain, radii: &[f64], mode: NeighbourMode) -> Vec<Vec<u32>> {
         assert_eq!(radii.len(), self.len(), "one radius per particle");
         if mode == NeighbourMode::Symmetric {
             self.set_smoothing_lengths(radii);
@@ -148,12 +125,8 @@ impl Octree {
                 let mut list = Vec::new();
                 let push = |j: usize, _: DVec3, _: f64| list.push(j as u32);
                 match mode {
-                    NeighbourMode::Gather => {
-                        this.for_each_within(domain, this.positions[s], radii[i], push)
-                    }
-                    NeighbourMode::Symmetric => {
-                        this.for_each_symmetric(domain, this.positions[s], radii[i], push)
-                    }
+                    NeighbourMode::Gather => this.for_each_within(domain, this.positions[s], radii[i], push),
+                    NeighbourMode::Symmetric => this.for_each_symmetric(domain, this.positions[s], radii[i], push),
                 }
                 list.sort_unstable();
                 list
@@ -174,27 +147,11 @@ mod tests {
 
     #[test]
     fn empty_and_single_particle_queries() {
-        let t = Octree::build(
-            &[],
-            None,
-            TreeConfig {
-                leaf_size: 8,
-                multipoles: false,
-            },
-        )
-        .unwrap();
+        let t = Octree::build(&[], None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
         let mut hits = 0;
         t.for_each_within(&Domain::open(), DVec3::ZERO, 1.0, |_, _, _| hits += 1);
         assert_eq!(hits, 0);
-        let mut t = Octree::build(
-            &[DVec3::ONE],
-            None,
-            TreeConfig {
-                leaf_size: 8,
-                multipoles: false,
-            },
-        )
-        .unwrap();
+        let mut t = Octree::build(&[DVec3::ONE], None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
         let lists = t.neighbour_lists(&Domain::open(), &[0.5], NeighbourMode::Symmetric);
         assert_eq!(lists, vec![vec![0]]);
     }

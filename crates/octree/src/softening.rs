@@ -31,14 +31,8 @@ pub fn softened_interaction(m: f64, r2: f64, softening_support: f64) -> (f64, f6
         let phi = m * inv_h * (-2.8 + u2 * (16.0 / 3.0 + u2 * (6.4 * u - 9.6)));
         (g, phi)
     } else {
-        let g = m
-            * inv_h3
-            * (64.0 / 3.0 - 48.0 * u + 38.4 * u2 - 32.0 / 3.0 * u2 * u - 1.0 / (15.0 * u2 * u));
-        let phi = m
-            * inv_h
-            * (-3.2
-                + 1.0 / (15.0 * u)
-                + u2 * (32.0 / 3.0 + u * (-16.0 + u * (9.6 - 32.0 / 15.0 * u))));
+        let g = m * inv_h3 * (64.0 / 3.0 - 48.0 * u + 38.4 * u2 - 32.0 / 3.0 * u2 * u - 1.0 / (15.0 * u2 * u));
+        let phi = m * inv_h * (-3.2 + 1.0 / (15.0 * u) + u2 * (32.0 / 3.0 + u * (-16.0 + u * (9.6 - 32.0 / 15.0 * u))));
         (g, phi)
     }
 }
@@ -54,14 +48,8 @@ mod tests {
             let r = u * h;
             let (g_in, p_in) = softened_interaction(1.0, (r * (1.0 - 1e-12)).powi(2), h);
             let (g_out, p_out) = softened_interaction(1.0, (r * (1.0 + 1e-12)).powi(2), h);
-            assert!(
-                (g_in - g_out).abs() < 1e-9 * g_out.abs(),
-                "force jumps at u = {u}"
-            );
-            assert!(
-                (p_in - p_out).abs() < 1e-9 * p_out.abs(),
-                "potential jumps at u = {u}"
-            );
+            assert!((g_in - g_out).abs() < 1e-9 * g_out.abs(), "force jumps at u = {u}");
+            assert!((p_in - p_out).abs() < 1e-9 * p_out.abs(), "potential jumps at u = {u}");
         }
         // Plummer-equivalent: φ(0) = −m/ε.
         let (_, p0) = softened_interaction(1.0, 0.0, h);
@@ -74,10 +62,7 @@ mod tests {
             let (_, pp) = softened_interaction(1.0, (r + d) * (r + d), h);
             let (_, pm) = softened_interaction(1.0, (r - d) * (r - d), h);
             let dphi = (pp - pm) / (2.0 * d);
-            assert!(
-                (g * r - dphi).abs() < 1e-6 * dphi.abs().max(1.0),
-                "g·r ≠ dφ/dr at r = {r}"
-            );
+            assert!((g * r - dphi).abs() < 1e-6 * dphi.abs().max(1.0), "g·r ≠ dφ/dr at r = {r}");
         }
     }
 }

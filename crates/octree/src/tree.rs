@@ -17,10 +17,7 @@ pub struct TreeConfig {
 
 impl Default for TreeConfig {
     fn default() -> Self {
-        Self {
-            leaf_size: 8,
-            multipoles: true,
-        }
+        Self { leaf_size: 8, multipoles: true }
     }
 }
 
@@ -82,15 +79,9 @@ impl Octree {
     /// Builds the tree. `masses` is required when `config.multipoles` is set and ignored
     /// otherwise. Errors name the first particle with a non-finite coordinate or a
     /// non-positive mass. Zero particles give an empty tree whose queries find nothing.
-    pub fn build(
-        positions: &[DVec3],
-        masses: Option<&[f64]>,
-        config: TreeConfig,
-    ) -> Result<Self, CoreError> {
+    pub fn build(positions: &[DVec3], masses: Option<&[f64]>, config: TreeConfig) -> Result<Self, CoreError> {
         if config.leaf_size == 0 {
-            return Err(CoreError::InvalidInput(
-                "tree leaf_size must be at least 1".into(),
-            ));
+            return Err(CoreError::InvalidInput("tree leaf_size must be at least 1".into()));
         }
         if positions.len() >= u32::MAX as usize {
             return Err(CoreError::InvalidInput(format!(
@@ -99,37 +90,18 @@ impl Octree {
             )));
         }
         if let Some(bad) = positions.par_iter().position_first(|p| !p.is_finite()) {
-            return Err(CoreError::NonFinite {
-                field: "position",
-                particle: bad,
-            });
+            return Err(CoreError::NonFinite { field: "position", particle: bad });
         }
         let masses = if config.multipoles {
-            let m = masses.ok_or_else(|| {
-                CoreError::InvalidInput("a tree with multipoles needs masses".into())
-            })?;
+            let m = masses.ok_or_else(|| CoreError::InvalidInput("a tree with multipoles needs masses".into()))?;
             if m.len() != positions.len() {
-                return Err(CoreError::InvalidInput(format!(
-                    "{} masses for {} positions",
-                    m.len(),
-                    positions.len()
-                )));
+                return Err(CoreError::InvalidInput(format!("{} masses for {} positions", m.len(), positions.len())));
             }
-            if let Some(bad) = m
-                .par_iter()
-                .position_first(|m| !(m.is_finite() && *m > 0.0))
-            {
+            if let Some(bad) = m.par_iter().position_first(|m| !(m.is_finite() && *m > 0.0)) {
                 return Err(if m[bad].is_finite() {
-                    CoreError::NotPositive {
-                        field: "mass",
-                        particle: bad,
-                        value: m[bad],
-                    }
+                    CoreError::NotPositive { field: "mass", particle: bad, value: m[bad] }
                 } else {
-                    CoreError::NonFinite {
-                        field: "mass",
-                        particle: bad,
-                    }
+                    CoreError::NonFinite { field: "mass", particle: bad }
                 });
             }
             Some(m)
@@ -139,17 +111,13 @@ impl Octree {
 
         let n = positions.len();
         let (corner, size) = bounding_cube(positions);
-        let mut keyed: Vec<(u64, u32)> = positions
-            .par_iter()
-            .enumerate()
-            .map(|(i, p)| (morton_key(*p, corner, size), i as u32))
-            .collect();
+        let mut keyed: Vec<(u64, u32)> =
+            positions.par_iter().enumerate().map(|(i, p)| (morton_key(*p, corner, size), i as u32)).collect();
         keyed.par_sort_unstable();
         let keys: Vec<u64> = keyed.par_iter().map(|k| k.0).collect();
         let order: Vec<u32> = keyed.par_iter().map(|k| k.1).collect();
         drop(keyed);
-        let sorted_positions: Vec<DVec3> =
-            order.par_iter().map(|&i| positions[i as usize]).collect();
+        let sorted_positions: Vec<DVec3> = order.par_iter().map(|&i| positions[i as usize]).collect();
         let sorted_masses: Vec<f64> = match masses {
             Some(m) => order.par_iter().map(|&i| m[i as usize]).collect(),
             None => Vec::new(),
@@ -166,25 +134,12 @@ impl Octree {
             config,
         };
         if n > 0 {
-            let builder = Builder {
-                keys: &keys,
-                positions: &tree.positions,
-                masses: &tree.masses,
-                config,
-            };
+            let builder = Builder { keys: &keys, positions: &tree.positions, masses: &tree.masses, config };
             let half = 0.5 * size;
             let estimate = 2 * n / config.leaf_size + 16;
             let mut nodes = Vec::with_capacity(estimate);
             let mut moments = Vec::with_capacity(if config.multipoles { estimate } else { 0 });
-            builder.build_node(
-                &mut nodes,
-                &mut moments,
-                0,
-                n,
-                0,
-                corner + DVec3::splat(half),
-                half,
-            );
+            builder.build_node(&mut nodes, &mut moments, 0, n, 0, corner + DVec3::splat(half), half);
             tree.nodes = nodes;
             tree.moments = moments;
         }
@@ -219,26 +174,15 @@ impl Octree {
     /// Records smoothing lengths (caller's order) and each node's maximum, needed by the
     /// symmetric neighbour query `r < max(h_i, h_j)`. Cost O(N + nodes).
     pub fn set_smoothing_lengths(&mut self, smoothing_lengths: &[f64]) {
-        assert_eq!(
-            smoothing_lengths.len(),
-            self.len(),
-            "one smoothing length per particle"
-        );
-        self.smoothing_lengths = self
-            .order
-            .par_iter()
-            .map(|&i| smoothing_lengths[i as usize])
-            .collect();
+        assert_eq!(smoothing_lengths.len(), self.len(), "one smoothing length per particle");
+        self.smoothing_lengths = self.order.par_iter().map(|&i| smoothing_lengths[i as usize]).collect();
         let mut hmax = vec![0.0f64; self.nodes.len()];
         // Children follow their parent in the array, so a reverse sweep sees children first.
         for n in (0..self.nodes.len()).rev() {
             let node = self.nodes[n];
             hmax[n] = if node.leaf {
                 let range = node.first as usize..(node.first + node.count) as usize;
-                self.smoothing_lengths[range]
-                    .iter()
-                    .copied()
-                    .fold(0.0, f64::max)
+                self.smoothing_lengths[range].iter().copied().fold(0.0, f64::max)
             } else {
                 let mut m = 0.0f64;
                 let mut child = n + 1;
@@ -330,11 +274,8 @@ impl Builder<'_> {
                         -quarter
                     }
                 };
-                children[child_count] = (
-                    first + bounds[o],
-                    first + bounds[o + 1],
-                    centre + DVec3::new(sign(2), sign(1), sign(0)),
-                );
+                children[child_count] =
+                    (first + bounds[o], first + bounds[o + 1], centre + DVec3::new(sign(2), sign(1), sign(0)));
                 child_count += 1;
             }
         }
@@ -392,12 +333,7 @@ impl Builder<'_> {
         for s in first..end {
             add_point_quadrupole(&mut q, self.masses[s], self.positions[s] - com);
         }
-        Moments {
-            mass,
-            centre_of_mass: com,
-            quadrupole: q,
-            ..Default::default()
-        }
+        Moments { mass, centre_of_mass: com, quadrupole: q, ..Default::default() }
     }
 }
 
@@ -417,11 +353,7 @@ fn add_point_quadrupole(q: &mut [f64; 6], m: f64, d: DVec3) {
 /// centre of mass by the parallel-axis term `m_c (3 d dᵀ − d² I)`, `d = com_c − com`.
 fn combine_moments(children: impl Iterator<Item = Moments> + Clone) -> Moments {
     let mass: f64 = children.clone().map(|c| c.mass).sum();
-    let com = children
-        .clone()
-        .map(|c| c.mass * c.centre_of_mass)
-        .sum::<DVec3>()
-        / mass;
+    let com = children.clone().map(|c| c.mass * c.centre_of_mass).sum::<DVec3>() / mass;
     let mut q = [0.0; 6];
     for c in children {
         for (qk, ck) in q.iter_mut().zip(c.quadrupole) {
@@ -429,12 +361,7 @@ fn combine_moments(children: impl Iterator<Item = Moments> + Clone) -> Moments {
         }
         add_point_quadrupole(&mut q, c.mass, c.centre_of_mass - com);
     }
-    Moments {
-        mass,
-        centre_of_mass: com,
-        quadrupole: q,
-        ..Default::default()
-    }
+    Moments { mass, centre_of_mass: com, quadrupole: q, ..Default::default() }
 }
 
 #[cfg(test)]
@@ -457,15 +384,7 @@ mod tests {
     fn every_particle_is_in_exactly_one_leaf_and_nodes_nest() {
         let pos = lattice(12);
         let masses = vec![1.0; pos.len()];
-        let tree = Octree::build(
-            &pos,
-            Some(&masses),
-            TreeConfig {
-                leaf_size: 5,
-                multipoles: true,
-            },
-        )
-        .unwrap();
+        let tree = Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 5, multipoles: true }).unwrap();
         let mut seen = vec![0u32; pos.len()];
         for node in tree.nodes.iter().filter(|n| n.leaf) {
             assert!(node.count as usize <= 5);
@@ -490,10 +409,7 @@ mod tests {
             add_point_quadrupole(&mut q, 1.0, *p - com);
         }
         for k in 0..6 {
-            assert!(
-                (q[k] - root.quadrupole[k]).abs() < 1e-8 * q[0].abs().max(1.0),
-                "Q[{k}]"
-            );
+            assert!((q[k] - root.quadrupole[k]).abs() < 1e-8 * q[0].abs().max(1.0), "Q[{k}]");
         }
     }
 
@@ -506,63 +422,23 @@ mod tests {
         // 100 particles at one point: they end in one leaf at maximum depth.
         let p = vec![DVec3::new(0.3, -2.0, 7.0); 100];
         let t = Octree::build(&p, Some(&vec![0.01; 100]), TreeConfig::default()).unwrap();
-        assert_eq!(
-            t.nodes
-                .iter()
-                .filter(|n| n.leaf)
-                .map(|n| n.count)
-                .sum::<u32>(),
-            100
-        );
+        assert_eq!(t.nodes.iter().filter(|n| n.leaf).map(|n| n.count).sum::<u32>(), 100);
     }
 
     #[test]
     fn non_finite_coordinates_name_the_particle() {
         let mut p = lattice(3);
         p[17].y = f64::INFINITY;
-        let err = Octree::build(
-            &p,
-            None,
-            TreeConfig {
-                leaf_size: 8,
-                multipoles: false,
-            },
-        )
-        .unwrap_err();
-        assert_eq!(
-            err,
-            CoreError::NonFinite {
-                field: "position",
-                particle: 17
-            }
-        );
-        let err = Octree::build(
-            &lattice(2),
-            Some(&[1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]),
-            TreeConfig::default(),
-        )
-        .unwrap_err();
-        assert!(matches!(
-            err,
-            CoreError::NotPositive {
-                field: "mass",
-                particle: 2,
-                ..
-            }
-        ));
+        let err = Octree::build(&p, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap_err();
+        assert_eq!(err, CoreError::NonFinite { field: "position", particle: 17 });
+        let err = Octree::build(&lattice(2), Some(&[1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]), TreeConfig::default())
+            .unwrap_err();
+        assert!(matches!(err, CoreError::NotPositive { field: "mass", particle: 2, .. }));
     }
 
     #[test]
     fn hydro_only_tree_has_no_moments() {
-        let t = Octree::build(
-            &lattice(5),
-            None,
-            TreeConfig {
-                leaf_size: 8,
-                multipoles: false,
-            },
-        )
-        .unwrap();
+        let t = Octree::build(&lattice(5), None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
         assert!(t.moments.is_empty() && t.masses.is_empty());
     }
 }

@@ -1,0 +1,396 @@
+//! Initial conditions of the test problems in GUIDE §5. All use equal-mass particles, so
+//! density contrasts come from spacing, and all are deterministic in their parameters.
+
+use super::glass::glass_tile;
+use super::lattice::{fill_box, fill_sphere, LatticeKind};
+use super::InitialConditions;
+use glam::DVec3;
+use std::f64::consts::PI;
+use treesph_core::Domain;
+
+/// Points of the glass tile used when `LatticeKind::Glass` is asked for (4096 per tile).
+const GLASS_TILE_POINTS: usize = 4096;
+
+fn tile(kind: LatticeKind) -> Vec<DVec3> {
+    match kind {
+        LatticeKind::Cubic => Vec::new(),
+        LatticeKind::Glass => glass_tile(GLASS_TILE_POINTS, 1),
+    }
+}
+
+fn gas(
+    positions: Vec<DVec3>,
+    mass: f64,
+    velocity: impl Fn(DVec3) -> DVec3,
+    internal_energy: impl Fn(DVec3) -> f64,
+    domain: Domain,
+) -> InitialConditions {
+    let n = positions.len();
+    InitialConditions {
+        velocities: positions.iter().map(|p| velocity(*p)).collect(),
+        internal_energy: Some(positions.iter().map(|p| internal_energy(*p)).collect()),
+        masses: vec![mass; n],
+        positions,
+        domain,
+    }
+}
+
+/// Sod (1978) shock tube in 3D, periodic in all directions: x ∈ [−1, 1) holds the dense state
+/// (ρ = 1, P = 1) for |x| < ½ and the light state (ρ = 0.125, P = 0.1) elsewhere, so there are
+/// two mirror-image tubes; the one at x = +½ is the standard one (shock moving to +x). The
+/// cross-section is `width` × `width`. `spacing` is the dense-side spacing (light side: 2×).
+/// γ = 1.4 is the caller's EOS; `u = P / ((γ − 1) ρ)`.
+pub fn sod_tube(spacing: f64, width: f64, gamma: f64, kind: LatticeKind) -> InitialConditions {
+    let t = tile(kind);
+    // Round the cross-section to a whole number of light-side cells (2 × spacing).
+    let width = (width / (2.0 * spacing)).round().max(2.0) * 2.0 * spacing;
+    let mut positions = fill_box(DVec3::new(-0.5, 0.0, 0.0), DVec3::new(1.0, width, width), spacing, kind, &t);
+    positions.extend(fill_box(DVec3::new(0.5, 0.0, 0.0), DVec3::new(1.0, width, width), 2.0 * spacing, kind, &t));
+    let n_dense = positions.iter().filter(|p| p.x < 0.5).count();
+    let mass = 1.0 * width * width / n_dense as f64;
+    let domain = Domain::periodic_box(DVec3::new(-0.5, 0.0, 0.0), DVec3::new(2.0, width, width), [true; 3]);
+    gas(
+        positions,
+        mass,
+        |_| DVec3::ZERO,
+        |p| if p.x < 0.5 { 1.0 / ((gamma - 1.0) * 1.0) } else { 0.1 / ((gamma - 1.0) * 0.125) },
+        domain,
+    )
+}
+
+/// Sedov–Taylor blast: energy `energy` deposited, kernel-weighted over the `injection_neighbours`
+/// particles nearest the centre, in a uniform medium ρ = 1 with pressure `background_pressure`
+/// (≈ 0) filling the periodic box `[−½, ½)³` at `spacing`.
+pub fn sedov_blast(
+    spacing: f64,
+    energy: f64,
+    background_pressure: f64,
+    gamma: f64,
+    injection_neighbours: usize,
+    kind: LatticeKind,
+) -> InitialConditions {
+    let t = tile(kind);
+    let positions = fill_box(DVec3::splat(-0.5), DVec3::ONE, spacing, kind, &t);
+    let n = positions.len();
+    let mass = 1.0 / n as f64;
+    let u_background = background_pressure / ((gamma - 1.0) * 1.0);
+    // Radius holding the injection particles; weights from a cubic spline of that support.
+    let mut r: Vec<f64> = positions.iter().map(|p| p.length()).collect();
+    r.sort_by(f64::total_cmp);
+    let support = r[injection_neighbours.clamp(1, n - 1)] * 1.0001;
+    let weight = |p: DVec3| {
+        let q = p.length() / support;
+        if q >= 1.0 {
+            0.0
+        } else if q < 0.5 {
+            1.0 - 6.0 * q * q + 6.0 * q * q * q
+        } else {
+            2.0 * (1.0 - q).powi(3)
+        }
+    };
+    let total: f64 = positions.iter().map(|p| weight(*p)).sum();
+    let domain = Domain::periodic_box(DVec3::splat(-0.5), DVec3::ONE, [true; 3]);
+    gas(positions, mass, |_| DVec3::ZERO, |p| u_background + energy * weight(p) / (total * mass), domain)
+}
+
+/// Noh (1987) implosion: a sphere of radius `radius`, ρ = 1, v = −r̂, u = `internal_energy`
+/// (≈ 0), in open space.
+pub fn noh_implosion(spacing: f64, radius: f64, internal_energy: f64, kind: LatticeKind) -> InitialConditions {
+    let t = tile(kind);
+    let positions = fill_sphere(radius, spacing, kind, &t);
+    let mass = spacing.powi(3);
+    gas(
+        positions,
+        mass,
+        |p| if p.length() > 0.0 { -p.normalize() } else { DVec3::ZERO },
+        |_| internal_energy,
+        Domain::open(),
+    )
+}
+
+/// Gresho & Chan (1990) vortex: periodic box [0, 1)² × [0, `depth`), ρ = 1, centre (½, ½);
+/// v_φ = 5r (r < 0.2), 2 − 5r (0.2 ≤ r < 0.4), 0 beyond, in hydrostatic balance with
+/// P = 5 + 12.5 r² ; 9 + 12.5 r² − 20 r + 4 ln(5r) ; 3 + 4 ln 2.
+pub fn gresho_vortex(spacing: f64, depth: f64, gamma: f64, kind: LatticeKind) -> InitialConditions {
+    let t = tile(kind);
+    let depth = (depth / spacing).round().max(4.0) * spacing;
+    let positions = fill_box(DVec3::ZERO, DVec3::new(1.0, 1.0, depth), spacing, kind, &t);
+    let mass = depth / positions.len() as f64;
+    let domain = Domain::periodic_box(DVec3::ZERO, DVec3::new(1.0, 1.0, depth), [true; 3]);
+    let centre = DVec3::new(0.5, 0.5, 0.0);
+    gas(
+        positions,
+        mass,
+        |p| {
+            let d = DVec3::new(p.x - centre.x, p.y - centre.y, 0.0);
+            let r = d.length();
+            let v_phi = gresho_velocity(r);
+            if r > 0.0 {
+                v_phi * DVec3::new(-d.y / r, d.x / r, 0.0)
+            } else {
+                DVec3::ZERO
+            }
+        },
+        |p| {
+            let r = DVec3::new(p.x - centre.x, p.y - centre.y, 0.0).length();
+            gresho_pressure(r) / (gamma - 1.0)
+        },
+        domain,
+    )
+}
+
+/// Azimuthal velocity of the Gresho vortex.
+pub fn gresho_velocity(r: f64) -> f64 {
+    if r < 0.2 {
+        5.0 * r
+    } else if r < 0.4 {
+        2.0 - 5.0 * r
+    } else {
+        0.0
+    }
+}
+
+/// Pressure of the Gresho vortex (ρ = 1).
+pub fn gresho_pressure(r: f64) -> f64 {
+    if r < 0.2 {
+        5.0 + 12.5 * r * r
+    } else if r < 0.4 {
+        9.0 + 12.5 * r * r - 20.0 * r + 4.0 * (5.0 * r).ln()
+    } else {
+        3.0 + 4.0 * 2f64.ln()
+    }
+}
+
+/// McNally, Lyra & Passy (2012) smooth-interface density ρ(y) (ρ₁ = 1, ρ₂ = 2, Δ = 0.025) and
+/// velocity v_x(y) (U₁ = ½, U₂ = −½), their eqs. 1–4.
+pub fn mcnally_profile(y: f64) -> (f64, f64) {
+    let (rho1, rho2, u1, u2, delta) = (1.0, 2.0, 0.5, -0.5, 0.025);
+    let (rho_m, u_m) = (0.5 * (rho1 - rho2), 0.5 * (u1 - u2));
+    let y = y.rem_euclid(1.0);
+    if y < 0.25 {
+        (rho1 - rho_m * ((y - 0.25) / delta).exp(), u1 - u_m * ((y - 0.25) / delta).exp())
+    } else if y < 0.5 {
+        (rho2 + rho_m * ((0.25 - y) / delta).exp(), u2 + u_m * ((0.25 - y) / delta).exp())
+    } else if y < 0.75 {
+        (rho2 + rho_m * ((y - 0.75) / delta).exp(), u2 + u_m * ((y - 0.75) / delta).exp())
+    } else {
+        (rho1 - rho_m * ((0.75 - y) / delta).exp(), u1 - u_m * ((0.75 - y) / delta).exp())
+    }
+}
+
+/// Kelvin–Helmholtz instability with the smooth interface of McNally et al. (2012): periodic
+/// box [0, 1)² × [0, `depth`), P = 2.5, v_y = 0.01 sin(4πx). Equal-mass particles: a uniform
+/// lattice is remapped in y through the inverse cumulative mass of ρ(y).
+pub fn kelvin_helmholtz(spacing: f64, depth: f64, gamma: f64, kind: LatticeKind) -> InitialConditions {
+    let t = tile(kind);
+    let depth = (depth / spacing).round().max(4.0) * spacing;
+    let mean_density = 1.5;
+    // Lattice at the mean density's spacing, then y ↦ M⁻¹(y · M_total).
+    let mean_spacing = spacing * (2.0f64 / mean_density).cbrt();
+    let uniform = fill_box(DVec3::ZERO, DVec3::new(1.0, 1.0, depth), mean_spacing, kind, &t);
+    let samples = 20_000;
+    let mut cumulative = vec![0.0; samples + 1];
+    for k in 0..samples {
+        let y = (k as f64 + 0.5) / samples as f64;
+        cumulative[k + 1] = cumulative[k] + mcnally_profile(y).0 / samples as f64;
+    }
+    let total = cumulative[samples];
+    let remap = |y: f64| {
+        let target = y * total;
+        let k = cumulative.partition_point(|&c| c < target).clamp(1, samples);
+        let frac = (target - cumulative[k - 1]) / (cumulative[k] - cumulative[k - 1]);
+        (k as f64 - 1.0 + frac) / samples as f64
+    };
+    let positions: Vec<DVec3> = uniform.iter().map(|p| DVec3::new(p.x, remap(p.y), p.z)).collect();
+    let mass = total * depth / positions.len() as f64;
+    let domain = Domain::periodic_box(DVec3::ZERO, DVec3::new(1.0, 1.0, depth), [true; 3]);
+    gas(
+        positions,
+        mass,
+        |p| DVec3::new(mcnally_profile(p.y).1, 0.01 * (4.0 * PI * p.x).sin(), 0.0),
+        |p| 2.5 / ((gamma - 1.0) * mcnally_profile(p.y).0),
+        domain,
+    )
+}
+
+/// Uniform sphere of mass `mass` and radius `radius` at rest with specific internal energy
+/// `internal_energy` (≈ 0 for the seed's cold collapse), open space.
+pub fn uniform_sphere(
+    particles: usize,
+    mass: f64,
+    radius: f64,
+    internal_energy: f64,
+    kind: LatticeKind,
+) -> InitialConditions {
+    let t = tile(kind);
+    // Spacing so that the sphere holds about `particles` points.
+    let spacing = radius * (4.0 * PI / 3.0 / particles as f64).cbrt();
+    let positions = fill_sphere(radius, spacing, kind, &t);
+    let m = mass / positions.len() as f64;
+    gas(positions, m, |_| DVec3::ZERO, |_| internal_energy, Domain::open())
+}
+
+/// Radially remaps a uniform sphere of radius `radius` so that the enclosed-mass fraction at r
+/// is `fraction(r)` (monotonic, 0 at 0 and 1 at `radius`), by bisection.
+fn remap_radially(points: Vec<DVec3>, radius: f64, fraction: impl Fn(f64) -> f64) -> Vec<DVec3> {
+    points
+        .into_iter()
+        .map(|p| {
+            let r0 = p.length();
+            if r0 == 0.0 {
+                return p;
+            }
+            let target = (r0 / radius).powi(3);
+            let (mut lo, mut hi) = (0.0, radius);
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                if fraction(mid) < target {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            p * (0.5 * (lo + hi) / r0)
+        })
+        .collect()
+}
+
+/// n = 1 polytrope (γ = 2) of mass `mass` and radius `radius` (G = 1) in hydrostatic
+/// equilibrium: ρ = ρ_c sin ξ / ξ, ξ = π r / R, P = K ρ² with K = 2 G R² / π; so u = K ρ.
+pub fn polytrope_n1(particles: usize, mass: f64, radius: f64, kind: LatticeKind) -> InitialConditions {
+    let t = tile(kind);
+    let spacing = radius * (4.0 * PI / 3.0 / particles as f64).cbrt();
+    let uniform = fill_sphere(radius, spacing, kind, &t);
+    let positions = remap_radially(uniform, radius, |r| {
+        let xi = PI * r / radius;
+        (xi.sin() - xi * xi.cos()) / PI
+    });
+    let m = mass / positions.len() as f64;
+    let k = 2.0 * radius * radius / PI;
+    let rho_c = PI * mass / (4.0 * radius.powi(3));
+    gas(positions, m, |_| DVec3::ZERO, move |p| k * polytrope_density(p.length(), radius, rho_c), Domain::open())
+}
+
+/// ρ(r) of the n = 1 polytrope with central density `rho_c`.
+pub fn polytrope_density(r: f64, radius: f64, rho_c: f64) -> f64 {
+    let xi = PI * r / radius;
+    if xi < 1e-8 {
+        rho_c
+    } else if r >= radius {
+        0.0
+    } else {
+        rho_c * xi.sin() / xi
+    }
+}
+
+/// Boss & Bodenheimer (1979) rotating cloud as set up by Bate & Burkert (1997), in code units
+/// M = R = G = 1: a uniform sphere in solid-body rotation `omega` about z with the m = 2
+/// perturbation ρ = ρ₀[1 + `amplitude` cos 2φ], made by remapping azimuths of a uniform lattice
+/// through the inverse of φ + (A/2) sin 2φ. `u` is set to `(3/2) c_s²`, so that Σ m u is the
+/// thermal energy of an isothermal gas with sound speed `sound_speed`.
+pub fn boss_bodenheimer(
+    particles: usize,
+    omega: f64,
+    amplitude: f64,
+    sound_speed: f64,
+    kind: LatticeKind,
+) -> InitialConditions {
+    let mut ic = uniform_sphere(particles, 1.0, 1.0, 1.5 * sound_speed * sound_speed, kind);
+    for p in &mut ic.positions {
+        let r_cyl = (p.x * p.x + p.y * p.y).sqrt();
+        if r_cyl == 0.0 {
+            continue;
+        }
+        let phi0 = p.y.atan2(p.x).rem_euclid(2.0 * PI);
+        // Solve φ + (A/2) sin 2φ = φ₀ by Newton (the map is monotonic for A < 1).
+        let mut phi = phi0;
+        for _ in 0..30 {
+            let f = phi + 0.5 * amplitude * (2.0 * phi).sin() - phi0;
+            phi -= f / (1.0 + amplitude * (2.0 * phi).cos());
+        }
+        p.x = r_cyl * phi.cos();
+        p.y = r_cyl * phi.sin();
+    }
+    ic.velocities = ic.positions.iter().map(|p| omega * DVec3::new(-p.y, p.x, 0.0)).collect();
+    ic
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sod_tube_has_the_right_states_and_equal_masses() {
+        let ic = sod_tube(0.02, 0.12, 1.4, LatticeKind::Cubic);
+        let dense = ic.positions.iter().filter(|p| p.x < 0.5).count();
+        let light = ic.len() - dense;
+        assert_eq!(dense, 8 * light, "density ratio 8 with equal masses");
+        let u = ic.internal_energy.as_ref().unwrap();
+        assert!((u[0] - 2.5).abs() < 1e-12 && (u[ic.len() - 1] - 2.0).abs() < 1e-12);
+        // Mass of the dense slab = ρ V = 1 × 1 × w².
+        let w = ic.domain.length.y;
+        assert!((dense as f64 * ic.masses[0] - w * w).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sedov_injection_holds_the_blast_energy() {
+        let ic = sedov_blast(1.0 / 20.0, 1.0, 1e-6, 5.0 / 3.0, 32, LatticeKind::Cubic);
+        let u = ic.internal_energy.as_ref().unwrap();
+        let e: f64 = u.iter().zip(&ic.masses).map(|(u, m)| u * m).sum();
+        let background = 1e-6 / (2.0 / 3.0);
+        assert!((e - 1.0 - background).abs() < 1e-9, "E = {e}");
+    }
+
+    #[test]
+    fn boss_bodenheimer_cloud_has_the_published_energy_ratios() {
+        // Bate & Burkert (1997): E_th/|W| = 0.26, E_rot/|W| = 0.16, with c_s = 0.3222 and
+        // Ω = 0.6987 in code units (1.66e4 cm/s and 7.2e-13 /s for M = 1 M☉, R = 5e16 cm).
+        // Uniform sphere: W = −3/5; lattice discreteness and the perturbation move the ratios
+        // by < 1 %.
+        let ic = boss_bodenheimer(20_000, 0.6987, 0.1, 0.3222, LatticeKind::Cubic);
+        let w = 0.6;
+        let e_th: f64 = ic.internal_energy.as_ref().unwrap().iter().zip(&ic.masses).map(|(u, m)| u * m).sum();
+        let e_rot: f64 = ic.velocities.iter().zip(&ic.masses).map(|(v, m)| 0.5 * m * v.length_squared()).sum();
+        assert!((e_th / w - 0.26).abs() < 0.005, "E_th/|W| = {}", e_th / w);
+        assert!((e_rot / w - 0.16).abs() < 0.005, "E_rot/|W| = {}", e_rot / w);
+        // The m = 2 mode: ⟨cos 2φ⟩ = A/2 for ρ ∝ 1 + A cos 2φ.
+        let mode: f64 = ic.positions.iter().map(|p| (2.0 * p.y.atan2(p.x)).cos()).sum::<f64>() / ic.len() as f64;
+        assert!((mode - 0.05).abs() < 0.005, "⟨cos 2φ⟩ = {mode}");
+    }
+
+    #[test]
+    fn polytrope_mass_profile_follows_lane_emden() {
+        let ic = polytrope_n1(20_000, 1.0, 1.0, LatticeKind::Cubic);
+        let mut r: Vec<f64> = ic.positions.iter().map(|p| p.length()).collect();
+        r.sort_by(f64::total_cmp);
+        // Enclosed mass fraction at the median radius must be ½.
+        let xi = PI * r[r.len() / 2];
+        let f = (xi.sin() - xi * xi.cos()) / PI;
+        assert!((f - 0.5).abs() < 0.01, "M(<r_median) = {f}");
+    }
+
+    #[test]
+    fn kelvin_helmholtz_particles_follow_the_mcnally_mass_profile() {
+        // The cumulative mass in y must match ∫ρ(y)dy to within one lattice row (the remap is
+        // exact up to row quantisation: ~58 rows at this spacing, so 1.5/58 ≈ 0.026).
+        let ic = kelvin_helmholtz(1.0 / 64.0, 4.0 / 64.0, 5.0 / 3.0, LatticeKind::Cubic);
+        let mut y: Vec<f64> = ic.positions.iter().map(|p| p.y).collect();
+        y.sort_by(f64::total_cmp);
+        let steps = 4000;
+        let total: f64 = (0..steps).map(|k| mcnally_profile((k as f64 + 0.5) / steps as f64).0).sum::<f64>() / steps as f64;
+        let mut worst: f64 = 0.0;
+        for probe in 1..40 {
+            let yp = probe as f64 / 40.0;
+            let k = (yp * steps as f64) as usize;
+            let analytic = (0..k).map(|s| mcnally_profile((s as f64 + 0.5) / steps as f64).0).sum::<f64>() / steps as f64 / total;
+            let particles = y.partition_point(|&v| v < yp) as f64 / y.len() as f64;
+            worst = worst.max((analytic - particles).abs());
+        }
+        assert!(worst < 0.026, "cumulative mass off by {worst}");
+        // Dense layer around y = 0.375 has twice the mass per unit y of the light one at 0.125.
+        let band = |lo: f64, hi: f64| y.partition_point(|&v| v < hi) - y.partition_point(|&v| v < lo);
+        let ratio = band(0.28, 0.47) as f64 / band(0.03, 0.22) as f64;
+        assert!((ratio - 2.0).abs() < 0.25, "density ratio {ratio}");
+    }
+
+}
