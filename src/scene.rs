@@ -688,7 +688,10 @@ impl Scene {
             }
         }
         if self.gravity.is_none() && self.hydro.is_none() && self.external_potential.is_none() {
-            return Err(Error::field("gravity", "a scene needs at least one of `gravity`, `hydro` and `external_potential`"));
+            return Err(Error::field(
+                "gravity",
+                "a scene needs at least one of `gravity`, `hydro` and `external_potential`",
+            ));
         }
         if let Some(p) = &self.external_potential {
             p.validate().map_err(|(field, message)| Error::field(field, message))?;

@@ -377,12 +377,14 @@ mod tests {
         let mut y: Vec<f64> = ic.positions.iter().map(|p| p.y).collect();
         y.sort_by(f64::total_cmp);
         let steps = 4000;
-        let total: f64 = (0..steps).map(|k| mcnally_profile((k as f64 + 0.5) / steps as f64).0).sum::<f64>() / steps as f64;
+        let total: f64 =
+            (0..steps).map(|k| mcnally_profile((k as f64 + 0.5) / steps as f64).0).sum::<f64>() / steps as f64;
         let mut worst: f64 = 0.0;
         for probe in 1..40 {
             let yp = probe as f64 / 40.0;
             let k = (yp * steps as f64) as usize;
-            let analytic = (0..k).map(|s| mcnally_profile((s as f64 + 0.5) / steps as f64).0).sum::<f64>() / steps as f64 / total;
+            let analytic =
+                (0..k).map(|s| mcnally_profile((s as f64 + 0.5) / steps as f64).0).sum::<f64>() / steps as f64 / total;
             let particles = y.partition_point(|&v| v < yp) as f64 / y.len() as f64;
             worst = worst.max((analytic - particles).abs());
         }
@@ -392,5 +394,4 @@ mod tests {
         let ratio = band(0.28, 0.47) as f64 / band(0.03, 0.22) as f64;
         assert!((ratio - 2.0).abs() < 0.25, "density ratio {ratio}");
     }
-
 }

@@ -4,3 +4,4 @@ mod evrard;
 mod gravity;
 mod io;
 mod neighbours;
+mod scenes;

@@ -1,0 +1,141 @@
+//! Scenes simulate only what they call for; solvers swap behind the traits; every scene runs.
+
+use treesph::core::{Counter, Module};
+use treesph::scene::InitialConditionsSpec as Ic;
+use treesph::{Scene, Simulation};
+
+fn scene_file(name: &str) -> Scene {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(format!("{name}.json"));
+    Scene::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// Shrinks a scene for a quick test: fewer particles (or coarser spacing) and a short run.
+fn shrink(mut scene: Scene, end_time: f64) -> Scene {
+    match &mut scene.initial_conditions {
+        Ic::EvrardLattice { particles }
+        | Ic::EvrardRandom { particles, .. }
+        | Ic::Plummer { particles, .. }
+        | Ic::UniformSphere { particles, .. }
+        | Ic::PolytropeN1 { particles, .. }
+        | Ic::BossBodenheimer { particles, .. } => *particles = (*particles).min(1500),
+        Ic::SodTube { spacing, .. } => *spacing = spacing.max(0.02),
+        Ic::SedovBlast { spacing, .. } | Ic::GreshoVortex { spacing, .. } | Ic::KelvinHelmholtz { spacing, .. } => {
+            *spacing = spacing.max(1.0 / 20.0)
+        }
+        Ic::NohImplosion { spacing, radius, .. } => *spacing = spacing.max(*radius / 10.0),
+        Ic::GadgetFile { .. } => {}
+    }
+    scene.end_time = end_time;
+    scene.output.snapshot_times.clear();
+    scene.output.profile_time = None;
+    scene.output.column_density = None;
+    scene
+}
+
+fn run(scene: Scene) -> Simulation {
+    let t = scene.end_time;
+    let mut sim = Simulation::from_scene(scene).unwrap();
+    sim.advance_to(t, &mut |_| {}).unwrap();
+    sim
+}
+
+#[test]
+fn every_scene_file_parses_and_runs() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(String::from))
+        .collect();
+    names.sort();
+    assert!(names.len() >= 12, "scenes/ holds {names:?}");
+    for name in names {
+        let sim = run(shrink(scene_file(&name), 0.003));
+        assert!(sim.step >= 1, "{name}: no step taken");
+        let d = sim.diagnostics.last().unwrap();
+        assert!(d.total.is_finite() && d.kinetic >= 0.0, "{name}: diagnostics {d:?}");
+    }
+}
+
+#[test]
+fn gravity_only_scene_allocates_no_gas_and_searches_no_neighbours() {
+    let sim = run(shrink(scene_file("plummer"), 0.05));
+    assert!(sim.particles.gas.is_none());
+    assert_eq!(sim.work.get(Counter::GasAllocations), 0);
+    assert_eq!(sim.work.get(Counter::NeighbourSearches), 0);
+    assert_eq!(sim.work.get(Counter::HydroPairs), 0);
+    assert_eq!(sim.work.elapsed(Module::Density), std::time::Duration::ZERO);
+    assert!(sim.work.get(Counter::MultipoleNodes) > 0 && sim.work.get(Counter::GravityInteractions) > 0);
+}
+
+#[test]
+fn hydro_only_scene_computes_no_multipoles() {
+    let sim = run(shrink(scene_file("sod"), 0.01));
+    assert!(sim.particles.gravity.is_none());
+    assert_eq!(sim.work.get(Counter::MultipoleNodes), 0);
+    assert_eq!(sim.work.get(Counter::GravityInteractions), 0);
+    assert_eq!(sim.work.elapsed(Module::Gravity), std::time::Duration::ZERO);
+    assert!(sim.work.get(Counter::NeighbourSearches) > 0 && sim.work.get(Counter::HydroPairs) > 0);
+}
+
+#[test]
+fn external_potential_with_hydro_builds_no_gravity_tree() {
+    let sim = run(shrink(scene_file("gas_in_external_potential"), 0.05));
+    assert_eq!(sim.work.get(Counter::MultipoleNodes), 0);
+    assert_eq!(sim.work.get(Counter::GravityInteractions), 0);
+    // One (neighbour-only) tree per force evaluation: the hydro's, none for gravity.
+    let evaluations = sim.step + 1;
+    assert_eq!(sim.work.get(Counter::TreeBuilds), evaluations);
+    assert_eq!(sim.work.get(Counter::ExternalPotentialEvaluations), evaluations * sim.particles.len() as u64);
+}
+
+#[test]
+fn barnes_hut_and_direct_summation_agree_to_the_tree_accuracy() {
+    // Quadrupole BH at θ = 0.5 has force errors ~5e-4 (median): over a short collapse the
+    // energies of the two runs differ by about that fraction of |W| (measured 1.5e-4 |E₀|).
+    // Bar: 6e-4 |E₀| (4× margin); the energies themselves change by > 10 % of |E₀| over the
+    // run (asserted), so agreement is not trivial.
+    let mut scene = shrink(scene_file("cold_collapse"), 0.6);
+    scene.gravity.as_mut().unwrap().opening =
+        treesph::scene::OpeningSpec { criterion: "geometric".into(), ..Default::default() };
+    let tree = run(scene.clone());
+    let mut direct_scene = scene;
+    let g = direct_scene.gravity.as_mut().unwrap();
+    g.solver = "direct".into();
+    g.opening = Default::default();
+    let direct = run(direct_scene);
+    let (a, b) = (tree.diagnostics.last().unwrap(), direct.diagnostics.last().unwrap());
+    let e0 = tree.diagnostics[0].total.abs();
+    assert!((a.kinetic - tree.diagnostics[0].kinetic).abs() > 0.1 * e0, "the sphere must have collapsed noticeably");
+    for (x, y, what) in [(a.kinetic, b.kinetic, "K"), (a.potential, b.potential, "W"), (a.thermal, b.thermal, "U")] {
+        eprintln!("{what}: tree {x} direct {y} difference / E0 = {:.2e}", (x - y).abs() / e0);
+        assert!((x - y).abs() < 6e-4 * e0, "{what}: tree {x} vs direct {y}");
+    }
+}
+
+#[test]
+fn grad_h_and_classic_schemes_agree_on_the_sod_tube() {
+    // Both discretise the same equations; at this resolution their density profiles differ by
+    // about 1 % of the mean density (measured 0.96 %; classic SPH differs mostly at the
+    // contact), far less than the factor-8 jump they resolve. Bar: mean |Δρ| over 40 bins
+    // < 2.5 % of mean ρ.
+    let mut scene = shrink(scene_file("sod"), 0.1);
+    scene.initial_conditions = Ic::SodTube { spacing: 0.02, width: 0.08, lattice: Default::default() };
+    let profile = |scheme: &str| {
+        let mut s = scene.clone();
+        s.hydro.as_mut().unwrap().scheme = scheme.into();
+        let sim = run(s);
+        let gas = sim.particles.gas.as_ref().unwrap();
+        let mut bins = vec![(0.0, 0usize); 40];
+        for (p, rho) in sim.particles.positions.iter().zip(&gas.density) {
+            let k = (((p.x + 0.5) / 2.0 * 40.0) as usize).min(39);
+            bins[k].0 += rho;
+            bins[k].1 += 1;
+        }
+        bins.iter().map(|(s, n)| s / (*n).max(1) as f64).collect::<Vec<_>>()
+    };
+    let (a, b) = (profile("grad-h"), profile("classic"));
+    let mean = a.iter().sum::<f64>() / a.len() as f64;
+    let diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum::<f64>() / a.len() as f64;
+    eprintln!("grad-h vs classic: mean |Δρ| / mean ρ = {:.3e}", diff / mean);
+    assert!(diff < 0.025 * mean, "mean |Δρ| = {diff} vs mean ρ = {mean}");
+}
