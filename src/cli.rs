@@ -44,5 +44,8 @@ pub fn run_with_progress(scene: Scene, out_dir: &Path) -> Result<RunSummary> {
     for f in &summary.files {
         println!("  {}", f.display());
     }
+    if let Some(peak) = sim.diagnostics.iter().max_by(|a, b| a.kinetic.total_cmp(&b.kinetic)) {
+        println!("kinetic energy peaks at t = {:.3} (K = {:.4})", peak.time, peak.kinetic);
+    }
     Ok(summary)
 }

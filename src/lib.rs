@@ -10,6 +10,7 @@
 //! outputs ([`diagnostics`], [`snapshot`], [`plots`]).
 #![warn(missing_docs)]
 
+pub mod analytic;
 pub mod cli;
 pub mod diagnostics;
 pub mod error;

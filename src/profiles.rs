@@ -123,3 +123,55 @@ mod tests {
         assert!(v_outer < -0.5 && v_outer > -2.0, "v(0.8) = {v_outer}");
     }
 }
+
+/// How far binned profiles are from a reference solution over a radial range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProfileDeviation {
+    /// Median |log₁₀(ρ / ρ_ref)| over the bins.
+    pub density_log_ratio: f64,
+    /// Median |v_r − v_r,ref| over the bins.
+    pub radial_velocity: f64,
+    /// Median |log₁₀(A / A_ref)| of the entropic function.
+    pub entropy_log_ratio: f64,
+    /// Bins compared.
+    pub bins: usize,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Compares the bins of `profiles` with radius in `[r_min, r_max]` against `reference`
+/// (interpolated in log r).
+pub fn deviation_from_reference(
+    profiles: &RadialProfiles,
+    reference: &RadialProfiles,
+    r_min: f64,
+    r_max: f64,
+) -> ProfileDeviation {
+    let (mut d, mut v, mut a) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..profiles.radius.len() {
+        let r = profiles.radius[k];
+        if r < r_min || r > r_max {
+            continue;
+        }
+        let at = |col: &Vec<f64>| RadialProfiles::interpolate(&reference.radius, col, r);
+        if let (Some(rho), Some(vr), Some(ent)) =
+            (at(&reference.density), at(&reference.radial_velocity), at(&reference.entropy))
+        {
+            d.push((profiles.density[k] / rho).log10().abs());
+            v.push((profiles.radial_velocity[k] - vr).abs());
+            a.push((profiles.entropy[k] / ent).log10().abs());
+        }
+    }
+    ProfileDeviation {
+        bins: d.len(),
+        density_log_ratio: median(d),
+        radial_velocity: median(v),
+        entropy_log_ratio: median(a),
+    }
+}

@@ -56,6 +56,8 @@ pub struct RunSummary {
     pub last: Diagnostics,
     /// Largest |E − E₀| / |E₀| over the run.
     pub max_energy_error: f64,
+    /// Radial profiles at `output.profile_time`, if asked for.
+    pub profiles: Option<crate::profiles::RadialProfiles>,
 }
 
 /// γ of a scene's ideal-gas EOS (5/3 when there is none; ICs use it to turn pressures into
@@ -396,6 +398,7 @@ impl Simulation {
             first,
             last,
             max_energy_error: max_energy_error(&self.diagnostics),
+            profiles,
         })
     }
 
