@@ -23,6 +23,7 @@ pub mod scene;
 pub mod simulation;
 pub mod snapshot;
 pub mod study;
+pub mod validation;
 
 pub use error::{Error, Result};
 pub use scene::Scene;

@@ -266,30 +266,34 @@ pub fn column_density(
     for i in 0..particles.len() {
         let p = particles.positions[i];
         let h = gas.smoothing_length[i].max(0.5 * cell);
-        let (x0, x1) = (
-            ((p.x - h + extent) / cell).floor().max(0.0) as usize,
-            (((p.x + h + extent) / cell).ceil() as usize).min(pixels),
-        );
-        let (y0, y1) = (
-            ((p.y - h + extent) / cell).floor().max(0.0) as usize,
-            (((p.y + h + extent) / cell).ceil() as usize).min(pixels),
-        );
+        // The whole footprint is visited so that the normalisation sees the whole kernel;
+        // only the pixels inside the image receive mass.
+        let lo_x = ((p.x - h + extent) / cell).floor() as i64;
+        let hi_x = ((p.x + h + extent) / cell).ceil() as i64;
+        let lo_y = ((p.y - h + extent) / cell).floor() as i64;
+        let hi_y = ((p.y + h + extent) / cell).ceil() as i64;
+        if hi_x < 0 || hi_y < 0 || lo_x > pixels as i64 || lo_y > pixels as i64 {
+            continue;
+        }
         let norm = particles.masses[i] / (h * h);
         deposited.clear();
         let mut total = 0.0;
-        for iy in y0..y1 {
-            for ix in x0..x1 {
+        for iy in lo_y..hi_y {
+            for ix in lo_x..hi_x {
                 let cx = -extent + (ix as f64 + 0.5) * cell;
                 let cy = -extent + (iy as f64 + 0.5) * cell;
                 let q = ((cx - p.x).powi(2) + (cy - p.y).powi(2)).sqrt() / h;
                 if q < 1.0 {
                     let w = norm * table[(q * TABLE as f64) as usize];
-                    deposited.push((iy * pixels + ix, w));
                     total += w * cell * cell;
+                    if (0..pixels as i64).contains(&ix) && (0..pixels as i64).contains(&iy) {
+                        deposited.push((iy as usize * pixels + ix as usize, w));
+                    }
                 }
             }
         }
-        // Renormalise so each particle deposits exactly its mass (matters when h ~ a pixel).
+        // Renormalise so each particle's whole footprint holds exactly its mass (matters when
+        // h ~ a pixel).
         if total > 0.0 {
             let scale = particles.masses[i] / total;
             for &(k, w) in &deposited {
@@ -320,7 +324,7 @@ pub fn column_density_image(path: &Path, title: &str, grid: &[f64], pixels: usiz
                 .map_err(|e| plot_error(path, e))?;
         }
     }
-    let caption = format!("{title}   [-{extent}, {extent}]²,  log Σ from {lmin:.2} to {lmax:.2}");
+    let caption = format!("{title}; ±{extent}; log Σ in [{lmin:.1}, {lmax:.1}]");
     root.draw(&Text::new(caption, (10, 10), ("sans-serif", 18))).map_err(|e| plot_error(path, e))?;
     root.present().map_err(|e| plot_error(path, e))?;
     Ok(path.to_path_buf())
