@@ -146,6 +146,7 @@ pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
                 alpha: h.viscosity.alpha,
                 signal_velocity_beta: h.viscosity.beta,
                 balsara: h.viscosity.balsara,
+                conduction: h.viscosity.conduction,
             },
             leaf_size: 8,
         },

@@ -27,7 +27,11 @@ fn gas_state(p: &Particles, i: usize) -> (f64, f64) {
 /// The Sod problem of [`crate::ics::problems::sod_tube`]: L1 errors over the particles of the
 /// standard tube, 0 ≤ x < 1 (interface at x = ½), against the exact solution at time `t`.
 pub fn sod_errors(p: &Particles, t: f64, gamma: f64) -> L1Errors {
-    let exact = Riemann::solve(State { density: 1.0, velocity: 0.0, pressure: 1.0 }, State { density: 0.125, velocity: 0.0, pressure: 0.1 }, gamma);
+    let exact = Riemann::solve(
+        State { density: 1.0, velocity: 0.0, pressure: 1.0 },
+        State { density: 0.125, velocity: 0.0, pressure: 0.1 },
+        gamma,
+    );
     let mut e = L1Errors::default();
     for i in 0..p.len() {
         let x = p.positions[i].x;
@@ -85,12 +89,22 @@ pub fn sedov_measurement(p: &Particles, t: f64, gamma: f64, energy: f64, density
             e.particles += 1;
         }
     }
-    let peak = sums.iter().enumerate().filter(|(_, s)| s.1 > 0).max_by(|a, b| (a.1 .0 / a.1 .1 as f64).total_cmp(&(b.1 .0 / b.1 .1 as f64))).map_or(0, |(k, _)| k);
+    let peak = sums
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.1 > 0)
+        .max_by(|a, b| (a.1 .0 / a.1 .1 as f64).total_cmp(&(b.1 .0 / b.1 .1 as f64)))
+        .map_or(0, |(k, _)| k);
     let n = e.particles.max(1) as f64;
     SedovMeasurement {
         shock_radius: (peak as f64 + 0.5) * width,
         exact_shock_radius: rs,
-        errors: L1Errors { density: e.density / n, velocity: e.velocity / n, pressure: e.pressure / n, particles: e.particles },
+        errors: L1Errors {
+            density: e.density / n,
+            velocity: e.velocity / n,
+            pressure: e.pressure / n,
+            particles: e.particles,
+        },
     }
 }
 
@@ -155,7 +169,11 @@ pub mod scenes {
 /// Sod tube at dense-side spacing `spacing`: L1 errors at t = 0.2.
 pub fn sod(spacing: f64) -> crate::Result<(crate::Simulation, L1Errors)> {
     let sim = run_scene(scenes::SOD, "sod.json", |s| {
-        s.initial_conditions = crate::scene::InitialConditionsSpec::SodTube { spacing, width: (6.0 * 2.0 * spacing).max(0.1), lattice: Default::default() };
+        s.initial_conditions = crate::scene::InitialConditionsSpec::SodTube {
+            spacing,
+            width: (6.0 * 2.0 * spacing).max(0.1),
+            lattice: Default::default(),
+        };
         s.output.snapshot_times.clear();
     })?;
     let e = sod_errors(&sim.particles, sim.time, 1.4);

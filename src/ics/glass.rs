@@ -45,7 +45,7 @@ pub fn relax(n: usize, seed: u64, steps: usize) -> (Vec<DVec3>, f64) {
     let mut gas = GasFields::new(vec![0.0; n], vec![2.0 * spacing; n]);
     let mut params = SphParams::for_kernel(KernelKind::WendlandC2);
     params.eos = Eos::Isothermal { sound_speed: 1.0 };
-    params.viscosity = Viscosity { alpha: 0.0, ..Default::default() };
+    params.viscosity = Viscosity { alpha: 0.0, conduction: 0.0, ..Default::default() };
     let mut scheme = make_scheme(SchemeKind::GradH, params);
     let mut work = WorkLog::new();
     let mut scatter = 1.0;

@@ -42,17 +42,21 @@ pub fn fill_box(min: DVec3, length: DVec3, spacing: f64, kind: LatticeKind, tile
             cubic_lattice(min, length, [cells(length.x, spacing), cells(length.y, spacing), cells(length.z, spacing)])
         }
         LatticeKind::Glass => {
-            let per_tile = (tile.len() as f64).cbrt();
-            let side = spacing * per_tile;
-            let counts = [cells(length.x, side), cells(length.y, side), cells(length.z, side)];
-            let scale =
-                DVec3::new(length.x / counts[0] as f64, length.y / counts[1] as f64, length.z / counts[2] as f64);
+            // Tiles of `tile.len()` points at the requested spacing cover the box and are
+            // cropped to it, so the number density is exactly 1/spacing³ on average whatever
+            // the box shape (no anisotropic stretching). Where a periodic box is not a whole
+            // number of tiles, the crop leaves a seam at the box edge: a small local density
+            // irregularity, like the glass's own disorder.
+            let side = spacing * (tile.len() as f64).cbrt();
+            let counts = [length.x, length.y, length.z].map(|l| (l / side).ceil().max(1.0) as usize);
             let mut points = Vec::with_capacity(tile.len() * counts.iter().product::<usize>());
             for i in 0..counts[0] {
                 for j in 0..counts[1] {
                     for k in 0..counts[2] {
                         let offset = DVec3::new(i as f64, j as f64, k as f64);
-                        points.extend(tile.iter().map(|p| min + (offset + *p) * scale));
+                        points.extend(
+                            tile.iter().map(|p| min + (offset + *p) * side).filter(|p| (*p - min).cmplt(length).all()),
+                        );
                     }
                 }
             }

@@ -76,7 +76,7 @@ fn deviation_from_stored(rows: &[[f64; 5]]) -> [f64; 4] {
 /// the stored curve comes from the release build and the test runs the dev build, whose
 /// round-off differs; amplified through the collapse it reaches 9e-5 (measured). The
 /// bar 3e-3 sits 10× below the smallest physics change the next test must catch (softening
-/// 0.04 → 0.02 moves U and W by 0.03; viscosity off moves K by 0.76).
+/// 0.04 → 0.02 moves U and W by 0.036; viscosity off moves K by 0.56).
 const REGRESSION_TOLERANCE: f64 = 3e-3;
 const REGRESSION_END: f64 = 1.2;
 

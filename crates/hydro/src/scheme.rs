@@ -106,6 +106,10 @@ pub struct ForceInput {
     pub sound_speed: f64,
     /// Balsara factor.
     pub balsara: f64,
+    /// Specific internal energy (for conduction).
+    pub internal_energy: f64,
+    /// Pressure (for the conduction signal speed).
+    pub pressure: f64,
 }
 
 /// The pair formula of a scheme's momentum and energy equations.
@@ -143,6 +147,7 @@ fn approach<'a>(viscosity: &Viscosity, i: &'a ForceInput, j: &'a ForceInput, dx:
 /// `dv_i/dt = −Σ_j m_j [f_i P_i/ρ_i² ∇_i W_ij(h_i) + f_j P_j/ρ_j² ∇_i W_ij(h_j) + Π_ij ∇_i W̄_ij]`
 ///
 /// `du_i/dt = f_i P_i/ρ_i² Σ_j m_j v_ij·∇_i W_ij(h_i) + ½ Σ_j m_j Π_ij v_ij·∇_i W̄_ij`
+/// `+ Σ_j m_j α_u v_u (u_i − u_j)/ρ̄_ij dW̄_ij/dr` (conduction, Price 2008 eq. 28)
 #[derive(Debug, Clone, Copy, Default)]
 pub struct GradH;
 
@@ -164,7 +169,15 @@ impl PairForce for GradH {
         let g_mean = 0.5 * (g_i + g_j);
         let vdx = v_ij.dot(dx);
         let acc = -j.mass * (i.pressure_term * g_i + j.pressure_term * g_j + pi_ij * g_mean) * dx;
-        let du = j.mass * (i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx;
+        let conduction = viscosity.conduction_factor(
+            i.internal_energy,
+            j.internal_energy,
+            i.pressure,
+            j.pressure,
+            i.density,
+            j.density,
+        );
+        let du = j.mass * ((i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx + conduction * g_mean * r);
         (acc, du, v_sig)
     }
 }
@@ -173,7 +186,7 @@ impl PairForce for GradH {
 ///
 /// `dv_i/dt = −Σ_j m_j (P_i/ρ_i² + P_j/ρ_j² + Π_ij) ∇_i W(r_ij, h_ij)`
 ///
-/// `du_i/dt = Σ_j m_j (P_i/ρ_i² + ½ Π_ij) v_ij·∇_i W(r_ij, h_ij)`
+/// `du_i/dt = Σ_j m_j (P_i/ρ_i² + ½ Π_ij) v_ij·∇_i W(r_ij, h_ij)` (+ conduction as [`GradH`])
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Classic;
 
@@ -193,7 +206,15 @@ impl PairForce for Classic {
         let g = kernel.gradient_factor(r, h_ij);
         let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, r);
         let acc = -j.mass * (i.pressure_term + j.pressure_term + pi_ij) * g * dx;
-        let du = j.mass * (i.pressure_term + 0.5 * pi_ij) * g * v_ij.dot(dx);
+        let conduction = viscosity.conduction_factor(
+            i.internal_energy,
+            j.internal_energy,
+            i.pressure,
+            j.pressure,
+            i.density,
+            j.density,
+        );
+        let du = j.mass * ((i.pressure_term + 0.5 * pi_ij) * v_ij.dot(dx) + conduction * g * r);
         (acc, du, v_sig)
     }
 }
@@ -361,6 +382,8 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 / (gas.density[i] * gas.density[i]),
             sound_speed: gas.sound_speed[i],
             balsara: gas.balsara[i],
+            internal_energy: gas.internal_energy[i],
+            pressure: gas.pressure[i],
         }));
         let kernel = self.kernel;
         let inputs = &self.force_inputs;

@@ -111,6 +111,7 @@ fn grad_h_scheme_conserves_energy_to_round_off_without_viscosity() {
         let mut s = random_gas(2000, 9);
         let mut params = SphParams::for_kernel(kernel);
         params.viscosity.alpha = 0.0;
+        params.viscosity.conduction = 0.0;
         s.run(SchemeKind::GradH, params);
         let (mut total, mut scale) = (0.0, 0.0);
         for i in 0..s.masses.len() {
@@ -166,4 +167,29 @@ fn isothermal_gas_has_no_energy_equation() {
     s.run(SchemeKind::GradH, params);
     assert!(s.gas.internal_energy_rate.iter().all(|&du| du == 0.0));
     assert!((s.gas.pressure[3] - 0.49 * s.gas.density[3]).abs() < 1e-12 * s.gas.pressure[3]);
+}
+
+#[test]
+fn conduction_conserves_energy_and_flows_from_hot_to_cold() {
+    // Conduction terms are antisymmetric in i ↔ j: Σ m du/dt from conduction alone is zero to
+    // round-off, and a hot particle among cold neighbours cools.
+    let mut params = SphParams::for_kernel(KernelKind::CubicSpline);
+    params.viscosity.alpha = 0.0;
+    let mut with = random_gas(1500, 13);
+    let mut without = random_gas(1500, 13);
+    with.velocities.iter_mut().for_each(|v| *v = DVec3::ZERO);
+    without.velocities.iter_mut().for_each(|v| *v = DVec3::ZERO);
+    with.gas.internal_energy[7] = 50.0;
+    without.gas.internal_energy[7] = 50.0;
+    with.run(SchemeKind::GradH, params);
+    params.viscosity.conduction = 0.0;
+    without.run(SchemeKind::GradH, params);
+    let (mut total, mut scale) = (0.0, 0.0);
+    for i in 0..1500 {
+        let c = with.masses[i] * (with.gas.internal_energy_rate[i] - without.gas.internal_energy_rate[i]);
+        total += c;
+        scale += c.abs();
+    }
+    assert!(scale > 0.0 && total.abs() < 1e-12 * scale, "Σ m du_cond = {total:e} vs {scale:e}");
+    assert!(with.gas.internal_energy_rate[7] < without.gas.internal_energy_rate[7], "the hot particle must cool");
 }

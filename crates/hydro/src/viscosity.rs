@@ -1,5 +1,6 @@
-//! Artificial viscosity: Monaghan (1997) signal-velocity form as in GADGET-2 (Springel 2005,
-//! eq. 14), with the Balsara (1995) switch.
+//! Artificial dissipation: Monaghan (1997) signal-velocity viscosity as in GADGET-2 (Springel
+//! 2005, eq. 14) with the Balsara (1995) switch, and Price (2008) artificial conduction of
+//! internal energy.
 
 /// Viscosity parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -11,11 +12,16 @@ pub struct Viscosity {
     pub signal_velocity_beta: f64,
     /// Multiply Π_ij by the Balsara factor `½(B_i + B_j)`, which suppresses viscosity in shear.
     pub balsara: bool,
+    /// Strength α_u of artificial conduction (Price 2008, eq. 28; 0 = off). With the signal
+    /// speed `v_u = √(|P_i − P_j| / ρ̄_ij)` it acts only where pressure jumps (shocks, and
+    /// contacts out of equilibrium), smoothing the internal energy so that contact
+    /// discontinuities come to pressure balance instead of keeping a "pressure wall".
+    pub conduction: f64,
 }
 
 impl Default for Viscosity {
     fn default() -> Self {
-        Self { alpha: 1.0, signal_velocity_beta: 3.0, balsara: true }
+        Self { alpha: 1.0, signal_velocity_beta: 3.0, balsara: true, conduction: 1.0 }
     }
 }
 
@@ -33,6 +39,19 @@ impl Viscosity {
         }
         let rho_mean = 0.5 * (rho_i + rho_j);
         (-0.5 * self.alpha * v_sig * w_neg / rho_mean * balsara_ij, v_sig)
+    }
+
+    /// Conductive `du_i/dt` contribution per unit `m_j · dW̄/dr` (Price 2008, eq. 28):
+    /// `α_u v_u (u_i − u_j) / ρ̄_ij` with `v_u = √(|P_i − P_j| / ρ̄_ij)`. Antisymmetric in
+    /// i ↔ j, so total energy is conserved exactly; `dW̄/dr ≤ 0` makes heat flow from hot to cold.
+    #[inline(always)]
+    pub fn conduction_factor(&self, u_i: f64, u_j: f64, p_i: f64, p_j: f64, rho_i: f64, rho_j: f64) -> f64 {
+        if self.conduction == 0.0 {
+            return 0.0;
+        }
+        let rho_mean = 0.5 * (rho_i + rho_j);
+        let v_u = ((p_i - p_j).abs() / rho_mean).sqrt();
+        self.conduction * v_u * (u_i - u_j) / rho_mean
     }
 
     /// Balsara (1995) factor `|∇·v| / (|∇·v| + |∇×v| + 10⁻⁴ c/h)` (GADGET-2's form), or 1 when the
