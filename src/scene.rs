@@ -366,14 +366,15 @@ pub struct ViscositySpec {
     /// Balsara switch.
     #[serde(default = "yes")]
     pub balsara: bool,
-    /// Artificial conduction α_u (Price 2008; 0 = off).
-    #[serde(default = "one")]
+    /// Artificial conduction α_u (Price 2008; 0 = off, the default; see
+    /// [`treesph_hydro::Viscosity::conduction`]).
+    #[serde(default)]
     pub conduction: f64,
 }
 
 impl Default for ViscositySpec {
     fn default() -> Self {
-        Self { alpha: 1.0, beta: 3.0, balsara: true, conduction: 1.0 }
+        Self { alpha: 1.0, beta: 3.0, balsara: true, conduction: 0.0 }
     }
 }
 
@@ -807,7 +808,7 @@ hydro                                   block              absent         no gas
   .viscosity.alpha                      -                  1              Monaghan (1997) viscosity strength (0 = off)
   .viscosity.beta                       -                  3              v_sig = c_i + c_j - beta w_ij
   .viscosity.balsara                    bool               true           Balsara (1995) shear switch
-  .viscosity.conduction                 -                  1              Price (2008) artificial conduction (0 = off)
+  .viscosity.conduction                 -                  0              Price (2008) artificial conduction (0 = off)
   .max_smoothing_length                 length             none           cap on h (isolated particles take the cap)
   .h_tolerance                          -                  1e-6           relative tolerance of the h iteration
 external_potential                      block              absent         fixed potential, added to self-gravity if any

@@ -175,6 +175,7 @@ fn conduction_conserves_energy_and_flows_from_hot_to_cold() {
     // round-off, and a hot particle among cold neighbours cools.
     let mut params = SphParams::for_kernel(KernelKind::CubicSpline);
     params.viscosity.alpha = 0.0;
+    params.viscosity.conduction = 1.0;
     let mut with = random_gas(1500, 13);
     let mut without = random_gas(1500, 13);
     with.velocities.iter_mut().for_each(|v| *v = DVec3::ZERO);

@@ -31,8 +31,9 @@ fn bench_build(c: &mut Criterion) {
         let pos = positions(n);
         let masses = vec![1.0 / n as f64; n];
         group.throughput(Throughput::Elements(n as u64));
+        // Gravity trees use leaf 4 (the GravityParams default), neighbour trees leaf 8.
         group.bench_with_input(BenchmarkId::new("with_multipoles", n), &n, |b, _| {
-            b.iter(|| Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 8, multipoles: true }).unwrap())
+            b.iter(|| Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 4, multipoles: true }).unwrap())
         });
         group.bench_with_input(BenchmarkId::new("neighbour_only", n), &n, |b, _| {
             b.iter(|| Octree::build(&pos, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap())
@@ -91,7 +92,7 @@ fn bench_gravity(c: &mut Criterion) {
     for n in SIZES {
         let pos = positions(n);
         let masses = vec![1.0 / n as f64; n];
-        let tree = Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 8, multipoles: true }).unwrap();
+        let tree = Octree::build(&pos, Some(&masses), TreeConfig { leaf_size: 4, multipoles: true }).unwrap();
         let mut acc = vec![DVec3::ZERO; n];
         let mut pot = vec![0.0; n];
         group.throughput(Throughput::Elements(n as u64));
