@@ -90,3 +90,33 @@ fn gadget_snapshots_round_trip_in_single_and_double_precision() {
     assert!(err.contains("byte"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_scene_can_start_from_a_gadget_snapshot() {
+    // Write the t = 0 Evrard particles, then run a scene whose initial conditions are that
+    // file: the loaded particles must be the written ones (f64 snapshot: exactly).
+    let mut scene = Scene::evrard();
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 600 };
+    let mut sim = Simulation::from_scene(scene.clone()).unwrap();
+    sim.start().unwrap();
+    let dir = std::env::temp_dir().join(format!("treesph-load-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("ic.gadget");
+    snapshot::write(&path, &sim.particles, 0.0, "cubic_spline", Precision::Double).unwrap();
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    scene.end_time = 0.02;
+    scene.output.snapshot_times.clear();
+    scene.output.profile_time = None;
+    let loaded = Simulation::from_scene(scene.clone()).unwrap();
+    assert_eq!(loaded.particles.len(), sim.particles.len());
+    let mut a: Vec<_> = sim.particles.positions.iter().map(|p| (p.x, p.y, p.z)).collect();
+    let mut b: Vec<_> = loaded.particles.positions.iter().map(|p| (p.x, p.y, p.z)).collect();
+    a.sort_by(|x, y| x.partial_cmp(y).unwrap());
+    b.sort_by(|x, y| x.partial_cmp(y).unwrap());
+    assert_eq!(a, b);
+    // A gas snapshot with the hydro block removed is a contradiction, named as such.
+    scene.hydro = None;
+    let err = Simulation::from_scene(scene).err().unwrap().to_string();
+    assert!(err.contains("hydro"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
