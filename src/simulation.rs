@@ -418,7 +418,8 @@ pub fn max_energy_error(rows: &[Diagnostics]) -> f64 {
     rows.iter().map(|d| (d.total - first.total).abs() / e0).fold(0.0, f64::max)
 }
 
-/// Keeps `ForceModel` in scope for callers that evaluate forces on a simulation directly.
+/// Re-evaluates the forces at the current state, e.g. after a caller edited particle fields
+/// between steps (the next step starts from these forces).
 pub fn evaluate_forces(sim: &mut Simulation) -> Result<()> {
     sim.physics.evaluate(&mut sim.particles, &mut sim.work).map_err(|source| Error::Physics {
         time: sim.time,
