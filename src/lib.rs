@@ -12,6 +12,7 @@
 
 pub mod analytic;
 pub mod cli;
+pub mod cost;
 pub mod diagnostics;
 pub mod error;
 pub mod external;

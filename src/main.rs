@@ -22,6 +22,16 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Measure what accuracy costs in time (gravity, hydro, integration, resolution sweeps):
+    /// writes cost.csv, Pareto plots and report.md.
+    Cost {
+        /// Small sizes and short runs (about a minute), as CI runs it.
+        #[arg(long)]
+        quick: bool,
+        /// Output directory (default: runs/cost or runs/cost-quick).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Check a scene file and print it with every default filled in.
     Check {
         /// Scene file (JSON).
@@ -47,6 +57,17 @@ fn main() -> ExitCode {
             let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&scene.name));
             treesph::cli::run_with_progress(scene, &out).map(|_| ())
         })(),
+        Command::Cost { quick, out } => {
+            let out_dir = out.unwrap_or_else(|| PathBuf::from(if quick { "runs/cost-quick" } else { "runs/cost" }));
+            let bar = indicatif::ProgressBar::new_spinner();
+            bar.enable_steady_tick(std::time::Duration::from_millis(200));
+            let options = treesph::cost::CostOptions { quick, out_dir: out_dir.clone() };
+            let result = treesph::cost::run(&options, &mut |stage| bar.set_message(format!("measuring {stage} ...")));
+            bar.finish_and_clear();
+            result.map(|points| {
+                println!("{} points; report, CSV and plots in {}", points.len(), out_dir.display());
+            })
+        }
         Command::Check { scene } => Scene::from_file(&scene).map(|s| {
             println!("{}", serde_json::to_string_pretty(&s).expect("scenes serialise"));
         }),

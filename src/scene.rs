@@ -482,7 +482,7 @@ impl Default for OutputSpec {
 }
 
 fn default_diag() -> f64 {
-    0.01
+    0.0
 }
 fn default_precision() -> String {
     "float32".into()
@@ -824,7 +824,7 @@ integrator.courant                      -                  0.15           dt = 2
 integrator.gravity_eta                  -                  0.025          dt = sqrt(2 eta eps / |a|)
 integrator.max_step                     time               0.01           largest step
 integrator.min_step                     time               1e-10          a smaller step stops the run with an error
-output.diagnostics_interval             time               0.01           energy.csv row spacing (0 = every step)
+output.diagnostics_interval             time               0              energy.csv row spacing (0 = every step)
 output.snapshot_times                   time[]             []             GADGET format-1 snapshots
 output.snapshot_precision               string             float32        float32 | float64
 output.profile_time                     time               none           radial profiles (PNG + CSV)

@@ -1,0 +1,425 @@
+//! What accuracy costs in time: sweeps of the accuracy knobs on fixed initial conditions,
+//! measured on this machine (`treesph cost`, `treesph cost --quick` for CI).
+//!
+//! Four studies, each a list of [`Point`]s (error against wall time):
+//! * **gravity**: opening angle θ (0.2–1.0) × monopole/quadrupole, and GADGET's relative
+//!   criterion α, on a Plummer sphere; error = 99th-percentile relative force error against
+//!   direct summation, time = one tree build + walk.
+//! * **hydro**: kernel × neighbour number; error = rms density deviation on a periodic glass
+//!   (exact density known), time = one density + force evaluation; plus the Sod L1(v) error.
+//! * **integration**: Courant factor and gravity η on GADGET's 1472-particle Evrard sphere;
+//!   error = max |ΔE/E₀| to the end time, time = the whole run.
+//! * **resolution**: cost per step of the Evrard scene and per gravity evaluation of a
+//!   Plummer sphere against N, with the fitted exponent of t ∝ N^p.
+
+use crate::error::{write_atomically, Result};
+use crate::ics::{glass::glass_tile, plummer_sphere};
+use crate::plots::{line_chart, Curves, Series};
+use crate::{Scene, Simulation};
+use glam::DVec3;
+use plotters::style::RGBColor;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use treesph_core::{Domain, GasFields, HydroInput, WorkLog};
+use treesph_hydro::{make_scheme, SchemeKind, SphParams};
+use treesph_kernels::KernelKind;
+use treesph_octree::{DirectSummation, GravityParams, MultipoleOrder, Octree, Opening, TreeConfig};
+
+/// One measured configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point {
+    /// `gravity`, `hydro`, `sod`, `integration` or `resolution`.
+    pub study: &'static str,
+    /// Series within the study (`quadrupole`, `wendland_c2`, `courant`, ...).
+    pub series: String,
+    /// The knob's value (θ, α, N_ngb, Courant factor, N).
+    pub parameter: f64,
+    /// What `error` measures.
+    pub metric: &'static str,
+    /// The error reached.
+    pub error: f64,
+    /// Wall time, seconds.
+    pub seconds: f64,
+    /// Particles.
+    pub particles: usize,
+}
+
+/// Options of a study run.
+#[derive(Debug, Clone)]
+pub struct CostOptions {
+    /// Small sizes and short runs, for CI (about a minute).
+    pub quick: bool,
+    /// Where the CSV, plots and report go.
+    pub out_dir: PathBuf,
+}
+
+/// Best of `repeats` timings of `f` (the minimum is the least disturbed by other load).
+fn time_best<R>(repeats: usize, mut f: impl FnMut() -> R) -> (f64, R) {
+    let mut best = f64::INFINITY;
+    let mut result = None;
+    for _ in 0..repeats.max(1) {
+        let start = Instant::now();
+        let r = f();
+        best = best.min(start.elapsed().as_secs_f64());
+        result = Some(r);
+    }
+    (best, result.expect("at least one repeat"))
+}
+
+/// Gravity: θ sweep for both multipole orders and the relative criterion, on a Plummer sphere.
+pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
+    let ic = plummer_sphere(n, 1.0, 1.0, 3);
+    let softening = 0.01;
+    let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
+    let evaluate = |params: &GravityParams, previous: Option<&[DVec3]>| {
+        let tree = Octree::build(
+            &ic.positions,
+            Some(&ic.masses),
+            TreeConfig { leaf_size: params.leaf_size, multipoles: true },
+        )
+        .expect("finite Plummer sphere");
+        let mut acc = vec![DVec3::ZERO; ic.len()];
+        let mut pot = vec![0.0; ic.len()];
+        tree.add_gravity(params, previous, &mut acc, &mut pot);
+        acc
+    };
+    let mut points = Vec::new();
+    for (order, name) in [(MultipoleOrder::Monopole, "monopole"), (MultipoleOrder::Quadrupole, "quadrupole")] {
+        for &theta in thetas {
+            let params =
+                GravityParams { opening: Opening::Geometric { theta }, order, softening, ..Default::default() };
+            let (seconds, acc) = time_best(3, || evaluate(&params, None));
+            let e = crate::study::relative_force_errors(&acc, &exact);
+            points.push(Point {
+                study: "gravity",
+                series: name.into(),
+                parameter: theta,
+                metric: "p99 relative force error",
+                error: e.p99,
+                seconds,
+                particles: n,
+            });
+        }
+    }
+    // The relative criterion needs |a_old|: the exact accelerations stand in for the previous
+    // step's, which isolates the criterion from the history of a run.
+    for &alpha in alphas {
+        let params = GravityParams {
+            opening: Opening::Relative { alpha, fallback_theta: 0.5 },
+            softening,
+            ..Default::default()
+        };
+        let (seconds, acc) = time_best(3, || evaluate(&params, Some(&exact)));
+        let e = crate::study::relative_force_errors(&acc, &exact);
+        points.push(Point {
+            study: "gravity",
+            series: "relative".into(),
+            parameter: alpha,
+            metric: "p99 relative force error",
+            error: e.p99,
+            seconds,
+            particles: n,
+        });
+    }
+    points
+}
+
+/// Hydro: rms density error on a periodic glass and time per evaluation, per kernel and
+/// neighbour number (as multiples of the kernel's design value).
+pub fn hydro_study(tile: usize, multiples: &[f64]) -> Vec<Point> {
+    let positions = glass_tile(tile, 7);
+    let n = positions.len();
+    let masses = vec![1.0 / n as f64; n];
+    let velocities = vec![DVec3::ZERO; n];
+    let domain = Domain::periodic_box(DVec3::ZERO, DVec3::ONE, [true; 3]);
+    let mut points = Vec::new();
+    for kernel in [KernelKind::CubicSpline, KernelKind::WendlandC2, KernelKind::WendlandC4, KernelKind::WendlandC6] {
+        for &multiple in multiples {
+            let mut params = SphParams::for_kernel(kernel);
+            params.density.neighbours = kernel.default_neighbours() * multiple;
+            let mut scheme = make_scheme(SchemeKind::GradH, params);
+            let h0 = (3.0 * params.density.neighbours / (4.0 * std::f64::consts::PI * n as f64)).cbrt();
+            let mut gas = GasFields::new(vec![1.0; n], vec![h0; n]);
+            let (seconds, ()) = time_best(3, || {
+                let input =
+                    HydroInput { positions: &positions, velocities: &velocities, masses: &masses, domain: &domain };
+                scheme.compute(input, &mut gas, &mut WorkLog::new()).expect("glass is valid input");
+            });
+            let rms = (gas.density.iter().map(|r| (r - 1.0).powi(2)).sum::<f64>() / n as f64).sqrt();
+            points.push(Point {
+                study: "hydro",
+                series: kernel.name().into(),
+                parameter: params.density.neighbours,
+                metric: "rms density error on a glass",
+                error: rms,
+                seconds,
+                particles: n,
+            });
+        }
+    }
+    points
+}
+
+/// Sod L1(v_x) at t = 0.2 against wall time, per kernel at its design neighbour number.
+pub fn sod_study(spacing: f64) -> Result<Vec<Point>> {
+    let mut points = Vec::new();
+    for kernel in [KernelKind::CubicSpline, KernelKind::WendlandC2, KernelKind::WendlandC4] {
+        let start = Instant::now();
+        let sim = crate::validation::run_scene(crate::validation::scenes::SOD, "sod.json", |s| {
+            s.initial_conditions = crate::scene::InitialConditionsSpec::SodTube {
+                spacing,
+                width: (12.0 * spacing).max(0.1),
+                lattice: Default::default(),
+            };
+            s.output.snapshot_times.clear();
+            let h = s.hydro.as_mut().expect("sod has hydro");
+            h.kernel = kernel.name().into();
+            h.neighbours = Some(kernel.default_neighbours());
+        })?;
+        let seconds = start.elapsed().as_secs_f64();
+        let e = crate::validation::sod_errors(&sim.particles, sim.time, 1.4);
+        points.push(Point {
+            study: "sod",
+            series: kernel.name().into(),
+            parameter: kernel.default_neighbours(),
+            metric: "Sod L1(v_x) at t = 0.2",
+            error: e.velocity,
+            seconds,
+            particles: sim.particles.len(),
+        });
+    }
+    Ok(points)
+}
+
+fn gadget_1472() -> Scene {
+    Scene::from_json(include_str!("../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json")
+        .expect("embedded scene")
+}
+
+/// Integration: Courant factor and gravity η on the 1472-particle Evrard sphere to `end`.
+pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec<Point>> {
+    let mut points = Vec::new();
+    let mut run = |series: &str, parameter: f64, tweak: &dyn Fn(&mut Scene)| -> Result<()> {
+        let mut scene = gadget_1472();
+        scene.end_time = end;
+        tweak(&mut scene);
+        let start = Instant::now();
+        let mut sim = Simulation::from_scene(scene)?;
+        sim.advance_to(end, &mut |_| {})?;
+        let seconds = start.elapsed().as_secs_f64();
+        points.push(Point {
+            study: "integration",
+            series: series.into(),
+            parameter,
+            metric: "max |dE/E0|",
+            error: crate::simulation::max_energy_error(&sim.diagnostics),
+            seconds,
+            particles: sim.particles.len(),
+        });
+        Ok(())
+    };
+    for &c in courants {
+        run("courant", c, &|s: &mut Scene| s.integrator.courant = c)?;
+    }
+    for &eta in etas {
+        run("gravity_eta", eta, &|s: &mut Scene| s.integrator.gravity_eta = eta)?;
+    }
+    Ok(points)
+}
+
+/// Resolution: seconds per step of the default Evrard scene (gravity + hydro) and seconds per
+/// gravity evaluation (Plummer, θ = 0.5 quadrupole) against N.
+pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: u64) -> Result<Vec<Point>> {
+    let mut points = Vec::new();
+    for &n in evrard_sizes {
+        let mut scene = Scene::evrard();
+        scene.initial_conditions = crate::scene::InitialConditionsSpec::EvrardLattice { particles: n };
+        scene.output.snapshot_times.clear();
+        scene.output.profile_time = None;
+        let mut sim = Simulation::from_scene(scene)?;
+        sim.start()?;
+        let start = Instant::now();
+        while sim.step < steps {
+            let dt = sim.next_timestep(sim.scene.end_time);
+            sim.advance_to(sim.time + dt, &mut |_| {})?;
+        }
+        let seconds = start.elapsed().as_secs_f64() / steps as f64;
+        let w0 = sim.diagnostics[0].potential;
+        points.push(Point {
+            study: "resolution",
+            series: "evrard step".into(),
+            parameter: sim.particles.len() as f64,
+            metric: "|W0 + 2/3| (discreteness)",
+            error: (w0 + 2.0 / 3.0).abs(),
+            seconds,
+            particles: sim.particles.len(),
+        });
+    }
+    for &n in gravity_sizes {
+        let ic = plummer_sphere(n, 1.0, 1.0, 5);
+        let params = GravityParams { softening: 0.01, ..Default::default() };
+        let (seconds, interactions) = time_best(2, || {
+            let tree = Octree::build(
+                &ic.positions,
+                Some(&ic.masses),
+                TreeConfig { leaf_size: params.leaf_size, multipoles: true },
+            )
+            .expect("finite");
+            let mut acc = vec![DVec3::ZERO; n];
+            let mut pot = vec![0.0; n];
+            tree.add_gravity(&params, None, &mut acc, &mut pot)
+        });
+        points.push(Point {
+            study: "resolution",
+            series: "gravity evaluation".into(),
+            parameter: n as f64,
+            metric: "interactions per particle",
+            error: interactions as f64 / n as f64,
+            seconds,
+            particles: n,
+        });
+    }
+    Ok(points)
+}
+
+/// Least-squares slope of ln(seconds) against ln(N) for one resolution series.
+pub fn fitted_exponent(points: &[Point], series: &str) -> Option<f64> {
+    let xy: Vec<(f64, f64)> = points
+        .iter()
+        .filter(|p| p.study == "resolution" && p.series == series)
+        .map(|p| (p.parameter.ln(), p.seconds.ln()))
+        .collect();
+    if xy.len() < 2 {
+        return None;
+    }
+    let n = xy.len() as f64;
+    let (mx, my) = (xy.iter().map(|p| p.0).sum::<f64>() / n, xy.iter().map(|p| p.1).sum::<f64>() / n);
+    let sxy: f64 = xy.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = xy.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    Some(sxy / sxx)
+}
+
+/// CSV of all points.
+pub fn csv(points: &[Point]) -> String {
+    let mut s = String::from("study,series,parameter,metric,error,seconds,particles\n");
+    for p in points {
+        s.push_str(&format!(
+            "{},{},{},{},{:.6e},{:.6e},{}\n",
+            p.study, p.series, p.parameter, p.metric, p.error, p.seconds, p.particles
+        ));
+    }
+    s
+}
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(0, 0, 0),
+];
+
+/// One Pareto plot per study: log₁₀ error against log₁₀ seconds, a line per series.
+pub fn pareto_plots(points: &[Point], out_dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for study in ["gravity", "hydro", "sod", "integration", "resolution"] {
+        let mine: Vec<&Point> = points.iter().filter(|p| p.study == study).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let mut names: Vec<&str> = mine.iter().map(|p| p.series.as_str()).collect();
+        names.dedup();
+        let series: Vec<Series> = names
+            .iter()
+            .enumerate()
+            .map(|(k, name)| Series {
+                name,
+                colour: COLOURS[k % COLOURS.len()],
+                points: mine
+                    .iter()
+                    .filter(|p| p.series == *name)
+                    .map(|p| (p.seconds.log10(), p.error.log10()))
+                    .collect(),
+            })
+            .collect();
+        let (title, x_label, y_label) = if study == "resolution" {
+            ("resolution: cost against N (log-log)".to_string(), "log10 seconds", "log10 error metric")
+        } else {
+            (format!("{study}: error against wall time (log-log)"), "log10 seconds", "log10 error")
+        };
+        let path = out_dir.join(format!("pareto_{study}.png"));
+        files.push(line_chart(&path, (900, 600), &Curves { title: &title, x_label, y_label, series, log_y: false })?);
+    }
+    Ok(files)
+}
+
+/// Markdown report: every point in a table per study, the fitted exponents, and the
+/// recommended defaults for three budgets.
+pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> String {
+    let mut s = String::new();
+    s.push_str("# What accuracy costs in time\n\n");
+    s.push_str(&format!(
+        "Measured by `treesph cost{}` on this machine ({} cores) in {:.0} s.\n\n",
+        if options.quick { " --quick" } else { "" },
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        total_seconds
+    ));
+    for study in ["gravity", "hydro", "sod", "integration", "resolution"] {
+        let mine: Vec<&Point> = points.iter().filter(|p| p.study == study).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        s.push_str(&format!(
+            "## {study}\n\n| series | parameter | {} | seconds | N |\n|---|---|---|---|---|\n",
+            mine[0].metric
+        ));
+        for p in &mine {
+            s.push_str(&format!(
+                "| {} | {} | {:.3e} | {:.3e} | {} |\n",
+                p.series, p.parameter, p.error, p.seconds, p.particles
+            ));
+        }
+        s.push_str(&format!("\n![](pareto_{study}.png)\n\n"));
+    }
+    for series in ["evrard step", "gravity evaluation"] {
+        if let Some(p) = fitted_exponent(points, series) {
+            s.push_str(&format!(
+                "Fitted cost exponent for {series}: t ∝ N^{p:.2} (N log N over this range gives ≈ 1.1).\n\n"
+            ));
+        }
+    }
+    s
+}
+
+/// Runs every study and writes `cost.csv`, the Pareto plots and `report.md`.
+pub fn run(options: &CostOptions, progress: &mut dyn FnMut(&str)) -> Result<Vec<Point>> {
+    std::fs::create_dir_all(&options.out_dir).map_err(|e| crate::Error::io(&options.out_dir, e))?;
+    let start = Instant::now();
+    let mut points = Vec::new();
+    let q = options.quick;
+    progress("gravity");
+    let thetas: Vec<f64> = if q { vec![0.2, 0.4, 0.6, 0.8, 1.0] } else { (2..=10).map(|k| k as f64 / 10.0).collect() };
+    let alphas: &[f64] = if q { &[0.001, 0.005, 0.02] } else { &[0.0005, 0.001, 0.0025, 0.005, 0.01, 0.02] };
+    points.extend(gravity_study(if q { 4000 } else { 50_000 }, &thetas, alphas));
+    progress("hydro");
+    points.extend(hydro_study(if q { 1000 } else { 4096 }, if q { &[0.75, 1.0] } else { &[0.5, 0.75, 1.0, 1.5] }));
+    progress("sod");
+    points.extend(sod_study(if q { 0.04 } else { 0.01 })?);
+    progress("integration");
+    let (end, courants, etas): (f64, &[f64], &[f64]) =
+        if q { (0.5, &[0.1, 0.3], &[0.025]) } else { (3.0, &[0.05, 0.1, 0.15, 0.2, 0.3], &[0.01, 0.025, 0.05, 0.1]) };
+    points.extend(integration_study(end, courants, etas)?);
+    progress("resolution");
+    let (evrard, gravity, steps): (&[usize], &[usize], u64) = if q {
+        (&[1000, 4000], &[2000, 8000], 2)
+    } else {
+        (&[1000, 3000, 10_000, 30_000, 100_000], &[1000, 10_000, 100_000, 1_000_000], 5)
+    };
+    points.extend(resolution_study(evrard, gravity, steps)?);
+    let total = start.elapsed().as_secs_f64();
+    write_atomically(&options.out_dir.join("cost.csv"), csv(&points).as_bytes())?;
+    pareto_plots(&points, &options.out_dir)?;
+    write_atomically(&options.out_dir.join("report.md"), report(&points, options, total).as_bytes())?;
+    Ok(points)
+}
