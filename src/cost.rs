@@ -382,6 +382,7 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
         }
         s.push_str(&format!("\n![](pareto_{study}.png)\n\n"));
     }
+    s.push_str(&recommendations(points));
     for series in ["evrard step", "gravity evaluation"] {
         if let Some(p) = fitted_exponent(points, series) {
             s.push_str(&format!(
@@ -389,6 +390,43 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
             ));
         }
     }
+    s
+}
+
+/// Error budgets: (name, gravity p99 force error, rms glass density error, max |ΔE/E₀|).
+pub const BUDGETS: [(&str, f64, f64, f64); 3] =
+    [("quick look", 2e-2, 3e-2, 1e-2), ("production", 5e-3, 1e-2, 3e-3), ("reference", 1e-3, 3e-3, 5e-4)];
+
+/// The cheapest measured configuration of a study whose error is within `bound`.
+fn cheapest<'a>(points: &'a [Point], study: &str, bound: f64) -> Option<&'a Point> {
+    points.iter().filter(|p| p.study == study && p.error <= bound).min_by(|a, b| a.seconds.total_cmp(&b.seconds))
+}
+
+/// The recommended settings for each budget: per study, the cheapest measured point that meets
+/// the budget's error bound (or "none measured" when no point does).
+pub fn recommendations(points: &[Point]) -> String {
+    let mut s = String::from("## Recommended settings
+
+The cheapest measured configuration meeting each error budget.
+
+");
+    s.push_str("| budget | gravity (p99 force error ≤) | hydro (rms density error ≤) | integration (max \\|ΔE/E₀\\| ≤) |
+|---|---|---|---|
+");
+    for (name, g, h, e) in BUDGETS {
+        let show = |p: Option<&Point>, what: &str| match p {
+            Some(p) => format!("{} {what} = {} ({:.1e}, {:.2e} s)", p.series, p.parameter, p.error, p.seconds),
+            None => "none measured".into(),
+        };
+        s.push_str(&format!(
+            "| {name} | {g:.0e}: {} | {h:.0e}: {} | {e:.0e}: {} |
+",
+            show(cheapest(points, "gravity", g), "θ/α"),
+            show(cheapest(points, "hydro", h), "N_ngb"),
+            show(cheapest(points, "integration", e), "value"),
+        ));
+    }
+    s.push('\n');
     s
 }
 
