@@ -405,14 +405,18 @@ fn cheapest<'a>(points: &'a [Point], study: &str, bound: f64) -> Option<&'a Poin
 /// The recommended settings for each budget: per study, the cheapest measured point that meets
 /// the budget's error bound (or "none measured" when no point does).
 pub fn recommendations(points: &[Point]) -> String {
-    let mut s = String::from("## Recommended settings
+    let mut s = String::from(
+        "## Recommended settings
 
 The cheapest measured configuration meeting each error budget.
 
-");
-    s.push_str("| budget | gravity (p99 force error ≤) | hydro (rms density error ≤) | integration (max \\|ΔE/E₀\\| ≤) |
+",
+    );
+    s.push_str(
+        "| budget | gravity (p99 force error ≤) | hydro (rms density error ≤) | integration (max \\|ΔE/E₀\\| ≤) |
 |---|---|---|---|
-");
+",
+    );
     for (name, g, h, e) in BUDGETS {
         let show = |p: Option<&Point>, what: &str| match p {
             Some(p) => format!("{} {what} = {} ({:.1e}, {:.2e} s)", p.series, p.parameter, p.error, p.seconds),

@@ -3,6 +3,7 @@
 mod cost;
 mod evrard;
 mod gravity;
+mod hard_cases;
 mod io;
 mod neighbours;
 mod scenes;
