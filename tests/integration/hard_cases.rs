@@ -91,9 +91,9 @@ fn an_isolated_particle_takes_the_smoothing_length_cap() {
 
 #[test]
 fn without_a_cap_an_unreachable_neighbour_number_is_a_clear_error() {
-    // Five particles cannot supply 64 neighbours' mass anywhere (the cubic spline's kernel
-    // sum saturates at (4π/3)(8/π) ≈ 10.7 particle masses): the h solve must stop with an
-    // error naming the particle, not hang or return NaN.
+    // Five particles cannot supply the Sod scene's 200 neighbours' mass anywhere (the
+    // Wendland C4 kernel sum saturates at (4π/3) C ≈ 20.6 particle masses per particle): the
+    // h solve must stop with an error naming the particle, not hang or return NaN.
     let mut ic = problems::uniform_sphere(200, 1.0, 1.0, 1.0, LatticeKind::Cubic);
     for v in [&mut ic.positions, &mut ic.velocities] {
         v.truncate(5);
