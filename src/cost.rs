@@ -38,6 +38,10 @@ pub struct Point {
     pub metric: &'static str,
     /// The error reached.
     pub error: f64,
+    /// For force errors: the median and maximum (NaN where not applicable).
+    pub error_p50: f64,
+    /// Maximum error (NaN where not applicable).
+    pub error_max: f64,
     /// Wall time, seconds.
     pub seconds: f64,
     /// Particles.
@@ -96,6 +100,8 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
                 parameter: theta,
                 metric: "p99 relative force error",
                 error: e.p99,
+                error_p50: e.p50,
+                error_max: e.max,
                 seconds,
                 particles: n,
             });
@@ -117,6 +123,8 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
             parameter: alpha,
             metric: "p99 relative force error",
             error: e.p99,
+            error_p50: e.p50,
+            error_max: e.max,
             seconds,
             particles: n,
         });
@@ -152,6 +160,8 @@ pub fn hydro_study(tile: usize, multiples: &[f64]) -> Vec<Point> {
                 parameter: params.density.neighbours,
                 metric: "rms density error on a glass",
                 error: rms,
+                error_p50: f64::NAN,
+                error_max: f64::NAN,
                 seconds,
                 particles: n,
             });
@@ -160,33 +170,39 @@ pub fn hydro_study(tile: usize, multiples: &[f64]) -> Vec<Point> {
     points
 }
 
-/// Sod L1(v_x) at t = 0.2 against wall time, per kernel at its design neighbour number.
-pub fn sod_study(spacing: f64) -> Result<Vec<Point>> {
+/// Sod L1(v_x) at t = 0.2 against wall time per step, per kernel and neighbour number (as
+/// multiples of the kernel's design value).
+pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
     let mut points = Vec::new();
     for kernel in [KernelKind::CubicSpline, KernelKind::WendlandC2, KernelKind::WendlandC4] {
-        let start = Instant::now();
-        let sim = crate::validation::run_scene(crate::validation::scenes::SOD, "sod.json", |s| {
-            s.initial_conditions = crate::scene::InitialConditionsSpec::SodTube {
-                spacing,
-                width: (12.0 * spacing).max(0.1),
-                lattice: Default::default(),
-            };
-            s.output.snapshot_times.clear();
-            let h = s.hydro.as_mut().expect("sod has hydro");
-            h.kernel = kernel.name().into();
-            h.neighbours = Some(kernel.default_neighbours());
-        })?;
-        let seconds = start.elapsed().as_secs_f64();
-        let e = crate::validation::sod_errors(&sim.particles, sim.time, 1.4);
-        points.push(Point {
-            study: "sod",
-            series: kernel.name().into(),
-            parameter: kernel.default_neighbours(),
-            metric: "Sod L1(v_x) at t = 0.2",
-            error: e.velocity,
-            seconds,
-            particles: sim.particles.len(),
-        });
+        for &multiple in multiples {
+            let neighbours = kernel.default_neighbours() * multiple;
+            let start = Instant::now();
+            let sim = crate::validation::run_scene(crate::validation::scenes::SOD, "sod.json", |s| {
+                s.initial_conditions = crate::scene::InitialConditionsSpec::SodTube {
+                    spacing,
+                    width: (12.0 * spacing).max(0.1),
+                    lattice: Default::default(),
+                };
+                s.output.snapshot_times.clear();
+                let h = s.hydro.as_mut().expect("sod has hydro");
+                h.kernel = kernel.name().into();
+                h.neighbours = Some(neighbours);
+            })?;
+            let seconds = start.elapsed().as_secs_f64() / sim.step.max(1) as f64;
+            let e = crate::validation::sod_errors(&sim.particles, sim.time, 1.4);
+            points.push(Point {
+                study: "sod",
+                series: kernel.name().into(),
+                parameter: neighbours,
+                metric: "Sod L1(v_x) at t = 0.2 (seconds per step)",
+                error: e.velocity,
+                error_p50: f64::NAN,
+                error_max: f64::NAN,
+                seconds,
+                particles: sim.particles.len(),
+            });
+        }
     }
     Ok(points)
 }
@@ -202,6 +218,11 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
     let mut run = |series: &str, parameter: f64, tweak: &dyn Fn(&mut Scene)| -> Result<()> {
         let mut scene = gadget_1472();
         scene.end_time = end;
+        // Tight gravity (α = 5e-4, p99 force error 2e-4) so that the time step, not the
+        // tree, sets the energy error being measured.
+        if let Some(g) = scene.gravity.as_mut() {
+            g.opening.alpha = 5e-4;
+        }
         tweak(&mut scene);
         let start = Instant::now();
         let mut sim = Simulation::from_scene(scene)?;
@@ -213,6 +234,8 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
             parameter,
             metric: "max |dE/E0|",
             error: crate::simulation::max_energy_error(&sim.diagnostics),
+            error_p50: f64::NAN,
+            error_max: f64::NAN,
             seconds,
             particles: sim.particles.len(),
         });
@@ -251,6 +274,8 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             parameter: sim.particles.len() as f64,
             metric: "|W0 + 2/3| (discreteness)",
             error: (w0 + 2.0 / 3.0).abs(),
+            error_p50: f64::NAN,
+            error_max: f64::NAN,
             seconds,
             particles: sim.particles.len(),
         });
@@ -275,6 +300,8 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             parameter: n as f64,
             metric: "interactions per particle",
             error: interactions as f64 / n as f64,
+            error_p50: f64::NAN,
+            error_max: f64::NAN,
             seconds,
             particles: n,
         });
@@ -301,11 +328,11 @@ pub fn fitted_exponent(points: &[Point], series: &str) -> Option<f64> {
 
 /// CSV of all points.
 pub fn csv(points: &[Point]) -> String {
-    let mut s = String::from("study,series,parameter,metric,error,seconds,particles\n");
+    let mut s = String::from("study,series,parameter,metric,error,error_p50,error_max,seconds,particles\n");
     for p in points {
         s.push_str(&format!(
-            "{},{},{},{},{:.6e},{:.6e},{}\n",
-            p.study, p.series, p.parameter, p.metric, p.error, p.seconds, p.particles
+            "{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{}\n",
+            p.study, p.series, p.parameter, p.metric, p.error, p.error_p50, p.error_max, p.seconds, p.particles
         ));
     }
     s
@@ -371,13 +398,20 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
             continue;
         }
         s.push_str(&format!(
-            "## {study}\n\n| series | parameter | {} | seconds | N |\n|---|---|---|---|---|\n",
+            "## {study}\n\n| series | parameter | {} | p50 | max | seconds | N |\n|---|---|---|---|---|---|---|\n",
             mine[0].metric
         ));
         for p in &mine {
+            let opt = |v: f64| if v.is_nan() { "–".to_string() } else { format!("{v:.2e}") };
             s.push_str(&format!(
-                "| {} | {} | {:.3e} | {:.3e} | {} |\n",
-                p.series, p.parameter, p.error, p.seconds, p.particles
+                "| {} | {} | {:.3e} | {} | {} | {:.3e} | {} |\n",
+                p.series,
+                p.parameter,
+                p.error,
+                opt(p.error_p50),
+                opt(p.error_max),
+                p.seconds,
+                p.particles
             ));
         }
         s.push_str(&format!("\n![](pareto_{study}.png)\n\n"));
@@ -447,7 +481,7 @@ pub fn run(options: &CostOptions, progress: &mut dyn FnMut(&str)) -> Result<Vec<
     progress("hydro");
     points.extend(hydro_study(if q { 1000 } else { 4096 }, if q { &[0.75, 1.0] } else { &[0.5, 0.75, 1.0, 1.5] }));
     progress("sod");
-    points.extend(sod_study(if q { 0.04 } else { 0.01 })?);
+    points.extend(sod_study(if q { 0.04 } else { 0.02 }, if q { &[1.0] } else { &[0.75, 1.0, 1.5] })?);
     progress("integration");
     let (end, courants, etas): (f64, &[f64], &[f64]) =
         if q { (0.5, &[0.1, 0.3], &[0.025]) } else { (3.0, &[0.05, 0.1, 0.15, 0.2, 0.3], &[0.01, 0.025, 0.05, 0.1]) };
