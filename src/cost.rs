@@ -70,6 +70,27 @@ fn time_best<R>(repeats: usize, mut f: impl FnMut() -> R) -> (f64, R) {
     (best, result.expect("at least one repeat"))
 }
 
+/// A gravity point from force-error percentiles (p99 as the error, p50 and max alongside).
+fn force_point(
+    series: &str,
+    parameter: f64,
+    e: &crate::study::ErrorPercentiles,
+    seconds: f64,
+    particles: usize,
+) -> Point {
+    Point {
+        study: "gravity",
+        series: series.into(),
+        parameter,
+        metric: "p99 relative force error",
+        error: e.p99,
+        error_p50: e.p50,
+        error_max: e.max,
+        seconds,
+        particles,
+    }
+}
+
 /// Gravity: θ sweep for both multipole orders and the relative criterion, on a Plummer sphere.
 pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
     let ic = plummer_sphere(n, 1.0, 1.0, 3);
@@ -94,17 +115,7 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
                 GravityParams { opening: Opening::Geometric { theta }, order, softening, ..Default::default() };
             let (seconds, acc) = time_best(3, || evaluate(&params, None));
             let e = crate::study::relative_force_errors(&acc, &exact);
-            points.push(Point {
-                study: "gravity",
-                series: name.into(),
-                parameter: theta,
-                metric: "p99 relative force error",
-                error: e.p99,
-                error_p50: e.p50,
-                error_max: e.max,
-                seconds,
-                particles: n,
-            });
+            points.push(force_point(name, theta, &e, seconds, n));
         }
     }
     // The relative criterion needs |a_old|: the exact accelerations stand in for the previous
@@ -117,17 +128,7 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
         };
         let (seconds, acc) = time_best(3, || evaluate(&params, Some(&exact)));
         let e = crate::study::relative_force_errors(&acc, &exact);
-        points.push(Point {
-            study: "gravity",
-            series: "relative".into(),
-            parameter: alpha,
-            metric: "p99 relative force error",
-            error: e.p99,
-            error_p50: e.p50,
-            error_max: e.max,
-            seconds,
-            particles: n,
-        });
+        points.push(force_point("relative", alpha, &e, seconds, n));
     }
     points
 }
