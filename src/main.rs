@@ -32,7 +32,7 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
-    /// Run the validation suite: every GUIDE §5 problem against its truth at several
+    /// Run the validation suite: every test problem against its truth at several
     /// resolutions, with L1 norms, convergence orders and plots (full: about 20 min).
     Validate {
         /// Two coarsest resolutions per problem only.

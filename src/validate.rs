@@ -1,4 +1,4 @@
-//! The validation suite behind `treesph validate`: every problem of GUIDE §5 with a truth,
+//! The validation suite behind `treesph validate`: every test problem with a truth,
 //! run at two or more resolutions, compared with that truth (L1 norms or the problem's own
 //! measure), with the measured convergence order and a PNG per problem. Writes
 //! `<out>/<problem>/{<problem>.png, results.md}` and `<out>/summary.md`.

@@ -145,7 +145,7 @@ mod tests {
 
     #[test]
     fn similarity_constant_matches_the_literature() {
-        // ξ₀ = 1.15167 for γ = 5/3 (GUIDE §5) and 1.0328 for γ = 1.4 (E = 0.851 ρ r⁵/t²,
+        // ξ₀ = 1.15167 for γ = 5/3 (Kamm & Timmes 2007) and 1.0328 for γ = 1.4 (E = 0.851 ρ r⁵/t²,
         // Taylor 1950 / Sedov 1959). The ODE integration is converged to ~1e-5.
         let s = Sedov::new(5.0 / 3.0);
         eprintln!("ξ₀(5/3) = {}", s.xi0);

@@ -1,4 +1,4 @@
-//! Initial conditions of the test problems in GUIDE §5. All use equal-mass particles, so
+//! Initial conditions of the test problems. All use equal-mass particles, so
 //! density contrasts come from spacing, and all are deterministic in their parameters.
 
 use super::glass::glass_tile;

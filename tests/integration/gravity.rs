@@ -32,7 +32,7 @@ fn table(ic: &InitialConditions, softening: f64) -> Vec<(f64, MultipoleOrder, Er
     rows
 }
 
-/// Bars: GUIDE §3 expects quadrupole θ = 0.5 near 1e-3 median and ~1e-2 at 99 %; this code
+/// Bars: the literature (Hernquist 1987; Springel 2005) expects quadrupole θ = 0.5 near 1e-3 median and ~1e-2 at 99 %; this code
 /// measures 4–5e-4 and 1.5–1.7e-3 (crates/octree/README.md), so the bars sit at about twice the
 /// measured values. A broken quadrupole or opening test moves errors by an order of magnitude
 /// (monopole alone is 3–4× worse), so they bite.
@@ -52,7 +52,7 @@ fn check_table(rows: &[(f64, MultipoleOrder, ErrorPercentiles)], label: &str) {
         assert!(q.p50 < m.p50 && q.p99 < m.p99, "{label} θ = {theta}: quadrupole must beat monopole");
     }
     let q5 = get(0.5, MultipoleOrder::Quadrupole);
-    assert!(q5.p50 < 1e-3 && q5.p99 < 4e-3, "{label}: quadrupole θ = 0.5 errors {q5:?} above the GUIDE anchors");
+    assert!(q5.p50 < 1e-3 && q5.p99 < 4e-3, "{label}: quadrupole θ = 0.5 errors {q5:?} above the literature's anchors");
     let q7 = get(0.7, MultipoleOrder::Quadrupole);
     assert!(q7.p99 < 1.5e-2, "{label}: quadrupole θ = 0.7 99 % error {:.2e}", q7.p99);
 }

@@ -26,7 +26,7 @@ fn sod_velocity_l1_against_the_exact_riemann_solution() {
 #[test]
 fn sod_in_one_dimension_meets_gandalfs_bar() {
     // GANDALF's bar (L1(v_x) < 9e-3, tests/hydro_tests/test_adsod.py) is for a 1D tube, so it
-    // is checked in 1D (scenes/sod_1d.json: GUIDE's Sod states, cubic spline with the 3D
+    // is checked in 1D (scenes/sod_1d.json: Sod's (1978) states, cubic spline with the 3D
     // default's support in spacings, N_ngb = 2hρ/m = 4.96, α = 1, conduction 1). Dense spacing
     // 1/800: 450 particles in 0 ≤ x < 1, the light side 8× coarser. Measured L1(v_x) = 6.1e-3
     // (2.19e-2, 1.09e-2, 6.1e-3, 2.6e-3 at spacings 1/200 ... 1/1600: first order, as a

@@ -13,7 +13,7 @@ pub enum Eos {
         /// Sound speed.
         sound_speed: f64,
     },
-    /// Barotropic star-formation EOS (Boss et al. 2000; GUIDE §5):
+    /// Barotropic star-formation EOS (Boss et al. 2000; Bate & Burkert 1997):
     /// `P = c_s² ρ [1 + (ρ/ρ_c)^{4/3}]^{1/2}`: isothermal below `ρ_c`, `P ∝ ρ^{5/3}` above.
     /// Internal energy is not evolved.
     Barotropic {

@@ -149,7 +149,7 @@ fn approach<'a>(viscosity: &Viscosity, i: &'a ForceInput, j: &'a ForceInput, dx:
     (v_ij, pi_ij, v_sig)
 }
 
-/// Grad-h SPH pair terms (GUIDE §2; Springel & Hernquist 2002 eqs. 7, 9; Springel 2005 eq. 14):
+/// Grad-h SPH pair terms (Springel & Hernquist 2002 eqs. 7, 9; Springel 2005 eq. 14):
 ///
 /// `dv_i/dt = −Σ_j m_j [f_i P_i/ρ_i² ∇_i W_ij(h_i) + f_j P_j/ρ_j² ∇_i W_ij(h_j) + Π_ij ∇_i W̄_ij]`
 ///

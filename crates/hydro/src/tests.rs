@@ -117,7 +117,7 @@ fn energy_rate(s: &Setup) -> (f64, f64) {
 
 #[test]
 fn grad_h_scheme_conserves_energy_to_round_off_without_viscosity() {
-    // Σ m (v·dv/dt + du/dt) = 0 is an algebraic identity of the grad-h equations (GUIDE §2);
+    // Σ m (v·dv/dt + du/dt) = 0 is an algebraic identity of the grad-h equations (Price 2012 §3.2);
     // Phantom checks it to 5e-12. Bar: 1e-10 of Σ m (|v·a| + |du/dt|).
     for kernel in [KernelKind::CubicSpline, KernelKind::WendlandC2] {
         let mut s = random_gas(2000, 9);

@@ -4,7 +4,7 @@
 //! forces only through [`treesph_core::ForceModel`] and must not know about trees, kernels or
 //! any particular solver.
 //!
-//! ## The step (Springel 2005 §4; GUIDE §4)
+//! ## The step (Springel 2005 §4; Quinn et al. 1997)
 //! With forces `a_n`, `(du/dt)_n` known at `t_n`:
 //! 1. kick: `v ← v + a_n Δt/2`, `u ← u + (du/dt)_n Δt/2`;
 //! 2. drift: `x ← x + v Δt` (wrapped into a periodic box);

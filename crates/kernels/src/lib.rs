@@ -13,7 +13,7 @@
 //!
 //! In 3D every kernel has the form `W(r, h) = (C / h³) w(q)`, `q = r / h ∈ [0, 1]`, where `C`
 //! is the normalisation that makes `∫ W dV = 1`. The neighbour number a kernel is meant for is
-//! `N_ngb = (4π/3) h³ n` (GUIDE §1).
+//! `N_ngb = (4π/3) h³ n` (Price 2012 §2.4; Dehnen & Aly 2012 §4 for the Wendland values).
 //!
 //! Kernels (Dehnen & Aly 2012 for the Wendland functions; Price 2012 for the splines):
 //!

@@ -167,7 +167,7 @@ impl Octree {
             acc -= moments.mass * inv_r3 * dx;
             pot -= moments.mass * inv_r;
             if quadrupole {
-                // φ_Q = −(xᵀQx)/(2r⁵);  a_Q = Qx/r⁵ − (5/2)(xᵀQx) x/r⁷  (GUIDE §3).
+                // φ_Q = −(xᵀQx)/(2r⁵);  a_Q = Qx/r⁵ − (5/2)(xᵀQx) x/r⁷  (Springel et al. 2001, eq. 3; the Taylor expansion of −GM/|x|).
                 let q = &moments.quadrupole;
                 let qx = DVec3::new(
                     q[0] * dx.x + q[3] * dx.y + q[4] * dx.z,

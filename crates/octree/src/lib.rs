@@ -25,7 +25,7 @@
 //! * Neighbour radii are kernel **support radii** `h` (W = 0 for r ≥ h), as in all of treesph.
 //! * Softening `ε` is the Plummer-equivalent length; the GADGET-2 spline kernel is exactly
 //!   Newtonian beyond `2.8 ε`.
-//! * Quadrupole `Q_kl = Σ m (3 x_k x_l − r² δ_kl)` about the node's centre of mass (GUIDE §3).
+//! * Quadrupole `Q_kl = Σ m (3 x_k x_l − r² δ_kl)` about the node's centre of mass (Hernquist 1987).
 #![warn(missing_docs)]
 
 mod direct;
