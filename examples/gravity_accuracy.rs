@@ -16,7 +16,7 @@ fn tree(ic: &InitialConditions, params: &GravityParams, previous: Option<&[DVec3
             .unwrap();
     let mut acc = vec![DVec3::ZERO; ic.len()];
     let mut pot = vec![0.0; ic.len()];
-    t.add_gravity(params, previous, &mut acc, &mut pot);
+    t.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
     acc
 }
 

@@ -20,7 +20,7 @@ use glam::DVec3;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use treesph_core::{Domain, GasFields, HydroInput, WorkLog};
+use treesph_core::{Domain, GasFields, HydroInput, Targets, WorkLog};
 use treesph_hydro::{make_scheme, SchemeKind, SphParams};
 use treesph_kernels::KernelKind;
 use treesph_octree::{DirectSummation, GravityParams, MultipoleOrder, Octree, Opening, TreeConfig};
@@ -105,7 +105,7 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
         .expect("finite Plummer sphere");
         let mut acc = vec![DVec3::ZERO; ic.len()];
         let mut pot = vec![0.0; ic.len()];
-        tree.add_gravity(params, previous, &mut acc, &mut pot);
+        tree.add_gravity(params, Targets::All, previous, &mut acc, &mut pot);
         acc
     };
     let mut points = Vec::new();
@@ -152,7 +152,7 @@ pub fn hydro_study(tile: usize, multiples: &[f64]) -> Vec<Point> {
             let (seconds, ()) = time_best(3, || {
                 let input =
                     HydroInput { positions: &positions, velocities: &velocities, masses: &masses, domain: &domain };
-                scheme.compute(input, &mut gas, &mut WorkLog::new()).expect("glass is valid input");
+                scheme.compute(input, &mut gas, Targets::All, &mut WorkLog::new()).expect("glass is valid input");
             });
             let rms = (gas.density.iter().map(|r| (r - 1.0).powi(2)).sum::<f64>() / n as f64).sqrt();
             points.push(Point {
@@ -294,7 +294,7 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             .expect("finite");
             let mut acc = vec![DVec3::ZERO; n];
             let mut pot = vec![0.0; n];
-            tree.add_gravity(&params, None, &mut acc, &mut pot)
+            tree.add_gravity(&params, Targets::All, None, &mut acc, &mut pot)
         });
         points.push(Point {
             study: "resolution",

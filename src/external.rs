@@ -4,7 +4,7 @@
 use glam::DVec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use treesph_core::{CoreError, Counter, GravitySolver, Module, WorkLog};
+use treesph_core::{limit_by_softening, CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
 
 /// An analytic potential φ(x) with its acceleration −∇φ (G = 1 folded into the parameters).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -126,11 +126,29 @@ impl ExternalPotential {
 
 /// An external potential as a gravity source.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ExternalField(pub ExternalPotential);
+pub struct ExternalField {
+    /// The potential.
+    pub potential: ExternalPotential,
+    /// η of the timestep criterion `Δt = √(2 η ℓ / |a|)` with ℓ the potential's length scale.
+    pub timestep_eta: f64,
+}
+
+impl ExternalPotential {
+    /// The potential's length scale for the timestep criterion (softening, scale or core
+    /// radius; none for a uniform field).
+    pub fn length_scale(&self) -> f64 {
+        match *self {
+            ExternalPotential::PointMass { softening, .. } => softening,
+            ExternalPotential::Plummer { scale_radius, .. } => scale_radius,
+            ExternalPotential::Isothermal { core_radius, .. } => core_radius,
+            ExternalPotential::UniformField { .. } => 0.0,
+        }
+    }
+}
 
 impl GravitySolver for ExternalField {
     fn name(&self) -> &str {
-        match self.0 {
+        match self.potential {
             ExternalPotential::PointMass { .. } => "point-mass-potential",
             ExternalPotential::Plummer { .. } => "plummer-potential",
             ExternalPotential::Isothermal { .. } => "isothermal-potential",
@@ -142,35 +160,41 @@ impl GravitySolver for ExternalField {
         &mut self,
         positions: &[DVec3],
         _masses: &[f64],
+        targets: Targets<'_>,
         _previous: Option<&[DVec3]>,
         acceleration: &mut [DVec3],
         potential: &mut [f64],
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
-        let field = self.0;
-        work.time(Module::Gravity, |_| {
-            acceleration.par_iter_mut().zip(potential.par_iter_mut()).zip(positions.par_iter()).for_each(
-                |((a, p), x)| {
-                    let (da, dp) = field.field(*x);
-                    *a += da;
-                    *p += dp;
-                },
-            )
+        let field = self.potential;
+        let n = targets.len(positions.len());
+        work.time(Module::Gravity, |_| match targets {
+            Targets::All => {
+                acceleration.par_iter_mut().zip(potential.par_iter_mut()).zip(positions.par_iter()).for_each(
+                    |((a, p), x)| {
+                        let (da, dp) = field.field(*x);
+                        *a += da;
+                        *p += dp;
+                    },
+                )
+            }
+            Targets::Only(list) => {
+                for &i in list {
+                    let (da, dp) = field.field(positions[i as usize]);
+                    acceleration[i as usize] += da;
+                    potential[i as usize] += dp;
+                }
+            }
         });
-        work.count(Counter::ExternalPotentialEvaluations, positions.len() as u64);
-        if let Some(i) = acceleration.iter().position(|a| !a.is_finite()) {
-            return Err(CoreError::NonFinite { field: "external acceleration", particle: i });
+        work.count(Counter::ExternalPotentialEvaluations, n as u64);
+        if let Some(k) = (0..n).position(|k| !acceleration[targets.get(k)].is_finite()) {
+            return Err(CoreError::NonFinite { field: "external acceleration", particle: targets.get(k) });
         }
         Ok(())
     }
 
-    fn softening_length(&self) -> f64 {
-        match self.0 {
-            ExternalPotential::PointMass { softening, .. } => softening,
-            ExternalPotential::Plummer { scale_radius, .. } => scale_radius,
-            ExternalPotential::Isothermal { core_radius, .. } => core_radius,
-            ExternalPotential::UniformField { .. } => 0.0,
-        }
+    fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
+        limit_by_softening(particles, self.timestep_eta, self.potential.length_scale(), limits);
     }
 
     fn is_external(&self) -> bool {

@@ -1,23 +1,24 @@
 //! Composition of the force solvers a scene turns on, as one [`ForceModel`].
 
 use glam::DVec3;
-use treesph_core::{CoreError, ForceModel, GravitySolver, HydroInput, HydroScheme, Particles, WorkLog};
+use treesph_core::{CoreError, ForceModel, GravitySolver, HydroInput, HydroScheme, Kind, Particles, Targets, WorkLog};
 
 /// The solvers of one scene. Empty `gravity` and `None` hydro mean those physics are off and
 /// cost nothing.
 pub struct Physics {
     /// Gravity sources, called in turn; each adds its acceleration and potential.
     pub gravity: Vec<Box<dyn GravitySolver>>,
-    /// SPH scheme.
+    /// SPH scheme (acts on the gas block).
     pub hydro: Option<Box<dyn HydroScheme>>,
     previous_gravity: Vec<DVec3>,
     has_previous: bool,
+    gas_targets: Vec<u32>,
 }
 
 impl Physics {
     /// Composes the given solvers.
     pub fn new(gravity: Vec<Box<dyn GravitySolver>>, hydro: Option<Box<dyn HydroScheme>>) -> Self {
-        Self { gravity, hydro, previous_gravity: Vec::new(), has_previous: false }
+        Self { gravity, hydro, previous_gravity: Vec::new(), has_previous: false, gas_targets: Vec::new() }
     }
 
     /// Forgets the previous gravitational accelerations (after particles are replaced).
@@ -26,73 +27,85 @@ impl Physics {
     }
 }
 
+/// Calls `f` on every target index.
+fn for_each_target(targets: Targets<'_>, n: usize, mut f: impl FnMut(usize)) {
+    for k in 0..targets.len(n) {
+        f(targets.get(k));
+    }
+}
+
 impl ForceModel for Physics {
-    fn evaluate(&mut self, particles: &mut Particles, work: &mut WorkLog) -> Result<(), CoreError> {
+    fn evaluate(
+        &mut self,
+        particles: &mut Particles,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
         // A cheap O(N) check each evaluation: a NaN is reported at the step it appears, naming
         // the particle, instead of spreading silently.
         particles.validate()?;
         let n = particles.len();
-        particles.accelerations.iter_mut().for_each(|a| *a = DVec3::ZERO);
+        targets.validate(n)?;
+        for_each_target(targets, n, |i| particles.accelerations[i] = DVec3::ZERO);
         if !self.gravity.is_empty() {
             let g = particles.gravity.get_or_insert_with(|| treesph_core::GravityFields::new(n));
             self.previous_gravity.clear();
             self.previous_gravity.extend_from_slice(&g.acceleration);
-            g.acceleration.iter_mut().for_each(|a| *a = DVec3::ZERO);
-            g.potential.iter_mut().for_each(|p| *p = 0.0);
-            g.external_potential.iter_mut().for_each(|p| *p = 0.0);
+            for_each_target(targets, n, |i| {
+                g.acceleration[i] = DVec3::ZERO;
+                g.potential[i] = 0.0;
+                g.external_potential[i] = 0.0;
+            });
             let previous = if self.has_previous { Some(self.previous_gravity.as_slice()) } else { None };
             for solver in &mut self.gravity {
-                if solver.is_external() {
-                    solver.accumulate(
-                        &particles.positions,
-                        &particles.masses,
-                        previous,
-                        &mut g.acceleration,
-                        &mut g.external_potential,
-                        work,
-                    )?;
-                } else {
-                    solver.accumulate(
-                        &particles.positions,
-                        &particles.masses,
-                        previous,
-                        &mut g.acceleration,
-                        &mut g.potential,
-                        work,
-                    )?;
-                }
+                let potential = if solver.is_external() { &mut g.external_potential } else { &mut g.potential };
+                solver.accumulate(
+                    &particles.positions,
+                    &particles.masses,
+                    targets,
+                    previous,
+                    &mut g.acceleration,
+                    potential,
+                    work,
+                )?;
             }
-            for (a, ga) in particles.accelerations.iter_mut().zip(&g.acceleration) {
-                *a += *ga;
-            }
+            for_each_target(targets, n, |i| particles.accelerations[i] += g.acceleration[i]);
             self.has_previous = true;
         }
         if let Some(hydro) = &mut self.hydro {
+            let block = particles.range(Kind::Gas);
             let gas = particles.gas.as_mut().ok_or_else(|| {
                 CoreError::InvalidInput("a hydro scheme is on but the particles carry no gas fields".into())
             })?;
+            // The gas block starts at index 0, so gas targets are the targets below its end.
+            let gas_targets = match targets {
+                Targets::All => Targets::All,
+                Targets::Only(list) => {
+                    self.gas_targets.clear();
+                    self.gas_targets.extend(list.iter().copied().filter(|&i| (i as usize) < block.end));
+                    Targets::Only(&self.gas_targets)
+                }
+            };
             let input = HydroInput {
-                positions: &particles.positions,
-                velocities: &particles.velocities,
-                masses: &particles.masses,
+                positions: &particles.positions[block.clone()],
+                velocities: &particles.velocities[block.clone()],
+                masses: &particles.masses[block.clone()],
                 domain: &particles.domain,
             };
-            hydro.compute(input, gas, work)?;
-            for (a, ha) in particles.accelerations.iter_mut().zip(&gas.acceleration) {
-                *a += *ha;
-            }
+            hydro.compute(input, gas, gas_targets, work)?;
+            for_each_target(gas_targets, block.len(), |i| particles.accelerations[i] += gas.acceleration[i]);
         }
         Ok(())
     }
 
-    fn softening_length(&self) -> f64 {
-        self.gravity.iter().map(|g| g.softening_length()).filter(|&e| e > 0.0).fold(0.0, |a: f64, e| {
-            if a == 0.0 {
-                e
-            } else {
-                a.min(e)
-            }
-        })
+    fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
+        if let (Some(hydro), Some(gas)) = (&self.hydro, &particles.gas) {
+            let block = particles.range(Kind::Gas);
+            hydro.limit_timesteps(gas, &particles.accelerations[block.clone()], &mut limits[block]);
+        }
+        for solver in &self.gravity {
+            solver.limit_timesteps(particles, limits);
+        }
     }
 
     fn evolves_internal_energy(&self) -> bool {

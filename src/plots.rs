@@ -264,7 +264,7 @@ pub fn column_density(
     let Some(gas) = &particles.gas else { return grid };
     let cell = 2.0 * extent / pixels as f64;
     let mut deposited = Vec::new();
-    for i in 0..particles.len() {
+    for i in 0..gas.len() {
         let p = particles.positions[i];
         let h = gas.smoothing_length[i].max(0.5 * cell);
         // The whole footprint is visited so that the normalisation sees the whole kernel;

@@ -50,7 +50,7 @@ pub fn radial_profiles(particles: &Particles, gamma: f64, bins: usize) -> Radial
     let (r_min, r_max) = (0.005f64, 2.0f64);
     let width = (r_max / r_min).ln() / bins as f64;
     let mut sums = vec![(0.0, 0.0, 0.0, 0usize); bins];
-    for i in 0..particles.len() {
+    for i in 0..gas.len() {
         let x = particles.positions[i];
         let r = x.length();
         if !(r > r_min && r < r_max) {

@@ -9,8 +9,12 @@ use crate::snapshot::{self, Precision};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use treesph_core::{Counter, ForceModel, GasFields, GravitySolver, Module, Particles, WorkLog};
-use treesph_hydro::{density::DensityParams, make_scheme, Eos, SchemeKind, SphParams, Viscosity, ViscositySwitch};
+use treesph_core::{
+    Counter, ForceModel, GasFields, GravitySolver, Kind, Module, Particles, SourceTerms, Targets, WorkLog,
+};
+use treesph_hydro::{
+    density::DensityParams, make_scheme, Eos, HydroTimestep, SchemeKind, SphParams, Viscosity, ViscositySwitch,
+};
 use treesph_integrators::{Leapfrog, TimestepCriteria};
 use treesph_kernels::KernelKind;
 use treesph_octree::{morton_order, BarnesHut, DirectSummation, GravityParams, MultipoleOrder, Opening};
@@ -23,6 +27,9 @@ pub struct Simulation {
     pub particles: Particles,
     /// The force solvers.
     pub physics: Physics,
+    /// Source terms (cooling, sinks, ...) called through the hook at the points documented on
+    /// [`SourceTerms`]; empty unless a user adds some.
+    pub sources: Vec<Box<dyn SourceTerms>>,
     /// Time integrator.
     pub integrator: Leapfrog,
     /// Timestep criteria.
@@ -81,7 +88,15 @@ fn sample_potential_energy(scene: &Scene, ic: &InitialConditions) -> Result<f64>
     let mut acceleration = vec![DVec3::ZERO; n];
     let mut potential = vec![0.0; n];
     solver
-        .accumulate(&ic.positions, &ic.masses, None, &mut acceleration, &mut potential, &mut WorkLog::new())
+        .accumulate(
+            &ic.positions,
+            &ic.masses,
+            Targets::All,
+            None,
+            &mut acceleration,
+            &mut potential,
+            &mut WorkLog::new(),
+        )
         .map_err(|source| Error::Physics { time: 0.0, step: 0, source })?;
     Ok(0.5 * ic.masses.iter().zip(&potential).map(|(m, phi)| m * phi).sum::<f64>())
 }
@@ -135,13 +150,7 @@ pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
         }
         Ic::GadgetFile { ref path } => {
             let snap = snapshot::read(path)?;
-            let n_gas = snap.counts[0] as usize;
-            if n_gas > 0 && n_gas != snap.positions.len() {
-                return Err(Error::field(
-                    "initial_conditions.path",
-                    format!("{}: mixed gas and collisionless particles are not supported yet", path.display()),
-                ));
-            }
+            let [n_gas, _, n_sinks] = snap.kind_counts();
             if (n_gas > 0) != scene.hydro.is_some() {
                 let need = if n_gas > 0 { "present" } else { "absent" };
                 return Err(Error::field(
@@ -154,6 +163,7 @@ pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
                 velocities: snap.velocities,
                 masses: snap.masses,
                 internal_energy: snap.gas.map(|g| g.0),
+                sink_accretion_radius: vec![0.0; n_sinks],
                 domain: treesph_core::Domain::open(),
             }
         }
@@ -197,6 +207,10 @@ pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
             },
             leaf_size: 8,
             dimensions: h.dimensions,
+            timestep: HydroTimestep {
+                courant: scene.integrator.courant,
+                acceleration_factor: scene.integrator.acceleration_factor,
+            },
         },
     ))
 }
@@ -204,8 +218,11 @@ pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
 /// The self-gravity solver of a scene's gravity block.
 pub fn gravity_solver(scene: &Scene) -> Option<Box<dyn GravitySolver>> {
     let g = scene.gravity.as_ref()?;
+    let timestep_eta = scene.integrator.gravity_eta;
     if g.solver == "direct" {
-        return Some(Box::new(DirectSummation::new(g.gravitational_constant, g.softening)));
+        let mut direct = DirectSummation::new(g.gravitational_constant, g.softening);
+        direct.timestep_eta = timestep_eta;
+        return Some(Box::new(direct));
     }
     let opening = if g.opening.criterion == "relative" {
         Opening::Relative { alpha: g.opening.alpha, fallback_theta: g.opening.theta }
@@ -219,6 +236,7 @@ pub fn gravity_solver(scene: &Scene) -> Option<Box<dyn GravitySolver>> {
         opening,
         order,
         leaf_size: g.leaf_size,
+        timestep_eta,
     })))
 }
 
@@ -230,14 +248,35 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
         return Err(Error::field("initial_conditions.particles", "the initial conditions hold zero particles"));
     }
     let n = ic.len();
-    let mut p = Particles::new(ic.positions, ic.velocities, ic.masses);
+    let hydro = sph_params(scene);
+    let mut counts = ic.kind_counts();
+    let internal_energy = match (ic.internal_energy, &hydro) {
+        // Particles without internal energies in a hydro scene are cold gas, all of them.
+        (None, Some(_)) if counts == [0, n, 0] => {
+            counts = [n, 0, 0];
+            Some(vec![0.0; n])
+        }
+        (u, _) => u,
+    };
+    if counts[0] > 0 && hydro.is_none() {
+        return Err(Error::field(
+            "hydro",
+            format!("the initial conditions hold {} gas particles: the scene needs a hydro block", counts[0]),
+        ));
+    }
+    let sink_radii = ic.sink_accretion_radius;
+    let mut p = Particles::with_kinds(ic.positions, ic.velocities, ic.masses, counts);
     p.domain = ic.domain;
-    if let Some((_, params)) = sph_params(scene) {
-        let u = ic.internal_energy.unwrap_or_else(|| vec![0.0; n]);
+    if !sink_radii.is_empty() {
+        p.sinks = Some(treesph_core::SinkFields::new(sink_radii));
+    }
+    if let Some((_, params)) = hydro {
+        let u = internal_energy.unwrap_or_default();
+        let n = u.len();
+        let gas_positions = &p.positions[..n];
         // Initial h guess: the radius holding N_ngb particles at the mean density of the
         // bounding box. The solver brackets from there, so only the order of magnitude matters.
-        let (lo, hi) = p
-            .positions
+        let (lo, hi) = gas_positions
             .iter()
             .fold((DVec3::splat(f64::MAX), DVec3::splat(f64::MIN)), |(lo, hi), x| (lo.min(*x), hi.max(*x)));
         let d = params.dimensions;
@@ -247,14 +286,14 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
         let h0 = (params.density.neighbours * volume / (ball * n as f64)).powf(1.0 / d as f64);
         if d < 3 {
             // A d-dimensional run lives in the plane z = 0 (d = 2) or on the line y = z = 0.
-            let off = p.positions.iter().position(|x| x.to_array()[d as usize..].iter().any(|c| *c != 0.0));
+            let off = gas_positions.iter().position(|x| x.to_array()[d as usize..].iter().any(|c| *c != 0.0));
             if let Some(i) = off {
                 return Err(Error::field(
                     "hydro.dimensions",
                     format!(
                         "a {d}D run needs every particle at {}; particle {i} is at {:?}",
                         if d == 1 { "y = z = 0" } else { "z = 0" },
-                        p.positions[i]
+                        gas_positions[i]
                     ),
                 ));
             }
@@ -286,21 +325,19 @@ impl Simulation {
         let particles = particles_from(ic, &scene, &mut work)?;
         let mut gravity: Vec<Box<dyn GravitySolver>> = gravity_solver(&scene).into_iter().collect();
         if let Some(p) = scene.external_potential {
-            gravity.push(Box::new(crate::external::ExternalField(p)));
+            gravity.push(Box::new(crate::external::ExternalField {
+                potential: p,
+                timestep_eta: scene.integrator.gravity_eta,
+            }));
         }
         let hydro = sph_params(&scene).map(|(kind, params)| make_scheme(kind, params));
         let i = &scene.integrator;
-        let criteria = TimestepCriteria {
-            courant: i.courant,
-            gravity_eta: i.gravity_eta,
-            acceleration_factor: i.acceleration_factor,
-            max_step: i.max_step,
-            min_step: i.min_step,
-        };
+        let criteria = TimestepCriteria { max_step: i.max_step, min_step: i.min_step };
         Ok(Self {
             scene,
             particles,
             physics: Physics::new(gravity, hydro),
+            sources: Vec::new(),
             integrator: Leapfrog::new(),
             criteria,
             time: 0.0,
@@ -316,10 +353,16 @@ impl Simulation {
         Error::Physics { time: self.time, step: self.step, source }
     }
 
-    /// Sorts particles into Morton order (neighbours in space become neighbours in memory).
+    /// Sorts each kind block into Morton order (neighbours in space become neighbours in
+    /// memory; kinds stay in their blocks).
     fn reorder(&mut self) {
         let start = Instant::now();
-        let order = morton_order(&self.particles.positions);
+        let mut order = Vec::with_capacity(self.particles.len());
+        for kind in Kind::ALL {
+            let block = self.particles.range(kind);
+            let offset = block.start as u32;
+            order.extend(morton_order(&self.particles.positions[block]).into_iter().map(|k| k + offset));
+        }
         self.particles.reorder(&order);
         self.work.add_time(Module::Integration, start.elapsed());
     }
@@ -347,7 +390,7 @@ impl Simulation {
 
     /// The next step size: the criteria's global step, shortened to land exactly on `until`.
     pub fn next_timestep(&self, until: f64) -> f64 {
-        let dt = self.criteria.global_timestep(&self.particles, self.physics.softening_length());
+        let dt = self.criteria.global_timestep(&self.particles, &self.physics, &self.sources);
         let remaining = until - self.time;
         // Avoid a sliver step: if the step would leave less than 1e-3 of itself, take it all.
         if dt >= remaining * (1.0 - 1e-9) || remaining - dt < 1e-3 * dt {
@@ -372,14 +415,27 @@ impl Simulation {
                 ))));
             }
             self.integrator
-                .step(&mut self.particles, &mut self.physics, dt, &mut self.work)
+                .step(&mut self.particles, &mut self.physics, &mut self.sources, dt, &mut self.work)
                 .map_err(|e| self.physics_error(e))?;
             self.time += dt;
             if (until - self.time).abs() < 1e-12 * until.max(1.0) {
                 self.time = until;
             }
             self.step += 1;
+            let changed = self
+                .sources
+                .after_step(&mut self.particles, self.time, &mut self.work)
+                .map_err(|e| self.physics_error(e))?;
             self.reorder();
+            if changed {
+                // The particle set changed: gravity fields are re-made at the new size and the
+                // next step starts from forces of the new set.
+                self.particles.gravity = None;
+                self.physics.reset();
+                self.physics
+                    .evaluate(&mut self.particles, Targets::All, &mut self.work)
+                    .map_err(|e| self.physics_error(e))?;
+            }
             let last = self.diagnostics.last().map_or(f64::NEG_INFINITY, |d| d.time);
             if interval == 0.0 || self.time >= last + interval * (1.0 - 1e-9) || self.time >= self.scene.end_time {
                 let start = Instant::now();
@@ -493,7 +549,7 @@ pub fn max_energy_error(rows: &[Diagnostics]) -> f64 {
 /// Re-evaluates the forces at the current state, e.g. after a caller edited particle fields
 /// between steps (the next step starts from these forces).
 pub fn evaluate_forces(sim: &mut Simulation) -> Result<()> {
-    sim.physics.evaluate(&mut sim.particles, &mut sim.work).map_err(|source| Error::Physics {
+    sim.physics.evaluate(&mut sim.particles, Targets::All, &mut sim.work).map_err(|source| Error::Physics {
         time: sim.time,
         step: sim.step,
         source,

@@ -15,7 +15,10 @@
 //! | HSML | smoothing length = **kernel support radius** h (W = 0 for r ≥ h), gas only | 1 float |
 //!
 //! "float" is f32 by default, as GADGET readers expect, or f64 on request (readers tell the
-//! two apart from the record lengths). Gas particles are type 0, collisionless type 1. The
+//! two apart from the record lengths). Gas particles are type 0, collisionless type 1, sinks
+//! type 5, in that order in every block (the store's own kind order). On reading, types 2–4
+//! (GADGET's disk, bulge and star particles) are collisionless too and are written back as
+//! type 1; format 1 has no block for accretion radii, so sinks read from it have radius 0. The
 //! header: `npart[6] i32`, `mass[6] f64`, `time f64`, `redshift f64`, `flag_sfr i32`,
 //! `flag_feedback i32`, `npartTotal[6] u32`, `flag_cooling i32`, `num_files i32`,
 //! `BoxSize f64`, `Omega0 f64`, `OmegaLambda f64`, `HubbleParam f64`, `flag_stellarage i32`,
@@ -26,7 +29,7 @@
 use crate::error::{write_atomically, Error, Result};
 use glam::DVec3;
 use std::path::Path;
-use treesph_core::{GasFields, Particles};
+use treesph_core::{GasFields, Kind, Particles};
 
 /// Float width of the particle blocks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -44,9 +47,9 @@ pub struct Snapshot {
     pub time: f64,
     /// Box size (0 for open space).
     pub box_size: f64,
-    /// Particle counts per type.
+    /// Particle counts per GADGET type.
     pub counts: [u32; 6],
-    /// Positions (gas first).
+    /// Positions (in type order: gas first).
     pub positions: Vec<DVec3>,
     /// Velocities.
     pub velocities: Vec<DVec3>,
@@ -87,9 +90,10 @@ fn vectors(values: &[DVec3], precision: Precision) -> Vec<u8> {
 /// Encodes particles as a GADGET format-1 file image.
 pub fn encode(particles: &Particles, time: f64, kernel_name: &str, precision: Precision) -> Vec<u8> {
     let n = particles.len();
-    let gas = particles.gas.is_some();
     let mut counts = [0u32; 6];
-    counts[if gas { 0 } else { 1 }] = n as u32;
+    for kind in Kind::ALL {
+        counts[kind.gadget_type()] = particles.count(kind) as u32;
+    }
 
     let mut header = Vec::with_capacity(HEADER_BYTES);
     for c in counts {
@@ -201,6 +205,14 @@ fn to_vectors(v: Vec<f64>) -> Vec<DVec3> {
     v.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()
 }
 
+impl Snapshot {
+    /// Particles per kind (gas = type 0, collisionless = types 1–4, sinks = type 5).
+    pub fn kind_counts(&self) -> [usize; 3] {
+        let c = |k: usize| self.counts[k] as usize;
+        [c(0), c(1) + c(2) + c(3) + c(4), c(5)]
+    }
+}
+
 /// Reads a GADGET format-1 snapshot (single file; f32 or f64 blocks; u32 or u64 ids). Blocks
 /// after MASS are read as gas fields only for the gas particles (type 0).
 pub fn read(path: &Path) -> Result<Snapshot> {
@@ -258,6 +270,9 @@ pub fn read(path: &Path) -> Result<Snapshot> {
         }
     }
     let n_gas = counts[0] as usize;
+    if n_gas > 0 && r.at >= bytes.len() {
+        return Err(Error::Format { path: path.into(), message: format!("{n_gas} gas particles but no U block") });
+    }
     let gas = if n_gas > 0 {
         let u = decode_floats(r.record("U")?, n_gas, "U", path)?;
         let rho =

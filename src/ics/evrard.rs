@@ -57,6 +57,7 @@ fn gas_sphere(positions: Vec<DVec3>) -> InitialConditions {
         internal_energy: Some(vec![EVRARD_INTERNAL_ENERGY; n]),
         positions,
         domain: Domain::open(),
+        ..Default::default()
     }
 }
 

@@ -9,7 +9,7 @@ use glam::DVec3;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock};
-use treesph_core::{Domain, GasFields, HydroInput, WorkLog};
+use treesph_core::{Domain, GasFields, HydroInput, Targets, WorkLog};
 use treesph_hydro::{make_scheme, Eos, SchemeKind, SphParams, Viscosity};
 use treesph_kernels::KernelKind;
 
@@ -51,7 +51,7 @@ pub fn relax(n: usize, seed: u64, steps: usize) -> (Vec<DVec3>, f64) {
     let mut scatter = 1.0;
     for _ in 0..=steps {
         let input = HydroInput { positions: &positions, velocities: &velocities, masses: &masses, domain: &domain };
-        scheme.compute(input, &mut gas, &mut work).expect("glass relaxation of finite random points");
+        scheme.compute(input, &mut gas, Targets::All, &mut work).expect("glass relaxation of finite random points");
         let mean = gas.density.iter().sum::<f64>() / n as f64;
         scatter = (gas.density.iter().map(|r| (r / mean - 1.0).powi(2)).sum::<f64>() / n as f64).sqrt();
         // Move each particle a fraction of its spacing along its force, capped so nothing

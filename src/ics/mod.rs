@@ -14,7 +14,8 @@ pub use plummer::plummer_sphere;
 use glam::DVec3;
 use treesph_core::Domain;
 
-/// Particles as a generator makes them: kinematics, masses and (for gas) internal energies.
+/// Particles as a generator makes them: kinematics, masses and (for gas) internal energies,
+/// in the store's kind order: gas first, then collisionless particles, then sinks.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct InitialConditions {
     /// Positions.
@@ -23,8 +24,11 @@ pub struct InitialConditions {
     pub velocities: Vec<DVec3>,
     /// Masses.
     pub masses: Vec<f64>,
-    /// Specific internal energies, for gas; `None` for collisionless particles.
+    /// Specific internal energies of the gas particles, which are the first
+    /// `internal_energy.len()` particles; `None` when there is no gas.
     pub internal_energy: Option<Vec<f64>>,
+    /// Accretion radii of the sink particles, which are the last `sink_accretion_radius.len()`.
+    pub sink_accretion_radius: Vec<f64>,
     /// Open space or periodic box.
     pub domain: Domain,
 }
@@ -38,6 +42,26 @@ impl InitialConditions {
     /// True if there are no particles.
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
+    }
+
+    /// Particles per kind (gas, collisionless, sinks).
+    pub fn kind_counts(&self) -> [usize; 3] {
+        let gas = self.internal_energy.as_ref().map_or(0, Vec::len);
+        let sinks = self.sink_accretion_radius.len();
+        [gas, self.len().saturating_sub(gas + sinks), sinks]
+    }
+
+    /// Appends `other`'s particles as collisionless ones (after any gas, before any sinks of
+    /// `self`): for gas in a live halo, a stellar component, and the like.
+    pub fn with_collisionless(mut self, other: InitialConditions) -> Self {
+        let at = self.len() - self.sink_accretion_radius.len();
+        let splice = |v: &mut Vec<DVec3>, w: Vec<DVec3>| {
+            v.splice(at..at, w);
+        };
+        splice(&mut self.positions, other.positions);
+        splice(&mut self.velocities, other.velocities);
+        self.masses.splice(at..at, other.masses);
+        self
     }
 }
 

@@ -40,6 +40,7 @@ pub fn plummer_sphere(n: usize, mass: f64, scale: f64, seed: u64) -> InitialCond
         masses: vec![mass / n.max(1) as f64; n],
         internal_energy: None,
         domain: Domain::open(),
+        ..Default::default()
     }
 }
 

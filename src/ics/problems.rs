@@ -32,6 +32,7 @@ fn gas(
         masses: vec![mass; n],
         positions,
         domain,
+        ..Default::default()
     }
 }
 

@@ -11,7 +11,7 @@ fn tree_accelerations(ic: &InitialConditions, params: &GravityParams, previous: 
             .unwrap();
     let mut acc = vec![DVec3::ZERO; ic.len()];
     let mut pot = vec![0.0; ic.len()];
-    tree.add_gravity(params, previous, &mut acc, &mut pot);
+    tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
     acc
 }
 

@@ -188,6 +188,7 @@ fn a_million_to_one_density_contrast_stays_finite_and_in_pressure_balance() {
         internal_energy: Some(internal_energy),
         positions,
         domain: treesph::core::Domain::open(),
+        ..Default::default()
     };
     let mut scene = hydro_scene(include_str!("../../scenes/sedov.json"));
     scene.end_time = 0.02;

@@ -2,6 +2,7 @@
 
 mod cost;
 mod evrard;
+mod foundation;
 mod gravity;
 mod hard_cases;
 mod io;

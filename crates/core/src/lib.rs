@@ -2,16 +2,21 @@
 //!
 //! The small crate every other treesph crate agrees on. It owns:
 //!
-//! * [`Particles`]: structure-of-arrays particle storage. Gas fields live in an optional
-//!   [`GasFields`] and gravity outputs in an optional [`GravityFields`], so a scene that does
-//!   not call for hydro allocates no hydro arrays at all.
+//! * [`Particles`]: structure-of-arrays particle storage with particle [`Kind`]s (gas,
+//!   collisionless, sinks) in blocks. Gas fields live in an optional [`GasFields`], sink fields
+//!   in an optional [`SinkFields`] and gravity outputs in an optional [`GravityFields`], so a
+//!   scene pays only for the kinds and physics it has.
 //! * The swap traits [`GravitySolver`] and [`HydroScheme`]. They are deliberately narrow: a
 //!   gravity solver sees positions and masses and writes accelerations and potentials; a hydro
 //!   scheme sees kinematics and the gas fields and writes hydro accelerations and `du/dt`.
-//!   Neither knows the other exists, and neither knows about trees: a solver that wants a tree
-//!   builds one (treesph-octree), one that does not (direct summation, an external potential)
-//!   does not pay for it. A user replaces one side by implementing one trait in their own
-//!   crate that depends on this crate alone.
+//!   Both compute for an explicit set of [`Targets`] with every particle as a source, and each
+//!   limits the timesteps of the particles it acts on. Neither knows the other exists, and
+//!   neither knows about trees: a solver that wants a tree builds one (treesph-octree), one
+//!   that does not (direct summation, an external potential) does not pay for it. A user
+//!   replaces one side by implementing one trait in their own crate that depends on this crate
+//!   alone.
+//! * The hook [`SourceTerms`] for cooling, heating, sinks and star formation: methods with
+//!   no-op defaults, called at documented points of the step.
 //! * [`WorkLog`]: per-module wall time and work counters (tree builds, multipole
 //!   computations, neighbour searches, pair interactions). Tests use it to prove that a scene
 //!   does only the work it calls for; the driver prints it at the end of every run.
@@ -28,8 +33,8 @@ mod work;
 
 pub use domain::Domain;
 pub use error::CoreError;
-pub use particles::{GasFields, GravityFields, Particles};
-pub use traits::{ForceModel, GravitySolver, HydroInput, HydroScheme};
+pub use particles::{GasFields, GravityFields, Kind, Particles, SinkFields};
+pub use traits::{limit_by_softening, ForceModel, GravitySolver, HydroInput, HydroScheme, SourceTerms, Targets};
 pub use work::{Counter, Module, WorkLog};
 
 pub use glam::DVec3;

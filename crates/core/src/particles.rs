@@ -1,9 +1,70 @@
 use crate::{CoreError, Domain};
 use glam::DVec3;
+use std::ops::Range;
 
-/// Particle storage as a structure of arrays: one `Vec` per field, all of length
-/// [`Particles::len`]. Loops over one field stream through memory; the driver keeps the arrays
-/// in Morton (Z-curve) order so that neighbours in space are neighbours in memory.
+/// What a particle is. Every kind has the common fields (id, position, velocity, mass,
+/// acceleration) and feels gravity; only gas has hydrodynamic fields and only sinks have sink
+/// fields.
+///
+/// The numbering follows GADGET's particle types where they mean the same thing: gas is type
+/// 0, collisionless matter (dark matter, stars) type 1, sinks type 5 ([`Kind::gadget_type`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Kind {
+    /// SPH gas.
+    Gas,
+    /// Collisionless matter: dark matter, stars.
+    Collisionless,
+    /// Sink particles (accreting point masses).
+    Sink,
+}
+
+impl Kind {
+    /// Every kind, in storage order.
+    pub const ALL: [Kind; 3] = [Kind::Gas, Kind::Collisionless, Kind::Sink];
+
+    /// Position of the kind's block in the store (0, 1, 2).
+    #[inline]
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Name used in reports.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Kind::Gas => "gas",
+            Kind::Collisionless => "collisionless",
+            Kind::Sink => "sink",
+        }
+    }
+
+    /// The GADGET particle type of this kind (0, 1 or 5).
+    pub const fn gadget_type(self) -> usize {
+        match self {
+            Kind::Gas => 0,
+            Kind::Collisionless => 1,
+            Kind::Sink => 5,
+        }
+    }
+}
+
+/// Particle storage as a structure of arrays: one `Vec` per field.
+///
+/// ## Layout
+/// Particles are stored in **kind blocks**, gas first, then collisionless, then sinks (GADGET's
+/// layout, by particle type): `range(Kind::Gas)` is `0..n_gas`, and the gas fields of gas
+/// particle `i` are at index `i` of [`GasFields`]; the sink fields of the particle at global
+/// index `range(Kind::Sink).start + k` are at index `k` of [`SinkFields`]. Hydro therefore sees
+/// the gas block as plain slices, with no index indirection, and gravity sees all particles.
+/// Within each block the driver keeps particles in Morton (Z-curve) order, so that neighbours
+/// in space are neighbours in memory; [`Particles::reorder`] accepts only permutations that
+/// keep every particle in its block, which is how kind membership survives the sort.
+///
+/// ## Imported particles (the plan for distributed runs)
+/// A rank of a distributed run will hold copies of other ranks' particles that act as sources
+/// (neighbours, gravity) but are never targets. They will be appended at the end of each kind
+/// block (owned first, imported last), with a per-kind count of imported particles; solvers
+/// already take explicit target sets ([`crate::Targets`]) and treat every stored particle as a
+/// source, so nothing in the solvers changes when imports arrive.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Particles {
     /// Persistent particle identifiers (survive reordering; written to snapshots).
@@ -16,12 +77,16 @@ pub struct Particles {
     pub masses: Vec<f64>,
     /// Total acceleration (gravity + hydro + external), written by the force evaluation.
     pub accelerations: Vec<DVec3>,
-    /// Gravity outputs; `None` when the scene has no gravity of any kind.
+    /// Gravity outputs (all particles); `None` when the scene has no gravity of any kind.
     pub gravity: Option<GravityFields>,
-    /// Gas fields; `None` when the scene has no hydro (no hydro array is allocated then).
+    /// Gas fields (the gas block); `None` when the scene has no hydro.
     pub gas: Option<GasFields>,
+    /// Sink fields (the sink block); `None` when there are no sinks.
+    pub sinks: Option<SinkFields>,
     /// Open space or a periodic box.
     pub domain: Domain,
+    /// Particles per kind, in [`Kind::ALL`] order.
+    counts: [usize; 3],
 }
 
 /// Gravity outputs per particle.
@@ -72,6 +137,41 @@ pub struct GasFields {
     pub acceleration: Vec<DVec3>,
     /// Number of neighbours inside `h` (including the particle itself).
     pub neighbour_count: Vec<u32>,
+}
+
+/// Sink-particle fields (Bate, Bonnell & Price 1995), per sink.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SinkFields {
+    /// Accretion radius `h_acc`: gas inside it may be accreted.
+    pub accretion_radius: Vec<f64>,
+    /// Mass accreted since the sink formed.
+    pub accreted_mass: Vec<f64>,
+    /// Spin angular momentum (the angular momentum of accreted gas about the sink).
+    pub spin: Vec<DVec3>,
+}
+
+impl SinkFields {
+    /// Sinks with the given accretion radii, nothing accreted yet, no spin.
+    pub fn new(accretion_radius: Vec<f64>) -> Self {
+        let n = accretion_radius.len();
+        Self { accretion_radius, accreted_mass: vec![0.0; n], spin: vec![DVec3::ZERO; n] }
+    }
+
+    /// Number of sinks.
+    pub fn len(&self) -> usize {
+        self.accretion_radius.len()
+    }
+
+    /// True if there are none.
+    pub fn is_empty(&self) -> bool {
+        self.accretion_radius.is_empty()
+    }
+
+    fn reorder(&mut self, order: &[u32]) {
+        permute(&mut self.accretion_radius, order);
+        permute(&mut self.accreted_mass, order);
+        permute(&mut self.spin, order);
+    }
 }
 
 impl GasFields {
@@ -152,8 +252,17 @@ impl Particles {
     /// masses; ids are 0..n.
     pub fn new(positions: Vec<DVec3>, velocities: Vec<DVec3>, masses: Vec<f64>) -> Self {
         let n = positions.len();
+        Self::with_kinds(positions, velocities, masses, [0, n, 0])
+    }
+
+    /// Particles of several kinds: the first `counts[0]` are gas, the next `counts[1]`
+    /// collisionless, the last `counts[2]` sinks (see the layout above); ids are 0..n. No kind
+    /// fields are allocated: the caller attaches [`GasFields`] or [`SinkFields`] as needed.
+    pub fn with_kinds(positions: Vec<DVec3>, velocities: Vec<DVec3>, masses: Vec<f64>, counts: [usize; 3]) -> Self {
+        let n = positions.len();
         assert_eq!(n, velocities.len(), "one velocity per particle");
         assert_eq!(n, masses.len(), "one mass per particle");
+        assert_eq!(n, counts.iter().sum::<usize>(), "kind counts add up to the particle count");
         Self {
             ids: (0..n as u64).collect(),
             positions,
@@ -162,7 +271,9 @@ impl Particles {
             accelerations: vec![DVec3::ZERO; n],
             gravity: None,
             gas: None,
+            sinks: None,
             domain: Domain::open(),
+            counts,
         }
     }
 
@@ -176,14 +287,53 @@ impl Particles {
         self.positions.is_empty()
     }
 
+    /// Number of particles of one kind.
+    #[inline]
+    pub fn count(&self, kind: Kind) -> usize {
+        self.counts[kind.index()]
+    }
+
+    /// Particles per kind, in [`Kind::ALL`] order.
+    pub fn counts(&self) -> [usize; 3] {
+        self.counts
+    }
+
+    /// Global indices of one kind's block.
+    #[inline]
+    pub fn range(&self, kind: Kind) -> Range<usize> {
+        let start: usize = self.counts[..kind.index()].iter().sum();
+        start..start + self.counts[kind.index()]
+    }
+
+    /// The kind of the particle at global index `i`.
+    #[inline]
+    pub fn kind_of(&self, i: usize) -> Kind {
+        if i < self.counts[0] {
+            Kind::Gas
+        } else if i < self.counts[0] + self.counts[1] {
+            Kind::Collisionless
+        } else {
+            Kind::Sink
+        }
+    }
+
     /// Total mass.
     pub fn total_mass(&self) -> f64 {
         self.masses.iter().sum()
     }
 
-    /// Reorders every array so that new index `k` holds old particle `order[k]`.
+    /// Reorders every array so that new index `k` holds old particle `order[k]`. The
+    /// permutation must map each kind block onto itself (reordering within blocks), so kinds
+    /// and kind fields move with their particles.
     pub fn reorder(&mut self, order: &[u32]) {
         assert_eq!(order.len(), self.len(), "a permutation of all particles");
+        for kind in Kind::ALL {
+            let r = self.range(kind);
+            assert!(
+                order[r.clone()].iter().all(|&k| r.contains(&(k as usize))),
+                "a reordering keeps every particle within its kind block"
+            );
+        }
         permute(&mut self.ids, order);
         permute(&mut self.positions, order);
         permute(&mut self.velocities, order);
@@ -192,14 +342,21 @@ impl Particles {
         if let Some(g) = &mut self.gravity {
             g.reorder(order);
         }
+        let gas = self.range(Kind::Gas);
         if let Some(g) = &mut self.gas {
-            g.reorder(order);
+            g.reorder(&order[gas]);
+        }
+        let sinks = self.range(Kind::Sink);
+        if let Some(s) = &mut self.sinks {
+            let local: Vec<u32> = order[sinks.clone()].iter().map(|&k| k - sinks.start as u32).collect();
+            s.reorder(&local);
         }
     }
 
     /// Checks the fields every solver relies on: finite positions and velocities, positive
     /// finite masses, and (for gas) finite non-negative internal energy and positive finite
-    /// smoothing lengths. Returns the first offending particle.
+    /// smoothing lengths, and kind fields sized to their blocks. Returns the first offending
+    /// particle.
     pub fn validate(&self) -> Result<(), CoreError> {
         for i in 0..self.len() {
             if !self.positions[i].is_finite() {
@@ -217,11 +374,11 @@ impl Particles {
             }
         }
         if let Some(gas) = &self.gas {
-            if gas.len() != self.len() {
+            if gas.len() != self.count(Kind::Gas) {
                 return Err(CoreError::InvalidInput(format!(
-                    "gas fields hold {} particles but there are {}",
+                    "gas fields hold {} particles but there are {} gas particles",
                     gas.len(),
-                    self.len()
+                    self.count(Kind::Gas)
                 )));
             }
             for i in 0..gas.len() {
@@ -241,6 +398,21 @@ impl Particles {
                 }
             }
         }
+        if let Some(sinks) = &self.sinks {
+            if sinks.len() != self.count(Kind::Sink) {
+                return Err(CoreError::InvalidInput(format!(
+                    "sink fields hold {} sinks but there are {} sink particles",
+                    sinks.len(),
+                    self.count(Kind::Sink)
+                )));
+            }
+            let start = self.range(Kind::Sink).start;
+            for (k, r) in sinks.accretion_radius.iter().enumerate() {
+                if !(r.is_finite() && *r >= 0.0) {
+                    return Err(CoreError::NotPositive { field: "accretion radius", particle: start + k, value: *r });
+                }
+            }
+        }
         Ok(())
     }
 }
@@ -251,10 +423,11 @@ mod tests {
 
     #[test]
     fn reorder_moves_every_field_together() {
-        let mut p = Particles::new(
+        let mut p = Particles::with_kinds(
             vec![DVec3::X, DVec3::Y, DVec3::Z],
             vec![DVec3::ZERO, DVec3::ONE, DVec3::NEG_ONE],
             vec![1.0, 2.0, 3.0],
+            [3, 0, 0],
         );
         p.gas = Some(GasFields::new(vec![10.0, 20.0, 30.0], vec![0.1, 0.2, 0.3]));
         p.reorder(&[2, 0, 1]);
@@ -264,6 +437,34 @@ mod tests {
         let gas = p.gas.as_ref().unwrap();
         assert_eq!(gas.internal_energy, vec![30.0, 10.0, 20.0]);
         assert_eq!(gas.smoothing_length, vec![0.3, 0.1, 0.2]);
+    }
+
+    #[test]
+    fn kinds_keep_their_blocks_and_fields_through_a_reorder() {
+        // Two gas, two collisionless, two sinks; reverse each block.
+        let n = 6;
+        let mut p = Particles::with_kinds(
+            (0..n).map(|i| DVec3::splat(i as f64)).collect(),
+            vec![DVec3::ZERO; n],
+            (1..=n).map(|m| m as f64).collect(),
+            [2, 2, 2],
+        );
+        p.gas = Some(GasFields::new(vec![10.0, 20.0], vec![0.1, 0.2]));
+        p.sinks = Some(SinkFields::new(vec![0.5, 0.6]));
+        assert_eq!(p.range(Kind::Collisionless), 2..4);
+        assert_eq!(p.kind_of(4), Kind::Sink);
+        p.reorder(&[1, 0, 3, 2, 5, 4]);
+        assert_eq!(p.ids, vec![1, 0, 3, 2, 5, 4]);
+        assert_eq!(p.gas.as_ref().unwrap().internal_energy, vec![20.0, 10.0]);
+        assert_eq!(p.sinks.as_ref().unwrap().accretion_radius, vec![0.6, 0.5]);
+        assert!(p.validate().is_ok());
+    }
+
+    #[test]
+    #[should_panic(expected = "within its kind block")]
+    fn a_reorder_across_kind_blocks_is_refused() {
+        let mut p = Particles::with_kinds(vec![DVec3::ZERO; 2], vec![DVec3::ZERO; 2], vec![1.0; 2], [1, 1, 0]);
+        p.reorder(&[1, 0]);
     }
 
     #[test]

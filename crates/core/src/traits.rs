@@ -1,43 +1,110 @@
-//! The two swap points of treesph.
+//! The swap points of treesph: gravity, hydro, source terms, and the force model the
+//! integrator sees.
 //!
 //! Why this shape: the run loop needs from gravity only "acceleration and potential at each
-//! particle" and from hydro only "acceleration, `du/dt` and a signal velocity at each gas
-//! particle". Anything richer (a shared tree, neighbour lists, multipoles) would tie the two
-//! sides together and make one impossible to replace without the other. Each solver keeps its
-//! own scratch state (`&mut self`) so that it can reuse allocations between steps.
+//! target particle" and from hydro only "acceleration, `du/dt` and a signal velocity at each
+//! target gas particle". Anything richer (a shared tree, neighbour lists, multipoles) would tie
+//! the two sides together and make one impossible to replace without the other. Each solver
+//! keeps its own scratch state (`&mut self`) so that it can reuse allocations between steps.
+//!
+//! **Targets and sources.** Every solver computes results for an explicit set of targets
+//! ([`Targets`]) and leaves every other particle's results untouched, while every stored
+//! particle acts as a source. With a global step the targets are all particles; with
+//! individual time steps they are the active ones.
+//!
+//! **Timesteps belong to the modules.** Each module limits the steps of the particles it acts
+//! on (hydro: Courant and acceleration criteria; gravity: the softening criterion; an external
+//! potential: its own; source terms: theirs) through a `limit_timesteps` method that can only
+//! lower a per-particle bound. The integrator takes the minimum of what the modules say and
+//! reads no module's fields itself (as SWIFT's `timestep.h` calls each module's
+//! `*_compute_timestep`).
 
-use crate::{CoreError, Domain, GasFields, WorkLog};
+use crate::{CoreError, Domain, GasFields, Particles, WorkLog};
 use glam::DVec3;
 
+/// The particles a solver computes results for: all of them, or a sorted list of indices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Targets<'a> {
+    /// Every particle.
+    All,
+    /// These indices, ascending and without repeats.
+    Only(&'a [u32]),
+}
+
+impl Targets<'_> {
+    /// Number of targets among `n` particles.
+    #[inline]
+    pub fn len(&self, n: usize) -> usize {
+        match self {
+            Targets::All => n,
+            Targets::Only(list) => list.len(),
+        }
+    }
+
+    /// True when there is nothing to compute.
+    #[inline]
+    pub fn is_empty(&self, n: usize) -> bool {
+        self.len(n) == 0
+    }
+
+    /// The `k`-th target among `n` particles.
+    #[inline]
+    pub fn get(&self, k: usize) -> usize {
+        match self {
+            Targets::All => k,
+            Targets::Only(list) => list[k] as usize,
+        }
+    }
+
+    /// Checks that every listed index is below `n`, ascending and unique.
+    pub fn validate(&self, n: usize) -> Result<(), CoreError> {
+        if let Targets::Only(list) = self {
+            if let Some(w) = list.windows(2).position(|w| w[0] >= w[1]) {
+                return Err(CoreError::InvalidInput(format!(
+                    "target list is not ascending and unique at position {}",
+                    w + 1
+                )));
+            }
+            if let Some(&last) = list.last() {
+                if last as usize >= n {
+                    return Err(CoreError::InvalidInput(format!("target {last} out of range for {n} particles")));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A source of gravitational acceleration: a self-gravity solver (Barnes–Hut tree, direct
-/// summation) or a fixed external potential.
+/// summation) or a fixed external potential. It acts on every particle kind.
 ///
-/// Implementations **add** their contribution to `acceleration` and `potential`; the driver
-/// zeroes both before calling the first solver, so several solvers (self-gravity plus an
-/// external field) compose by being called in turn.
+/// Implementations **add** their contribution to `acceleration` and `potential` at the
+/// targets; the driver zeroes both at the targets before calling the first solver, so several
+/// solvers (self-gravity plus an external field) compose by being called in turn.
 pub trait GravitySolver: Send {
     /// Short name for reports (`"barnes-hut"`, `"direct"`, `"plummer-potential"`).
     fn name(&self) -> &str;
 
-    /// Adds the acceleration and potential per unit mass at every particle.
+    /// Adds the acceleration and potential per unit mass at every target particle, with all
+    /// particles as sources. The slices are indexed by particle (all particles).
     ///
     /// `previous_acceleration` is the total gravitational acceleration of the last evaluation
     /// (same particle order), for relative opening criteria; `None` on the first call.
+    #[allow(clippy::too_many_arguments)]
     fn accumulate(
         &mut self,
         positions: &[DVec3],
         masses: &[f64],
+        targets: Targets<'_>,
         previous_acceleration: Option<&[DVec3]>,
         acceleration: &mut [DVec3],
         potential: &mut [f64],
         work: &mut WorkLog,
     ) -> Result<(), CoreError>;
 
-    /// Plummer-equivalent softening length ε, used by the gravity timestep criterion
-    /// `Δt = √(2ηε/|a|)`; 0 if the solver has none.
-    fn softening_length(&self) -> f64 {
-        0.0
-    }
+    /// Lowers `limits[i]` (one per particle) to this solver's timestep criterion where it is
+    /// stricter. The default sets no limit.
+    fn limit_timesteps(&self, _particles: &Particles, _limits: &mut [f64]) {}
 
     /// True for external (fixed) potentials: their potential energy is `Σ m φ`, not half of it.
     fn is_external(&self) -> bool {
@@ -45,7 +112,7 @@ pub trait GravitySolver: Send {
     }
 }
 
-/// What a hydro scheme reads besides the gas fields.
+/// What a hydro scheme reads besides the gas fields: the gas block's common fields.
 #[derive(Debug, Clone, Copy)]
 pub struct HydroInput<'a> {
     /// Positions.
@@ -59,16 +126,30 @@ pub struct HydroInput<'a> {
 }
 
 /// An SPH scheme: density (and smoothing length), EOS, and the momentum and energy equations.
+/// It acts on gas particles only.
 ///
-/// `compute` reads `internal_energy` and the previous `smoothing_length` (as a first guess) and
-/// writes every other field of [`GasFields`], in particular `acceleration`,
-/// `internal_energy_rate` and `max_signal_velocity`.
+/// `compute` reads `internal_energy` and the previous `smoothing_length` (as a first guess) of
+/// the targets and writes every other field of [`GasFields`] at the targets, in particular
+/// `acceleration`, `internal_energy_rate` and `max_signal_velocity`. Non-target gas
+/// particles are neighbours only: their fields are read as they stand.
 pub trait HydroScheme: Send {
     /// Short name for reports (`"grad-h"`, `"classic"`).
     fn name(&self) -> &str;
 
-    /// Evaluates density, pressure and hydro forces for all gas particles.
-    fn compute(&mut self, input: HydroInput<'_>, gas: &mut GasFields, work: &mut WorkLog) -> Result<(), CoreError>;
+    /// Evaluates density, pressure and hydro forces for the target gas particles (indices into
+    /// the gas block).
+    fn compute(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError>;
+
+    /// Lowers `limits[i]` for the gas particles (the first `gas.len()` entries) to the
+    /// scheme's timestep criteria (Courant, acceleration). `accelerations` are the gas
+    /// particles' total accelerations.
+    fn limit_timesteps(&self, gas: &GasFields, accelerations: &[DVec3], limits: &mut [f64]);
 
     /// False for EOS without an energy equation (isothermal, barotropic): the integrator then
     /// leaves `internal_energy` untouched.
@@ -80,13 +161,110 @@ pub trait HydroScheme: Send {
 /// Everything that produces forces for the integrator: the driver composes gravity and hydro
 /// solvers into one `ForceModel`; the integrator sees nothing else.
 pub trait ForceModel {
-    /// Writes `particles.accelerations` (total) and, for gas, `internal_energy_rate`,
-    /// `max_signal_velocity` and the other gas fields, at the current positions and velocities.
-    fn evaluate(&mut self, particles: &mut crate::Particles, work: &mut WorkLog) -> Result<(), CoreError>;
+    /// Writes `particles.accelerations` (total) at the targets and, for target gas particles,
+    /// `internal_energy_rate`, `max_signal_velocity` and the other gas fields, at the current
+    /// positions and velocities.
+    fn evaluate(
+        &mut self,
+        particles: &mut Particles,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError>;
 
-    /// Plummer-equivalent gravitational softening for the `√(2ηε/|a|)` criterion; 0 if none.
-    fn softening_length(&self) -> f64;
+    /// Lowers `limits[i]` (one per particle) to every force module's timestep criterion.
+    fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]);
 
     /// Whether `internal_energy` is integrated (false without gas or for isothermal gas).
     fn evolves_internal_energy(&self) -> bool;
+}
+
+/// A hook for source terms: cooling, heating, sink particles, star formation. Every method has
+/// a no-op default, and `()` implements the trait as "no source terms", so a module
+/// implements only what it needs.
+///
+/// When the run loop calls each method (one KDK step of length Δt):
+/// 1. [`SourceTerms::limit_timesteps`] while the step is chosen, with the force modules';
+/// 2. [`SourceTerms::kick`] right after each of the two half kicks (Δt/2 each: before the
+///    drift and after the closing kick), so the sources are applied symmetrically about the
+///    force evaluation;
+/// 3. [`SourceTerms::after_step`] once the step is complete and every particle is
+///    synchronised: the place to create, remove or merge particles. If it reports a change,
+///    the driver re-sorts the particles and re-evaluates the forces before the next step.
+pub trait SourceTerms: Send {
+    /// Short name for reports.
+    fn name(&self) -> &str {
+        "source terms"
+    }
+
+    /// Lowers `limits[i]` (one per particle) where the sources need shorter steps.
+    fn limit_timesteps(&self, _particles: &Particles, _limits: &mut [f64]) {}
+
+    /// Applies the source terms to `particles` over `dt` (half a step), at the targets.
+    fn kick(
+        &mut self,
+        _particles: &mut Particles,
+        _targets: Targets<'_>,
+        _dt: f64,
+        _work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        Ok(())
+    }
+
+    /// After a complete step at time `time`: may add or remove particles. Returns `true` if the
+    /// particle set changed.
+    fn after_step(&mut self, _particles: &mut Particles, _time: f64, _work: &mut WorkLog) -> Result<bool, CoreError> {
+        Ok(false)
+    }
+}
+
+/// No source terms.
+impl SourceTerms for () {}
+
+/// Several source terms in turn.
+impl SourceTerms for Vec<Box<dyn SourceTerms>> {
+    fn name(&self) -> &str {
+        "source terms"
+    }
+
+    fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
+        for s in self {
+            s.limit_timesteps(particles, limits);
+        }
+    }
+
+    fn kick(
+        &mut self,
+        particles: &mut Particles,
+        targets: Targets<'_>,
+        dt: f64,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        for s in self.iter_mut() {
+            s.kick(particles, targets, dt, work)?;
+        }
+        Ok(())
+    }
+
+    fn after_step(&mut self, particles: &mut Particles, time: f64, work: &mut WorkLog) -> Result<bool, CoreError> {
+        let mut changed = false;
+        for s in self.iter_mut() {
+            changed |= s.after_step(particles, time, work)?;
+        }
+        Ok(changed)
+    }
+}
+
+/// Lowers `limits[i]` to `√(2 η ε / |a_i|)` for every particle with non-zero acceleration:
+/// the gravity step of GADGET (Springel 2005 eq. 34), for a solver with softening (or scale
+/// length) `ε > 0`. Shared by every gravity module.
+pub fn limit_by_softening(particles: &Particles, eta: f64, softening: f64, limits: &mut [f64]) {
+    if softening <= 0.0 {
+        return;
+    }
+    for (dt, a) in limits.iter_mut().zip(&particles.accelerations) {
+        let a = a.length();
+        if a > 0.0 {
+            *dt = dt.min((2.0 * eta * softening / a).sqrt());
+        }
+    }
 }

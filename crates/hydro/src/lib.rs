@@ -32,7 +32,7 @@ mod scheme;
 mod viscosity;
 
 pub use eos::Eos;
-pub use scheme::{make_scheme, Classic, GradH, PairForce, SchemeKind, Sph, SphParams};
+pub use scheme::{make_scheme, Classic, GradH, HydroTimestep, PairForce, SchemeKind, Sph, SphParams};
 pub use viscosity::{Viscosity, ViscositySwitch};
 
 #[cfg(test)]

@@ -4,7 +4,7 @@ use crate::density::{self, CachedNeighbour, DensityParams};
 use crate::{Eos, Viscosity};
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{CoreError, Counter, Domain, GasFields, HydroInput, HydroScheme, Module, WorkLog};
+use treesph_core::{CoreError, Counter, Domain, GasFields, HydroInput, HydroScheme, Module, Targets, WorkLog};
 use treesph_kernels::{with_kernel, InDimensions, Kernel, KernelKind};
 use treesph_octree::{Octree, TreeConfig};
 
@@ -45,6 +45,47 @@ pub struct SphParams {
     /// Space dimensions (3; 1 or 2 for planar test problems, whose particles must then have
     /// y = z = 0, or z = 0).
     pub dimensions: i32,
+    /// Timestep criteria of the gas.
+    pub timestep: HydroTimestep,
+}
+
+/// The hydro timestep criteria, per gas particle `i`:
+///
+/// * Courant: `Δt = 2 C h_i / v_sig,i` with `v_sig,i = max_j (c_i + c_j − 3 w_ij)` (GADGET-2's
+///   `CourantFac` form with `h` the support radius; for gas at rest `Δt = C h / c`);
+/// * acceleration: `Δt = C_a √(h_i / (2|a_i|))` with the total acceleration (Phantom's force
+///   criterion, Price et al. 2018 eq. 72, whose smoothing length is `h/2`). It binds where a
+///   strong pressure gradient acts on cold gas that the Courant step alone lets move too far,
+///   as ahead of a blast wave.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HydroTimestep {
+    /// Courant factor `C` (GADGET-2 `CourantFac`; 0.15 typical).
+    pub courant: f64,
+    /// `C_a` (Phantom `C_force`; 0.25).
+    pub acceleration_factor: f64,
+}
+
+impl Default for HydroTimestep {
+    fn default() -> Self {
+        Self { courant: 0.15, acceleration_factor: 0.25 }
+    }
+}
+
+impl HydroTimestep {
+    /// The step gas particle `i` may take.
+    #[inline]
+    pub fn particle_timestep(&self, gas: &GasFields, acceleration: DVec3, i: usize, mut dt: f64) -> f64 {
+        let h = gas.smoothing_length[i];
+        let v_sig = gas.max_signal_velocity[i];
+        if v_sig > 0.0 {
+            dt = dt.min(2.0 * self.courant * h / v_sig);
+        }
+        let a = acceleration.length();
+        if a > 0.0 {
+            dt = dt.min(self.acceleration_factor * (0.5 * h / a).sqrt());
+        }
+        dt
+    }
 }
 
 impl SphParams {
@@ -57,6 +98,7 @@ impl SphParams {
             viscosity: Viscosity::default(),
             leaf_size: 8,
             dimensions: 3,
+            timestep: HydroTimestep::default(),
         }
     }
 
@@ -89,6 +131,13 @@ impl SphParams {
         }
         if self.leaf_size == 0 {
             return bad("hydro.leaf_size must be ≥ 1".into());
+        }
+        for (name, v) in
+            [("courant", self.timestep.courant), ("acceleration_factor", self.timestep.acceleration_factor)]
+        {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("hydro.{name} = {v} must be positive and finite"));
+            }
         }
         Ok(())
     }
@@ -272,15 +321,17 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         tree: &Octree,
         input: &HydroInput<'_>,
         gas: &GasFields,
+        targets: Targets<'_>,
     ) -> Result<Vec<DensityOutput>, CoreError> {
         let kernel = self.kernel;
         let params = self.params.density;
-        (0..input.positions.len())
+        (0..targets.len(input.positions.len()))
             .into_par_iter()
             .with_min_len(32)
             .map_init(
                 || Vec::<CachedNeighbour>::with_capacity(256),
-                |cache, i| {
+                |cache, k| {
+                    let i = targets.get(k);
                     let sol = density::solve(
                         &kernel,
                         &params,
@@ -334,7 +385,20 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         self.params.eos.evolves_internal_energy()
     }
 
-    fn compute(&mut self, input: HydroInput<'_>, gas: &mut GasFields, work: &mut WorkLog) -> Result<(), CoreError> {
+    fn limit_timesteps(&self, gas: &GasFields, accelerations: &[DVec3], limits: &mut [f64]) {
+        let criteria = self.params.timestep;
+        for (i, (dt, a)) in limits.iter_mut().zip(accelerations).take(gas.len()).enumerate() {
+            *dt = criteria.particle_timestep(gas, *a, i, *dt);
+        }
+    }
+
+    fn compute(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
         self.params.validate()?;
         let n = input.positions.len();
         if gas.len() != n || input.velocities.len() != n || input.masses.len() != n {
@@ -346,7 +410,8 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 gas.len()
             )));
         }
-        if n == 0 {
+        targets.validate(n)?;
+        if n == 0 || targets.is_empty(n) {
             return Ok(());
         }
         let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: false };
@@ -355,12 +420,13 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
 
         // Density loop.
         let start = std::time::Instant::now();
-        let dens = self.density_loop(&tree, &input, gas)?;
+        let dens = self.density_loop(&tree, &input, gas, targets)?;
         let eos = self.params.eos;
         let viscosity = self.params.viscosity;
         let mut walks = 0u64;
         let mut pairs = 0u64;
-        for (i, d) in dens.iter().enumerate() {
+        for (k, d) in dens.iter().enumerate() {
+            let i = targets.get(k);
             gas.smoothing_length[i] = d.smoothing_length;
             gas.density[i] = d.density;
             gas.grad_h_factor[i] = d.grad_h_factor;
@@ -409,10 +475,11 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         let kernel = self.kernel;
         let inputs = &self.force_inputs;
         let domain: &Domain = input.domain;
-        let results: Vec<(DVec3, f64, f64, u64)> = (0..n)
+        let results: Vec<(DVec3, f64, f64, u64)> = (0..targets.len(n))
             .into_par_iter()
             .with_min_len(32)
-            .map(|i| {
+            .map(|k| {
+                let i = targets.get(k);
                 let me = &inputs[i];
                 let mut acc = DVec3::ZERO;
                 let mut du = 0.0;
@@ -433,17 +500,18 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             })
             .collect();
         let evolve = eos.evolves_internal_energy();
-        for (i, (a, du, v_sig, count)) in results.into_iter().enumerate() {
+        for (k, (a, du, v_sig, count)) in results.into_iter().enumerate() {
+            let i = targets.get(k);
             gas.acceleration[i] = a;
             gas.internal_energy_rate[i] = if evolve { du } else { 0.0 };
             gas.max_signal_velocity[i] = v_sig;
             pairs += count;
         }
         work.add_time(Module::HydroForces, start.elapsed());
-        work.count(Counter::NeighbourSearches, n as u64);
+        work.count(Counter::NeighbourSearches, targets.len(n) as u64);
         work.count(Counter::HydroPairs, pairs);
-        if let Some(i) = gas.acceleration.iter().position(|a| !a.is_finite()) {
-            return Err(CoreError::NonFinite { field: "hydro acceleration", particle: i });
+        if let Some(k) = (0..targets.len(n)).position(|k| !gas.acceleration[targets.get(k)].is_finite()) {
+            return Err(CoreError::NonFinite { field: "hydro acceleration", particle: targets.get(k) });
         }
         Ok(())
     }

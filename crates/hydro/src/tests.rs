@@ -3,7 +3,7 @@
 use crate::{make_scheme, Eos, SchemeKind, SphParams, Viscosity, ViscositySwitch};
 use glam::DVec3;
 use rand::{rngs::StdRng, Rng, SeedableRng};
-use treesph_core::{Domain, GasFields, HydroInput, WorkLog};
+use treesph_core::{Domain, GasFields, HydroInput, Targets, WorkLog};
 use treesph_kernels::KernelKind;
 
 struct Setup {
@@ -23,7 +23,7 @@ impl Setup {
             masses: &self.masses,
             domain: &self.domain,
         };
-        scheme.compute(input, &mut self.gas, &mut WorkLog::new()).unwrap();
+        scheme.compute(input, &mut self.gas, Targets::All, &mut WorkLog::new()).unwrap();
     }
 }
 
@@ -237,7 +237,7 @@ fn grad_h_energy_identity_holds_with_per_particle_alpha_from_the_switch() {
         }
         let input =
             HydroInput { positions: &s.positions, velocities: &s.velocities, masses: &s.masses, domain: &s.domain };
-        scheme.compute(input, &mut s.gas, &mut WorkLog::new()).unwrap();
+        scheme.compute(input, &mut s.gas, Targets::All, &mut WorkLog::new()).unwrap();
     }
     let alphas = &s.gas.viscosity_alpha;
     let (lo, hi) = alphas.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));

@@ -14,15 +14,16 @@
 //!    and time-reversible.
 //!
 //! ## Timesteps
-//! Per particle, [`TimestepCriteria::particle_timestep`] returns the smallest of the Courant
-//! step `2 C h / v_sig` (GADGET-2's form with `h` the support radius and
-//! `v_sig = max_j (c_i + c_j − 3 w_ij)`; for a gas at rest it is `C h / c`), the acceleration
-//! step of gas particles `C_a √(h / (2|a|))` (Phantom's force criterion, Price et al. 2018
-//! eq. 72, whose smoothing length is `h/2`; it binds where a strong pressure gradient acts on
-//! cold gas that the Courant step alone lets move too far, as ahead of a blast wave), the gravity step
-//! `√(2 η ε / |a|)`, and `max_step`. The global step is the minimum over particles. Hierarchical
-//! power-of-two bins can replace the minimum later: they need only the per-particle steps,
-//! which is why the criterion is per particle, and no change to any force crate.
+//! Each force module and source term limits the steps of the particles it acts on
+//! ([`ForceModel::limit_timesteps`], [`SourceTerms::limit_timesteps`]): hydro its Courant and
+//! acceleration criteria, gravity its softening criterion, and so on. [`TimestepCriteria`]
+//! starts every particle at `max_step`, lets the modules lower it, and takes the minimum: the
+//! global step. This crate reads no module's fields. Hierarchical power-of-two bins can replace
+//! the minimum later: they need only the per-particle limits.
+//!
+//! ## Source terms
+//! [`SourceTerms::kick`] is applied over Δt/2 right after each half kick (before the drift and
+//! after the closing kick), symmetric about the force evaluation.
 //!
 //! ## Internal-energy limiter
 //! A half kick may not remove more than half of a particle's internal energy
@@ -32,17 +33,11 @@
 
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{CoreError, ForceModel, Module, Particles, WorkLog};
+use treesph_core::{CoreError, ForceModel, Module, Particles, SourceTerms, Targets, WorkLog};
 
-/// Timestep criteria.
+/// The integrator's own timestep bounds; the physical criteria come from the modules.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TimestepCriteria {
-    /// Courant factor `C` in `Δt = 2 C h / v_sig` (GADGET-2 `CourantFac`; 0.15 typical).
-    pub courant: f64,
-    /// η in `Δt = √(2 η ε / |a|)` (GADGET `ErrTolIntAccuracy`; 0.025 typical).
-    pub gravity_eta: f64,
-    /// `C_a` in `Δt = C_a √(h / (2|a|))` for gas particles (Phantom `C_force`; 0.25).
-    pub acceleration_factor: f64,
     /// Largest allowed step.
     pub max_step: f64,
     /// Smallest allowed step: a step below it is an error (the run is stuck), not silently
@@ -52,7 +47,7 @@ pub struct TimestepCriteria {
 
 impl Default for TimestepCriteria {
     fn default() -> Self {
-        Self { courant: 0.15, gravity_eta: 0.025, acceleration_factor: 0.25, max_step: 0.01, min_step: 1e-12 }
+        Self { max_step: 0.01, min_step: 1e-12 }
     }
 }
 
@@ -62,15 +57,6 @@ impl TimestepCriteria {
         let bad = |name: &str, v: f64| {
             Err(CoreError::InvalidInput(format!("integrator.{name} = {v} must be positive and finite")))
         };
-        if !(self.courant.is_finite() && self.courant > 0.0) {
-            return bad("courant", self.courant);
-        }
-        if !(self.gravity_eta.is_finite() && self.gravity_eta > 0.0) {
-            return bad("gravity_eta", self.gravity_eta);
-        }
-        if !(self.acceleration_factor.is_finite() && self.acceleration_factor > 0.0) {
-            return bad("acceleration_factor", self.acceleration_factor);
-        }
         if !(self.max_step.is_finite() && self.max_step > 0.0) {
             return bad("max_step", self.max_step);
         }
@@ -80,36 +66,22 @@ impl TimestepCriteria {
         Ok(())
     }
 
-    /// The timestep particle `i` asks for.
-    #[inline]
-    pub fn particle_timestep(&self, particles: &Particles, softening: f64, i: usize) -> f64 {
-        let mut dt = self.max_step;
-        if let Some(gas) = &particles.gas {
-            let h = gas.smoothing_length[i];
-            let v_sig = gas.max_signal_velocity[i];
-            if v_sig > 0.0 {
-                dt = dt.min(2.0 * self.courant * h / v_sig);
-            }
-            let a = particles.accelerations[i].length();
-            if a > 0.0 {
-                dt = dt.min(self.acceleration_factor * (0.5 * h / a).sqrt());
-            }
-        }
-        if softening > 0.0 {
-            let a = particles.accelerations[i].length();
-            if a > 0.0 {
-                dt = dt.min((2.0 * self.gravity_eta * softening / a).sqrt());
-            }
-        }
-        dt
+    /// The step each particle may take: `max_step`, lowered by every module's criterion.
+    pub fn particle_timesteps(
+        &self,
+        particles: &Particles,
+        forces: &dyn ForceModel,
+        sources: &dyn SourceTerms,
+    ) -> Vec<f64> {
+        let mut limits = vec![self.max_step; particles.len()];
+        forces.limit_timesteps(particles, &mut limits);
+        sources.limit_timesteps(particles, &mut limits);
+        limits
     }
 
     /// The global step: the minimum over particles (`max_step` for zero particles).
-    pub fn global_timestep(&self, particles: &Particles, softening: f64) -> f64 {
-        (0..particles.len())
-            .into_par_iter()
-            .map(|i| self.particle_timestep(particles, softening, i))
-            .reduce(|| self.max_step, f64::min)
+    pub fn global_timestep(&self, particles: &Particles, forces: &dyn ForceModel, sources: &dyn SourceTerms) -> f64 {
+        self.particle_timesteps(particles, forces, sources).into_iter().fold(self.max_step, f64::min)
     }
 }
 
@@ -140,14 +112,16 @@ impl Leapfrog {
         if let Some(gas) = &mut particles.gas {
             gas.evaluation_interval = 0.0;
         }
-        forces.evaluate(particles, work)
+        forces.evaluate(particles, Targets::All, work)
     }
 
-    /// Advances the particles by `dt` (forces at the current time must already be evaluated).
+    /// Advances the particles by `dt` (forces at the current time must already be evaluated),
+    /// applying `sources` over Δt/2 after each half kick.
     pub fn step(
         &mut self,
         particles: &mut Particles,
         forces: &mut dyn ForceModel,
+        sources: &mut dyn SourceTerms,
         dt: f64,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
@@ -184,6 +158,11 @@ impl Leapfrog {
                 half_kick_energy(&mut gas.internal_energy, &gas.internal_energy_rate, half);
                 self.old_energy_rate.clear();
                 self.old_energy_rate.extend_from_slice(&gas.internal_energy_rate);
+            }
+        });
+        sources.kick(particles, Targets::All, half, work)?;
+        work.time(Module::Integration, |_| {
+            if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 // Predict u with the old rate as well; corrected after the force evaluation.
                 gas.internal_energy
                     .par_iter_mut()
@@ -194,7 +173,7 @@ impl Leapfrog {
                 gas.evaluation_interval = dt;
             }
         });
-        forces.evaluate(particles, work)?;
+        forces.evaluate(particles, Targets::All, work)?;
         work.time(Module::Integration, |_| {
             // Replace the predicted half kick by the one with the new rates.
             particles
@@ -209,7 +188,7 @@ impl Leapfrog {
                     .for_each(|(u, (du_new, du_old))| *u = (*u + half * (du_new - du_old)).max(0.0));
             }
         });
-        Ok(())
+        sources.kick(particles, Targets::All, half, work)
     }
 }
 
@@ -222,14 +201,14 @@ mod tests {
     struct Kepler;
 
     impl ForceModel for Kepler {
-        fn evaluate(&mut self, p: &mut Particles, _: &mut WorkLog) -> Result<(), CoreError> {
+        fn evaluate(&mut self, p: &mut Particles, _: Targets<'_>, _: &mut WorkLog) -> Result<(), CoreError> {
             for (a, x) in p.accelerations.iter_mut().zip(&p.positions) {
                 *a = -*x / x.length().powi(3);
             }
             Ok(())
         }
-        fn softening_length(&self) -> f64 {
-            0.0
+        fn limit_timesteps(&self, p: &Particles, limits: &mut [f64]) {
+            treesph_core::limit_by_softening(p, 0.02, 0.5, limits);
         }
         fn evolves_internal_energy(&self) -> bool {
             false
@@ -257,7 +236,7 @@ mod tests {
         let dt = std::f64::consts::TAU / steps_per_orbit as f64;
         let mut worst: f64 = 0.0;
         for _ in 0..steps_per_orbit * orbits {
-            lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
+            lf.step(&mut p, &mut Kepler, &mut (), dt, &mut work).unwrap();
             worst = worst.max(((energy(&p) - e0) / e0).abs());
         }
         worst
@@ -291,12 +270,12 @@ mod tests {
         lf.initialise(&mut p, &mut Kepler, &mut work).unwrap();
         let dt = std::f64::consts::TAU / 700.0;
         for _ in 0..1000 {
-            lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
+            lf.step(&mut p, &mut Kepler, &mut (), dt, &mut work).unwrap();
         }
         assert!((p.positions[0] - start).length() > 0.5, "the orbit must have moved");
         p.velocities[0] = -p.velocities[0];
         for _ in 0..1000 {
-            lf.step(&mut p, &mut Kepler, dt, &mut work).unwrap();
+            lf.step(&mut p, &mut Kepler, &mut (), dt, &mut work).unwrap();
         }
         let err = (p.positions[0] - start).length();
         assert!(err < 1e-10, "returned {err:e} away from the start");
@@ -304,18 +283,14 @@ mod tests {
 
     #[test]
     fn timestep_criteria_pick_the_smallest() {
-        let c = TimestepCriteria {
-            courant: 0.1,
-            gravity_eta: 0.02,
-            acceleration_factor: 0.25,
-            max_step: 1.0,
-            min_step: 1e-9,
-        };
+        let c = TimestepCriteria { max_step: 1.0, min_step: 1e-9 };
         let mut p = Particles::new(vec![DVec3::ZERO], vec![DVec3::ZERO], vec![1.0]);
         p.accelerations[0] = DVec3::new(4.0, 0.0, 0.0);
-        assert!((c.global_timestep(&p, 0.5) - (2.0f64 * 0.02 * 0.5 / 4.0).sqrt()).abs() < 1e-15);
-        assert_eq!(c.global_timestep(&p, 0.0), 1.0);
+        // Kepler's module limits by √(2 η ε / |a|) with η = 0.02, ε = 0.5.
+        assert!((c.global_timestep(&p, &Kepler, &()) - (2.0f64 * 0.02 * 0.5 / 4.0).sqrt()).abs() < 1e-15);
+        p.accelerations[0] = DVec3::ZERO;
+        assert_eq!(c.global_timestep(&p, &Kepler, &()), 1.0);
         assert!(c.validate().is_ok());
-        assert!(TimestepCriteria { courant: -1.0, ..c }.validate().is_err());
+        assert!(TimestepCriteria { max_step: -1.0, ..c }.validate().is_err());
     }
 }

@@ -104,7 +104,7 @@ fn bench_gravity(c: &mut Criterion) {
                 ..Default::default()
             };
             group.bench_with_input(BenchmarkId::new(format!("theta_{theta}"), n), &n, |b, _| {
-                b.iter(|| tree.add_gravity(&params, None, &mut acc, &mut pot))
+                b.iter(|| tree.add_gravity(&params, treesph_core::Targets::All, None, &mut acc, &mut pot))
             });
         }
     }

@@ -4,7 +4,7 @@
 use crate::softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{CoreError, Counter, GravitySolver, Module, WorkLog};
+use treesph_core::{limit_by_softening, CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
 
 /// Direct-summation self-gravity with the same GADGET-2 spline softening as the tree.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -13,23 +13,36 @@ pub struct DirectSummation {
     pub gravitational_constant: f64,
     /// Plummer-equivalent softening ε.
     pub softening: f64,
+    /// η in the gravity timestep `Δt = √(2 η ε / |a|)`.
+    pub timestep_eta: f64,
 }
 
 impl DirectSummation {
-    /// A solver with constant `g` and softening `softening`.
+    /// A solver with constant `g` and softening `softening` (timestep η = 0.025).
     pub fn new(gravitational_constant: f64, softening: f64) -> Self {
-        Self { gravitational_constant, softening }
+        Self { gravitational_constant, softening, timestep_eta: 0.025 }
     }
 
     /// Acceleration and potential at every particle (no accumulation), for tests.
     pub fn evaluate(&self, positions: &[DVec3], masses: &[f64]) -> (Vec<DVec3>, Vec<f64>) {
+        self.evaluate_targets(positions, masses, Targets::All)
+    }
+
+    /// Acceleration and potential at the targets (in target order), all particles as sources.
+    pub fn evaluate_targets(
+        &self,
+        positions: &[DVec3],
+        masses: &[f64],
+        targets: Targets<'_>,
+    ) -> (Vec<DVec3>, Vec<f64>) {
         let support = SPLINE_SOFTENING_FACTOR * self.softening;
         let g = self.gravitational_constant;
-        positions
-            .par_iter()
-            .enumerate()
+        (0..targets.len(positions.len()))
+            .into_par_iter()
             .with_min_len(8)
-            .map(|(i, &xi)| {
+            .map(|k| {
+                let i = targets.get(k);
+                let xi = positions[i];
                 let mut acc = DVec3::ZERO;
                 let mut pot = 0.0;
                 for (j, (&xj, &mj)) in positions.iter().zip(masses).enumerate() {
@@ -57,6 +70,7 @@ impl GravitySolver for DirectSummation {
         &mut self,
         positions: &[DVec3],
         masses: &[f64],
+        targets: Targets<'_>,
         _previous_acceleration: Option<&[DVec3]>,
         acceleration: &mut [DVec3],
         potential: &mut [f64],
@@ -68,17 +82,18 @@ impl GravitySolver for DirectSummation {
         if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
             return Err(CoreError::NonFinite { field: "position", particle: i });
         }
-        let (acc, pot) = work.time(Module::Gravity, |_| self.evaluate(positions, masses));
-        for i in 0..positions.len() {
-            acceleration[i] += acc[i];
-            potential[i] += pot[i];
+        let (acc, pot) = work.time(Module::Gravity, |_| self.evaluate_targets(positions, masses, targets));
+        for (k, (a, p)) in acc.into_iter().zip(pot).enumerate() {
+            let i = targets.get(k);
+            acceleration[i] += a;
+            potential[i] += p;
         }
         let n = positions.len() as u64;
-        work.count(Counter::GravityInteractions, n * n.saturating_sub(1));
+        work.count(Counter::GravityInteractions, targets.len(positions.len()) as u64 * n.saturating_sub(1));
         Ok(())
     }
 
-    fn softening_length(&self) -> f64 {
-        self.softening
+    fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
+        limit_by_softening(particles, self.timestep_eta, self.softening, limits);
     }
 }

@@ -5,7 +5,7 @@ use crate::softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
 use crate::tree::{Octree, TreeConfig};
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{CoreError, Counter, GravitySolver, Module, WorkLog};
+use treesph_core::{limit_by_softening, CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
 
 /// Multipole order of node interactions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,6 +54,8 @@ pub struct GravityParams {
     pub order: MultipoleOrder,
     /// Tree leaf size.
     pub leaf_size: usize,
+    /// η in the gravity timestep `Δt = √(2 η ε / |a|)` (GADGET's `ErrTolIntAccuracy`).
+    pub timestep_eta: f64,
 }
 
 impl Default for GravityParams {
@@ -66,6 +68,7 @@ impl Default for GravityParams {
             // Per-particle walks favour small leaves: on the Evrard scene leaf 4 spends 40 %
             // less time in gravity than leaf 16 and 15 % less than 8 (measured, same accuracy).
             leaf_size: 4,
+            timestep_eta: 0.025,
         }
     }
 }
@@ -94,6 +97,9 @@ impl GravityParams {
         }
         if self.leaf_size == 0 {
             return Err(CoreError::InvalidInput("gravity leaf_size must be at least 1".into()));
+        }
+        if !(self.timestep_eta.is_finite() && self.timestep_eta > 0.0) {
+            return bad("timestep_eta", self.timestep_eta);
         }
         Ok(())
     }
@@ -185,11 +191,13 @@ impl Octree {
         (acc, pot, interactions)
     }
 
-    /// Adds tree-gravity acceleration and potential for every tree particle (caller's order)
-    /// and returns the number of interactions. Needs a tree built with multipoles.
+    /// Adds tree-gravity acceleration and potential at the target particles (caller's order;
+    /// every tree particle is a source) and returns the number of interactions. Needs a tree
+    /// built with multipoles.
     pub fn add_gravity(
         &self,
         params: &GravityParams,
+        targets: Targets<'_>,
         previous_acceleration: Option<&[DVec3]>,
         acceleration: &mut [DVec3],
         potential: &mut [f64],
@@ -198,20 +206,40 @@ impl Octree {
         assert_eq!(acceleration.len(), self.len());
         assert_eq!(potential.len(), self.len());
         let g = params.gravitational_constant;
-        let results: Vec<(DVec3, f64, u64)> = (0..self.len())
-            .into_par_iter()
-            .with_min_len(16)
-            .map(|s| {
-                let a_old = previous_acceleration.map_or(0.0, |a| a[self.order[s] as usize].length());
-                self.gravity_walk(s, params, a_old)
-            })
-            .collect();
+        let walk = |s: usize| {
+            let a_old = previous_acceleration.map_or(0.0, |a| a[self.order[s] as usize].length());
+            self.gravity_walk(s, params, a_old)
+        };
         let mut total = 0;
-        for (s, (a, p, c)) in results.into_iter().enumerate() {
-            let i = self.order[s] as usize;
-            acceleration[i] += g * a;
-            potential[i] += g * p;
-            total += c;
+        match targets {
+            Targets::All => {
+                let results: Vec<(DVec3, f64, u64)> =
+                    (0..self.len()).into_par_iter().with_min_len(16).map(walk).collect();
+                for (s, (a, p, c)) in results.into_iter().enumerate() {
+                    let i = self.order[s] as usize;
+                    acceleration[i] += g * a;
+                    potential[i] += g * p;
+                    total += c;
+                }
+            }
+            Targets::Only(list) => {
+                // The targets' slots, walked in slot (Morton) order for locality; each result
+                // is the same walk the full evaluation makes, so it is bit-identical to it.
+                let mut slot_of = vec![0u32; self.len()];
+                for (s, &i) in self.order.iter().enumerate() {
+                    slot_of[i as usize] = s as u32;
+                }
+                let mut slots: Vec<u32> = list.iter().map(|&i| slot_of[i as usize]).collect();
+                slots.sort_unstable();
+                let results: Vec<(DVec3, f64, u64)> =
+                    slots.par_iter().with_min_len(16).map(|&s| walk(s as usize)).collect();
+                for (&s, (a, p, c)) in slots.iter().zip(results) {
+                    let i = self.order[s as usize] as usize;
+                    acceleration[i] += g * a;
+                    potential[i] += g * p;
+                    total += c;
+                }
+            }
         }
         total
     }
@@ -241,6 +269,7 @@ impl GravitySolver for BarnesHut {
         &mut self,
         positions: &[DVec3],
         masses: &[f64],
+        targets: Targets<'_>,
         previous_acceleration: Option<&[DVec3]>,
         acceleration: &mut [DVec3],
         potential: &mut [f64],
@@ -252,13 +281,14 @@ impl GravitySolver for BarnesHut {
         work.count(Counter::TreeBuilds, 1);
         work.count(Counter::MultipoleNodes, tree.node_count() as u64);
         let params = self.params;
-        let interactions =
-            work.time(Module::Gravity, |_| tree.add_gravity(&params, previous_acceleration, acceleration, potential));
+        let interactions = work.time(Module::Gravity, |_| {
+            tree.add_gravity(&params, targets, previous_acceleration, acceleration, potential)
+        });
         work.count(Counter::GravityInteractions, interactions);
         Ok(())
     }
 
-    fn softening_length(&self) -> f64 {
-        self.params.softening
+    fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
+        limit_by_softening(particles, self.params.timestep_eta, self.params.softening, limits);
     }
 }

@@ -8,7 +8,7 @@
 //! softening of many older codes, and the convention in which GADGET's 1472-particle Evrard
 //! sphere has W₀ = −0.649 at ε = 0.04.
 
-use treesph_core::{CoreError, Counter, DVec3, GravitySolver, Module, WorkLog};
+use treesph_core::{limit_by_softening, CoreError, Counter, DVec3, GravitySolver, Module, Particles, Targets, WorkLog};
 
 /// O(N²) direct summation with Plummer softening.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -28,6 +28,7 @@ impl GravitySolver for PlummerDirect {
         &mut self,
         positions: &[DVec3],
         masses: &[f64],
+        targets: Targets<'_>,
         _previous_acceleration: Option<&[DVec3]>,
         acceleration: &mut [DVec3],
         potential: &mut [f64],
@@ -41,9 +42,11 @@ impl GravitySolver for PlummerDirect {
         }
         let eps2 = self.softening * self.softening;
         let g = self.gravitational_constant;
+        let n = positions.len();
         work.time(Module::Gravity, |_| {
-            for i in 0..positions.len() {
-                for j in 0..positions.len() {
+            for k in 0..targets.len(n) {
+                let i = targets.get(k);
+                for j in 0..n {
                     if i == j {
                         continue;
                     }
@@ -54,13 +57,13 @@ impl GravitySolver for PlummerDirect {
                 }
             }
         });
-        let n = positions.len() as u64;
-        work.count(Counter::GravityInteractions, n * n.saturating_sub(1));
+        work.count(Counter::GravityInteractions, (targets.len(n) * n.saturating_sub(1)) as u64);
         Ok(())
     }
 
-    fn softening_length(&self) -> f64 {
-        self.softening
+    fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
+        // GADGET's √(2 η ε / |a|) with η = 0.025.
+        limit_by_softening(particles, 0.025, self.softening, limits);
     }
 }
 
