@@ -5,10 +5,11 @@
 //! {0.3, 0.5, 0.7} for monopole and quadrupole, and GADGET's relative criterion α = 0.005
 //! seeded by a θ = 0.5 evaluation.
 
+use treesph::analysis::errors::relative_force_errors;
 use treesph::core::DVec3;
+use treesph::gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, TreeGravity};
 use treesph::ics::{evrard_random, plummer_sphere, InitialConditions};
-use treesph::octree::{DirectSummation, GravityParams, MultipoleOrder, Octree, Opening, TreeConfig};
-use treesph::study::relative_force_errors;
+use treesph::octree::{Octree, TreeConfig};
 
 fn tree(ic: &InitialConditions, params: &GravityParams, previous: Option<&[DVec3]>) -> Vec<DVec3> {
     let t =

@@ -1,38 +1,32 @@
 //! # treesph
 //!
-//! The driver: scenes, initial conditions, the run loop, diagnostics and outputs. It composes
-//! the physics crates (treesph-octree for gravity, treesph-hydro for SPH, treesph-integrators
-//! for time stepping) through the traits in treesph-core and is the only crate that knows all
-//! of them.
+//! SPH coupled with Barnes–Hut tree gravity for astrophysical gas dynamics. This crate is the
+//! command line (`treesph run | check | scene | validate | cost`) and one facade over the
+//! workspace, so that a user writes `treesph::Scene` and `treesph::Simulation` without knowing
+//! which crate owns what (ARCHITECTURE.md has the crate graph):
 //!
-//! Data flows one way: [`scene::Scene`] → [`ics`] → [`treesph_core::Particles`] → each step:
-//! trees and neighbours → density → forces (as the scene asks) → integrator → diagnostics and
-//! outputs ([`diagnostics`], [`snapshot`], [`plots`]).
+//! * [`core`]: particles and kinds, the swap and hook traits, work accounting;
+//! * [`kernels`], [`octree`], [`gravity`], [`hydro`], [`integrators`]: the physics;
+//! * [`ics`], [`io`] (with [`snapshot`]), [`analysis`], [`plots`]: around the physics;
+//! * [`scene`], [`simulation`], [`physics`], [`error`]: the driver;
+//! * [`validation`], [`validate`], [`cost`]: the long checks.
 #![warn(missing_docs)]
 
-pub mod analytic;
 pub mod cli;
-pub mod cost;
-pub mod diagnostics;
-pub mod error;
-pub mod external;
-pub mod ics;
-pub mod physics;
-pub mod plots;
-pub mod profiles;
-pub mod scene;
-pub mod simulation;
-pub mod snapshot;
-pub mod study;
-pub mod validate;
-pub mod validation;
 
-pub use error::{Error, Result};
-pub use scene::Scene;
-pub use simulation::{RunSummary, Simulation};
+pub use treesph_driver::{error, physics, scene, simulation, Error, Result, RunSummary, Scene, Simulation};
 
+pub use treesph_analysis as analysis;
+pub use treesph_analysis::{analytic, diagnostics, profiles};
 pub use treesph_core as core;
+pub use treesph_gravity as gravity;
 pub use treesph_hydro as hydro;
+pub use treesph_ics as ics;
 pub use treesph_integrators as integrators;
+pub use treesph_io as io;
+pub use treesph_io::gadget as snapshot;
 pub use treesph_kernels as kernels;
 pub use treesph_octree as octree;
+pub use treesph_plots as plots;
+pub use treesph_validation::problems as validation;
+pub use treesph_validation::{cost, suite as validate};

@@ -2,8 +2,8 @@
 //! determinism.
 
 use treesph::diagnostics::parse_energy_csv;
+use treesph::gravity::DirectSummation;
 use treesph::ics::evrard_lattice;
-use treesph::octree::DirectSummation;
 use treesph::{Scene, Simulation};
 
 fn potential_energy(softening: f64) -> f64 {

@@ -1,9 +1,10 @@
 //! Tree gravity against direct summation at N ≥ 10⁴.
 
+use treesph::analysis::errors::{relative_force_errors, ErrorPercentiles};
 use treesph::core::DVec3;
+use treesph::gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, TreeGravity};
 use treesph::ics::{evrard_random, plummer_sphere, InitialConditions};
-use treesph::octree::{DirectSummation, GravityParams, MultipoleOrder, Octree, Opening, TreeConfig};
-use treesph::study::{relative_force_errors, ErrorPercentiles};
+use treesph::octree::{Octree, TreeConfig};
 
 fn tree_accelerations(ic: &InitialConditions, params: &GravityParams, previous: Option<&[DVec3]>) -> Vec<DVec3> {
     let tree =

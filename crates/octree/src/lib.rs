@@ -1,9 +1,10 @@
 //! # treesph-octree
 //!
-//! Owns spatial structure and gravity: a Morton-ordered octree, neighbour search over it, and
-//! Barnes–Hut multipole gravity, plus direct summation as the exact reference. It knows nothing
-//! of hydrodynamics: a neighbour query hands back indices and separations, and what a caller
-//! does with them (density sums, pressure forces) is the caller's business.
+//! Owns spatial structure: a Morton-ordered octree with optional mass moments per node, and
+//! neighbour search over it. It knows nothing of hydrodynamics or of gravity's force laws: a
+//! neighbour query hands back indices and separations, and what a caller does with them
+//! (density sums, pressure forces) is the caller's business; treesph-gravity walks the nodes
+//! and moments for Barnes–Hut gravity. The same tree type serves both.
 //!
 //! ## Design
 //!
@@ -23,21 +24,13 @@
 //!
 //! ## Conventions
 //! * Neighbour radii are kernel **support radii** `h` (W = 0 for r ≥ h), as in all of treesph.
-//! * Softening `ε` is the Plummer-equivalent length; the GADGET-2 spline kernel is exactly
-//!   Newtonian beyond `2.8 ε`.
 //! * Quadrupole `Q_kl = Σ m (3 x_k x_l − r² δ_kl)` about the node's centre of mass (Hernquist 1987).
 #![warn(missing_docs)]
 
-mod direct;
-mod gravity;
 mod morton;
 mod neighbours;
-mod softening;
 mod tree;
 
-pub use direct::DirectSummation;
-pub use gravity::{BarnesHut, GravityParams, MultipoleOrder, Opening};
 pub use morton::{morton_key, morton_order};
 pub use neighbours::NeighbourMode;
-pub use softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
-pub use tree::{Octree, TreeConfig};
+pub use tree::{Moments, Node, Octree, TreeConfig};

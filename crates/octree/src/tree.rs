@@ -26,7 +26,7 @@ impl Default for TreeConfig {
 /// 64-byte cache line.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C, align(64))]
-pub(crate) struct Node {
+pub struct Node {
     /// Centre of the tight bounding box.
     pub box_centre: DVec3,
     /// Half extents of the tight bounding box.
@@ -43,8 +43,10 @@ pub(crate) struct Node {
 
 /// Mass moments and cube geometry of one node (only with [`TreeConfig::multipoles`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub(crate) struct Moments {
+pub struct Moments {
+    /// Total mass of the node's particles.
     pub mass: f64,
+    /// Their centre of mass.
     pub centre_of_mass: DVec3,
     /// Traceless quadrupole about the centre of mass: xx, yy, zz, xy, xz, yz.
     pub quadrupole: [f64; 6],
@@ -169,6 +171,29 @@ impl Octree {
     /// `order()[slot]` is the caller's index of the particle stored in `slot`.
     pub fn order(&self) -> &[u32] {
         &self.order
+    }
+
+    /// The nodes in depth-first order: a node's first child is the next node, and `next` skips
+    /// its subtree (stackless walks: open a node by going to `n + 1`, skip it by going to
+    /// `next`).
+    pub fn nodes(&self) -> &[Node] {
+        &self.nodes
+    }
+
+    /// Per node (same indices as [`Octree::nodes`]): mass moments and cube geometry; empty for
+    /// a tree built without multipoles.
+    pub fn moments(&self) -> &[Moments] {
+        &self.moments
+    }
+
+    /// Positions in slot (Morton) order.
+    pub fn slot_positions(&self) -> &[DVec3] {
+        &self.positions
+    }
+
+    /// Masses in slot order (empty without multipoles).
+    pub fn slot_masses(&self) -> &[f64] {
+        &self.masses
     }
 
     /// Records smoothing lengths (caller's order) and each node's maximum, needed by the

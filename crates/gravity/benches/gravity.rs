@@ -1,4 +1,5 @@
-//! Octree benchmarks: `cargo bench -p treesph-octree`. Throughput is reported as particles
+//! Tree and gravity benchmarks: `cargo bench -p treesph-gravity` (tree build and neighbour search
+//! of treesph-octree, and Barnes–Hut gravity). Throughput is reported as particles
 //! (elements) per second. Positions are uniform in a unit sphere with a 1/r² density cusp
 //! mixed in (half the particles), a clustered distribution in the spirit of collapse problems.
 
@@ -7,7 +8,8 @@ use glam::DVec3;
 use rand::{rngs::StdRng, Rng, SeedableRng};
 use std::time::Duration;
 use treesph_core::Domain;
-use treesph_octree::{GravityParams, MultipoleOrder, Octree, Opening, TreeConfig};
+use treesph_gravity::{GravityParams, MultipoleOrder, Opening, TreeGravity};
+use treesph_octree::{Octree, TreeConfig};
 
 fn positions(n: usize) -> Vec<DVec3> {
     let mut rng = StdRng::seed_from_u64(42);

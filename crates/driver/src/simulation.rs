@@ -1,23 +1,24 @@
 //! Building a simulation from a scene, and the run loop.
 
-use crate::diagnostics::{csv, Diagnostics};
 use crate::error::{write_atomically, Error, Result};
-use crate::ics::{self, InitialConditions};
 use crate::physics::Physics;
 use crate::scene::{EosSpec, InitialConditionsSpec, Scene};
-use crate::snapshot::{self, Precision};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use treesph_analysis::diagnostics::{csv, Diagnostics};
 use treesph_core::{
     Counter, ForceModel, GasFields, GravitySolver, Kind, Module, Particles, SourceTerms, Targets, WorkLog,
 };
+use treesph_gravity::{BarnesHut, DirectSummation, ExternalField, GravityParams, MultipoleOrder, Opening};
 use treesph_hydro::{
     density::DensityParams, make_scheme, Eos, HydroTimestep, SchemeKind, SphParams, Viscosity, ViscositySwitch,
 };
+use treesph_ics::{self as ics, InitialConditions};
 use treesph_integrators::{Leapfrog, TimestepCriteria};
+use treesph_io::gadget::{self as snapshot, Precision};
 use treesph_kernels::KernelKind;
-use treesph_octree::{morton_order, BarnesHut, DirectSummation, GravityParams, MultipoleOrder, Opening};
+use treesph_octree::morton_order;
 
 /// A simulation in progress.
 pub struct Simulation {
@@ -64,7 +65,7 @@ pub struct RunSummary {
     /// Largest |E − E₀| / |E₀| over the run.
     pub max_energy_error: f64,
     /// Radial profiles at `output.profile_time`, if asked for.
-    pub profiles: Option<crate::profiles::RadialProfiles>,
+    pub profiles: Option<treesph_analysis::profiles::RadialProfiles>,
 }
 
 /// γ of a scene's ideal-gas EOS (5/3 when there is none; ICs use it to turn pressures into
@@ -103,7 +104,7 @@ fn sample_potential_energy(scene: &Scene, ic: &InitialConditions) -> Result<f64>
 
 /// Builds the initial conditions a scene asks for.
 pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
-    use crate::ics::problems as p;
+    use treesph_ics::problems as p;
     use InitialConditionsSpec as Ic;
     let gamma = scene_gamma(scene);
     Ok(match scene.initial_conditions {
@@ -325,10 +326,7 @@ impl Simulation {
         let particles = particles_from(ic, &scene, &mut work)?;
         let mut gravity: Vec<Box<dyn GravitySolver>> = gravity_solver(&scene).into_iter().collect();
         if let Some(p) = scene.external_potential {
-            gravity.push(Box::new(crate::external::ExternalField {
-                potential: p,
-                timestep_eta: scene.integrator.gravity_eta,
-            }));
+            gravity.push(Box::new(ExternalField { potential: p, timestep_eta: scene.integrator.gravity_eta }));
         }
         let hydro = sph_params(&scene).map(|(kind, params)| make_scheme(kind, params));
         let i = &scene.integrator;
@@ -488,14 +486,14 @@ impl Simulation {
             if let Some(c) = self.scene.output.column_density.clone() {
                 if c.times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
                     let kind = KernelKind::from_name(&kernel).unwrap_or(KernelKind::CubicSpline);
-                    let grid = crate::plots::column_density(&self.particles, kind, c.extent, c.pixels);
+                    let grid = treesph_analysis::projection::column_density(&self.particles, kind, c.extent, c.pixels);
                     let path = out_dir.join(format!("column_density_t{t:.3}.png"));
                     let title = format!("{}: column density at t = {t}", self.scene.name);
-                    files.push(crate::plots::column_density_image(&path, &title, &grid, c.pixels, c.extent)?);
+                    files.push(treesph_plots::column_density_image(&path, &title, &grid, c.pixels, c.extent)?);
                 }
             }
             if self.scene.output.profile_time.is_some_and(|p| (p - t).abs() <= 1e-12 * t.max(1.0)) {
-                profiles = Some(crate::profiles::radial_profiles(&self.particles, self.gamma(), 40));
+                profiles = Some(treesph_analysis::profiles::radial_profiles(&self.particles, self.gamma(), 40));
             }
             self.work.add_time(Module::Output, start.elapsed());
         }
@@ -503,9 +501,9 @@ impl Simulation {
         write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
         files.push(energy_path);
         if self.scene.output.plots {
-            files.extend(crate::plots::energy_plots(out_dir, &self.scene.name, &self.diagnostics)?);
+            files.extend(treesph_plots::energy_plots(out_dir, &self.scene.name, &self.diagnostics)?);
             if let (Some(p), Some(t)) = (&profiles, self.scene.output.profile_time) {
-                files.push(crate::plots::profile_plot(out_dir, &self.scene, p, t)?);
+                files.push(treesph_plots::profile_plot(out_dir, &self.scene.name, self.gamma(), p, t)?);
             }
         }
         if let Some(p) = &profiles {

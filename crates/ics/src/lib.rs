@@ -1,5 +1,13 @@
-//! Initial-condition generators. Each is a deterministic function of its parameters and seed
-//! (rand's `StdRng` seeded with `seed_from_u64`; the lock file pins the generator).
+//! # treesph-ics
+//!
+//! Owns initial-condition generators: lattices (cubic, close-packed) and relaxed glasses, the
+//! Evrard and Plummer spheres, and the test problems' set-ups. Each is a deterministic function
+//! of its parameters and seed (rand's `StdRng` seeded with `seed_from_u64`; the lock file pins
+//! the generator), returning [`InitialConditions`] in the particle store's kind order.
+//!
+//! It must not know about scenes or the run loop; it uses treesph-hydro only to relax glasses
+//! and treesph-analysis only for the analytic states some set-ups start from.
+#![warn(missing_docs)]
 
 mod evrard;
 pub mod glass;

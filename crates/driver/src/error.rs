@@ -50,32 +50,35 @@ pub enum Error {
         message: String,
     },
     /// Plot rendering failed.
-    #[error("plot {path}: {message}")]
-    Plot {
-        /// The PNG being written.
-        path: PathBuf,
-        /// plotters' message.
-        message: String,
-    },
+    #[error(transparent)]
+    Plot(#[from] treesph_plots::PlotError),
+}
+
+impl From<treesph_io::IoError> for Error {
+    fn from(e: treesph_io::IoError) -> Self {
+        match e {
+            treesph_io::IoError::Os { path, source } => Error::Io { path, source },
+            treesph_io::IoError::Format { path, message } => Error::Format { path, message },
+        }
+    }
 }
 
 /// Result with the driver's error.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
-    pub(crate) fn field(field: impl Into<String>, message: impl Into<String>) -> Self {
+    /// A scene field error.
+    pub fn field(field: impl Into<String>, message: impl Into<String>) -> Self {
         Error::SceneField { field: field.into(), message: message.into() }
     }
 
-    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    /// An OS error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io { path: path.into(), source }
     }
 }
 
-/// Writes `bytes` to `path` atomically: to a temporary file in the same directory, then a
-/// rename, so an interrupted run never leaves a truncated file behind.
+/// [`treesph_io::write_atomically`] with the driver's error.
 pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    Ok(treesph_io::write_atomically(path, bytes)?)
 }

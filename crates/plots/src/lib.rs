@@ -1,14 +1,18 @@
-//! PNG plots (plotters, bitmap backend). Text uses DejaVu Sans embedded in the binary, so
-//! plots render on machines without system fonts.
+//! # treesph-plots
+//!
+//! Owns the PNG figures (plotters, bitmap backend): energy curves, radial profiles against a
+//! reference, the validation suite's comparison panels, column-density images, line charts.
+//! Text uses DejaVu Sans embedded in the binary, so plots render on machines without system
+//! fonts. It draws what treesph-analysis measured and must not know about scenes, solvers or
+//! the run loop.
+#![warn(missing_docs)]
 
-use crate::diagnostics::Diagnostics;
-use crate::error::{Error, Result};
-use crate::profiles::{evrard_ppm_reference, RadialProfiles};
-use crate::scene::Scene;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
+use treesph_analysis::diagnostics::Diagnostics;
+use treesph_analysis::profiles::{evrard_ppm_reference, RadialProfiles};
 
 static FONT: Once = Once::new();
 
@@ -35,8 +39,28 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
         .draw()
 }
 
-fn plot_error(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Plot { path: path.to_path_buf(), message: e.to_string() }
+/// A figure could not be drawn or written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlotError {
+    /// The PNG being written.
+    pub path: PathBuf,
+    /// plotters' message.
+    pub message: String,
+}
+
+impl std::fmt::Display for PlotError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "plot {}: {}", self.path.display(), self.message)
+    }
+}
+
+impl std::error::Error for PlotError {}
+
+/// Result with [`PlotError`].
+pub type Result<T, E = PlotError> = std::result::Result<T, E>;
+
+fn plot_error(path: &Path, e: impl std::fmt::Display) -> PlotError {
+    PlotError { path: path.to_path_buf(), message: e.to_string() }
 }
 
 /// Range of a set of values padded by 5 %, never empty.
@@ -164,16 +188,13 @@ pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<
 }
 
 /// Three panels (density, radial velocity, entropy against radius, log radius) of the binned
-/// particle profiles, with the Evrard PPM solution when the time is 0.8.
-pub fn profile_plot(out_dir: &Path, scene: &Scene, profiles: &RadialProfiles, time: f64) -> Result<PathBuf> {
+/// particle profiles, with the Evrard PPM solution when the time is 0.8 and the run (named
+/// `name`) is an Evrard run.
+pub fn profile_plot(out_dir: &Path, name: &str, gamma: f64, profiles: &RadialProfiles, time: f64) -> Result<PathBuf> {
     register_embedded_font();
     let path = out_dir.join(format!("profiles_t{time:.2}.png"));
-    let gamma = crate::simulation::scene_gamma(scene);
-    let reference = if (time - 0.8).abs() < 1e-9 && scene.name.starts_with("evrard") {
-        Some(evrard_ppm_reference(gamma))
-    } else {
-        None
-    };
+    let reference =
+        if (time - 0.8).abs() < 1e-9 && name.starts_with("evrard") { Some(evrard_ppm_reference(gamma)) } else { None };
     let root = BitMapBackend::new(&path, (1500, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_error(&path, e))?;
     let panels = root.split_evenly((1, 3));
@@ -235,74 +256,6 @@ pub fn profile_plot(out_dir: &Path, scene: &Scene, profiles: &RadialProfiles, ti
     drop(panels);
     drop(root);
     Ok(path)
-}
-
-/// Column-density map Σ(x, y) = Σ_j m_j W₂(|R − R_j|, h_j) of gas particles projected along
-/// z, on a `pixels` × `pixels` grid covering `[−extent, extent]²`, where W₂ is the kernel
-/// integrated through z (tabulated once by quadrature). Returns the grid, row-major from
-/// y = −extent.
-pub fn column_density(
-    particles: &treesph_core::Particles,
-    kernel: treesph_kernels::KernelKind,
-    extent: f64,
-    pixels: usize,
-) -> Vec<f64> {
-    // W₂(q) h² for q ∈ [0, 1]: ∫ W(√(R² + z²), h) dz with h = 1, 1024 samples, 512 z steps.
-    const TABLE: usize = 1024;
-    let table: Vec<f64> = (0..=TABLE)
-        .map(|k| {
-            let q = k as f64 / TABLE as f64;
-            let zmax = (1.0 - q * q).max(0.0).sqrt();
-            let steps = 512;
-            let dz = zmax / steps as f64;
-            2.0 * (0..steps)
-                .map(|s| kernel.value((q * q + ((s as f64 + 0.5) * dz).powi(2)).sqrt(), 1.0) * dz)
-                .sum::<f64>()
-        })
-        .collect();
-    let mut grid = vec![0.0; pixels * pixels];
-    let Some(gas) = &particles.gas else { return grid };
-    let cell = 2.0 * extent / pixels as f64;
-    let mut deposited = Vec::new();
-    for i in 0..gas.len() {
-        let p = particles.positions[i];
-        let h = gas.smoothing_length[i].max(0.5 * cell);
-        // The whole footprint is visited so that the normalisation sees the whole kernel;
-        // only the pixels inside the image receive mass.
-        let lo_x = ((p.x - h + extent) / cell).floor() as i64;
-        let hi_x = ((p.x + h + extent) / cell).ceil() as i64;
-        let lo_y = ((p.y - h + extent) / cell).floor() as i64;
-        let hi_y = ((p.y + h + extent) / cell).ceil() as i64;
-        if hi_x < 0 || hi_y < 0 || lo_x > pixels as i64 || lo_y > pixels as i64 {
-            continue;
-        }
-        let norm = particles.masses[i] / (h * h);
-        deposited.clear();
-        let mut total = 0.0;
-        for iy in lo_y..hi_y {
-            for ix in lo_x..hi_x {
-                let cx = -extent + (ix as f64 + 0.5) * cell;
-                let cy = -extent + (iy as f64 + 0.5) * cell;
-                let q = ((cx - p.x).powi(2) + (cy - p.y).powi(2)).sqrt() / h;
-                if q < 1.0 {
-                    let w = norm * table[(q * TABLE as f64) as usize];
-                    total += w * cell * cell;
-                    if (0..pixels as i64).contains(&ix) && (0..pixels as i64).contains(&iy) {
-                        deposited.push((iy as usize * pixels + ix as usize, w));
-                    }
-                }
-            }
-        }
-        // Renormalise so each particle's whole footprint holds exactly its mass (matters when
-        // h ~ a pixel).
-        if total > 0.0 {
-            let scale = particles.masses[i] / total;
-            for &(k, w) in &deposited {
-                grid[k] += w * scale;
-            }
-        }
-    }
-    grid
 }
 
 /// Writes a column-density image (log₁₀ Σ, viridis colours, with a title) as PNG.

@@ -26,7 +26,7 @@
 //! padding to 256 bytes. treesph writes the kernel name and `h = support radius` into the
 //! padding as ASCII (`treesph h=support kernel=<name>`), which GADGET readers ignore.
 
-use crate::error::{write_atomically, Error, Result};
+use crate::{write_atomically, IoError as Error, Result};
 use glam::DVec3;
 use std::path::Path;
 use treesph_core::{GasFields, Kind, Particles};
@@ -216,7 +216,7 @@ impl Snapshot {
 /// Reads a GADGET format-1 snapshot (single file; f32 or f64 blocks; u32 or u64 ids). Blocks
 /// after MASS are read as gas fields only for the gas particles (type 0).
 pub fn read(path: &Path) -> Result<Snapshot> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| Error::os(path, e))?;
     let mut r = Reader { bytes: &bytes, at: 0, path };
     let header = r.record("header")?;
     if header.len() != HEADER_BYTES {

@@ -4,20 +4,20 @@
 //! `<out>/<problem>/{<problem>.png, results.md}` and `<out>/summary.md`.
 //!
 //! The CI bars (`tests/integration/validation.rs`) call the same measuring functions in
-//! [`crate::validation`] at the smallest resolution; this module adds the resolution ladders,
+//! [`crate::problems`] at the smallest resolution; this module adds the resolution ladders,
 //! orders and figures, which take minutes.
 
-use crate::analytic::riemann::{Riemann, State};
-use crate::analytic::sedov::Sedov;
-use crate::error::{write_atomically, Result};
-use crate::plots::{comparison_panels, Panel};
-use crate::profiles::{deviation_from_reference, evrard_ppm_reference, radial_profiles};
-use crate::scene::InitialConditionsSpec as Ic;
-use crate::validation as v;
-use crate::Simulation;
+use crate::problems as v;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+use treesph_analysis::analytic::riemann::{Riemann, State};
+use treesph_analysis::analytic::sedov::Sedov;
+use treesph_analysis::profiles::{deviation_from_reference, evrard_ppm_reference, radial_profiles};
+use treesph_driver::error::{write_atomically, Result};
+use treesph_driver::scene::InitialConditionsSpec as Ic;
+use treesph_driver::Simulation;
+use treesph_plots::{comparison_panels, Panel};
 
 /// One resolution of one problem.
 #[derive(Debug, Clone)]
@@ -119,10 +119,13 @@ pub const PROBLEMS: [(&str, Runner); 11] = [
 pub fn run(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> Result<Vec<ProblemResult>> {
     if let Some(unknown) = options.only.iter().find(|o| !PROBLEMS.iter().any(|p| p.0 == o.as_str())) {
         let names: Vec<&str> = PROBLEMS.iter().map(|p| p.0).collect();
-        return Err(crate::Error::field("--only", format!("unknown problem `{unknown}`; known: {}", names.join(", "))));
+        return Err(treesph_driver::Error::field(
+            "--only",
+            format!("unknown problem `{unknown}`; known: {}", names.join(", ")),
+        ));
     }
     let start = Instant::now();
-    std::fs::create_dir_all(&options.out_dir).map_err(|e| crate::Error::io(&options.out_dir, e))?;
+    std::fs::create_dir_all(&options.out_dir).map_err(|e| treesph_driver::Error::io(&options.out_dir, e))?;
     let mut results = Vec::new();
     for (name, runner) in PROBLEMS {
         if !options.only.is_empty() && !options.only.iter().any(|o| o == name) {
@@ -161,7 +164,7 @@ fn ladder<T: Copy>(options: &ValidateOptions, full: &[T]) -> Vec<T> {
 
 fn folder(options: &ValidateOptions, name: &str) -> Result<PathBuf> {
     let dir = options.out_dir.join(name);
-    std::fs::create_dir_all(&dir).map_err(|e| crate::Error::io(&dir, e))?;
+    std::fs::create_dir_all(&dir).map_err(|e| treesph_driver::Error::io(&dir, e))?;
     Ok(dir)
 }
 
@@ -252,7 +255,7 @@ pub fn sod_1d(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> Resu
     sod_in(options, progress, "sod_1d", &[0.0025, 0.00125, 0.000625], v::sod_1d, "treesph run scenes/sod_1d.json")
 }
 
-type SodRunner = fn(f64) -> crate::Result<(crate::Simulation, v::L1Errors)>;
+type SodRunner = fn(f64) -> Result<(Simulation, v::L1Errors)>;
 
 fn sod_in(
     options: &ValidateOptions,
@@ -314,7 +317,7 @@ fn sod_in(
     Ok(ProblemResult {
         name,
         truth:
-            "exact Riemann solution (src/analytic/riemann.rs); L1 = mean |q - q_exact| over the particles of 0 <= x < 1",
+            "exact Riemann solution (crates/analysis/src/analytic/riemann.rs); L1 = mean |q - q_exact| over the particles of 0 <= x < 1",
         command: command.into(),
         rows,
         plot,
@@ -345,7 +348,7 @@ pub fn sedov(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> Resul
     let plot = sedov_panels(options, "sedov", &sim, &Sedov::new(5.0 / 3.0), &rows.last().unwrap().resolution)?;
     Ok(ProblemResult {
         name: "sedov",
-        truth: "Sedov-Taylor similarity solution (src/analytic/sedov.rs), R_s = 1.15167 (E t^2/rho)^(1/5); shock radius = peak of the binned density; L1 over 0.4 < r/R_s < 1 normalised by the post-shock values",
+        truth: "Sedov-Taylor similarity solution (crates/analysis/src/analytic/sedov.rs), R_s = 1.15167 (E t^2/rho)^(1/5); shock radius = peak of the binned density; L1 over 0.4 < r/R_s < 1 normalised by the post-shock values",
         command: "treesph run scenes/sedov.json".into(),
         rows,
         plot,
@@ -378,7 +381,7 @@ pub fn sedov_2d(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> Re
     let plot = sedov_panels(options, "sedov_2d", &sim, &sedov, &rows.last().unwrap().resolution)?;
     Ok(ProblemResult {
         name: "sedov_2d",
-        truth: "cylindrical Sedov-Taylor solution (src/analytic/sedov.rs, nu = 2), R_s = 1.1538 (E t^2/rho)^(1/4); GANDALF L1(P) = mean |P - P_exact| over 0.4 < r < 1 (absolute r, its test's norm); the other L1 over 0.4 < r/R_s < 1 normalised by the post-shock values",
+        truth: "cylindrical Sedov-Taylor solution (crates/analysis/src/analytic/sedov.rs, nu = 2), R_s = 1.1538 (E t^2/rho)^(1/4); GANDALF L1(P) = mean |P - P_exact| over 0.4 < r < 1 (absolute r, its test's norm); the other L1 over 0.4 < r/R_s < 1 normalised by the post-shock values",
         command: "treesph run scenes/sedov_2d.json".into(),
         rows,
         plot,
@@ -390,7 +393,7 @@ pub fn sedov_2d(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> Re
 fn sedov_panels(
     options: &ValidateOptions,
     name: &str,
-    sim: &crate::Simulation,
+    sim: &Simulation,
     sedov: &Sedov,
     resolution: &str,
 ) -> Result<PathBuf> {
@@ -426,7 +429,7 @@ fn sedov_panels(
             sampled(0.0, 1.5 * rs, 1500, |r| exact(r).2),
         ),
     ];
-    comparison_panels(&folder(options, name)?.join(format!("{name}.png")), &panels)
+    Ok(comparison_panels(&folder(options, name)?.join(format!("{name}.png")), &panels)?)
 }
 
 /// Noh implosion at t = 0.6: ρ = 64 inside the shock at r = t/3, (1 + t/r)² outside.
@@ -496,7 +499,7 @@ pub fn gresho(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> Resu
         "r",
         "v_phi",
         points,
-        sampled(0.0, 0.5, 500, crate::ics::problems::gresho_velocity),
+        sampled(0.0, 0.5, 500, treesph_analysis::analytic::equilibria::gresho_velocity),
     )];
     let plot = comparison_panels(&folder(options, "gresho")?.join("gresho.png"), &panels)?;
     Ok(ProblemResult {
@@ -641,7 +644,9 @@ pub fn polytrope(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> R
         "r",
         "rho",
         points,
-        sampled(0.0, 1.0, 500, |r| crate::ics::problems::polytrope_density(r, 1.0, v::POLYTROPE_CENTRAL_DENSITY)),
+        sampled(0.0, 1.0, 500, |r| {
+            treesph_analysis::analytic::equilibria::polytrope_density(r, 1.0, v::POLYTROPE_CENTRAL_DENSITY)
+        }),
     )];
     let plot = comparison_panels(&folder(options, "polytrope")?.join("polytrope.png"), &panels)?;
     Ok(ProblemResult {
@@ -659,7 +664,7 @@ pub fn evrard(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> Resu
     let reference = evrard_ppm_reference(5.0 / 3.0);
     let (rows, (sim, profiles)) =
         climb(options, &[1472usize, 10000, 30000], progress, "evrard", count_label, count_scale, |n| {
-            let sim = v::run_scene(crate::scene::EVRARD_SCENE_JSON, "evrard.json", |s| {
+            let sim = v::run_scene(treesph_driver::scene::EVRARD_SCENE_JSON, "evrard.json", |s| {
                 s.initial_conditions = Ic::EvrardLattice { particles: n };
                 s.end_time = 0.8;
                 s.output.snapshot_times.clear();
@@ -676,7 +681,7 @@ pub fn evrard(options: &ValidateOptions, progress: &mut dyn FnMut(&str)) -> Resu
             ];
             Ok(Measured { particles: sim.particles.len(), errors, result: (sim, profiles) })
         })?;
-    let plot = crate::plots::profile_plot(&folder(options, "evrard")?, &sim.scene, &profiles, 0.8)?;
+    let plot = treesph_plots::profile_plot(&folder(options, "evrard")?, &sim.scene.name, sim.gamma(), &profiles, 0.8)?;
     Ok(ProblemResult {
         name: "evrard",
         truth: "1D PPM solution at t = 0.8 (Steinmetz & Mueller 1993, from GADGET-4); median over radial bins of |log10 ratio| (density, entropy A) and |v_r - v_ppm|, infall 0.35 < r < 0.9 and core 0.02 < r < 0.08",

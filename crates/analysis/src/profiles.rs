@@ -82,7 +82,7 @@ pub fn radial_profiles(particles: &Particles, gamma: f64, bins: usize) -> Radial
 /// The Steinmetz & Müller (1993) 1D PPM Evrard solution at t = 0.8 (as shipped with GADGET-4),
 /// in code units (M = R = G = 1), converted as GADGET-4's `analyze_snapshots.py` for its gas-sphere example does.
 pub fn evrard_ppm_reference(gamma: f64) -> RadialProfiles {
-    const TEXT: &str = include_str!("../validation/evrard/ppm_t0.8.txt");
+    const TEXT: &str = include_str!("../../../validation/evrard/ppm_t0.8.txt");
     let rho_st = 3.0 / (4.0 * std::f64::consts::PI);
     let e_st = 1.054811e-1 / 1.05;
     let mut p = RadialProfiles::default();

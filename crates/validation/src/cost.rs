@@ -12,18 +12,19 @@
 //! * **resolution**: cost per step of the Evrard scene and per gravity evaluation of a
 //!   Plummer sphere against N, with the fitted exponent of t ∝ N^p.
 
-use crate::error::{write_atomically, Result};
-use crate::ics::{glass::glass_tile, plummer_sphere};
-use crate::plots::{line_chart, Curves, Series};
-use crate::{Scene, Simulation};
 use glam::DVec3;
 use plotters::style::RGBColor;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use treesph_core::{Domain, GasFields, HydroInput, Targets, WorkLog};
+use treesph_driver::error::{write_atomically, Result};
+use treesph_driver::{Scene, Simulation};
+use treesph_gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, TreeGravity};
 use treesph_hydro::{make_scheme, SchemeKind, SphParams};
+use treesph_ics::{glass::glass_tile, plummer_sphere};
 use treesph_kernels::KernelKind;
-use treesph_octree::{DirectSummation, GravityParams, MultipoleOrder, Octree, Opening, TreeConfig};
+use treesph_octree::{Octree, TreeConfig};
+use treesph_plots::{line_chart, Curves, Series};
 
 /// One measured configuration.
 #[derive(Debug, Clone, PartialEq)]
@@ -74,7 +75,7 @@ fn time_best<R>(repeats: usize, mut f: impl FnMut() -> R) -> (f64, R) {
 fn force_point(
     series: &str,
     parameter: f64,
-    e: &crate::study::ErrorPercentiles,
+    e: &treesph_analysis::errors::ErrorPercentiles,
     seconds: f64,
     particles: usize,
 ) -> Point {
@@ -114,7 +115,7 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
             let params =
                 GravityParams { opening: Opening::Geometric { theta }, order, softening, ..Default::default() };
             let (seconds, acc) = time_best(3, || evaluate(&params, None));
-            let e = crate::study::relative_force_errors(&acc, &exact);
+            let e = treesph_analysis::errors::relative_force_errors(&acc, &exact);
             points.push(force_point(name, theta, &e, seconds, n));
         }
     }
@@ -127,7 +128,7 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
             ..Default::default()
         };
         let (seconds, acc) = time_best(3, || evaluate(&params, Some(&exact)));
-        let e = crate::study::relative_force_errors(&acc, &exact);
+        let e = treesph_analysis::errors::relative_force_errors(&acc, &exact);
         points.push(force_point("relative", alpha, &e, seconds, n));
     }
     points
@@ -179,8 +180,8 @@ pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
         for &multiple in multiples {
             let neighbours = kernel.default_neighbours() * multiple;
             let start = Instant::now();
-            let sim = crate::validation::run_scene(crate::validation::scenes::SOD, "sod.json", |s| {
-                s.initial_conditions = crate::scene::InitialConditionsSpec::SodTube {
+            let sim = crate::problems::run_scene(crate::problems::scenes::SOD, "sod.json", |s| {
+                s.initial_conditions = treesph_driver::scene::InitialConditionsSpec::SodTube {
                     spacing,
                     // Supports up to ~8.3 spacings (C4 / 300 on the light side): width above twice that.
                     width: (20.0 * spacing).max(0.1),
@@ -192,7 +193,7 @@ pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
                 h.neighbours = Some(neighbours);
             })?;
             let seconds = start.elapsed().as_secs_f64() / sim.step.max(1) as f64;
-            let e = crate::validation::sod_errors(&sim.particles, sim.time, 1.4);
+            let e = crate::problems::sod_errors(&sim.particles, sim.time, 1.4);
             points.push(Point {
                 study: "sod",
                 series: kernel.name().into(),
@@ -210,7 +211,7 @@ pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
 }
 
 fn gadget_1472() -> Scene {
-    Scene::from_json(include_str!("../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json")
+    Scene::from_json(include_str!("../../../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json")
         .expect("embedded scene")
 }
 
@@ -235,7 +236,7 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
             series: series.into(),
             parameter,
             metric: "max |dE/E0|",
-            error: crate::simulation::max_energy_error(&sim.diagnostics),
+            error: treesph_driver::simulation::max_energy_error(&sim.diagnostics),
             error_p50: f64::NAN,
             error_max: f64::NAN,
             seconds,
@@ -258,7 +259,7 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
     let mut points = Vec::new();
     for &n in evrard_sizes {
         let mut scene = Scene::evrard();
-        scene.initial_conditions = crate::scene::InitialConditionsSpec::EvrardLattice { particles: n };
+        scene.initial_conditions = treesph_driver::scene::InitialConditionsSpec::EvrardLattice { particles: n };
         scene.output.snapshot_times.clear();
         scene.output.profile_time = None;
         let mut sim = Simulation::from_scene(scene)?;
@@ -472,7 +473,7 @@ The cheapest measured configuration meeting each error budget.
 
 /// Runs every study and writes `cost.csv`, the Pareto plots and `report.md`.
 pub fn run(options: &CostOptions, progress: &mut dyn FnMut(&str)) -> Result<Vec<Point>> {
-    std::fs::create_dir_all(&options.out_dir).map_err(|e| crate::Error::io(&options.out_dir, e))?;
+    std::fs::create_dir_all(&options.out_dir).map_err(|e| treesph_driver::Error::io(&options.out_dir, e))?;
     let start = Instant::now();
     let mut points = Vec::new();
     let q = options.quick;

@@ -6,6 +6,9 @@ use super::lattice::{fill_box, fill_sphere, LatticeKind};
 use super::InitialConditions;
 use glam::DVec3;
 use std::f64::consts::PI;
+pub use treesph_analysis::analytic::equilibria::{
+    gresho_pressure, gresho_velocity, mcnally_profile, polytrope_density,
+};
 use treesph_core::Domain;
 
 /// Points of the glass tile used when `LatticeKind::Glass` is asked for (4096 per tile).
@@ -202,45 +205,6 @@ pub fn gresho_vortex(spacing: f64, depth: f64, gamma: f64, kind: LatticeKind) ->
     )
 }
 
-/// Azimuthal velocity of the Gresho vortex.
-pub fn gresho_velocity(r: f64) -> f64 {
-    if r < 0.2 {
-        5.0 * r
-    } else if r < 0.4 {
-        2.0 - 5.0 * r
-    } else {
-        0.0
-    }
-}
-
-/// Pressure of the Gresho vortex (ρ = 1).
-pub fn gresho_pressure(r: f64) -> f64 {
-    if r < 0.2 {
-        5.0 + 12.5 * r * r
-    } else if r < 0.4 {
-        9.0 + 12.5 * r * r - 20.0 * r + 4.0 * (5.0 * r).ln()
-    } else {
-        3.0 + 4.0 * 2f64.ln()
-    }
-}
-
-/// McNally, Lyra & Passy (2012) smooth-interface density ρ(y) (ρ₁ = 1, ρ₂ = 2, Δ = 0.025) and
-/// velocity v_x(y) (U₁ = ½, U₂ = −½), their eqs. 1–4.
-pub fn mcnally_profile(y: f64) -> (f64, f64) {
-    let (rho1, rho2, u1, u2, delta) = (1.0, 2.0, 0.5, -0.5, 0.025);
-    let (rho_m, u_m) = (0.5 * (rho1 - rho2), 0.5 * (u1 - u2));
-    let y = y.rem_euclid(1.0);
-    if y < 0.25 {
-        (rho1 - rho_m * ((y - 0.25) / delta).exp(), u1 - u_m * ((y - 0.25) / delta).exp())
-    } else if y < 0.5 {
-        (rho2 + rho_m * ((0.25 - y) / delta).exp(), u2 + u_m * ((0.25 - y) / delta).exp())
-    } else if y < 0.75 {
-        (rho2 + rho_m * ((y - 0.75) / delta).exp(), u2 + u_m * ((y - 0.75) / delta).exp())
-    } else {
-        (rho1 - rho_m * ((0.75 - y) / delta).exp(), u1 - u_m * ((0.75 - y) / delta).exp())
-    }
-}
-
 /// Kelvin–Helmholtz instability with the smooth interface of McNally et al. (2012): periodic
 /// box [0, 1)² × [0, `depth`), P = 2.5, v_y = 0.01 sin(4πx). Equal-mass particles: a uniform
 /// lattice is remapped in y through the inverse cumulative mass of ρ(y).
@@ -332,18 +296,6 @@ pub fn polytrope_n1(particles: usize, mass: f64, radius: f64, kind: LatticeKind)
     let k = 2.0 * radius * radius / PI;
     let rho_c = PI * mass / (4.0 * radius.powi(3));
     gas(positions, m, |_| DVec3::ZERO, move |p| k * polytrope_density(p.length(), radius, rho_c), Domain::open())
-}
-
-/// ρ(r) of the n = 1 polytrope with central density `rho_c`.
-pub fn polytrope_density(r: f64, radius: f64, rho_c: f64) -> f64 {
-    let xi = PI * r / radius;
-    if xi < 1e-8 {
-        rho_c
-    } else if r >= radius {
-        0.0
-    } else {
-        rho_c * xi.sin() / xi
-    }
 }
 
 /// Boss & Bodenheimer (1979) rotating cloud as set up by Bate & Burkert (1997), in code units

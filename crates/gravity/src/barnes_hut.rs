@@ -2,10 +2,10 @@
 //! geometric and the GADGET relative opening criteria, and GADGET-2 spline softening.
 
 use crate::softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
-use crate::tree::{Octree, TreeConfig};
 use glam::DVec3;
 use rayon::prelude::*;
 use treesph_core::{limit_by_softening, CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
+use treesph_octree::{Octree, TreeConfig};
 
 /// Multipole order of node interactions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -105,12 +105,31 @@ impl GravityParams {
     }
 }
 
-impl Octree {
-    /// One target's tree walk: returns acceleration and potential (without G) and the number
-    /// of interactions. `slot` is the target's own slot (excluded from the sum).
-    #[inline]
-    fn gravity_walk(&self, slot: usize, params: &GravityParams, previous_acceleration: f64) -> (DVec3, f64, u64) {
-        let point = self.positions[slot];
+/// Tree gravity on an [`Octree`] built with multipoles (an extension trait, so that the tree
+/// crate knows no force law).
+pub trait TreeGravity {
+    /// Adds tree-gravity acceleration and potential at the target particles (caller's order;
+    /// every tree particle is a source) and returns the number of interactions.
+    fn add_gravity(
+        &self,
+        params: &GravityParams,
+        targets: Targets<'_>,
+        previous_acceleration: Option<&[DVec3]>,
+        acceleration: &mut [DVec3],
+        potential: &mut [f64],
+    ) -> u64;
+}
+
+/// One target's tree walk: returns acceleration and potential (without G) and the number of
+/// interactions. `slot` is the target's own slot (excluded from the sum).
+#[inline]
+fn gravity_walk(tree: &Octree, slot: usize, params: &GravityParams, previous_acceleration: f64) -> (DVec3, f64, u64) {
+    let positions = tree.slot_positions();
+    let masses = tree.slot_masses();
+    let nodes = tree.nodes();
+    let all_moments = tree.moments();
+    {
+        let point = positions[slot];
         let support = SPLINE_SOFTENING_FACTOR * params.softening;
         let support2 = support * support;
         let quadrupole = params.order == MultipoleOrder::Quadrupole;
@@ -129,22 +148,22 @@ impl Octree {
         let mut pot = 0.0;
         let mut interactions = 0u64;
         let mut n = 0;
-        let end = self.nodes.len();
+        let end = nodes.len();
         while n < end {
-            let node = &self.nodes[n];
+            let node = &nodes[n];
             if node.leaf {
                 for s in node.first as usize..(node.first + node.count) as usize {
                     if s == slot {
                         continue;
                     }
-                    let dx = point - self.positions[s];
+                    let dx = point - positions[s];
                     let r2 = dx.length_squared();
                     if r2 == 0.0 && support == 0.0 {
                         // Coincident points without softening: the pair force is undefined;
                         // it is taken as zero (documented; softening removes the case).
                         continue;
                     }
-                    let (g, phi) = softened_interaction(self.masses[s], r2, support);
+                    let (g, phi) = softened_interaction(masses[s], r2, support);
                     acc -= g * dx;
                     pot += phi;
                 }
@@ -152,7 +171,7 @@ impl Octree {
                 n = node.next as usize;
                 continue;
             }
-            let moments = &self.moments[n];
+            let moments = &all_moments[n];
             let dx = point - moments.centre_of_mass;
             let r2 = dx.length_squared();
             let side = moments.cube_side;
@@ -190,11 +209,10 @@ impl Octree {
         }
         (acc, pot, interactions)
     }
+}
 
-    /// Adds tree-gravity acceleration and potential at the target particles (caller's order;
-    /// every tree particle is a source) and returns the number of interactions. Needs a tree
-    /// built with multipoles.
-    pub fn add_gravity(
+impl TreeGravity for Octree {
+    fn add_gravity(
         &self,
         params: &GravityParams,
         targets: Targets<'_>,
@@ -206,9 +224,10 @@ impl Octree {
         assert_eq!(acceleration.len(), self.len());
         assert_eq!(potential.len(), self.len());
         let g = params.gravitational_constant;
+        let order = self.order();
         let walk = |s: usize| {
-            let a_old = previous_acceleration.map_or(0.0, |a| a[self.order[s] as usize].length());
-            self.gravity_walk(s, params, a_old)
+            let a_old = previous_acceleration.map_or(0.0, |a| a[order[s] as usize].length());
+            gravity_walk(self, s, params, a_old)
         };
         let mut total = 0;
         match targets {
@@ -216,7 +235,7 @@ impl Octree {
                 let results: Vec<(DVec3, f64, u64)> =
                     (0..self.len()).into_par_iter().with_min_len(16).map(walk).collect();
                 for (s, (a, p, c)) in results.into_iter().enumerate() {
-                    let i = self.order[s] as usize;
+                    let i = order[s] as usize;
                     acceleration[i] += g * a;
                     potential[i] += g * p;
                     total += c;
@@ -226,7 +245,7 @@ impl Octree {
                 // The targets' slots, walked in slot (Morton) order for locality; each result
                 // is the same walk the full evaluation makes, so it is bit-identical to it.
                 let mut slot_of = vec![0u32; self.len()];
-                for (s, &i) in self.order.iter().enumerate() {
+                for (s, &i) in order.iter().enumerate() {
                     slot_of[i as usize] = s as u32;
                 }
                 let mut slots: Vec<u32> = list.iter().map(|&i| slot_of[i as usize]).collect();
@@ -234,7 +253,7 @@ impl Octree {
                 let results: Vec<(DVec3, f64, u64)> =
                     slots.par_iter().with_min_len(16).map(|&s| walk(s as usize)).collect();
                 for (&s, (a, p, c)) in slots.iter().zip(results) {
-                    let i = self.order[s as usize] as usize;
+                    let i = order[s as usize] as usize;
                     acceleration[i] += g * a;
                     potential[i] += g * p;
                     total += c;

@@ -7,14 +7,14 @@
 //! in the binary from `scenes/evrard.json`.
 
 use crate::error::{Error, Result};
-use crate::external::ExternalPotential;
-use crate::ics::LatticeKind;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
+use treesph_gravity::ExternalPotential;
+use treesph_ics::LatticeKind;
 use treesph_kernels::KernelKind;
 
 /// The embedded default scene (Evrard collapse, N ≈ 10⁴, to t = 3).
-pub const EVRARD_SCENE_JSON: &str = include_str!("../scenes/evrard.json");
+pub const EVRARD_SCENE_JSON: &str = include_str!("../../../scenes/evrard.json");
 
 /// A complete scene.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -78,7 +78,7 @@ pub enum InitialConditionsSpec {
         #[serde(default = "default_seed")]
         seed: u64,
         /// Rescale the sample to exact virial equilibrium, W = −3π/32 M²/a and 2K = |W|
-        /// ([`crate::ics::plummer::scale_to_virial_equilibrium`]).
+        /// (`treesph_ics::plummer::scale_to_virial_equilibrium`).
         #[serde(default = "yes")]
         virial_scaling: bool,
     },

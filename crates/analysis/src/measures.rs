@@ -1,5 +1,5 @@
-//! Error norms of simulated states against the analytic truths (used by the CI bars in
-//! `tests/` and by the full suite in `examples/validate.rs`).
+//! Error norms and measures of simulated states against the analytic truths (used by the CI
+//! bars in `tests/` and by the validation suite).
 
 use crate::analytic::riemann::{Riemann, State};
 use crate::analytic::sedov::Sedov;
@@ -24,7 +24,7 @@ fn gas_state(p: &Particles, i: usize) -> (f64, f64) {
     (gas.density[i], gas.pressure[i])
 }
 
-/// The Sod problem of [`crate::ics::problems::sod_tube`]: L1 errors over the particles of the
+/// The Sod problem as treesph-ics's `sod_tube` sets it up: L1 errors over the particles of the
 /// standard tube, 0 ≤ x < 1 (interface at x = ½), against the exact solution at time `t`.
 pub fn sod_errors(p: &Particles, t: f64, gamma: f64) -> L1Errors {
     let exact = Riemann::solve(
@@ -178,128 +178,6 @@ pub fn lagrangian_radii(p: &Particles, fractions: &[f64]) -> Vec<f64> {
     out
 }
 
-/// Runs a scene file from `scenes/` (embedded at compile time) with a tweak, to `end_time`.
-pub fn run_scene(json: &str, name: &str, tweak: impl FnOnce(&mut crate::Scene)) -> crate::Result<crate::Simulation> {
-    run_scene_observed(json, name, tweak, &mut |_| {})
-}
-
-/// [`run_scene`], calling `observe` at t = 0 and after every step.
-pub fn run_scene_observed(
-    json: &str,
-    name: &str,
-    tweak: impl FnOnce(&mut crate::Scene),
-    observe: &mut dyn FnMut(&crate::Simulation),
-) -> crate::Result<crate::Simulation> {
-    let mut scene = crate::Scene::from_json(json, name)?;
-    tweak(&mut scene);
-    scene.validate()?;
-    let end = scene.end_time;
-    let mut sim = crate::Simulation::from_scene(scene)?;
-    sim.start()?;
-    observe(&sim);
-    sim.advance_to(end, observe)?;
-    Ok(sim)
-}
-
-/// Embedded problem scenes.
-pub mod scenes {
-    /// `scenes/sod.json`.
-    pub const SOD: &str = include_str!("../scenes/sod.json");
-    /// `scenes/sedov_2d.json`.
-    pub const SEDOV_2D: &str = include_str!("../scenes/sedov_2d.json");
-    /// `scenes/sod_1d.json`.
-    pub const SOD_1D: &str = include_str!("../scenes/sod_1d.json");
-    /// `scenes/sedov.json`.
-    pub const SEDOV: &str = include_str!("../scenes/sedov.json");
-    /// `scenes/noh.json`.
-    pub const NOH: &str = include_str!("../scenes/noh.json");
-    /// `scenes/plummer.json`.
-    pub const PLUMMER: &str = include_str!("../scenes/plummer.json");
-    /// `scenes/cold_collapse.json`.
-    pub const COLD_COLLAPSE: &str = include_str!("../scenes/cold_collapse.json");
-    /// `scenes/gresho.json`.
-    pub const GRESHO: &str = include_str!("../scenes/gresho.json");
-    /// `scenes/polytrope.json`.
-    pub const POLYTROPE: &str = include_str!("../scenes/polytrope.json");
-    /// `scenes/kelvin_helmholtz.json`.
-    pub const KELVIN_HELMHOLTZ: &str = include_str!("../scenes/kelvin_helmholtz.json");
-}
-
-/// Sod tube at dense-side spacing `spacing`: L1 errors at t = 0.2.
-pub fn sod(spacing: f64) -> crate::Result<(crate::Simulation, L1Errors)> {
-    let sim = run_scene(scenes::SOD, "sod.json", |s| {
-        s.initial_conditions = crate::scene::InitialConditionsSpec::SodTube {
-            spacing,
-            // The light side's support (3.63 × its spacing 2 × `spacing` for 200 neighbours)
-            // must stay below half the periodic width: 16 × `spacing` at least.
-            width: (16.0 * spacing).max(0.1),
-            lattice: Default::default(),
-        };
-        s.output.snapshot_times.clear();
-    })?;
-    let e = sod_errors(&sim.particles, sim.time, 1.4);
-    Ok((sim, e))
-}
-
-/// The Sod tube in one dimension (scenes/sod_1d.json) at dense-side spacing `spacing`: L1
-/// errors at t = 0.2 over the same particles as [`sod`].
-pub fn sod_1d(spacing: f64) -> crate::Result<(crate::Simulation, L1Errors)> {
-    let sim = run_scene(scenes::SOD_1D, "sod_1d.json", |s| {
-        if let crate::scene::InitialConditionsSpec::SodTube { spacing: d, .. } = &mut s.initial_conditions {
-            *d = spacing;
-        }
-        s.output.snapshot_times.clear();
-    })?;
-    let e = sod_errors(&sim.particles, sim.time, 1.4);
-    Ok((sim, e))
-}
-
-/// Sedov blast at spacing `spacing` to t = 0.05.
-pub fn sedov(spacing: f64) -> crate::Result<(crate::Simulation, SedovMeasurement)> {
-    let sim = run_scene(scenes::SEDOV, "sedov.json", |s| {
-        if let crate::scene::InitialConditionsSpec::SedovBlast { spacing: d, .. } = &mut s.initial_conditions {
-            *d = spacing;
-        }
-        s.output.snapshot_times.clear();
-    })?;
-    let m = sedov_measurement(&sim.particles, sim.time, 5.0 / 3.0, 1.0, 1.0);
-    Ok((sim, m))
-}
-
-/// A 2D Sedov run (scenes/sedov_2d.json, GANDALF's setup) with `rows` × `rows` particles.
-pub struct Sedov2dRun {
-    /// The finished simulation (t = 0.5).
-    pub simulation: crate::Simulation,
-    /// The measurements of [`sedov_measurement_in`] against the cylindrical solution.
-    pub measurement: SedovMeasurement,
-    /// GANDALF's norm: mean |P − P_exact| over 0.4 < r < 1 ([`sedov_absolute_pressure_l1`]).
-    pub gandalf_pressure_l1: f64,
-}
-
-/// The Sedov blast in 2D as GANDALF's test runs it, with `rows` × `rows` particles, to t = 0.5.
-pub fn sedov_2d(rows: usize) -> crate::Result<Sedov2dRun> {
-    let sim = run_scene(scenes::SEDOV_2D, "sedov_2d.json", |s| {
-        if let crate::scene::InitialConditionsSpec::SedovBlast { spacing: d, .. } = &mut s.initial_conditions {
-            *d = 2.0 / rows as f64;
-        }
-        s.output.snapshot_times.clear();
-    })?;
-    let sedov = Sedov::with_dimensions(5.0 / 3.0, 2);
-    let measurement = sedov_measurement_in(&sim.particles, sim.time, &sedov, 1.0, 1.0);
-    let gandalf_pressure_l1 = sedov_absolute_pressure_l1(&sim.particles, sim.time, &sedov, 1.0, 1.0, 0.4, 1.0);
-    Ok(Sedov2dRun { simulation: sim, measurement, gandalf_pressure_l1 })
-}
-
-/// Noh implosion (scenes/noh.json) at spacing `spacing`, to t = 0.6.
-pub fn noh(spacing: f64) -> crate::Result<crate::Simulation> {
-    run_scene(scenes::NOH, "noh.json", |s| {
-        if let crate::scene::InitialConditionsSpec::NohImplosion { spacing: d, .. } = &mut s.initial_conditions {
-            *d = spacing;
-        }
-        s.output.snapshot_times.clear();
-    })
-}
-
 /// The exact Noh density at radius `r`, time `t` (γ = 5/3, ρ₀ = 1, |v₀| = 1): 64 inside the
 /// shock at r = t/3, the converging pre-shock flow (1 + t/r)² outside.
 pub fn noh_density(r: f64, t: f64) -> f64 {
@@ -337,18 +215,6 @@ pub fn noh_measurement(p: &Particles, t: f64) -> NohMeasurement {
     NohMeasurement { post_shock_density, post_shock_particles, density_l1: sum / n.max(1) as f64 }
 }
 
-/// Gresho vortex (scenes/gresho.json) at spacing `spacing`, to t = 1.
-pub fn gresho(spacing: f64) -> crate::Result<crate::Simulation> {
-    run_scene(scenes::GRESHO, "gresho.json", |s| {
-        if let crate::scene::InitialConditionsSpec::GreshoVortex { spacing: d, depth, .. } = &mut s.initial_conditions {
-            *d = spacing;
-            // Wendland C4 / 200 support is 3.63 spacings: the periodic depth must exceed two.
-            *depth = 8.0 * spacing;
-        }
-        s.output.snapshot_times.clear();
-    })
-}
-
 /// Cylindrical radius and azimuthal velocity about the Gresho vortex axis (x, y) = (½, ½).
 pub fn gresho_polar(x: DVec3, v: DVec3) -> (f64, f64) {
     let d = DVec3::new(x.x - 0.5, x.y - 0.5, 0.0);
@@ -363,7 +229,7 @@ pub fn gresho_l1(p: &Particles) -> f64 {
     for (x, v) in p.positions.iter().zip(&p.velocities) {
         let (r, v_phi) = gresho_polar(*x, *v);
         if r < 0.5 {
-            sum += (v_phi - crate::ics::problems::gresho_velocity(r)).abs();
+            sum += (v_phi - crate::analytic::equilibria::gresho_velocity(r)).abs();
             n += 1;
         }
     }
@@ -386,106 +252,14 @@ pub fn free_fall_curve() -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// A cold-collapse run.
-#[derive(Debug, Clone)]
-pub struct CollapseRun {
-    /// Particles.
-    pub particles: usize,
-    /// (t, Lagrangian radii at [`COLLAPSE_FRACTIONS`]) at t = 0 and after every step.
-    pub radii: Vec<(f64, Vec<f64>)>,
-    /// When the 50 % radius first reached half its initial value (linear interpolation).
-    pub half_radius_time: f64,
-}
-
-/// Uniform cold sphere (scenes/cold_collapse.json) with about `n` particles, to t = 1.
-pub fn cold_collapse(n: usize) -> crate::Result<CollapseRun> {
-    let mut radii = Vec::new();
-    let sim = run_scene_observed(
-        scenes::COLD_COLLAPSE,
-        "cold_collapse.json",
-        |s| {
-            if let crate::scene::InitialConditionsSpec::UniformSphere { particles, .. } = &mut s.initial_conditions {
-                *particles = n;
-            }
-        },
-        &mut |sim| radii.push((sim.time, lagrangian_radii(&sim.particles, &COLLAPSE_FRACTIONS))),
-    )?;
-    let r0 = radii[0].1[1];
-    let half_radius_time = radii.windows(2).find(|w| w[1].1[1] <= 0.5 * r0).map_or(f64::NAN, |w| {
-        let (t0, a) = (w[0].0, w[0].1[1] / r0 - 0.5);
-        let (t1, b) = (w[1].0, w[1].1[1] / r0 - 0.5);
-        t0 + (t1 - t0) * a / (a - b)
-    });
-    Ok(CollapseRun { particles: sim.particles.len(), radii, half_radius_time })
-}
-
 /// Mass fractions of the Plummer Lagrangian radii.
 pub const PLUMMER_FRACTIONS: [f64; 3] = [0.1, 0.5, 0.9];
 
 /// Crossing time of the Plummer sphere in N-body units (M = G = 1, E = −¼): 2√2.
 pub const PLUMMER_CROSSING_TIME: f64 = 2.828_427_124_746_19;
 
-/// A Plummer run.
-#[derive(Debug, Clone)]
-pub struct PlummerRun {
-    /// Particles.
-    pub particles: usize,
-    /// (t, Lagrangian radii at [`PLUMMER_FRACTIONS`]) at t = 0 and after every step.
-    pub radii: Vec<(f64, Vec<f64>)>,
-    /// max_t |r(t)/r(0) − 1| per fraction: Poisson noise of the finite sample plus any trend.
-    pub max_drift: [f64; 3],
-    /// Secular change over the run per fraction: the least-squares line through r(t)/r(0),
-    /// its value at the end minus its value at the start. Noise averages out of it; what is
-    /// left is the integrator's and the tree's systematic error plus two-body relaxation
-    /// (t_relax ≈ N / (8 ln N) crossing times: 73 at N = 5,000).
-    pub trend: [f64; 3],
-}
-
-/// Plummer sphere (scenes/plummer.json, gravity only) with `n` particles over 10 crossing times.
-pub fn plummer(n: usize) -> crate::Result<PlummerRun> {
-    plummer_with(n, |_| {})
-}
-
-/// [`plummer`] with a further tweak of the scene (e.g. a cheaper opening criterion).
-pub fn plummer_with(n: usize, tweak: impl FnOnce(&mut crate::Scene)) -> crate::Result<PlummerRun> {
-    let mut radii = Vec::new();
-    let sim = run_scene_observed(
-        scenes::PLUMMER,
-        "plummer.json",
-        |s| {
-            if let crate::scene::InitialConditionsSpec::Plummer { particles, .. } = &mut s.initial_conditions {
-                *particles = n;
-            }
-            tweak(s);
-        },
-        &mut |sim| radii.push((sim.time, lagrangian_radii(&sim.particles, &PLUMMER_FRACTIONS))),
-    )?;
-    let mut max_drift = [0.0f64; 3];
-    for (_, r) in &radii {
-        for k in 0..3 {
-            max_drift[k] = max_drift[k].max((r[k] / radii[0].1[k] - 1.0).abs());
-        }
-    }
-    let trend = [0, 1, 2].map(|k| {
-        let points: Vec<(f64, f64)> = radii.iter().map(|(t, r)| (*t, r[k] / radii[0].1[k])).collect();
-        let span = points.last().map_or(0.0, |p| p.0) - points[0].0;
-        least_squares_slope(&points) * span
-    });
-    Ok(PlummerRun { particles: sim.particles.len(), radii, max_drift, trend })
-}
-
 /// Central density of the M = R = 1 n = 1 polytrope: π M / (4 R³).
 pub const POLYTROPE_CENTRAL_DENSITY: f64 = std::f64::consts::PI / 4.0;
-
-/// n = 1 polytrope (scenes/polytrope.json) with about `n` particles, to t = 5.
-pub fn polytrope(n: usize) -> crate::Result<crate::Simulation> {
-    run_scene(scenes::POLYTROPE, "polytrope.json", |s| {
-        if let crate::scene::InitialConditionsSpec::PolytropeN1 { particles, .. } = &mut s.initial_conditions {
-            *particles = n;
-        }
-        s.output.snapshot_times.clear();
-    })
-}
 
 /// Mean |ρ − ρ_Lane–Emden| / ρ_c over the particles with r < 0.9 (M = R = 1, about the origin).
 pub fn polytrope_l1(p: &Particles) -> f64 {
@@ -494,7 +268,7 @@ pub fn polytrope_l1(p: &Particles) -> f64 {
     for (x, rho) in p.positions.iter().zip(&gas.density) {
         let r = x.length();
         if r < 0.9 {
-            let exact = crate::ics::problems::polytrope_density(r, 1.0, POLYTROPE_CENTRAL_DENSITY);
+            let exact = crate::analytic::equilibria::polytrope_density(r, 1.0, POLYTROPE_CENTRAL_DENSITY);
             sum += (rho - exact).abs() / POLYTROPE_CENTRAL_DENSITY;
             n += 1;
         }
@@ -526,49 +300,9 @@ pub fn kh_mode_amplitude(p: &Particles) -> f64 {
     2.0 * (s * s + c * c).sqrt() / d
 }
 
-/// A Kelvin–Helmholtz run: the mode amplitude over time and its fitted growth rate.
-#[derive(Debug, Clone)]
-pub struct KelvinHelmholtzRun {
-    /// Particles.
-    pub particles: usize,
-    /// (t, mode amplitude) at t = 0 and after every step.
-    pub amplitude: Vec<(f64, f64)>,
-    /// Least-squares slope of ln M over [`KH_FIT_WINDOW`].
-    pub growth_rate: f64,
-}
-
 /// Time window of the growth-rate fit: the seeded v_y first decays while the shear layer
 /// adjusts (minimum near t ≈ 0.45 at spacing 1/64), then grows exponentially.
 pub const KH_FIT_WINDOW: (f64, f64) = (0.7, 1.5);
-
-/// McNally et al. (2012) Kelvin–Helmholtz (scenes/kelvin_helmholtz.json) at spacing `spacing`
-/// to t = 1.5.
-pub fn kelvin_helmholtz(spacing: f64) -> crate::Result<KelvinHelmholtzRun> {
-    let mut amplitude = Vec::new();
-    let sim = run_scene_observed(
-        scenes::KELVIN_HELMHOLTZ,
-        "kelvin_helmholtz.json",
-        |s| {
-            if let crate::scene::InitialConditionsSpec::KelvinHelmholtz { spacing: d, depth, .. } =
-                &mut s.initial_conditions
-            {
-                *d = spacing;
-                // The light layer's support (4.6 spacings for C4 / 200) below half the depth.
-                *depth = 10.0 * spacing;
-            }
-            s.end_time = 1.5;
-            s.output.snapshot_times.clear();
-            s.output.column_density = None;
-        },
-        &mut |sim| amplitude.push((sim.time, kh_mode_amplitude(&sim.particles))),
-    )?;
-    let fit: Vec<(f64, f64)> = amplitude
-        .iter()
-        .filter(|(t, m)| (KH_FIT_WINDOW.0..=KH_FIT_WINDOW.1).contains(t) && *m > 0.0)
-        .map(|(t, m)| (*t, m.ln()))
-        .collect();
-    Ok(KelvinHelmholtzRun { particles: sim.particles.len(), amplitude, growth_rate: least_squares_slope(&fit) })
-}
 
 /// Slope of the least-squares line through `points` (0 for fewer than two distinct x).
 pub fn least_squares_slope(points: &[(f64, f64)]) -> f64 {

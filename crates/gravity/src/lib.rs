@@ -1,0 +1,28 @@
+//! # treesph-gravity
+//!
+//! Owns gravity: Barnes–Hut multipole walks over the [`treesph_octree::Octree`] (monopole or
+//! quadrupole nodes; the geometric and GADGET's relative opening criteria), direct summation
+//! as the exact reference, GADGET-2 spline softening, and fixed external potentials. Every
+//! solver implements [`treesph_core::GravitySolver`]: it adds accelerations and potentials at
+//! a set of target particles with all particles as sources, and limits their timesteps by
+//! GADGET's `√(2 η ε / |a|)`.
+//!
+//! It must not know about hydrodynamics, integrators or scenes; a user's own gravity solver
+//! depends on treesph-core alone and replaces this crate without touching any other.
+//!
+//! ## Conventions
+//! * Softening `ε` is the Plummer-equivalent length; the GADGET-2 spline kernel is exactly
+//!   Newtonian beyond `2.8 ε`.
+//! * Quadrupole `Q_kl = Σ m (3 x_k x_l − r² δ_kl)` about the node's centre of mass (Hernquist
+//!   1987), computed by the tree build.
+#![warn(missing_docs)]
+
+mod barnes_hut;
+mod direct;
+mod external;
+mod softening;
+
+pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, TreeGravity};
+pub use direct::DirectSummation;
+pub use external::{ExternalField, ExternalPotential};
+pub use softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
