@@ -113,7 +113,11 @@ fn main() -> ExitCode {
             println!("{}", serde_json::to_string_pretty(&s).expect("scenes serialise"));
         }),
         Command::Scene { explain } => {
-            print!("{}", if explain { treesph::scene::EXPLAIN } else { treesph::scene::EVRARD_SCENE_JSON });
+            if explain {
+                print!("{}", treesph::scene::explain());
+            } else {
+                print!("{}", treesph::scene::EVRARD_SCENE_JSON);
+            }
             Ok(())
         }
     };

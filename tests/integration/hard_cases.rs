@@ -220,13 +220,13 @@ fn plummer_64_energy_error(dt: f64) -> (f64, u64) {
     let mut scene = Scene::from_json(include_str!("../../scenes/plummer.json"), "plummer.json").unwrap();
     scene.initial_conditions =
         Ic::Plummer { particles: 64, mass: 1.0, scale_radius: 0.589_048_622_548_086_2, seed: 7, virial_scaling: false };
-    scene.gravity = Some(treesph::scene::GravitySpec {
-        solver: "direct".into(),
+    scene.gravity = Some(treesph::gravity::GravityParams {
+        solver: treesph::gravity::SolverKind::Direct,
         softening: 0.1,
         opening: Default::default(),
-        ..scene.gravity.clone().unwrap()
+        timestep_eta: 1e6,
+        ..scene.gravity.unwrap()
     });
-    scene.integrator.gravity_eta = 1e6;
     scene.integrator.max_step = dt;
     scene.end_time = 100.0;
     scene.output.diagnostics_interval = 0.1;

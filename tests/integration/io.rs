@@ -29,7 +29,12 @@ fn bad_scenes_are_rejected_with_the_offending_field_named() {
     let e = scene_error(&evrard_json_with("\"end_time\": 3.0", "\"end_time\": 3.0e400"));
     assert!(e.contains("end_time") || e.contains("number"), "{e}");
     let e = scene_error(&evrard_json_with("\"courant\": 0.15", "\"courant\": 0"));
-    assert!(e.contains("integrator.courant"), "{e}");
+    assert!(e.contains("hydro.courant"), "{e}");
+    // A mistyped choice names the field and the accepted values (every choice is an enum).
+    let e = scene_error(&evrard_json_with("\"kernel\": \"cubic_spline\"", "\"kernel\": \"cubic\""));
+    assert!(e.contains("hydro.kernel") && e.contains("wendland_c4"), "{e}");
+    let e = scene_error(&evrard_json_with("\"criterion\": \"relative\"", "\"criterion\": \"relativ\""));
+    assert!(e.contains("gravity.opening") && e.contains("geometric"), "{e}");
     let e = scene_error(&evrard_json_with("\"snapshot_times\": [0.8]", "\"snapshot_times\": [4.0]"));
     assert!(e.contains("output.snapshot_times[0]"), "{e}");
     let e = scene_error(&evrard_json_with("\"balsara\": true", "\"balsara\": true, \"switch\": \"morris\""));
@@ -41,6 +46,37 @@ fn bad_scenes_are_rejected_with_the_offending_field_named() {
     assert!(e.contains("hydro.viscosity.decay"), "{e}");
     let e = scene_error("{ \"name\": \"x\", ");
     assert!(e.contains("test.json"), "{e}");
+}
+
+#[test]
+fn scene_explain_is_generated_from_the_types_and_covers_every_block() {
+    // `treesph scene --explain` renders the scene types' JSON Schema: every field of every
+    // block appears with its default, and each choice lists its accepted values.
+    let text = treesph::scene::explain();
+    for needle in [
+        "gravity.opening",
+        "criterion",
+        "relative",
+        "gravity.timestep_eta",
+        "hydro.viscosity.switch",
+        "cullen_dehnen",
+        "hydro.kernel",
+        "wendland_c6",
+        "hydro.courant",
+        "hydro.eos",
+        "barotropic",
+        "integrator.max_step",
+        "external_potential",
+        "output.snapshot_precision",
+        "float64",
+        "initial_conditions",
+        "noh_implosion",
+    ] {
+        assert!(text.contains(needle), "explain lacks `{needle}`:\n{text}");
+    }
+    // Defaults come from the serde defaults: the Courant factor's is 0.15.
+    let courant = text.lines().find(|l| l.trim_start().starts_with("hydro.courant")).unwrap();
+    assert!(courant.contains("0.15"), "{courant}");
 }
 
 #[test]

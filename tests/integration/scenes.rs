@@ -102,12 +102,11 @@ fn barnes_hut_and_direct_summation_agree_to_the_tree_accuracy() {
     // Bar: 6e-4 |E₀| (4× margin); the energies themselves change by > 10 % of |E₀| over the
     // run (asserted), so agreement is not trivial.
     let mut scene = shrink(scene_file("cold_collapse"), 0.6);
-    scene.gravity.as_mut().unwrap().opening =
-        treesph::scene::OpeningSpec { criterion: "geometric".into(), ..Default::default() };
+    scene.gravity.as_mut().unwrap().opening = treesph::gravity::Opening::Geometric { theta: 0.5 };
     let tree = run(scene.clone());
     let mut direct_scene = scene;
     let g = direct_scene.gravity.as_mut().unwrap();
-    g.solver = "direct".into();
+    g.solver = treesph::gravity::SolverKind::Direct;
     g.opening = Default::default();
     let direct = run(direct_scene);
     let (a, b) = (tree.diagnostics.last().unwrap(), direct.diagnostics.last().unwrap());
@@ -129,11 +128,11 @@ fn grad_h_and_classic_schemes_agree_on_the_sod_tube() {
     // Cubic spline / 50: support 2.3 light spacings = 0.092, below half the 0.2 width.
     scene.initial_conditions = Ic::SodTube { spacing: 0.02, width: 0.2, lattice: Default::default() };
     let hydro = scene.hydro.as_mut().unwrap();
-    hydro.kernel = "cubic_spline".into();
+    hydro.kernel = treesph::kernels::KernelKind::CubicSpline;
     hydro.neighbours = Some(50.0);
-    let profile = |scheme: &str| {
+    let profile = |scheme: treesph::hydro::SchemeKind| {
         let mut s = scene.clone();
-        s.hydro.as_mut().unwrap().scheme = scheme.into();
+        s.hydro.as_mut().unwrap().scheme = scheme;
         let sim = run(s);
         let gas = sim.particles.gas.as_ref().unwrap();
         let mut bins = vec![(0.0, 0usize); 40];
@@ -144,7 +143,7 @@ fn grad_h_and_classic_schemes_agree_on_the_sod_tube() {
         }
         bins.iter().map(|(s, n)| s / (*n).max(1) as f64).collect::<Vec<_>>()
     };
-    let (a, b) = (profile("grad-h"), profile("classic"));
+    let (a, b) = (profile(treesph::hydro::SchemeKind::GradH), profile(treesph::hydro::SchemeKind::Classic));
     let mean = a.iter().sum::<f64>() / a.len() as f64;
     let diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum::<f64>() / a.len() as f64;
     eprintln!("grad-h vs classic: mean |Δρ| / mean ρ = {:.3e}", diff / mean);

@@ -56,7 +56,7 @@ fn sedov_energy_is_conserved_to_phantoms_bar_with_a_global_step() {
             injection_neighbours: 32,
             lattice: Default::default(),
         };
-        s.integrator.courant = 0.025;
+        s.hydro.as_mut().unwrap().courant = 0.025;
         s.integrator.max_step = 0.01;
         s.end_time = 0.1;
         s.output.snapshot_times.clear();

@@ -52,3 +52,58 @@ impl fmt::Display for CoreError {
 }
 
 impl std::error::Error for CoreError {}
+
+/// A configuration value that is out of range or contradicts another, with the dotted path of
+/// the field (`viscosity.alpha`). Each parameter type's `validate` reports paths relative to
+/// itself; the scene prefixes its block (`hydro.viscosity.alpha`) with [`FieldError::within`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldError {
+    /// Dotted path of the field.
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl FieldError {
+    /// An error on `field`.
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self { field: field.into(), message: message.into() }
+    }
+
+    /// The same error seen from the enclosing block `prefix`.
+    pub fn within(self, prefix: &str) -> Self {
+        Self { field: format!("{prefix}.{}", self.field), message: self.message }
+    }
+}
+
+impl fmt::Display for FieldError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "`{}`: {}", self.field, self.message)
+    }
+}
+
+impl std::error::Error for FieldError {}
+
+impl From<FieldError> for CoreError {
+    fn from(e: FieldError) -> Self {
+        CoreError::InvalidInput(format!("field {e}"))
+    }
+}
+
+/// `Ok` if `value` is positive and finite, else an error naming `field`.
+pub fn positive(field: &str, value: f64) -> Result<(), FieldError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(FieldError::new(field, format!("must be positive and finite, got {value}")))
+    }
+}
+
+/// `Ok` if `value` is non-negative and finite, else an error naming `field`.
+pub fn non_negative(field: &str, value: f64) -> Result<(), FieldError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(FieldError::new(field, format!("must be non-negative and finite, got {value}")))
+    }
+}

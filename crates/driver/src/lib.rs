@@ -14,6 +14,7 @@
 #![warn(missing_docs)]
 
 pub mod error;
+mod explain;
 pub mod physics;
 pub mod scene;
 pub mod simulation;

@@ -7,17 +7,21 @@
 //! in the binary from `scenes/evrard.json`.
 
 use crate::error::{Error, Result};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-use treesph_gravity::ExternalPotential;
+use treesph_core::FieldError;
+use treesph_gravity::{ExternalPotential, GravityParams};
+use treesph_hydro::SphParams;
 use treesph_ics::LatticeKind;
-use treesph_kernels::KernelKind;
+use treesph_integrators::TimestepCriteria;
+use treesph_io::gadget::Precision;
 
 /// The embedded default scene (Evrard collapse, N ≈ 10⁴, to t = 3).
 pub const EVRARD_SCENE_JSON: &str = include_str!("../../../scenes/evrard.json");
 
 /// A complete scene.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
     /// Short name, used for the run directory.
@@ -27,18 +31,19 @@ pub struct Scene {
     pub description: String,
     /// Initial conditions.
     pub initial_conditions: InitialConditionsSpec,
-    /// Self-gravity; absent = none.
+    /// Self-gravity; absent = none (no multipoles are computed).
     #[serde(default)]
-    pub gravity: Option<GravitySpec>,
-    /// Hydrodynamics; absent = collisionless particles.
+    pub gravity: Option<GravityParams>,
+    /// Hydrodynamics; absent = collisionless particles (no gas fields, no neighbour trees).
     #[serde(default)]
-    pub hydro: Option<HydroSpec>,
+    pub hydro: Option<SphParams>,
     /// A fixed external potential (alone or on top of self-gravity).
     #[serde(default)]
     pub external_potential: Option<ExternalPotential>,
-    /// Time integration.
+    /// The integrator's step bounds (the physical criteria belong to the hydro and gravity
+    /// blocks).
     #[serde(default)]
-    pub integrator: IntegratorSpec,
+    pub integrator: TimestepCriteria,
     /// Simulated end time (code units).
     pub end_time: f64,
     /// Outputs.
@@ -47,7 +52,7 @@ pub struct Scene {
 }
 
 /// Initial-condition generators.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum InitialConditionsSpec {
     /// GADGET's stretched-lattice Evrard sphere with about `particles` particles (1472 is
@@ -233,246 +238,12 @@ fn default_seed() -> u64 {
 fn one() -> f64 {
     1.0
 }
-
-/// Self-gravity settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GravitySpec {
-    /// `"barnes-hut"` or `"direct"`.
-    #[serde(default = "default_solver")]
-    pub solver: String,
-    /// Opening criterion (Barnes–Hut only).
-    #[serde(default)]
-    pub opening: OpeningSpec,
-    /// `"monopole"` or `"quadrupole"`.
-    #[serde(default = "default_multipole")]
-    pub multipole: String,
-    /// Plummer-equivalent softening ε (spline support 2.8 ε).
-    pub softening: f64,
-    /// G in code units.
-    #[serde(default = "one")]
-    pub gravitational_constant: f64,
-    /// Tree leaf size.
-    #[serde(default = "default_leaf")]
-    pub leaf_size: usize,
-}
-
-fn default_solver() -> String {
-    "barnes-hut".into()
-}
-fn default_multipole() -> String {
-    "quadrupole".into()
-}
-fn default_leaf() -> usize {
-    4
-}
-
-/// Tree opening criterion.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OpeningSpec {
-    /// `"geometric"` (l/r < θ) or `"relative"` (GADGET: G M l²/r⁴ ≤ α |a_old|).
-    #[serde(default = "default_criterion")]
-    pub criterion: String,
-    /// θ (geometric; also the relative criterion's first evaluation).
-    #[serde(default = "default_theta")]
-    pub theta: f64,
-    /// α (relative).
-    #[serde(default = "default_alpha")]
-    pub alpha: f64,
-}
-
-impl Default for OpeningSpec {
-    fn default() -> Self {
-        Self { criterion: default_criterion(), theta: default_theta(), alpha: default_alpha() }
-    }
-}
-
-fn default_criterion() -> String {
-    "geometric".into()
-}
-fn default_theta() -> f64 {
-    0.5
-}
-fn default_alpha() -> f64 {
-    0.005
-}
-
-/// Hydro settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct HydroSpec {
-    /// `"grad-h"` or `"classic"`.
-    #[serde(default = "default_scheme")]
-    pub scheme: String,
-    /// `"cubic_spline"`, `"quintic_spline"`, `"wendland_c2"`, `"wendland_c4"`, `"wendland_c6"`.
-    #[serde(default = "default_kernel")]
-    pub kernel: String,
-    /// Neighbour number `N_ngb = (4π/3) h³ ρ/m`; default: the kernel's design value.
-    #[serde(default)]
-    pub neighbours: Option<f64>,
-    /// Equation of state.
-    pub eos: EosSpec,
-    /// Artificial viscosity.
-    #[serde(default)]
-    pub viscosity: ViscositySpec,
-    /// Upper bound on h (absent = none).
-    #[serde(default)]
-    pub max_smoothing_length: Option<f64>,
-    /// Relative tolerance of the h iteration.
-    #[serde(default = "default_h_tolerance")]
-    pub h_tolerance: f64,
-    /// Space dimensions of the hydro (3; 1 or 2 for planar test problems: the kernel is
-    /// normalised in that dimension and `N_ngb = 2hρ/m` or `πh²ρ/m`).
-    #[serde(default = "default_dimensions")]
-    pub dimensions: i32,
-}
-
-fn default_dimensions() -> i32 {
-    3
-}
-
-fn default_scheme() -> String {
-    "grad-h".into()
-}
-fn default_kernel() -> String {
-    "cubic_spline".into()
-}
-fn default_h_tolerance() -> f64 {
-    1e-6
-}
-
-/// Equation of state.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum EosSpec {
-    /// `P = (γ − 1) ρ u`.
-    IdealGas {
-        /// γ.
-        gamma: f64,
-    },
-    /// `P = c² ρ`.
-    Isothermal {
-        /// c.
-        sound_speed: f64,
-    },
-    /// `P = c² ρ [1 + (ρ/ρ_c)^{4/3}]^{1/2}`.
-    Barotropic {
-        /// c.
-        sound_speed: f64,
-        /// ρ_c.
-        critical_density: f64,
-    },
-}
-
-/// Viscosity settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ViscositySpec {
-    /// α.
-    #[serde(default = "one")]
-    pub alpha: f64,
-    /// β in `v_sig = c_i + c_j − β w_ij`.
-    #[serde(default = "default_beta")]
-    pub beta: f64,
-    /// Balsara switch.
-    #[serde(default = "yes")]
-    pub balsara: bool,
-    /// Artificial conduction α_u (Price 2008; 0 = off, the default; see
-    /// [`treesph_hydro::Viscosity::conduction`]).
-    #[serde(default)]
-    pub conduction: f64,
-    /// `"constant"` (α everywhere) or `"cullen_dehnen"` (per-particle α ≤ `alpha`, see
-    /// [`treesph_hydro::ViscositySwitch::CullenDehnen`]).
-    #[serde(default = "default_switch")]
-    pub switch: String,
-    /// Floor of the switch's α.
-    #[serde(default)]
-    pub alpha_min: f64,
-    /// Decay time of the switch's α, in signal crossing times of the kernel support.
-    #[serde(default = "default_decay")]
-    pub decay: f64,
-}
-
-impl Default for ViscositySpec {
-    fn default() -> Self {
-        Self {
-            alpha: 1.0,
-            beta: 3.0,
-            balsara: true,
-            conduction: 0.0,
-            switch: default_switch(),
-            alpha_min: 0.0,
-            decay: default_decay(),
-        }
-    }
-}
-
-fn default_switch() -> String {
-    "constant".into()
-}
-fn default_decay() -> f64 {
-    0.25
-}
-
-fn default_beta() -> f64 {
-    3.0
-}
 fn yes() -> bool {
     true
 }
 
-/// Integrator settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct IntegratorSpec {
-    /// Courant factor C in Δt = 2 C h / v_sig.
-    #[serde(default = "default_courant")]
-    pub courant: f64,
-    /// η in Δt = √(2 η ε / |a|).
-    #[serde(default = "default_eta")]
-    pub gravity_eta: f64,
-    /// C_a in Δt = C_a √(h / (2|a|)) for gas (Phantom's force criterion).
-    #[serde(default = "default_acceleration_factor")]
-    pub acceleration_factor: f64,
-    /// Largest step.
-    #[serde(default = "default_max_step")]
-    pub max_step: f64,
-    /// Smallest step before the run is declared stuck.
-    #[serde(default = "default_min_step")]
-    pub min_step: f64,
-}
-
-impl Default for IntegratorSpec {
-    fn default() -> Self {
-        Self {
-            courant: default_courant(),
-            gravity_eta: default_eta(),
-            acceleration_factor: default_acceleration_factor(),
-            max_step: default_max_step(),
-            min_step: default_min_step(),
-        }
-    }
-}
-
-fn default_courant() -> f64 {
-    0.15
-}
-fn default_eta() -> f64 {
-    0.025
-}
-fn default_acceleration_factor() -> f64 {
-    0.25
-}
-fn default_max_step() -> f64 {
-    0.01
-}
-fn default_min_step() -> f64 {
-    1e-10
-}
-
 /// What to write.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OutputSpec {
     /// Simulated time between rows of `energy.csv` (0 = every step).
@@ -481,9 +252,9 @@ pub struct OutputSpec {
     /// Times of GADGET format-1 snapshots (steps are shortened to hit them exactly).
     #[serde(default)]
     pub snapshot_times: Vec<f64>,
-    /// `"float32"` (GADGET default) or `"float64"`.
-    #[serde(default = "default_precision")]
-    pub snapshot_precision: String,
+    /// Float width of snapshot blocks (float32 is what GADGET readers expect).
+    #[serde(default)]
+    pub snapshot_precision: Precision,
     /// Time of the radial-profile plot (Evrard: 0.8, compared with the PPM solution).
     #[serde(default)]
     pub profile_time: Option<f64>,
@@ -496,7 +267,7 @@ pub struct OutputSpec {
 }
 
 /// Column-density images.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ColumnDensitySpec {
     /// Times of the images.
@@ -517,7 +288,7 @@ impl Default for OutputSpec {
         Self {
             diagnostics_interval: default_diag(),
             snapshot_times: Vec::new(),
-            snapshot_precision: default_precision(),
+            snapshot_precision: Precision::Single,
             profile_time: None,
             plots: true,
             column_density: None,
@@ -527,9 +298,6 @@ impl Default for OutputSpec {
 
 fn default_diag() -> f64 {
     0.0
-}
-fn default_precision() -> String {
-    "float32".into()
 }
 
 fn positive(field: &str, v: f64) -> Result<()> {
@@ -548,14 +316,6 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
     }
 }
 
-fn one_of(field: &str, v: &str, allowed: &[&str]) -> Result<()> {
-    if allowed.contains(&v) {
-        Ok(())
-    } else {
-        Err(Error::field(field, format!("`{v}` is not one of {allowed:?}")))
-    }
-}
-
 impl Scene {
     /// The embedded Evrard scene.
     pub fn evrard() -> Self {
@@ -564,8 +324,16 @@ impl Scene {
 
     /// Parses and validates a scene.
     pub fn from_json(text: &str, source_name: &str) -> Result<Self> {
-        let scene: Scene = serde_json::from_str(text)
-            .map_err(|e| Error::SceneParse { source_name: source_name.into(), message: e.to_string() })?;
+        let mut deserializer = serde_json::Deserializer::from_str(text);
+        let scene: Scene = serde_path_to_error::deserialize(&mut deserializer).map_err(|e| {
+            let path = e.path().to_string();
+            let message = if path.is_empty() || path == "." {
+                e.inner().to_string()
+            } else {
+                format!("field `{path}`: {}", e.inner())
+            };
+            Error::SceneParse { source_name: source_name.into(), message }
+        })?;
         scene.validate()?;
         Ok(scene)
     }
@@ -689,67 +457,17 @@ impl Scene {
         }
         positive("end_time", self.end_time)?;
         self.validate_initial_conditions()?;
+        let block = |prefix: &str, r: std::result::Result<(), FieldError>| {
+            r.map_err(|e| {
+                let e = e.within(prefix);
+                Error::field(e.field, e.message)
+            })
+        };
         if let Some(g) = &self.gravity {
-            one_of("gravity.solver", &g.solver, &["barnes-hut", "direct"])?;
-            one_of("gravity.opening.criterion", &g.opening.criterion, &["geometric", "relative"])?;
-            one_of("gravity.multipole", &g.multipole, &["monopole", "quadrupole"])?;
-            non_negative("gravity.softening", g.softening)?;
-            positive("gravity.gravitational_constant", g.gravitational_constant)?;
-            non_negative("gravity.opening.theta", g.opening.theta)?;
-            positive("gravity.opening.alpha", g.opening.alpha)?;
-            if g.leaf_size == 0 {
-                return Err(Error::field("gravity.leaf_size", "must be at least 1"));
-            }
-            if g.solver == "direct" && g.opening != OpeningSpec::default() {
-                return Err(Error::field(
-                    "gravity.opening",
-                    "direct summation opens nothing: remove the opening block",
-                ));
-            }
+            block("gravity", g.validate())?;
         }
         if let Some(h) = &self.hydro {
-            one_of("hydro.scheme", &h.scheme, &["grad-h", "classic"])?;
-            if KernelKind::from_name(&h.kernel).is_none() {
-                let names: Vec<&str> = KernelKind::ALL.iter().map(|k| k.name()).collect();
-                return Err(Error::field("hydro.kernel", format!("`{}` is not one of {names:?}", h.kernel)));
-            }
-            if let Some(n) = h.neighbours {
-                if !(n.is_finite() && n >= 8.0) {
-                    return Err(Error::field("hydro.neighbours", format!("must be at least 8, got {n}")));
-                }
-            }
-            match h.eos {
-                EosSpec::IdealGas { gamma } => {
-                    if !(gamma.is_finite() && gamma > 1.0) {
-                        return Err(Error::field("hydro.eos.gamma", format!("must be > 1, got {gamma}")));
-                    }
-                }
-                EosSpec::Isothermal { sound_speed } => positive("hydro.eos.sound_speed", sound_speed)?,
-                EosSpec::Barotropic { sound_speed, critical_density } => {
-                    positive("hydro.eos.sound_speed", sound_speed)?;
-                    positive("hydro.eos.critical_density", critical_density)?;
-                }
-            }
-            non_negative("hydro.viscosity.alpha", h.viscosity.alpha)?;
-            non_negative("hydro.viscosity.beta", h.viscosity.beta)?;
-            non_negative("hydro.viscosity.conduction", h.viscosity.conduction)?;
-            non_negative("hydro.viscosity.alpha_min", h.viscosity.alpha_min)?;
-            positive("hydro.viscosity.decay", h.viscosity.decay)?;
-            if !matches!(h.viscosity.switch.as_str(), "constant" | "cullen_dehnen") {
-                return Err(Error::field(
-                    "hydro.viscosity.switch",
-                    format!("unknown switch '{}': expected constant | cullen_dehnen", h.viscosity.switch),
-                ));
-            }
-            if let Some(m) = h.max_smoothing_length {
-                positive("hydro.max_smoothing_length", m)?;
-            }
-            if !(1..=3).contains(&h.dimensions) {
-                return Err(Error::field("hydro.dimensions", format!("must be 1, 2 or 3, got {}", h.dimensions)));
-            }
-            if !(h.h_tolerance > 0.0 && h.h_tolerance < 0.1) {
-                return Err(Error::field("hydro.h_tolerance", format!("must be in (0, 0.1), got {}", h.h_tolerance)));
-            }
+            block("hydro", h.validate())?;
         }
         if self.gravity.is_none() && self.hydro.is_none() && self.external_potential.is_none() {
             return Err(Error::field(
@@ -758,20 +476,11 @@ impl Scene {
             ));
         }
         if let Some(p) = &self.external_potential {
-            p.validate().map_err(|(field, message)| Error::field(field, message))?;
+            block("external_potential", p.validate())?;
         }
-        let i = &self.integrator;
-        positive("integrator.courant", i.courant)?;
-        positive("integrator.gravity_eta", i.gravity_eta)?;
-        positive("integrator.acceleration_factor", i.acceleration_factor)?;
-        positive("integrator.max_step", i.max_step)?;
-        positive("integrator.min_step", i.min_step)?;
-        if i.min_step > i.max_step {
-            return Err(Error::field("integrator.min_step", "must not exceed integrator.max_step"));
-        }
+        block("integrator", self.integrator.validate())?;
         let o = &self.output;
         non_negative("output.diagnostics_interval", o.diagnostics_interval)?;
-        one_of("output.snapshot_precision", &o.snapshot_precision, &["float32", "float64"])?;
         for (k, &t) in o.snapshot_times.iter().enumerate() {
             if !(t.is_finite() && t >= 0.0 && t <= self.end_time) {
                 return Err(Error::field(
@@ -812,94 +521,9 @@ impl Scene {
     }
 }
 
-/// Every scene field with its unit and default, printed by `treesph scene --explain`.
-pub const EXPLAIN: &str = r#"treesph scene fields (JSON). Code units: G = 1 unless gravity.gravitational_constant says
-otherwise; lengths, masses and times in the scene's own units. h is the kernel SUPPORT radius.
-Unknown fields are errors.
-
-field                                   unit / type        default        meaning
-name                                    string             (required)     run directory name
-description                             string             ""             free text
-end_time                                time               (required)     simulated end time
-initial_conditions.type                 string             (required)     evrard_lattice | evrard_random | plummer |
-                                                                          uniform_sphere | sod_tube | sedov_blast |
-                                                                          noh_implosion | gresho_vortex |
-                                                                          kelvin_helmholtz | polytrope_n1 |
-                                                                          boss_bodenheimer | gadget_file
-  .particles                            count              (required)     evrard_*, plummer, uniform_sphere,
-                                                                          polytrope_n1, boss_bodenheimer
-  .seed                                 integer            1              evrard_random, plummer
-  .virial_scaling                       bool               true           plummer: rescale to exact 2K = |W|, W = -3 pi M^2/(32 a)
-  .mass                                 mass               1              plummer, uniform_sphere, polytrope_n1
-  .scale_radius                         length             1              plummer
-  .radius                               length             1              uniform_sphere, noh_implosion, polytrope_n1
-  .internal_energy                      energy/mass        0 (1e-6 Noh)   uniform_sphere, noh_implosion
-  .spacing                              length             (required)     sod_tube (dense side), sedov_blast,
-                                                                          noh_implosion, gresho_vortex, kelvin_helmholtz
-  .width                                length             0.16           sod_tube cross-section (> 2 kernel supports)
-  .depth                                length             0.16           gresho_vortex, kelvin_helmholtz slab depth (> 2 supports)
-  .energy                               energy             1              sedov_blast
-  .background_pressure                  pressure           1e-6           sedov_blast
-  .injection_neighbours                 count              32             sedov_blast
-  .omega                                1/time             0.6987         boss_bodenheimer (7.2e-13 /s)
-  .amplitude                            -                  0.1            boss_bodenheimer m = 2 perturbation
-  .sound_speed                          velocity           0.3222         boss_bodenheimer (1.66e4 cm/s)
-  .lattice                              string             cubic          cubic | close_packed | glass
-  .path                                 file               (required)     gadget_file (format 1)
-gravity                                 block              absent         self-gravity off when absent
-  .solver                               string             barnes-hut     barnes-hut | direct
-  .opening.criterion                    string             geometric      geometric (l/r < theta) | relative
-                                                                          (G M l^2/r^4 <= alpha |a_old|)
-  .opening.theta                        -                  0.5            opening angle (also relative's first step)
-  .opening.alpha                        -                  0.005          relative criterion tolerance
-  .multipole                            string             quadrupole     monopole | quadrupole
-  .softening                            length             (required)     Plummer-equivalent eps (spline support 2.8 eps)
-  .gravitational_constant               -                  1              G
-  .leaf_size                            count              4              tree leaf size
-hydro                                   block              absent         no gas fields allocated when absent
-  .scheme                               string             grad-h         grad-h | classic
-  .kernel                               string             cubic_spline   cubic_spline | quintic_spline | wendland_c2 |
-                                                                          wendland_c4 | wendland_c6
-  .neighbours                           count              kernel's       N_ngb = (4 pi/3) h^3 rho / m (cubic 64,
-                                                                          quintic 128, C2 100, C4 200, C6 300)
-  .eos.type                             string             (required)     ideal_gas | isothermal | barotropic
-  .eos.gamma                            -                  (required)     ideal_gas adiabatic index
-  .eos.sound_speed                      velocity           (required)     isothermal, barotropic
-  .eos.critical_density                 density            (required)     barotropic (P = c^2 rho [1 + (rho/rho_c)^(4/3)]^(1/2))
-  .viscosity.alpha                      -                  1              Monaghan (1997) viscosity strength (0 = off)
-  .viscosity.beta                       -                  3              v_sig = c_i + c_j - beta w_ij
-  .viscosity.balsara                    bool               true           Balsara (1995) shear switch
-  .viscosity.conduction                 -                  0              Price (2008) artificial conduction (0 = off)
-  .viscosity.switch                     string             constant       constant | cullen_dehnen (per-particle alpha <= alpha,
-                                                                          raised where d(div v)/dt < 0: Cullen & Dehnen 2010)
-  .viscosity.alpha_min                  -                  0              cullen_dehnen: floor of alpha
-  .viscosity.decay                      -                  0.25           cullen_dehnen: decay time in h / v_sig
-  .max_smoothing_length                 length             none           cap on h (isolated particles take the cap)
-  .h_tolerance                          -                  1e-6           relative tolerance of the h iteration
-  .dimensions                           count              3              1 | 2 | 3: planar test problems (sod_tube has a
-                                                                          1D form, sedov_blast a 2D one on GANDALF's hexagonal
-                                                                          lattice, spacing = column spacing); N_ngb = V_d h^d
-                                                                          rho/m (V = 2, pi, 4pi/3)
-external_potential                      block              absent         fixed potential, added to self-gravity if any
-  .type                                 string             (required)     point_mass | plummer | isothermal | uniform_field
-  .mass                                 G*mass             (required)     point_mass, plummer
-  .centre                               length[3]          [0,0,0]        point_mass, plummer, isothermal
-  .softening                            length             0              point_mass (Plummer softening)
-  .scale_radius                         length             (required)     plummer
-  .circular_velocity                    velocity           (required)     isothermal (phi = v_c^2/2 ln(r^2 + r_c^2))
-  .core_radius                          length             (required)     isothermal
-  .acceleration                         accel.[3]          (required)     uniform_field
-integrator.courant                      -                  0.15           dt = 2 C h / v_sig (GADGET-2 CourantFac)
-integrator.gravity_eta                  -                  0.025          dt = sqrt(2 eta eps / |a|)
-integrator.acceleration_factor          -                  0.25           gas: dt = C_a sqrt(h / (2 |a|)) (Phantom C_force)
-integrator.max_step                     time               0.01           largest step
-integrator.min_step                     time               1e-10          a smaller step stops the run with an error
-output.diagnostics_interval             time               0              energy.csv row spacing (0 = every step)
-output.snapshot_times                   time[]             []             GADGET format-1 snapshots
-output.snapshot_precision               string             float32        float32 | float64
-output.profile_time                     time               none           radial profiles (PNG + CSV)
-output.plots                            bool               true           energy plots at the end
-output.column_density.times             time[]             (required)     column-density PNGs (projection along z)
-output.column_density.extent            length             (required)     half-width of the imaged square
-output.column_density.pixels            count              512            image size
-"#;
+/// Every scene field with its type, default and meaning, generated from the scene types' JSON
+/// Schema (their doc comments and serde defaults), printed by `treesph scene --explain`.
+pub fn explain() -> String {
+    let schema = serde_json::to_value(schemars::schema_for!(Scene)).expect("schemas serialise");
+    crate::explain::render(&schema)
+}

@@ -2,7 +2,7 @@
 
 use crate::error::{write_atomically, Error, Result};
 use crate::physics::Physics;
-use crate::scene::{EosSpec, InitialConditionsSpec, Scene};
+use crate::scene::{InitialConditionsSpec, Scene};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -10,13 +10,11 @@ use treesph_analysis::diagnostics::{csv, Diagnostics};
 use treesph_core::{
     Counter, ForceModel, GasFields, GravitySolver, Kind, Module, Particles, SourceTerms, Targets, WorkLog,
 };
-use treesph_gravity::{BarnesHut, DirectSummation, ExternalField, GravityParams, MultipoleOrder, Opening};
-use treesph_hydro::{
-    density::DensityParams, make_scheme, Eos, HydroTimestep, SchemeKind, SphParams, Viscosity, ViscositySwitch,
-};
+use treesph_gravity::ExternalField;
+use treesph_hydro::{make_scheme, Eos};
 use treesph_ics::{self as ics, InitialConditions};
 use treesph_integrators::{Leapfrog, TimestepCriteria};
-use treesph_io::gadget::{self as snapshot, Precision};
+use treesph_io::gadget as snapshot;
 use treesph_kernels::KernelKind;
 use treesph_octree::morton_order;
 
@@ -72,7 +70,7 @@ pub struct RunSummary {
 /// internal energies).
 pub fn scene_gamma(scene: &Scene) -> f64 {
     match scene.hydro.as_ref().map(|h| &h.eos) {
-        Some(EosSpec::IdealGas { gamma }) => *gamma,
+        Some(Eos::IdealGas { gamma }) => *gamma,
         _ => 5.0 / 3.0,
     }
 }
@@ -171,74 +169,9 @@ pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
     })
 }
 
-/// SPH parameters of a scene's hydro block.
-pub fn sph_params(scene: &Scene) -> Option<(SchemeKind, SphParams)> {
-    let h = scene.hydro.as_ref()?;
-    let kernel = KernelKind::from_name(&h.kernel)?;
-    let scheme = if h.scheme == "classic" { SchemeKind::Classic } else { SchemeKind::GradH };
-    let eos = match h.eos {
-        EosSpec::IdealGas { gamma } => Eos::IdealGas { gamma },
-        EosSpec::Isothermal { sound_speed } => Eos::Isothermal { sound_speed },
-        EosSpec::Barotropic { sound_speed, critical_density } => Eos::Barotropic { sound_speed, critical_density },
-    };
-    Some((
-        scheme,
-        SphParams {
-            kernel,
-            density: DensityParams {
-                neighbours: h.neighbours.unwrap_or_else(|| {
-                    // The 3D default's support in particle spacings, in `dimensions` dimensions.
-                    treesph_kernels::equivalent_neighbours(kernel.default_neighbours(), h.dimensions)
-                }),
-                tolerance: h.h_tolerance,
-                max_smoothing_length: h.max_smoothing_length.unwrap_or(f64::INFINITY),
-                ..Default::default()
-            },
-            eos,
-            viscosity: Viscosity {
-                alpha: h.viscosity.alpha,
-                signal_velocity_beta: h.viscosity.beta,
-                balsara: h.viscosity.balsara,
-                conduction: h.viscosity.conduction,
-                switch: if h.viscosity.switch == "cullen_dehnen" {
-                    ViscositySwitch::CullenDehnen { alpha_min: h.viscosity.alpha_min, decay: h.viscosity.decay }
-                } else {
-                    ViscositySwitch::Constant
-                },
-            },
-            leaf_size: 8,
-            dimensions: h.dimensions,
-            timestep: HydroTimestep {
-                courant: scene.integrator.courant,
-                acceleration_factor: scene.integrator.acceleration_factor,
-            },
-        },
-    ))
-}
-
 /// The self-gravity solver of a scene's gravity block.
 pub fn gravity_solver(scene: &Scene) -> Option<Box<dyn GravitySolver>> {
-    let g = scene.gravity.as_ref()?;
-    let timestep_eta = scene.integrator.gravity_eta;
-    if g.solver == "direct" {
-        let mut direct = DirectSummation::new(g.gravitational_constant, g.softening);
-        direct.timestep_eta = timestep_eta;
-        return Some(Box::new(direct));
-    }
-    let opening = if g.opening.criterion == "relative" {
-        Opening::Relative { alpha: g.opening.alpha, fallback_theta: g.opening.theta }
-    } else {
-        Opening::Geometric { theta: g.opening.theta }
-    };
-    let order = if g.multipole == "monopole" { MultipoleOrder::Monopole } else { MultipoleOrder::Quadrupole };
-    Some(Box::new(BarnesHut::new(GravityParams {
-        gravitational_constant: g.gravitational_constant,
-        softening: g.softening,
-        opening,
-        order,
-        leaf_size: g.leaf_size,
-        timestep_eta,
-    })))
+    scene.gravity.as_ref().map(|g| g.build())
 }
 
 /// Particles from initial conditions; gas fields only if the scene has hydro. The first
@@ -249,7 +182,7 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
         return Err(Error::field("initial_conditions.particles", "the initial conditions hold zero particles"));
     }
     let n = ic.len();
-    let hydro = sph_params(scene);
+    let hydro = scene.hydro;
     let mut counts = ic.kind_counts();
     let internal_energy = match (ic.internal_energy, &hydro) {
         // Particles without internal energies in a hydro scene are cold gas, all of them.
@@ -271,7 +204,7 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
     if !sink_radii.is_empty() {
         p.sinks = Some(treesph_core::SinkFields::new(sink_radii));
     }
-    if let Some((_, params)) = hydro {
+    if let Some(params) = hydro {
         let u = internal_energy.unwrap_or_default();
         let n = u.len();
         let gas_positions = &p.positions[..n];
@@ -284,7 +217,7 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
         let extent = (hi - lo).max(DVec3::splat(1e-12));
         let volume = extent.to_array()[..d as usize].iter().product::<f64>();
         let ball = treesph_kernels::unit_ball_volume(d);
-        let h0 = (params.density.neighbours * volume / (ball * n as f64)).powf(1.0 / d as f64);
+        let h0 = (params.neighbour_number() * volume / (ball * n as f64)).powf(1.0 / d as f64);
         if d < 3 {
             // A d-dimensional run lives in the plane z = 0 (d = 2) or on the line y = z = 0.
             let off = gas_positions.iter().position(|x| x.to_array()[d as usize..].iter().any(|c| *c != 0.0));
@@ -326,11 +259,10 @@ impl Simulation {
         let particles = particles_from(ic, &scene, &mut work)?;
         let mut gravity: Vec<Box<dyn GravitySolver>> = gravity_solver(&scene).into_iter().collect();
         if let Some(p) = scene.external_potential {
-            gravity.push(Box::new(ExternalField { potential: p, timestep_eta: scene.integrator.gravity_eta }));
+            gravity.push(Box::new(ExternalField { potential: p }));
         }
-        let hydro = sph_params(&scene).map(|(kind, params)| make_scheme(kind, params));
-        let i = &scene.integrator;
-        let criteria = TimestepCriteria { max_step: i.max_step, min_step: i.min_step };
+        let hydro = scene.hydro.map(make_scheme);
+        let criteria = scene.integrator;
         Ok(Self {
             scene,
             particles,
@@ -449,9 +381,8 @@ impl Simulation {
     /// (rewritten atomically as the run goes), snapshots, plots, `work.txt`.
     pub fn run(&mut self, out_dir: &Path, progress: &mut dyn FnMut(&Simulation)) -> Result<RunSummary> {
         std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-        let precision =
-            if self.scene.output.snapshot_precision == "float64" { Precision::Double } else { Precision::Single };
-        let kernel = self.scene.hydro.as_ref().map_or("none".to_string(), |h| h.kernel.clone());
+        let precision = self.scene.output.snapshot_precision;
+        let kernel = self.scene.hydro.as_ref().map_or("none", |h| h.kernel.name());
         let mut events: Vec<f64> = self.scene.output.snapshot_times.clone();
         if let Some(t) = self.scene.output.profile_time {
             events.push(t);
@@ -480,12 +411,12 @@ impl Simulation {
             let start = Instant::now();
             if self.scene.output.snapshot_times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
                 let path = out_dir.join(format!("snapshot_t{t:.3}.gadget"));
-                snapshot::write(&path, &self.particles, self.time, &kernel, precision)?;
+                snapshot::write(&path, &self.particles, self.time, kernel, precision)?;
                 files.push(path);
             }
             if let Some(c) = self.scene.output.column_density.clone() {
                 if c.times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
-                    let kind = KernelKind::from_name(&kernel).unwrap_or(KernelKind::CubicSpline);
+                    let kind = self.scene.hydro.map_or(KernelKind::CubicSpline, |h| h.kernel);
                     let grid = treesph_analysis::projection::column_density(&self.particles, kind, c.extent, c.pixels);
                     let path = out_dir.join(format!("column_density_t{t:.3}.png"));
                     let title = format!("{}: column density at t = {t}", self.scene.name);

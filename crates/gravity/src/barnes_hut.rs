@@ -4,16 +4,35 @@
 use crate::softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{limit_by_softening, CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use treesph_core::{
+    limit_by_softening, non_negative, positive, CoreError, Counter, FieldError, GravitySolver, Module, Particles,
+    Targets, WorkLog,
+};
 use treesph_octree::{Octree, TreeConfig};
 
 /// Multipole order of node interactions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
 pub enum MultipoleOrder {
     /// Mass at the centre of mass only.
     Monopole,
     /// Monopole plus traceless quadrupole (the dipole vanishes about the centre of mass).
+    #[default]
     Quadrupole,
+}
+
+/// Which self-gravity solver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+pub enum SolverKind {
+    /// Barnes–Hut tree walks ([`BarnesHut`]).
+    #[default]
+    #[serde(rename = "barnes-hut")]
+    BarnesHut,
+    /// Direct summation, O(N²) ([`crate::DirectSummation`]): exact, for small N and tests.
+    #[serde(rename = "direct")]
+    Direct,
 }
 
 /// When a node may be used as a whole instead of being opened.
@@ -22,86 +41,127 @@ pub enum MultipoleOrder {
 /// (GADGET-2's guard against nodes whose centre of mass is far from their geometric centre) or
 /// within the softening support `2.8 ε` of its centre of mass (so softened interactions are
 /// always particle–particle and exact).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(tag = "criterion", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Opening {
     /// Barnes & Hut (1986): accept if `l / r < θ`, `l` the node's edge, `r` the distance to
     /// its centre of mass.
     Geometric {
         /// Opening angle θ.
+        #[serde(default = "default_theta")]
         theta: f64,
     },
     /// GADGET (Springel 2005, eq. 18): accept if `G M l² / r⁴ ≤ α |a_old|`, using the target's
     /// acceleration from the previous evaluation. Without one (first evaluation) the geometric
-    /// criterion with `fallback_theta` is used, as GADGET does.
+    /// criterion with `theta` is used, as GADGET does.
     Relative {
         /// Tolerance α on the relative force error (GADGET's `ErrTolForceAcc`; 0.005 typical).
+        #[serde(default = "default_alpha")]
         alpha: f64,
         /// θ for evaluations without a previous acceleration.
+        #[serde(default = "default_theta", rename = "theta")]
         fallback_theta: f64,
     },
 }
 
-/// Parameters of tree (and direct) gravity.
-#[derive(Debug, Clone, Copy, PartialEq)]
+impl Default for Opening {
+    fn default() -> Self {
+        Opening::Geometric { theta: default_theta() }
+    }
+}
+
+fn default_theta() -> f64 {
+    0.5
+}
+fn default_alpha() -> f64 {
+    0.005
+}
+fn one() -> f64 {
+    1.0
+}
+fn default_leaf_size() -> usize {
+    // Per-particle walks favour small leaves: on the Evrard scene leaf 4 spends 40 % less time
+    // in gravity than leaf 16 and 15 % less than 8 (measured, same accuracy).
+    4
+}
+fn default_eta() -> f64 {
+    0.025
+}
+
+/// Parameters of self-gravity (the scene's `gravity` block, defined once here).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct GravityParams {
-    /// Gravitational constant (1 in code units).
-    pub gravitational_constant: f64,
-    /// Plummer-equivalent softening ε (spline support 2.8 ε); 0 for Newtonian gravity.
-    pub softening: f64,
-    /// Opening criterion.
+    /// Self-gravity solver.
+    #[serde(default)]
+    pub solver: SolverKind,
+    /// Opening criterion (Barnes–Hut only).
+    #[serde(default)]
     pub opening: Opening,
-    /// Node multipole order.
+    /// Node multipole order (Barnes–Hut only).
+    #[serde(default, rename = "multipole")]
     pub order: MultipoleOrder,
-    /// Tree leaf size.
+    /// Plummer-equivalent softening ε [length] (GADGET-2 spline support 2.8 ε); 0 for
+    /// Newtonian gravity.
+    pub softening: f64,
+    /// Gravitational constant G in code units.
+    #[serde(default = "one")]
+    pub gravitational_constant: f64,
+    /// Tree leaf size (Barnes–Hut only).
+    #[serde(default = "default_leaf_size")]
     pub leaf_size: usize,
-    /// η in the gravity timestep `Δt = √(2 η ε / |a|)` (GADGET's `ErrTolIntAccuracy`).
+    /// η in the gravity timestep `dt = sqrt(2 η ε / |a|)` (GADGET's `ErrTolIntAccuracy`).
+    #[serde(default = "default_eta")]
     pub timestep_eta: f64,
 }
 
 impl Default for GravityParams {
     fn default() -> Self {
         Self {
+            solver: SolverKind::BarnesHut,
             gravitational_constant: 1.0,
             softening: 0.0,
-            opening: Opening::Geometric { theta: 0.5 },
+            opening: Opening::default(),
             order: MultipoleOrder::Quadrupole,
-            // Per-particle walks favour small leaves: on the Evrard scene leaf 4 spends 40 %
-            // less time in gravity than leaf 16 and 15 % less than 8 (measured, same accuracy).
-            leaf_size: 4,
-            timestep_eta: 0.025,
+            leaf_size: default_leaf_size(),
+            timestep_eta: default_eta(),
         }
     }
 }
 
 impl GravityParams {
-    /// Checks that every parameter is finite and in range; errors name the parameter.
-    pub fn validate(&self) -> Result<(), CoreError> {
-        let bad = |name: &str, v: f64| Err(CoreError::InvalidInput(format!("gravity {name} = {v} is out of range")));
-        if !(self.gravitational_constant.is_finite() && self.gravitational_constant > 0.0) {
-            return bad("gravitational_constant", self.gravitational_constant);
-        }
-        if !(self.softening.is_finite() && self.softening >= 0.0) {
-            return bad("softening", self.softening);
-        }
+    /// Checks that every parameter is finite and in range; errors name the field (relative to
+    /// the gravity block).
+    pub fn validate(&self) -> Result<(), FieldError> {
+        positive("gravitational_constant", self.gravitational_constant)?;
+        non_negative("softening", self.softening)?;
         match self.opening {
-            Opening::Geometric { theta } if !(theta.is_finite() && theta >= 0.0) => return bad("theta", theta),
+            Opening::Geometric { theta } => non_negative("opening.theta", theta)?,
             Opening::Relative { alpha, fallback_theta } => {
-                if !(alpha.is_finite() && alpha > 0.0) {
-                    return bad("alpha", alpha);
-                }
-                if !(fallback_theta.is_finite() && fallback_theta >= 0.0) {
-                    return bad("theta", fallback_theta);
-                }
+                positive("opening.alpha", alpha)?;
+                non_negative("opening.theta", fallback_theta)?;
             }
-            _ => {}
         }
         if self.leaf_size == 0 {
-            return Err(CoreError::InvalidInput("gravity leaf_size must be at least 1".into()));
+            return Err(FieldError::new("leaf_size", "must be at least 1"));
         }
-        if !(self.timestep_eta.is_finite() && self.timestep_eta > 0.0) {
-            return bad("timestep_eta", self.timestep_eta);
+        positive("timestep_eta", self.timestep_eta)?;
+        if self.solver == SolverKind::Direct && self.opening != Opening::default() {
+            return Err(FieldError::new("opening", "direct summation opens nothing: remove the opening block"));
         }
         Ok(())
+    }
+
+    /// The solver these parameters describe.
+    pub fn build(&self) -> Box<dyn GravitySolver> {
+        match self.solver {
+            SolverKind::BarnesHut => Box::new(BarnesHut::new(*self)),
+            SolverKind::Direct => {
+                let mut direct = crate::DirectSummation::new(self.gravitational_constant, self.softening);
+                direct.timestep_eta = self.timestep_eta;
+                Box::new(direct)
+            }
+        }
     }
 }
 
@@ -294,7 +354,7 @@ impl GravitySolver for BarnesHut {
         potential: &mut [f64],
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
-        self.params.validate()?;
+        self.params.validate().map_err(|e| CoreError::from(e.within("gravity")))?;
         let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: true };
         let tree = work.time(Module::TreeBuild, |_| Octree::build(positions, Some(masses), config))?;
         work.count(Counter::TreeBuilds, 1);

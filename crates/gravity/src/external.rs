@@ -3,11 +3,15 @@
 
 use glam::DVec3;
 use rayon::prelude::*;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use treesph_core::{limit_by_softening, CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
+use treesph_core::{
+    limit_by_softening, non_negative, positive, CoreError, Counter, FieldError, GravitySolver, Module, Particles,
+    Targets, WorkLog,
+};
 
 /// An analytic potential φ(x) with its acceleration −∇φ (G = 1 folded into the parameters).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ExternalPotential {
     /// φ = −G M / √(|x − c|² + ε²) (a softened point mass).
@@ -20,6 +24,9 @@ pub enum ExternalPotential {
         /// Plummer softening ε (0 = Newtonian).
         #[serde(default)]
         softening: f64,
+        /// η of the timestep criterion `dt = sqrt(2 η ℓ / |a|)`, ℓ the potential's length scale.
+        #[serde(default = "default_eta")]
+        timestep_eta: f64,
     },
     /// Plummer (1911) sphere: φ = −G M / √(r² + a²).
     Plummer {
@@ -30,6 +37,9 @@ pub enum ExternalPotential {
         /// Centre.
         #[serde(default)]
         centre: [f64; 3],
+        /// η of the timestep criterion `dt = sqrt(2 η ℓ / |a|)`, ℓ the potential's length scale.
+        #[serde(default = "default_eta")]
+        timestep_eta: f64,
     },
     /// Cored logarithmic (isothermal) halo: φ = ½ v_c² ln(r² + r_c²), flat rotation curve v_c
     /// beyond the core radius r_c (Binney & Tremaine 2008, eq. 2.71 spherical case).
@@ -41,54 +51,58 @@ pub enum ExternalPotential {
         /// Centre.
         #[serde(default)]
         centre: [f64; 3],
+        /// η of the timestep criterion `dt = sqrt(2 η ℓ / |a|)`, ℓ the potential's length scale.
+        #[serde(default = "default_eta")]
+        timestep_eta: f64,
     },
     /// Uniform field: φ = −g·x, acceleration g.
     UniformField {
         /// The acceleration g.
         acceleration: [f64; 3],
+        /// η of the timestep criterion `dt = sqrt(2 η ℓ / |a|)`, ℓ the potential's length scale.
+        #[serde(default = "default_eta")]
+        timestep_eta: f64,
     },
 }
 
 impl ExternalPotential {
     /// Checks the parameters; the error names the field.
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err((format!("external_potential.{name}"), format!("must be positive and finite, got {v}")))
-            }
-        };
+    pub fn validate(&self) -> Result<(), FieldError> {
         let finite = |name: &str, v: &[f64; 3]| {
             if v.iter().all(|x| x.is_finite()) {
                 Ok(())
             } else {
-                Err((format!("external_potential.{name}"), "must be finite".to_string()))
+                Err(FieldError::new(name, "must be finite"))
             }
         };
+        positive("timestep_eta", self.timestep_eta())?;
         match self {
-            ExternalPotential::PointMass { mass, centre, softening } => {
+            ExternalPotential::PointMass { mass, centre, softening, .. } => {
                 positive("mass", *mass)?;
                 finite("centre", centre)?;
-                if !(softening.is_finite() && *softening >= 0.0) {
-                    return Err((
-                        "external_potential.softening".into(),
-                        format!("must be non-negative, got {softening}"),
-                    ));
-                }
-                Ok(())
+                non_negative("softening", *softening)
             }
-            ExternalPotential::Plummer { mass, scale_radius, centre } => {
+            ExternalPotential::Plummer { mass, scale_radius, centre, .. } => {
                 positive("mass", *mass)?;
                 positive("scale_radius", *scale_radius)?;
                 finite("centre", centre)
             }
-            ExternalPotential::Isothermal { circular_velocity, core_radius, centre } => {
+            ExternalPotential::Isothermal { circular_velocity, core_radius, centre, .. } => {
                 positive("circular_velocity", *circular_velocity)?;
                 positive("core_radius", *core_radius)?;
                 finite("centre", centre)
             }
-            ExternalPotential::UniformField { acceleration } => finite("acceleration", acceleration),
+            ExternalPotential::UniformField { acceleration, .. } => finite("acceleration", acceleration),
+        }
+    }
+
+    /// η of the potential's timestep criterion.
+    pub fn timestep_eta(&self) -> f64 {
+        match *self {
+            ExternalPotential::PointMass { timestep_eta, .. }
+            | ExternalPotential::Plummer { timestep_eta, .. }
+            | ExternalPotential::Isothermal { timestep_eta, .. }
+            | ExternalPotential::UniformField { timestep_eta, .. } => timestep_eta,
         }
     }
 
@@ -96,7 +110,7 @@ impl ExternalPotential {
     #[inline]
     pub fn field(&self, x: DVec3) -> (DVec3, f64) {
         match *self {
-            ExternalPotential::PointMass { mass, centre, softening } => {
+            ExternalPotential::PointMass { mass, centre, softening, .. } => {
                 let d = x - DVec3::from(centre);
                 let s2 = d.length_squared() + softening * softening;
                 if s2 == 0.0 {
@@ -105,18 +119,18 @@ impl ExternalPotential {
                 let inv = 1.0 / s2.sqrt();
                 (-mass * inv * inv * inv * d, -mass * inv)
             }
-            ExternalPotential::Plummer { mass, scale_radius, centre } => {
+            ExternalPotential::Plummer { mass, scale_radius, centre, .. } => {
                 let d = x - DVec3::from(centre);
                 let inv = 1.0 / (d.length_squared() + scale_radius * scale_radius).sqrt();
                 (-mass * inv * inv * inv * d, -mass * inv)
             }
-            ExternalPotential::Isothermal { circular_velocity, core_radius, centre } => {
+            ExternalPotential::Isothermal { circular_velocity, core_radius, centre, .. } => {
                 let d = x - DVec3::from(centre);
                 let s2 = d.length_squared() + core_radius * core_radius;
                 let v2 = circular_velocity * circular_velocity;
                 (-v2 / s2 * d, 0.5 * v2 * s2.ln())
             }
-            ExternalPotential::UniformField { acceleration } => {
+            ExternalPotential::UniformField { acceleration, .. } => {
                 let g = DVec3::from(acceleration);
                 (g, -g.dot(x))
             }
@@ -124,13 +138,15 @@ impl ExternalPotential {
     }
 }
 
+fn default_eta() -> f64 {
+    0.025
+}
+
 /// An external potential as a gravity source.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExternalField {
     /// The potential.
     pub potential: ExternalPotential,
-    /// η of the timestep criterion `Δt = √(2 η ℓ / |a|)` with ℓ the potential's length scale.
-    pub timestep_eta: f64,
 }
 
 impl ExternalPotential {
@@ -194,7 +210,7 @@ impl GravitySolver for ExternalField {
     }
 
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
-        limit_by_softening(particles, self.timestep_eta, self.potential.length_scale(), limits);
+        limit_by_softening(particles, self.potential.timestep_eta(), self.potential.length_scale(), limits);
     }
 
     fn is_external(&self) -> bool {
@@ -209,10 +225,15 @@ mod tests {
     #[test]
     fn accelerations_are_minus_the_potential_gradient() {
         let potentials = [
-            ExternalPotential::PointMass { mass: 2.0, centre: [0.1, 0.0, -0.2], softening: 0.05 },
-            ExternalPotential::Plummer { mass: 1.5, scale_radius: 0.3, centre: [0.0; 3] },
-            ExternalPotential::Isothermal { circular_velocity: 0.7, core_radius: 0.2, centre: [0.0, 0.3, 0.0] },
-            ExternalPotential::UniformField { acceleration: [0.0, 0.0, -9.8] },
+            ExternalPotential::PointMass { mass: 2.0, centre: [0.1, 0.0, -0.2], softening: 0.05, timestep_eta: 0.025 },
+            ExternalPotential::Plummer { mass: 1.5, scale_radius: 0.3, centre: [0.0; 3], timestep_eta: 0.025 },
+            ExternalPotential::Isothermal {
+                circular_velocity: 0.7,
+                core_radius: 0.2,
+                centre: [0.0, 0.3, 0.0],
+                timestep_eta: 0.025,
+            },
+            ExternalPotential::UniformField { acceleration: [0.0, 0.0, -9.8], timestep_eta: 0.025 },
         ];
         let x = DVec3::new(0.4, -0.3, 0.5);
         for p in potentials {

@@ -22,7 +22,7 @@ mod direct;
 mod external;
 mod softening;
 
-pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, TreeGravity};
+pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, SolverKind, TreeGravity};
 pub use direct::DirectSummation;
 pub use external::{ExternalField, ExternalPotential};
 pub use softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};

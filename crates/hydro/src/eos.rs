@@ -1,7 +1,12 @@
 //! Equations of state.
 
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use treesph_core::{positive, FieldError};
+
 /// Equation of state: pressure and sound speed from density and specific internal energy.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Eos {
     /// `P = (γ − 1) ρ u`, `c = √(γ (γ − 1) u)`.
     IdealGas {
@@ -51,20 +56,17 @@ impl Eos {
     }
 
     /// Checks parameters; errors name the field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), FieldError> {
         match *self {
             Eos::IdealGas { gamma } if !(gamma.is_finite() && gamma > 1.0) => {
-                Err(format!("hydro.eos.gamma = {gamma} must be > 1"))
+                Err(FieldError::new("gamma", format!("must be > 1, got {gamma}")))
             }
-            Eos::Isothermal { sound_speed } | Eos::Barotropic { sound_speed, .. }
-                if !(sound_speed.is_finite() && sound_speed > 0.0) =>
-            {
-                Err(format!("hydro.eos.sound_speed = {sound_speed} must be positive"))
+            Eos::IdealGas { .. } => Ok(()),
+            Eos::Isothermal { sound_speed } => positive("sound_speed", sound_speed),
+            Eos::Barotropic { sound_speed, critical_density } => {
+                positive("sound_speed", sound_speed)?;
+                positive("critical_density", critical_density)
             }
-            Eos::Barotropic { critical_density, .. } if !(critical_density.is_finite() && critical_density > 0.0) => {
-                Err(format!("hydro.eos.critical_density = {critical_density} must be positive"))
-            }
-            _ => Ok(()),
         }
     }
 }

@@ -4,18 +4,25 @@ use crate::density::{self, CachedNeighbour, DensityParams};
 use crate::{Eos, Viscosity};
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{CoreError, Counter, Domain, GasFields, HydroInput, HydroScheme, Module, Targets, WorkLog};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use treesph_core::{
+    positive, CoreError, Counter, Domain, FieldError, GasFields, HydroInput, HydroScheme, Module, Targets, WorkLog,
+};
 use treesph_kernels::{with_kernel, InDimensions, Kernel, KernelKind};
 use treesph_octree::{Octree, TreeConfig};
 
 /// Which SPH scheme.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
 pub enum SchemeKind {
     /// Grad-h density–energy SPH (Springel & Hernquist 2002; Price 2012 eqs. 35–36), derived from
     /// the discrete Lagrangian: conserves energy exactly with a global step.
+    #[default]
+    #[serde(rename = "grad-h")]
     GradH,
     /// The seed's classic TreeSPH (Hernquist & Katz 1989): symmetric `h_ij = (h_i + h_j)/2`, no
     /// grad-h terms. Conserves momentum exactly, energy only to the accuracy of `h` variations.
+    #[serde(rename = "classic")]
     Classic,
 }
 
@@ -29,24 +36,129 @@ impl SchemeKind {
     }
 }
 
-/// Everything an SPH scheme needs to know.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Everything an SPH scheme needs to know: the scene's `hydro` block, defined once here.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct SphParams {
-    /// Smoothing kernel.
+    /// SPH flavour: grad-h (derived from the discrete Lagrangian) or classic TreeSPH.
+    #[serde(default)]
+    pub scheme: SchemeKind,
+    /// Smoothing kernel (h is its support radius).
+    #[serde(default)]
     pub kernel: KernelKind,
-    /// Density / smoothing-length iteration.
-    pub density: DensityParams,
+    /// Neighbour number N_ngb = V_d h^d rho / m (V_3 = 4 pi/3); absent: the kernel's design
+    /// value (cubic 64, quintic 128, Wendland C2 100, C4 200, C6 300), in 1D and 2D the same
+    /// support in particle spacings.
+    #[serde(default)]
+    pub neighbours: Option<f64>,
     /// Equation of state.
     pub eos: Eos,
-    /// Artificial viscosity.
+    /// Artificial viscosity and conduction.
+    #[serde(default)]
     pub viscosity: Viscosity,
-    /// Leaf size of the neighbour tree.
-    pub leaf_size: usize,
+    /// Upper bound on h [length]; a particle that cannot reach N_ngb within it takes the cap.
+    /// Absent: no bound.
+    #[serde(default)]
+    pub max_smoothing_length: Option<f64>,
+    /// Relative tolerance |dh|/h of the smoothing-length iteration.
+    #[serde(default = "default_h_tolerance")]
+    pub h_tolerance: f64,
     /// Space dimensions (3; 1 or 2 for planar test problems, whose particles must then have
     /// y = z = 0, or z = 0).
+    #[serde(default = "default_dimensions")]
     pub dimensions: i32,
-    /// Timestep criteria of the gas.
-    pub timestep: HydroTimestep,
+    /// Leaf size of the neighbour tree.
+    #[serde(default = "default_leaf_size")]
+    pub leaf_size: usize,
+    /// Courant factor C in dt = 2 C h / v_sig (GADGET-2 CourantFac with h the support radius).
+    #[serde(default = "default_courant")]
+    pub courant: f64,
+    /// C_a in the acceleration step dt = C_a sqrt(h / (2 |a|)) (Phantom's C_force).
+    #[serde(default = "default_acceleration_factor")]
+    pub acceleration_factor: f64,
+}
+
+fn default_h_tolerance() -> f64 {
+    1e-6
+}
+fn default_dimensions() -> i32 {
+    3
+}
+fn default_leaf_size() -> usize {
+    8
+}
+fn default_courant() -> f64 {
+    HydroTimestep::default().courant
+}
+fn default_acceleration_factor() -> f64 {
+    HydroTimestep::default().acceleration_factor
+}
+
+impl SphParams {
+    /// Defaults for a kernel: its design neighbour number, γ = 5/3, α = 1 with Balsara.
+    pub fn for_kernel(kernel: KernelKind) -> Self {
+        Self {
+            scheme: SchemeKind::GradH,
+            kernel,
+            neighbours: None,
+            eos: Eos::IdealGas { gamma: 5.0 / 3.0 },
+            viscosity: Viscosity::default(),
+            max_smoothing_length: None,
+            h_tolerance: default_h_tolerance(),
+            dimensions: 3,
+            leaf_size: default_leaf_size(),
+            courant: default_courant(),
+            acceleration_factor: default_acceleration_factor(),
+        }
+    }
+
+    /// The neighbour number: as given, or the kernel's design value in these dimensions.
+    pub fn neighbour_number(&self) -> f64 {
+        self.neighbours.unwrap_or_else(|| {
+            // The 3D default's support in particle spacings, in `dimensions` dimensions.
+            treesph_kernels::equivalent_neighbours(self.kernel.default_neighbours(), self.dimensions)
+        })
+    }
+
+    /// Controls of the smoothing-length iteration.
+    pub fn density(&self) -> DensityParams {
+        DensityParams {
+            neighbours: self.neighbour_number(),
+            tolerance: self.h_tolerance,
+            max_smoothing_length: self.max_smoothing_length.unwrap_or(f64::INFINITY),
+            ..Default::default()
+        }
+    }
+
+    /// The timestep criteria.
+    pub fn timestep(&self) -> HydroTimestep {
+        HydroTimestep { courant: self.courant, acceleration_factor: self.acceleration_factor }
+    }
+
+    /// Checks every parameter; the error names the field (relative to the hydro block).
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if let Some(n) = self.neighbours {
+            if !(n.is_finite() && n >= 1.0) {
+                return Err(FieldError::new("neighbours", format!("must be at least 1, got {n}")));
+            }
+        }
+        if !(self.h_tolerance.is_finite() && self.h_tolerance > 0.0 && self.h_tolerance < 0.1) {
+            return Err(FieldError::new("h_tolerance", format!("must be in (0, 0.1), got {}", self.h_tolerance)));
+        }
+        if let Some(m) = self.max_smoothing_length {
+            positive("max_smoothing_length", m)?;
+        }
+        self.eos.validate().map_err(|e| e.within("eos"))?;
+        self.viscosity.validate().map_err(|e| e.within("viscosity"))?;
+        if !(1..=3).contains(&self.dimensions) {
+            return Err(FieldError::new("dimensions", format!("must be 1, 2 or 3, got {}", self.dimensions)));
+        }
+        if self.leaf_size == 0 {
+            return Err(FieldError::new("leaf_size", "must be at least 1"));
+        }
+        positive("courant", self.courant)?;
+        positive("acceleration_factor", self.acceleration_factor)
+    }
 }
 
 /// The hydro timestep criteria, per gas particle `i`:
@@ -85,61 +197,6 @@ impl HydroTimestep {
             dt = dt.min(self.acceleration_factor * (0.5 * h / a).sqrt());
         }
         dt
-    }
-}
-
-impl SphParams {
-    /// Defaults for a kernel: its design neighbour number, γ = 5/3, α = 1 with Balsara.
-    pub fn for_kernel(kernel: KernelKind) -> Self {
-        Self {
-            kernel,
-            density: DensityParams { neighbours: kernel.default_neighbours(), ..Default::default() },
-            eos: Eos::IdealGas { gamma: 5.0 / 3.0 },
-            viscosity: Viscosity::default(),
-            leaf_size: 8,
-            dimensions: 3,
-            timestep: HydroTimestep::default(),
-        }
-    }
-
-    /// Checks every parameter; the error names the field.
-    pub fn validate(&self) -> Result<(), CoreError> {
-        let bad = |msg: String| Err(CoreError::InvalidInput(msg));
-        let d = &self.density;
-        if !(d.neighbours.is_finite() && d.neighbours >= 1.0) {
-            return bad(format!("hydro.neighbours = {} must be ≥ 1", d.neighbours));
-        }
-        if !(d.tolerance.is_finite() && d.tolerance > 0.0 && d.tolerance < 0.1) {
-            return bad(format!("hydro.h_tolerance = {} must be in (0, 0.1)", d.tolerance));
-        }
-        if d.max_iterations == 0 {
-            return bad("hydro.max_iterations must be ≥ 1".into());
-        }
-        if d.max_smoothing_length.is_nan() || d.max_smoothing_length <= 0.0 {
-            return bad(format!("hydro.max_smoothing_length = {} must be positive", d.max_smoothing_length));
-        }
-        self.eos.validate().map_err(CoreError::InvalidInput)?;
-        let v = &self.viscosity;
-        if !(v.alpha.is_finite() && v.alpha >= 0.0) {
-            return bad(format!("hydro.viscosity.alpha = {} must be ≥ 0", v.alpha));
-        }
-        if !(v.signal_velocity_beta.is_finite() && v.signal_velocity_beta >= 0.0) {
-            return bad(format!("hydro.viscosity.beta = {} must be ≥ 0", v.signal_velocity_beta));
-        }
-        if !(1..=3).contains(&self.dimensions) {
-            return bad(format!("hydro.dimensions = {} must be 1, 2 or 3", self.dimensions));
-        }
-        if self.leaf_size == 0 {
-            return bad("hydro.leaf_size must be ≥ 1".into());
-        }
-        for (name, v) in
-            [("courant", self.timestep.courant), ("acceleration_factor", self.timestep.acceleration_factor)]
-        {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(format!("hydro.{name} = {v} must be positive and finite"));
-            }
-        }
-        Ok(())
     }
 }
 
@@ -280,6 +337,8 @@ impl PairForce for Classic {
 pub struct Sph<K: Kernel, F: PairForce> {
     /// Parameters.
     pub params: SphParams,
+    density: DensityParams,
+    timestep: HydroTimestep,
     kernel: K,
     _formula: F,
     force_inputs: Vec<ForceInput>,
@@ -288,14 +347,21 @@ pub struct Sph<K: Kernel, F: PairForce> {
 impl<K: Kernel, F: PairForce + Default> Sph<K, F> {
     /// A solver with kernel `kernel` (whose kind must match `params.kernel`).
     pub fn new(kernel: K, params: SphParams) -> Self {
-        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new() }
+        Self {
+            density: params.density(),
+            timestep: params.timestep(),
+            params,
+            kernel,
+            _formula: F::default(),
+            force_inputs: Vec::new(),
+        }
     }
 }
 
-/// Builds the scheme named by `kind` with the kernel named in `params` (one generic
-/// instantiation per kernel, chosen here, once).
-pub fn make_scheme(kind: SchemeKind, params: SphParams) -> Box<dyn HydroScheme> {
-    with_kernel!(params.kernel, |k| match (kind, params.dimensions) {
+/// Builds the scheme and kernel named in `params` (one generic instantiation per kernel,
+/// chosen here, once).
+pub fn make_scheme(params: SphParams) -> Box<dyn HydroScheme> {
+    with_kernel!(params.kernel, |k| match (params.scheme, params.dimensions) {
         (SchemeKind::GradH, 3) => Box::new(Sph::<_, GradH>::new(k, params)) as Box<dyn HydroScheme>,
         (SchemeKind::Classic, 3) => Box::new(Sph::<_, Classic>::new(k, params)) as Box<dyn HydroScheme>,
         (SchemeKind::GradH, d) => Box::new(Sph::<_, GradH>::new(InDimensions::new(k, d), params)),
@@ -324,7 +390,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         targets: Targets<'_>,
     ) -> Result<Vec<DensityOutput>, CoreError> {
         let kernel = self.kernel;
-        let params = self.params.density;
+        let params = self.density;
         (0..targets.len(input.positions.len()))
             .into_par_iter()
             .with_min_len(32)
@@ -386,7 +452,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
     }
 
     fn limit_timesteps(&self, gas: &GasFields, accelerations: &[DVec3], limits: &mut [f64]) {
-        let criteria = self.params.timestep;
+        let criteria = self.timestep;
         for (i, (dt, a)) in limits.iter_mut().zip(accelerations).take(gas.len()).enumerate() {
             *dt = criteria.particle_timestep(gas, *a, i, *dt);
         }
@@ -399,7 +465,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         targets: Targets<'_>,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
-        self.params.validate()?;
+        self.params.validate().map_err(|e| CoreError::from(e.within("hydro")))?;
         let n = input.positions.len();
         if gas.len() != n || input.velocities.len() != n || input.masses.len() != n {
             return Err(CoreError::InvalidInput(format!(

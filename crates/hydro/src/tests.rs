@@ -16,7 +16,7 @@ struct Setup {
 
 impl Setup {
     fn run(&mut self, kind: SchemeKind, params: SphParams) {
-        let mut scheme = make_scheme(kind, params);
+        let mut scheme = make_scheme(SphParams { scheme: kind, ..params });
         let input = HydroInput {
             positions: &self.positions,
             velocities: &self.velocities,
@@ -225,10 +225,12 @@ fn grad_h_energy_identity_holds_with_per_particle_alpha_from_the_switch() {
         alpha: 1.0,
         balsara: true,
         conduction: 1.0,
-        switch: ViscositySwitch::CullenDehnen { alpha_min: 0.0, decay: 0.25 },
+        switch: ViscositySwitch::CullenDehnen,
+        alpha_min: 0.0,
+        decay: 0.25,
         ..Default::default()
     };
-    let mut scheme = make_scheme(SchemeKind::GradH, params);
+    let mut scheme = make_scheme(params);
     let mut rng = StdRng::seed_from_u64(15);
     for step in 0..2 {
         s.gas.evaluation_interval = if step == 0 { 0.0 } else { 1e-3 };
@@ -250,7 +252,9 @@ fn grad_h_energy_identity_holds_with_per_particle_alpha_from_the_switch() {
 fn cullen_dehnen_alpha_rises_at_once_and_decays_on_its_timescale() {
     let v = Viscosity {
         alpha: 1.5,
-        switch: ViscositySwitch::CullenDehnen { alpha_min: 0.05, decay: 0.25 },
+        switch: ViscositySwitch::CullenDehnen,
+        alpha_min: 0.05,
+        decay: 0.25,
         ..Default::default()
     };
     // First evaluation: no previous ∇·v, start at the floor.

@@ -2,8 +2,13 @@
 //! 2005, eq. 14) with the Balsara (1995) switch, and Price (2008) artificial conduction of
 //! internal energy, and an optional time-dependent switch for α (Cullen & Dehnen 2010).
 
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use treesph_core::{non_negative, positive, FieldError};
+
 /// How the viscosity strength α is set per particle.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
 pub enum ViscositySwitch {
     /// α = [`Viscosity::alpha`] everywhere (times the Balsara factor when that is on).
     #[default]
@@ -17,24 +22,25 @@ pub enum ViscositySwitch {
     /// particle's signal speed, half the pair `v_sig` of the previous force loop and at least
     /// its sound speed) is taken at once when larger than α_i; otherwise α_i decays towards it
     /// on `τ = decay · h / v`. α_max is [`Viscosity::alpha`]; the Balsara factor, when on,
-    /// still multiplies Π as the shear limiter (SPHENIX does the same).
-    CullenDehnen {
-        /// Floor α_min (0 in SPHENIX).
-        alpha_min: f64,
-        /// Decay time in units of the signal crossing time of the support, `h / v`.
-        decay: f64,
-    },
+    /// still multiplies Π as the shear limiter (SPHENIX does the same). Its parameters are
+    /// [`Viscosity::alpha_min`] and [`Viscosity::decay`].
+    CullenDehnen,
 }
 
-/// Viscosity parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Viscosity parameters (the scene's `hydro.viscosity` block).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Viscosity {
-    /// Strength α (GADGET's `ArtBulkViscConst`; 1 is the usual choice, 0 switches it off).
+    /// Strength α (GADGET's `ArtBulkViscConst`; 1 is the usual choice, 0 switches it off); the
+    /// maximum of a time-dependent switch.
+    #[serde(default = "one")]
     pub alpha: f64,
     /// Coefficient of `w_ij` in the signal velocity `v_sig = c_i + c_j − β w_ij` (3 in
     /// GADGET-2, i.e. Monaghan's β = 3/2 ⋅ 2).
+    #[serde(default = "three", rename = "beta")]
     pub signal_velocity_beta: f64,
     /// Multiply Π_ij by the Balsara factor `½(B_i + B_j)`, which suppresses viscosity in shear.
+    #[serde(default = "yes")]
     pub balsara: bool,
     /// Strength α_u of artificial conduction (Price 2008, eq. 28; 0 = off). With the signal
     /// speed `v_u = √(|P_i − P_j| / ρ̄_ij)` it acts only where pressure jumps (shocks, and
@@ -43,9 +49,31 @@ pub struct Viscosity {
     /// Off by default: in self-gravitating gas the pressure gradient of hydrostatic balance
     /// drives spurious conduction (Price 2012 §3.4; measured here: it doubles the central
     /// entropy of the Evrard collapse at t = 0.8 against the PPM solution).
+    #[serde(default)]
     pub conduction: f64,
     /// Constant α, or a time-dependent switch with `alpha` as its maximum.
+    #[serde(default)]
     pub switch: ViscositySwitch,
+    /// Floor α_min of the Cullen–Dehnen switch (0 in SPHENIX).
+    #[serde(default)]
+    pub alpha_min: f64,
+    /// Decay time of the Cullen–Dehnen switch's α, in units of the signal crossing time of the
+    /// support, `h / v`.
+    #[serde(default = "default_decay")]
+    pub decay: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn three() -> f64 {
+    3.0
+}
+fn yes() -> bool {
+    true
+}
+fn default_decay() -> f64 {
+    0.25
 }
 
 impl Default for Viscosity {
@@ -56,11 +84,22 @@ impl Default for Viscosity {
             balsara: true,
             conduction: 0.0,
             switch: ViscositySwitch::Constant,
+            alpha_min: 0.0,
+            decay: default_decay(),
         }
     }
 }
 
 impl Viscosity {
+    /// Checks the parameters; errors name the field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        non_negative("alpha", self.alpha)?;
+        non_negative("beta", self.signal_velocity_beta)?;
+        non_negative("conduction", self.conduction)?;
+        non_negative("alpha_min", self.alpha_min)?;
+        positive("decay", self.decay)
+    }
+
     /// `(Π_ij, v_sig,ij)` for a pair approaching or receding with `w = v_ij·r̂_ij`.
     ///
     /// Π_ij = −(α/2) v_sig w / ρ̄_ij for w < 0 (approaching), 0 otherwise; the signal velocity
@@ -107,8 +146,9 @@ impl Viscosity {
     ) -> f64 {
         match self.switch {
             ViscositySwitch::Constant => self.alpha,
-            ViscositySwitch::CullenDehnen { alpha_min, decay } => {
-                let alpha_min = alpha_min.min(self.alpha);
+            ViscositySwitch::CullenDehnen => {
+                let alpha_min = self.alpha_min.min(self.alpha);
+                let decay = self.decay;
                 if interval <= 0.0 {
                     return alpha_min;
                 }

@@ -10,7 +10,7 @@ use rand::{rngs::StdRng, Rng, SeedableRng};
 use std::collections::HashMap;
 use std::sync::{Mutex, OnceLock};
 use treesph_core::{Domain, GasFields, HydroInput, Targets, WorkLog};
-use treesph_hydro::{make_scheme, Eos, SchemeKind, SphParams, Viscosity};
+use treesph_hydro::{make_scheme, Eos, SphParams, Viscosity};
 use treesph_kernels::KernelKind;
 
 type Cache = Mutex<HashMap<(usize, u64), Vec<DVec3>>>;
@@ -46,7 +46,7 @@ pub fn relax(n: usize, seed: u64, steps: usize) -> (Vec<DVec3>, f64) {
     let mut params = SphParams::for_kernel(KernelKind::WendlandC2);
     params.eos = Eos::Isothermal { sound_speed: 1.0 };
     params.viscosity = Viscosity { alpha: 0.0, conduction: 0.0, ..Default::default() };
-    let mut scheme = make_scheme(SchemeKind::GradH, params);
+    let mut scheme = make_scheme(params);
     let mut work = WorkLog::new();
     let mut scatter = 1.0;
     for _ in 0..=steps {

@@ -3,7 +3,7 @@
 use glam::DVec3;
 
 /// How particles are laid out where a problem needs a uniform medium.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum LatticeKind {
     /// Cell-centred cubic lattice: exact symmetry, but a preferred direction for shocks.

@@ -33,35 +33,44 @@
 
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{CoreError, ForceModel, Module, Particles, SourceTerms, Targets, WorkLog};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use treesph_core::{positive, CoreError, FieldError, ForceModel, Module, Particles, SourceTerms, Targets, WorkLog};
 
-/// The integrator's own timestep bounds; the physical criteria come from the modules.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The integrator's own timestep bounds (the scene's `integrator` block); the physical
+/// criteria come from the modules.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct TimestepCriteria {
-    /// Largest allowed step.
+    /// Largest allowed step [time].
+    #[serde(default = "default_max_step")]
     pub max_step: f64,
-    /// Smallest allowed step: a step below it is an error (the run is stuck), not silently
-    /// accepted.
+    /// Smallest allowed step [time]: a step below it stops the run with an error (the run is
+    /// stuck) instead of being silently accepted.
+    #[serde(default = "default_min_step")]
     pub min_step: f64,
+}
+
+fn default_max_step() -> f64 {
+    0.01
+}
+fn default_min_step() -> f64 {
+    1e-10
 }
 
 impl Default for TimestepCriteria {
     fn default() -> Self {
-        Self { max_step: 0.01, min_step: 1e-12 }
+        Self { max_step: default_max_step(), min_step: default_min_step() }
     }
 }
 
 impl TimestepCriteria {
     /// Checks the parameters; the error names the field.
-    pub fn validate(&self) -> Result<(), CoreError> {
-        let bad = |name: &str, v: f64| {
-            Err(CoreError::InvalidInput(format!("integrator.{name} = {v} must be positive and finite")))
-        };
-        if !(self.max_step.is_finite() && self.max_step > 0.0) {
-            return bad("max_step", self.max_step);
-        }
-        if !(self.min_step.is_finite() && self.min_step > 0.0 && self.min_step <= self.max_step) {
-            return bad("min_step", self.min_step);
+    pub fn validate(&self) -> Result<(), FieldError> {
+        positive("max_step", self.max_step)?;
+        positive("min_step", self.min_step)?;
+        if self.min_step > self.max_step {
+            return Err(FieldError::new("min_step", "must not exceed max_step"));
         }
         Ok(())
     }

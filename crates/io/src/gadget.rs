@@ -32,11 +32,14 @@ use std::path::Path;
 use treesph_core::{GasFields, Kind, Particles};
 
 /// Float width of the particle blocks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
 pub enum Precision {
     /// f32 (GADGET's default).
+    #[default]
+    #[serde(rename = "float32")]
     Single,
     /// f64.
+    #[serde(rename = "float64")]
     Double,
 }
 

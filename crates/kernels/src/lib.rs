@@ -371,9 +371,15 @@ impl Kernel for WendlandC6 {
 /// Run-time kernel choice, as written in scene files (`"cubic_spline"`, `"wendland_c2"`, ...).
 ///
 /// Solvers match on it once and instantiate a generic implementation per kernel.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize, schemars::JsonSchema),
+    serde(rename_all = "snake_case")
+)]
 pub enum KernelKind {
     /// [`CubicSpline`]
+    #[default]
     CubicSpline,
     /// [`QuinticSpline`]
     QuinticSpline,

@@ -20,7 +20,7 @@ use treesph_core::{Domain, GasFields, HydroInput, Targets, WorkLog};
 use treesph_driver::error::{write_atomically, Result};
 use treesph_driver::{Scene, Simulation};
 use treesph_gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, TreeGravity};
-use treesph_hydro::{make_scheme, SchemeKind, SphParams};
+use treesph_hydro::{make_scheme, SphParams};
 use treesph_ics::{glass::glass_tile, plummer_sphere};
 use treesph_kernels::KernelKind;
 use treesph_octree::{Octree, TreeConfig};
@@ -146,9 +146,9 @@ pub fn hydro_study(tile: usize, multiples: &[f64]) -> Vec<Point> {
     for kernel in [KernelKind::CubicSpline, KernelKind::WendlandC2, KernelKind::WendlandC4, KernelKind::WendlandC6] {
         for &multiple in multiples {
             let mut params = SphParams::for_kernel(kernel);
-            params.density.neighbours = kernel.default_neighbours() * multiple;
-            let mut scheme = make_scheme(SchemeKind::GradH, params);
-            let h0 = (3.0 * params.density.neighbours / (4.0 * std::f64::consts::PI * n as f64)).cbrt();
+            params.neighbours = Some(kernel.default_neighbours() * multiple);
+            let mut scheme = make_scheme(params);
+            let h0 = (3.0 * params.neighbour_number() / (4.0 * std::f64::consts::PI * n as f64)).cbrt();
             let mut gas = GasFields::new(vec![1.0; n], vec![h0; n]);
             let (seconds, ()) = time_best(3, || {
                 let input =
@@ -159,7 +159,7 @@ pub fn hydro_study(tile: usize, multiples: &[f64]) -> Vec<Point> {
             points.push(Point {
                 study: "hydro",
                 series: kernel.name().into(),
-                parameter: params.density.neighbours,
+                parameter: params.neighbour_number(),
                 metric: "rms density error on a glass",
                 error: rms,
                 error_p50: f64::NAN,
@@ -189,7 +189,7 @@ pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
                 };
                 s.output.snapshot_times.clear();
                 let h = s.hydro.as_mut().expect("sod has hydro");
-                h.kernel = kernel.name().into();
+                h.kernel = kernel;
                 h.neighbours = Some(neighbours);
             })?;
             let seconds = start.elapsed().as_secs_f64() / sim.step.max(1) as f64;
@@ -224,7 +224,9 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
         // Tight gravity (α = 5e-4, p99 force error 2e-4) so that the time step, not the
         // tree, sets the energy error being measured.
         if let Some(g) = scene.gravity.as_mut() {
-            g.opening.alpha = 5e-4;
+            if let Opening::Relative { alpha, .. } = &mut g.opening {
+                *alpha = 5e-4;
+            }
         }
         tweak(&mut scene);
         let start = Instant::now();
@@ -245,10 +247,10 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
         Ok(())
     };
     for &c in courants {
-        run("courant", c, &|s: &mut Scene| s.integrator.courant = c)?;
+        run("courant", c, &|s: &mut Scene| s.hydro.as_mut().expect("Evrard has hydro").courant = c)?;
     }
     for &eta in etas {
-        run("gravity_eta", eta, &|s: &mut Scene| s.integrator.gravity_eta = eta)?;
+        run("gravity_eta", eta, &|s: &mut Scene| s.gravity.as_mut().expect("Evrard has gravity").timestep_eta = eta)?;
     }
     Ok(points)
 }
