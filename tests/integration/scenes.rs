@@ -30,6 +30,10 @@ fn shrink(mut scene: Scene, end_time: f64) -> Scene {
             *depth = depth.max(10.0 * *spacing);
         }
         Ic::NohImplosion { spacing, radius, .. } => *spacing = spacing.max(*radius / 10.0),
+        Ic::GasInPlummerHalo { gas_particles, halo_particles, .. } => {
+            *gas_particles = (*gas_particles).min(500);
+            *halo_particles = (*halo_particles).min(1000);
+        }
         Ic::GadgetFile { .. } => {}
     }
     scene.end_time = end_time;

@@ -161,9 +161,14 @@ pub fn mean_density_in_shell(p: &Particles, r_min: f64, r_max: f64) -> (f64, usi
 
 /// Lagrangian radii (radii enclosing the given mass fractions) about the centre of mass.
 pub fn lagrangian_radii(p: &Particles, fractions: &[f64]) -> Vec<f64> {
-    let total: f64 = p.masses.iter().sum();
-    let com: DVec3 = p.positions.iter().zip(&p.masses).map(|(x, m)| *m * *x).sum::<DVec3>() / total;
-    let mut r: Vec<(f64, f64)> = p.positions.iter().zip(&p.masses).map(|(x, m)| ((*x - com).length(), *m)).collect();
+    lagrangian_radii_of(&p.positions, &p.masses, fractions)
+}
+
+/// [`lagrangian_radii`] of a subset given as positions and masses (one kind's block, say).
+pub fn lagrangian_radii_of(positions: &[DVec3], masses: &[f64], fractions: &[f64]) -> Vec<f64> {
+    let total: f64 = masses.iter().sum();
+    let com: DVec3 = positions.iter().zip(masses).map(|(x, m)| *m * *x).sum::<DVec3>() / total;
+    let mut r: Vec<(f64, f64)> = positions.iter().zip(masses).map(|(x, m)| ((*x - com).length(), *m)).collect();
     r.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut out = Vec::with_capacity(fractions.len());
     let mut cumulative = 0.0;

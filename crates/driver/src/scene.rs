@@ -200,6 +200,30 @@ pub enum InitialConditionsSpec {
         #[serde(default)]
         lattice: LatticeKind,
     },
+    /// Gas in a live halo: a gas sphere inside a collisionless Plummer halo, sharing one
+    /// Plummer profile, the gas hydrostatic in the total potential
+    /// (`treesph_ics::gas_in_plummer_halo`).
+    GasInPlummerHalo {
+        /// Gas particles.
+        gas_particles: usize,
+        /// Halo (collisionless) particles.
+        halo_particles: usize,
+        /// Total mass of gas and halo.
+        #[serde(default = "one")]
+        mass: f64,
+        /// Plummer scale radius a of both.
+        #[serde(default = "one")]
+        scale_radius: f64,
+        /// Fraction of the mass in gas (0.1: a halo of nine times the gas mass).
+        #[serde(default = "default_gas_fraction")]
+        gas_fraction: f64,
+        /// Random seed of the halo sample.
+        #[serde(default = "default_seed")]
+        seed: u64,
+        /// The gas's lattice before the radial remap.
+        #[serde(default = "glass")]
+        lattice: LatticeKind,
+    },
     /// Particles read from a GADGET format-1 snapshot (gas if it holds type-0 particles).
     GadgetFile {
         /// File path (relative to the working directory).
@@ -230,6 +254,14 @@ fn default_bb_amplitude() -> f64 {
 }
 fn default_bb_sound_speed() -> f64 {
     0.3222
+}
+
+fn glass() -> LatticeKind {
+    LatticeKind::Glass
+}
+
+fn default_gas_fraction() -> f64 {
+    0.1
 }
 
 fn default_seed() -> u64 {
@@ -440,6 +472,21 @@ impl Scene {
                 }
                 positive("initial_conditions.sound_speed", *sound_speed)?;
                 count(*particles)
+            }
+            Ic::GasInPlummerHalo { gas_particles, halo_particles, mass, scale_radius, gas_fraction, .. } => {
+                gas_needed("gas-in-halo")?;
+                positive("initial_conditions.mass", *mass)?;
+                positive("initial_conditions.scale_radius", *scale_radius)?;
+                if !(gas_fraction.is_finite() && *gas_fraction > 0.0 && *gas_fraction < 1.0) {
+                    return Err(Error::field(
+                        "initial_conditions.gas_fraction",
+                        format!("must be in (0, 1), got {gas_fraction}"),
+                    ));
+                }
+                if *halo_particles == 0 {
+                    return Err(Error::field("initial_conditions.halo_particles", "must be at least 1"));
+                }
+                count(*gas_particles)
             }
             Ic::GadgetFile { path } => {
                 if path.as_os_str().is_empty() {

@@ -147,6 +147,18 @@ pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
         Ic::BossBodenheimer { particles, omega, amplitude, sound_speed, lattice } => {
             p::boss_bodenheimer(particles, omega, amplitude, sound_speed, lattice)
         }
+        Ic::GasInPlummerHalo { gas_particles, halo_particles, mass, scale_radius, gas_fraction, seed, lattice } => {
+            ics::gas_in_plummer_halo(
+                gas_particles,
+                halo_particles,
+                mass,
+                scale_radius,
+                gas_fraction,
+                gamma,
+                seed,
+                lattice,
+            )
+        }
         Ic::GadgetFile { ref path } => {
             let snap = snapshot::read(path)?;
             let [n_gas, _, n_sinks] = snap.kind_counts();

@@ -18,6 +18,7 @@ pub mod problems;
 pub use evrard::{evrard_lattice, evrard_lattice_grid_for, evrard_random, EVRARD_INTERNAL_ENERGY};
 pub use lattice::LatticeKind;
 pub use plummer::plummer_sphere;
+pub use problems::gas_in_plummer_halo;
 
 use glam::DVec3;
 use treesph_core::Domain;

@@ -282,6 +282,63 @@ fn remap_radially(points: Vec<DVec3>, radius: f64, fraction: impl Fn(f64) -> f64
         .collect()
 }
 
+/// Gas in a live halo: a gas sphere and a collisionless halo that share one Plummer profile of
+/// total mass `mass` and scale radius `scale`, the gas holding `gas_fraction` of the mass
+/// (0.1: a halo of nine times the gas mass), both in equilibrium in the total potential. G = 1.
+///
+/// * The gas is a `kind` lattice (a glass by default: a random sample's SPH density is biased
+///   high by its Poisson clumping and relaxes by ~25 % in the first sound-crossing time)
+///   remapped radially onto the Plummer mass profile, truncated where M(<r) = 0.999 M as the
+///   halo is; it is at rest and hydrostatic: with ρ_gas = f ρ, the Jeans equation of the total
+///   sphere, d(ρσ²)/dr = −ρ G M(r)/r², gives P_gas = ρ_gas σ²(r) with the Plummer dispersion
+///   σ² = G M / (6 a) (1 + r²/a²)^{−1/2} (Binney & Tremaine 2008, §4.3), so u = σ² / (γ − 1).
+/// * The halo is a Plummer sample of the total mass (its velocities are the self-consistent
+///   distribution function's, which is what particles tracing the total density need in the
+///   total potential), its masses scaled to `(1 − f) M`, and its velocities then scaled so the
+///   whole system is in virial equilibrium, 2 K_halo + 3(γ − 1) U_gas = |W| with W of the
+///   sample (a raw sample is off by its O(N^{−1/2}) noise and would relax).
+///
+/// Gas comes first, then the halo (the store's kind order).
+#[allow(clippy::too_many_arguments)]
+pub fn gas_in_plummer_halo(
+    gas_particles: usize,
+    halo_particles: usize,
+    mass: f64,
+    scale: f64,
+    gas_fraction: f64,
+    gamma: f64,
+    seed: u64,
+    kind: LatticeKind,
+) -> InitialConditions {
+    let truncation = 0.999_f64;
+    let r_max = scale / (truncation.powf(-2.0 / 3.0) - 1.0).sqrt();
+    let t = tile(kind);
+    let spacing = r_max * (4.0 * PI / 3.0 / gas_particles.max(1) as f64).cbrt();
+    let uniform = fill_sphere(r_max, spacing, kind, &t);
+    let positions = remap_radially(uniform, r_max, |r| {
+        let x = r / scale;
+        (x * x * x / (1.0 + x * x).powf(1.5)) / truncation
+    });
+    let gas_mass = gas_fraction * mass / positions.len().max(1) as f64;
+    let dispersion = |r: f64| mass / (6.0 * scale) / (1.0 + r * r / (scale * scale)).sqrt();
+    let gas = gas(positions, gas_mass, |_| DVec3::ZERO, |p| dispersion(p.length()) / (gamma - 1.0), Domain::open());
+    let mut halo = super::plummer_sphere(halo_particles, mass, scale, seed);
+    let halo_mass = (1.0 - gas_fraction) * mass / halo_particles.max(1) as f64;
+    halo.masses.iter_mut().for_each(|m| *m = halo_mass);
+    let mut ic = gas.with_collisionless(halo);
+    let w = super::plummer::pairwise_potential_energy(&ic.positions, &ic.masses);
+    let n_gas = ic.kind_counts()[0];
+    let thermal: f64 = ic.internal_energy.as_ref().map_or(0.0, |u| u.iter().zip(&ic.masses).map(|(u, m)| u * m).sum());
+    let kinetic: f64 =
+        ic.velocities[n_gas..].iter().zip(&ic.masses[n_gas..]).map(|(v, m)| 0.5 * m * v.length_squared()).sum();
+    let target = 0.5 * (w.abs() - 3.0 * (gamma - 1.0) * thermal);
+    if kinetic > 0.0 && target > 0.0 {
+        let factor = (target / kinetic).sqrt();
+        ic.velocities[n_gas..].iter_mut().for_each(|v| *v *= factor);
+    }
+    ic
+}
+
 /// n = 1 polytrope (γ = 2) of mass `mass` and radius `radius` (G = 1) in hydrostatic
 /// equilibrium: ρ = ρ_c sin ξ / ξ, ξ = π r / R, P = K ρ² with K = 2 G R² / π; so u = K ρ.
 pub fn polytrope_n1(particles: usize, mass: f64, radius: f64, kind: LatticeKind) -> InitialConditions {
