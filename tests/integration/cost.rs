@@ -3,10 +3,11 @@
 use treesph::cost::{gravity_study, run, CostOptions};
 
 #[test]
-fn smaller_opening_angle_gives_smaller_error_and_more_time() {
-    // θ from 0.2 to 1.0 changes the force error by ~100× and the time by ~10× (quadrupole,
-    // N = 4000): monotone errors are a property of the method; for time only the extremes are
-    // compared, a factor far above timing noise.
+fn smaller_opening_angle_gives_smaller_error_and_more_work() {
+    // θ from 0.2 to 1.0 changes the force error by ~100× and the work by ~10× (quadrupole,
+    // N = 4000): monotone errors and monotone interaction counts are properties of the method.
+    // Cost is asserted on the exact interaction counter, never on wall time (the machine is
+    // shared and tests run in parallel); the study's report shows the wall times.
     let points = gravity_study(4000, &[0.2, 0.4, 0.6, 0.8, 1.0], &[]);
     for order in ["monopole", "quadrupole"] {
         let series: Vec<_> = points.iter().filter(|p| p.series == order).collect();
@@ -14,10 +15,19 @@ fn smaller_opening_angle_gives_smaller_error_and_more_time() {
         for pair in series.windows(2) {
             assert!(pair[0].error < pair[1].error, "{order}: error must grow with θ: {:?} vs {:?}", pair[0], pair[1]);
         }
+        for pair in series.windows(2) {
+            assert!(
+                pair[0].interactions > pair[1].interactions,
+                "{order}: work must fall as θ grows: {} vs {}",
+                pair[0].interactions,
+                pair[1].interactions
+            );
+        }
         assert!(
-            series[0].seconds > 2.0 * series[4].seconds,
-            "{order}: θ = 0.2 must cost more than θ = 1.0: {:?}",
-            series
+            series[0].interactions > 5 * series[4].interactions,
+            "{order}: θ = 0.2 does {} interactions, θ = 1.0 {}",
+            series[0].interactions,
+            series[4].interactions
         );
     }
 }
@@ -33,6 +43,20 @@ fn quick_study_writes_csv_plots_and_report() {
     assert!(points.iter().all(|p| p.error.is_finite() && p.seconds > 0.0), "{points:?}");
     let report = std::fs::read_to_string(out_dir.join("report.md")).unwrap();
     assert!(report.contains("Fitted cost exponent"));
+    // Every Markdown table row has as many cells as its header: a `|` inside a cell (the
+    // integration metric `max |dE/E0|`) must be escaped, or the table breaks on rendering.
+    let cells = |line: &str| line.replace("\\|", "").matches('|').count();
+    let mut header = None;
+    for line in report.lines() {
+        if !line.starts_with('|') {
+            header = None;
+            continue;
+        }
+        match header {
+            None => header = Some(cells(line)),
+            Some(n) => assert_eq!(cells(line), n, "table row with a different cell count: {line}"),
+        }
+    }
     let csv = std::fs::read_to_string(out_dir.join("cost.csv")).unwrap();
     assert_eq!(csv.lines().count(), points.len() + 1);
     std::fs::remove_dir_all(&out_dir).ok();

@@ -183,3 +183,74 @@ fn a_lower_dimensional_run_rejects_scenes_it_cannot_represent() {
     let e = Simulation::with_initial_conditions(scene, ic).err().expect("gravity in a 1D run").to_string();
     assert!(e.contains("self-gravity is three-dimensional"), "{e}");
 }
+
+#[test]
+fn self_gravity_in_a_periodic_box_is_refused_naming_both_fields() {
+    // The tree and direct solvers are open-space sums: in the Sedov scene's periodic box they
+    // would give forces that jump at the faces. The combination is an error that names the
+    // gravity block and the initial conditions that make the box.
+    let mut scene = Scene::from_json(include_str!("../../scenes/sedov.json"), "sedov.json").unwrap();
+    scene.gravity = Some(treesph::gravity::GravityParams { softening: 0.01, ..Default::default() });
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::SedovBlast {
+        spacing: 0.1,
+        energy: 1.0,
+        background_pressure: 1e-6,
+        injection_neighbours: 8,
+        lattice: Default::default(),
+    };
+    let e = Simulation::from_scene(scene).err().expect("periodic self-gravity must be refused").to_string();
+    assert!(e.contains("gravity") && e.contains("initial_conditions") && e.contains("periodic"), "{e}");
+}
+
+#[test]
+fn gadget_files_keep_a_cubic_periodic_box_and_refuse_one_they_cannot_express() {
+    // The Sedov scene's box [-1/2, 1/2)³ is written as BoxSize = 1 with positions shifted into
+    // [0, 1) (what other codes expect) and treesph's origin in the header note; read back as
+    // initial conditions, the run has the same periodic box and the same positions.
+    let mut scene = Scene::from_json(include_str!("../../scenes/sedov.json"), "sedov.json").unwrap();
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::SedovBlast {
+        spacing: 0.1,
+        energy: 1.0,
+        background_pressure: 1e-6,
+        injection_neighbours: 8,
+        lattice: Default::default(),
+    };
+    scene.output.snapshot_times.clear();
+    let mut sim = Simulation::from_scene(scene.clone()).unwrap();
+    sim.start().unwrap();
+    let dir = std::env::temp_dir().join(format!("treesph-box-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("sedov.gadget");
+    snapshot::write(&path, &sim.particles, 0.0, "wendland_c4", Precision::Double).unwrap();
+    let snap = snapshot::read(&path).unwrap();
+    assert_eq!(snap.box_size, 1.0);
+    assert_eq!(snap.domain(), sim.particles.domain);
+    // On disk the positions lie in [0, BoxSize).
+    let raw = std::fs::read(&path).unwrap();
+    let first_x = f64::from_le_bytes(raw[268..276].try_into().unwrap());
+    assert!((0.0..1.0).contains(&first_x), "x on disk = {first_x}");
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    let loaded = Simulation::from_scene(scene).unwrap();
+    assert_eq!(loaded.particles.domain, sim.particles.domain);
+    for (a, b) in loaded.particles.positions.iter().zip(&sim.particles.positions) {
+        assert!((*a - *b).length() < 1e-12, "{a} vs {b}");
+    }
+    // A file from another code with BoxSize > 0 and no treesph note is the cube [0, L)³.
+    let mut foreign = raw.clone();
+    let note_start = 4 + 196;
+    foreign[note_start..4 + 256].iter_mut().for_each(|b| *b = 0);
+    std::fs::write(&path, &foreign).unwrap();
+    let d = snapshot::read(&path).unwrap().domain();
+    assert_eq!(d, treesph::core::Domain::periodic_box(glam::DVec3::ZERO, glam::DVec3::ONE, [true; 3]));
+    // The Sod slab (2 × w × w, periodic on all axes) cannot be written in format 1: a clear
+    // error naming the box, and a run asking for snapshots of it stops before it starts.
+    let mut sod = Scene::from_json(include_str!("../../scenes/sod.json"), "sod.json").unwrap();
+    sod.initial_conditions =
+        treesph::scene::InitialConditionsSpec::SodTube { spacing: 0.04, width: 0.8, lattice: Default::default() };
+    sod.output.snapshot_times = vec![0.1];
+    let mut run = Simulation::from_scene(sod).unwrap();
+    let e = run.run(&dir.join("sod"), &mut |_| {}).err().expect("an inexpressible box").to_string();
+    assert!(e.contains("output.snapshot_times") && e.contains("BoxSize") && e.contains("periodic"), "{e}");
+    assert_eq!(run.step, 0, "the run stopped before its first step");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -162,6 +162,7 @@ pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
         Ic::GadgetFile { ref path } => {
             let snap = snapshot::read(path)?;
             let [n_gas, _, n_sinks] = snap.kind_counts();
+            let domain = snap.domain();
             if (n_gas > 0) != scene.hydro.is_some() {
                 let need = if n_gas > 0 { "present" } else { "absent" };
                 return Err(Error::field(
@@ -175,7 +176,7 @@ pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
                 masses: snap.masses,
                 internal_energy: snap.gas.map(|g| g.0),
                 sink_accretion_radius: vec![0.0; n_sinks],
-                domain: treesph_core::Domain::open(),
+                domain,
             }
         }
     })
@@ -213,6 +214,16 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
     let sink_radii = ic.sink_accretion_radius;
     let mut p = Particles::with_kinds(ic.positions, ic.velocities, ic.masses, counts);
     p.domain = ic.domain;
+    if scene.gravity.is_some() && p.domain.is_periodic() {
+        // The tree and direct solvers sum over one copy of the particles in open space; in a
+        // periodic box the forces would jump at the faces (periodic gravity needs Ewald
+        // summation, Hernquist, Bouchet & Suto 1991).
+        return Err(Error::field(
+            "gravity",
+            "self-gravity is open-space (no Ewald summation), but `initial_conditions` make a periodic box: \
+             remove the gravity block or use initial conditions in open space",
+        ));
+    }
     if !sink_radii.is_empty() {
         p.sinks = Some(treesph_core::SinkFields::new(sink_radii));
     }
@@ -392,6 +403,10 @@ impl Simulation {
     /// Runs the whole scene, writing outputs into `out_dir` (created if needed): `energy.csv`
     /// (rewritten atomically as the run goes), snapshots, plots, `work.txt`.
     pub fn run(&mut self, out_dir: &Path, progress: &mut dyn FnMut(&Simulation)) -> Result<RunSummary> {
+        if !self.scene.output.snapshot_times.is_empty() {
+            snapshot::expressible_box(&self.particles.domain)
+                .map_err(|m| Error::field("output.snapshot_times", format!("{m}; remove the snapshot times")))?;
+        }
         std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
         let precision = self.scene.output.snapshot_precision;
         let kernel = self.scene.hydro.as_ref().map_or("none", |h| h.kernel.name());

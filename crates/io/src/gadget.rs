@@ -25,11 +25,19 @@
 //! `flag_metals i32`, `npartTotalHighWord[6] u32`, `flag_entropy_instead_u i32`, then zero
 //! padding to 256 bytes. treesph writes the kernel name and `h = support radius` into the
 //! padding as ASCII (`treesph h=support kernel=<name>`), which GADGET readers ignore.
+//!
+//! **The box.** Format 1 has one `BoxSize`: a cube `[0, BoxSize)³` periodic along every axis
+//! (0 for open space). A cubic box periodic along all three axes is written so, its positions
+//! shifted into `[0, BoxSize)` as other codes expect, with treesph's own origin in the header
+//! note (`origin=x,y,z`) so that treesph reads back the original frame. Any other box (a slab
+//! periodic along some axes only, unequal edges: the Sod tube, the 2D Sedov plane) cannot be
+//! expressed, and writing it is an error ([`expressible_box`]) rather than a file on which
+//! other codes would wrap the wrong axes.
 
 use crate::{write_atomically, IoError as Error, Result};
 use glam::DVec3;
 use std::path::Path;
-use treesph_core::{GasFields, Kind, Particles};
+use treesph_core::{Domain, GasFields, Kind, Particles};
 
 /// Float width of the particle blocks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
@@ -50,6 +58,9 @@ pub struct Snapshot {
     pub time: f64,
     /// Box size (0 for open space).
     pub box_size: f64,
+    /// Origin of the periodic box in the frame of the run that wrote it (from the treesph note;
+    /// zero for other codes' files). Positions are already shifted back by it.
+    pub origin: DVec3,
     /// Particle counts per GADGET type.
     pub counts: [u32; 6],
     /// Positions (in type order: gas first).
@@ -67,6 +78,8 @@ pub struct Snapshot {
 }
 
 const HEADER_BYTES: usize = 256;
+/// Where the header padding (after `flag_entropy_instead_u`) starts.
+const NOTE_OFFSET: usize = 196;
 
 fn record(out: &mut Vec<u8>, body: &[u8]) {
     let n = body.len() as u32;
@@ -90,8 +103,37 @@ fn vectors(values: &[DVec3], precision: Precision) -> Vec<u8> {
     floats(values.iter().flat_map(|v| [v.x, v.y, v.z]), precision)
 }
 
-/// Encodes particles as a GADGET format-1 file image.
-pub fn encode(particles: &Particles, time: f64, kernel_name: &str, precision: Precision) -> Vec<u8> {
+/// The cube `(edge, origin)` that format 1 writes for `domain`: `None` for open space, an
+/// error naming the box when it is periodic but not a cube periodic along all three axes.
+pub fn expressible_box(domain: &Domain) -> std::result::Result<Option<(f64, DVec3)>, String> {
+    if !domain.is_periodic() {
+        return Ok(None);
+    }
+    let l = domain.length;
+    let cubic = (l.x - l.y).abs() <= 1e-12 * l.x && (l.x - l.z).abs() <= 1e-12 * l.x;
+    if domain.periodic == [true; 3] && cubic {
+        return Ok(Some((l.x, domain.min)));
+    }
+    let axes: Vec<&str> = ["x", "y", "z"].into_iter().zip(domain.periodic).filter(|a| a.1).map(|a| a.0).collect();
+    Err(format!(
+        "GADGET format 1 stores one cubic periodic box (BoxSize), but this box is {} x {} x {} periodic along {}: \
+         other codes would wrap the wrong axes",
+        l.x,
+        l.y,
+        l.z,
+        axes.join(", ")
+    ))
+}
+
+/// Encodes particles as a GADGET format-1 file image; an error if the box cannot be expressed
+/// ([`expressible_box`]).
+pub fn encode(
+    particles: &Particles,
+    time: f64,
+    kernel_name: &str,
+    precision: Precision,
+) -> std::result::Result<Vec<u8>, String> {
+    let cube = expressible_box(&particles.domain)?;
     let n = particles.len();
     let mut counts = [0u32; 6];
     for kind in Kind::ALL {
@@ -114,7 +156,8 @@ pub fn encode(particles: &Particles, time: f64, kernel_name: &str, precision: Pr
     }
     header.extend_from_slice(&0i32.to_le_bytes()); // flag_cooling
     header.extend_from_slice(&1i32.to_le_bytes()); // num_files
-    let box_size = if particles.domain.is_periodic() { particles.domain.length.max_element() } else { 0.0 };
+    let box_size = cube.map_or(0.0, |c| c.0);
+    let origin = cube.map_or(DVec3::ZERO, |c| c.1);
     for v in [box_size, 0.0, 0.0, 1.0] {
         header.extend_from_slice(&v.to_le_bytes());
     }
@@ -124,13 +167,28 @@ pub fn encode(particles: &Particles, time: f64, kernel_name: &str, precision: Pr
         header.extend_from_slice(&0u32.to_le_bytes());
     }
     header.extend_from_slice(&0i32.to_le_bytes()); // flag_entropy_instead_u
-    let note = format!("treesph h=support kernel={kernel_name}");
+    let mut note = format!("treesph h=support kernel={kernel_name}");
+    if origin != DVec3::ZERO {
+        note.push_str(&format!(" origin={},{},{}", origin.x, origin.y, origin.z));
+    }
+    if note.len() > HEADER_BYTES - NOTE_OFFSET {
+        return Err(format!(
+            "the header note `{note}` does not fit the {} bytes of header padding (box origin too long)",
+            HEADER_BYTES - NOTE_OFFSET
+        ));
+    }
     header.extend_from_slice(&note.as_bytes()[..note.len().min(HEADER_BYTES - header.len())]);
     header.resize(HEADER_BYTES, 0);
 
     let mut out = Vec::with_capacity(n * 64 + 512);
     record(&mut out, &header);
-    record(&mut out, &vectors(&particles.positions, precision));
+    if cube.is_some() {
+        let domain = particles.domain;
+        let shifted: Vec<DVec3> = particles.positions.iter().map(|x| domain.wrap(*x) - origin).collect();
+        record(&mut out, &vectors(&shifted, precision));
+    } else {
+        record(&mut out, &vectors(&particles.positions, precision));
+    }
     record(&mut out, &vectors(&particles.velocities, precision));
     let wide_ids = particles.ids.iter().any(|&id| id > u32::MAX as u64);
     let mut ids = Vec::with_capacity(n * 8);
@@ -149,12 +207,14 @@ pub fn encode(particles: &Particles, time: f64, kernel_name: &str, precision: Pr
         record(&mut out, &floats(density.iter().copied(), precision));
         record(&mut out, &floats(smoothing_length.iter().copied(), precision));
     }
-    out
+    Ok(out)
 }
 
-/// Writes a snapshot atomically.
+/// Writes a snapshot atomically; an error (naming the file) if the box cannot be expressed.
 pub fn write(path: &Path, particles: &Particles, time: f64, kernel_name: &str, precision: Precision) -> Result<()> {
-    write_atomically(path, &encode(particles, time, kernel_name, precision))
+    let bytes = encode(particles, time, kernel_name, precision)
+        .map_err(|message| Error::Format { path: path.to_path_buf(), message })?;
+    write_atomically(path, &bytes)
 }
 
 struct Reader<'a> {
@@ -209,6 +269,16 @@ fn to_vectors(v: Vec<f64>) -> Vec<DVec3> {
 }
 
 impl Snapshot {
+    /// The domain the file describes: open space for BoxSize 0, else the periodic cube
+    /// `[origin, origin + BoxSize)³`.
+    pub fn domain(&self) -> Domain {
+        if self.box_size > 0.0 {
+            Domain::periodic_box(self.origin, DVec3::splat(self.box_size), [true; 3])
+        } else {
+            Domain::open()
+        }
+    }
+
     /// Particles per kind (gas = type 0, collisionless = types 1–4, sinks = type 5).
     pub fn kind_counts(&self) -> [usize; 3] {
         let c = |k: usize| self.counts[k] as usize;
@@ -243,8 +313,8 @@ pub fn read(path: &Path) -> Result<Snapshot> {
     }
     let mass_table: Vec<f64> = (0..6).map(|k| f64_at(24 + 8 * k)).collect();
     let time = f64_at(72);
-    let box_size = f64_at(120);
-    let note_bytes = &header[196..];
+    let box_size = f64_at(128);
+    let note_bytes = &header[NOTE_OFFSET..];
     let note =
         String::from_utf8_lossy(&note_bytes[..note_bytes.iter().position(|&b| b == 0).unwrap_or(note_bytes.len())])
             .into_owned();
@@ -286,5 +356,20 @@ pub fn read(path: &Path) -> Result<Snapshot> {
     } else {
         None
     };
-    Ok(Snapshot { time, box_size, counts, positions, velocities, ids, masses, gas, note })
+    let origin = note
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("origin="))
+        .and_then(|o| {
+            let v: Vec<f64> = o.split(',').filter_map(|c| c.parse().ok()).collect();
+            (v.len() == 3).then(|| DVec3::new(v[0], v[1], v[2]))
+        })
+        .unwrap_or(DVec3::ZERO);
+    let mut positions = positions;
+    if box_size > 0.0 && origin != DVec3::ZERO {
+        positions.iter_mut().for_each(|x| *x += origin);
+    }
+    if !(box_size.is_finite() && box_size >= 0.0) {
+        return Err(Error::Format { path: path.into(), message: format!("BoxSize {box_size} is not a length") });
+    }
+    Ok(Snapshot { time, box_size, origin, counts, positions, velocities, ids, masses, gas, note })
 }

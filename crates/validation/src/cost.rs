@@ -47,6 +47,10 @@ pub struct Point {
     pub seconds: f64,
     /// Particles.
     pub particles: usize,
+    /// Exact work count of the configuration where one is defined (gravity: tree
+    /// interactions of one evaluation; 0 elsewhere). Tests compare costs on it, never on wall
+    /// time.
+    pub interactions: u64,
 }
 
 /// Options of a study run.
@@ -89,6 +93,7 @@ fn force_point(
         error_max: e.max,
         seconds,
         particles,
+        interactions: 0,
     }
 }
 
@@ -106,17 +111,17 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
         .expect("finite Plummer sphere");
         let mut acc = vec![DVec3::ZERO; ic.len()];
         let mut pot = vec![0.0; ic.len()];
-        tree.add_gravity(params, Targets::All, previous, &mut acc, &mut pot);
-        acc
+        let interactions = tree.add_gravity(params, Targets::All, previous, &mut acc, &mut pot);
+        (acc, interactions)
     };
     let mut points = Vec::new();
     for (order, name) in [(MultipoleOrder::Monopole, "monopole"), (MultipoleOrder::Quadrupole, "quadrupole")] {
         for &theta in thetas {
             let params =
                 GravityParams { opening: Opening::Geometric { theta }, order, softening, ..Default::default() };
-            let (seconds, acc) = time_best(3, || evaluate(&params, None));
+            let (seconds, (acc, interactions)) = time_best(3, || evaluate(&params, None));
             let e = treesph_analysis::errors::relative_force_errors(&acc, &exact);
-            points.push(force_point(name, theta, &e, seconds, n));
+            points.push(Point { interactions, ..force_point(name, theta, &e, seconds, n) });
         }
     }
     // The relative criterion needs |a_old|: the exact accelerations stand in for the previous
@@ -127,9 +132,9 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
             softening,
             ..Default::default()
         };
-        let (seconds, acc) = time_best(3, || evaluate(&params, Some(&exact)));
+        let (seconds, (acc, interactions)) = time_best(3, || evaluate(&params, Some(&exact)));
         let e = treesph_analysis::errors::relative_force_errors(&acc, &exact);
-        points.push(force_point("relative", alpha, &e, seconds, n));
+        points.push(Point { interactions, ..force_point("relative", alpha, &e, seconds, n) });
     }
     points
 }
@@ -166,6 +171,7 @@ pub fn hydro_study(tile: usize, multiples: &[f64]) -> Vec<Point> {
                 error_max: f64::NAN,
                 seconds,
                 particles: n,
+                interactions: 0,
             });
         }
     }
@@ -204,6 +210,7 @@ pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
                 error_max: f64::NAN,
                 seconds,
                 particles: sim.particles.len(),
+                interactions: 0,
             });
         }
     }
@@ -243,6 +250,7 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
             error_max: f64::NAN,
             seconds,
             particles: sim.particles.len(),
+            interactions: 0,
         });
         Ok(())
     };
@@ -283,6 +291,7 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             error_max: f64::NAN,
             seconds,
             particles: sim.particles.len(),
+            interactions: 0,
         });
     }
     for &n in gravity_sizes {
@@ -309,6 +318,7 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             error_max: f64::NAN,
             seconds,
             particles: n,
+            interactions: 0,
         });
     }
     Ok(points)
@@ -404,7 +414,7 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
         }
         s.push_str(&format!(
             "## {study}\n\n| series | parameter | {} | p50 | max | seconds | N |\n|---|---|---|---|---|---|---|\n",
-            mine[0].metric
+            markdown_cell(mine[0].metric)
         ));
         for p in &mine {
             let opt = |v: f64| if v.is_nan() { "–".to_string() } else { format!("{v:.2e}") };
@@ -430,6 +440,11 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
         }
     }
     s
+}
+
+/// A table cell: `|` (as in `max |dE/E0|`) would end the cell in Markdown, so it is escaped.
+pub fn markdown_cell(text: &str) -> String {
+    text.replace('|', "\\|")
 }
 
 /// Error budgets: (name, gravity p99 force error, rms glass density error, max |ΔE/E₀|).
