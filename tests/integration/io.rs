@@ -249,7 +249,7 @@ fn gadget_files_keep_a_cubic_periodic_box_and_refuse_one_they_cannot_express() {
         treesph::scene::InitialConditionsSpec::SodTube { spacing: 0.04, width: 0.8, lattice: Default::default() };
     sod.output.snapshot_times = vec![0.1];
     let mut run = Simulation::from_scene(sod).unwrap();
-    let e = run.run(&dir.join("sod"), &mut |_| {}).err().expect("an inexpressible box").to_string();
+    let e = run.run(&dir.join("sod"), &mut |_| {}).expect_err("an inexpressible box").to_string();
     assert!(e.contains("output.snapshot_times") && e.contains("BoxSize") && e.contains("periodic"), "{e}");
     assert_eq!(run.step, 0, "the run stopped before its first step");
     std::fs::remove_dir_all(&dir).ok();
