@@ -63,11 +63,14 @@ pub enum Counter {
     ExternalPotentialEvaluations,
     /// Gas-field allocations (a gravity-only scene must have none).
     GasAllocations,
+    /// Times the internal-energy limiter bound (a half kick or prediction that would have
+    /// removed more than half of a particle's `u`).
+    EnergyLimiterActivations,
 }
 
 impl Counter {
     /// Every counter, in report order.
-    pub const ALL: [Counter; 7] = [
+    pub const ALL: [Counter; 8] = [
         Counter::TreeBuilds,
         Counter::MultipoleNodes,
         Counter::NeighbourSearches,
@@ -75,6 +78,7 @@ impl Counter {
         Counter::GravityInteractions,
         Counter::ExternalPotentialEvaluations,
         Counter::GasAllocations,
+        Counter::EnergyLimiterActivations,
     ];
 
     /// Name used in reports.
@@ -87,6 +91,7 @@ impl Counter {
             Counter::GravityInteractions => "gravity interactions",
             Counter::ExternalPotentialEvaluations => "external potential evaluations",
             Counter::GasAllocations => "gas field allocations",
+            Counter::EnergyLimiterActivations => "internal-energy limiter activations",
         }
     }
 }

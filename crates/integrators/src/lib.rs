@@ -26,16 +26,21 @@
 //! after the closing kick), symmetric about the force evaluation.
 //!
 //! ## Internal-energy limiter
-//! A half kick may not remove more than half of a particle's internal energy
-//! (`u ← max(u + Δu, u/2)`), as GADGET-2 limits entropy changes; it only acts where the
-//! timestep is too long for adiabatic cooling and keeps `u` positive.
+//! No half kick may remove more than half of a particle's internal energy
+//! (`u ← max(u + Δu, u/2)`), as GADGET-2 limits entropy changes: the opening kick, the
+//! prediction of `u` for the force evaluation and the closing kick all go through the same
+//! limiter, so `u` stays positive and the EOS never sees a negative prediction. It acts only
+//! where the step is too long for the cooling rate; every activation is counted in the
+//! [`WorkLog`] (`internal-energy limiter activations`).
 #![warn(missing_docs)]
 
 use glam::DVec3;
 use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use treesph_core::{positive, CoreError, FieldError, ForceModel, Module, Particles, SourceTerms, Targets, WorkLog};
+use treesph_core::{
+    positive, CoreError, Counter, FieldError, ForceModel, Module, Particles, SourceTerms, Targets, WorkLog,
+};
 
 /// The integrator's own timestep bounds (the scene's `integrator` block); the physical
 /// criteria come from the modules.
@@ -94,15 +99,38 @@ impl TimestepCriteria {
     }
 }
 
-/// Kick–drift–kick leapfrog with a global step. Keeps scratch copies of the old rates.
+/// Kick–drift–kick leapfrog with a global step. Keeps scratch copies of the old rates and of
+/// the half-kicked internal energy.
 #[derive(Debug, Clone, Default)]
 pub struct Leapfrog {
     old_acceleration: Vec<DVec3>,
     old_energy_rate: Vec<f64>,
+    half_kicked_energy: Vec<f64>,
 }
 
-fn half_kick_energy(u: &mut [f64], rate: &[f64], half_dt: f64) {
-    u.par_iter_mut().zip(rate.par_iter()).for_each(|(u, du)| *u = (*u + du * half_dt).max(0.5 * *u));
+/// `u + Δu`, but never below `u/2`: the internal-energy limiter (GADGET-2 limits entropy
+/// changes the same way). Returns the new value and whether the limiter bound.
+#[inline(always)]
+fn limited(u: f64, change: f64) -> (f64, bool) {
+    let floor = 0.5 * u;
+    let new = u + change;
+    if new < floor {
+        (floor, true)
+    } else {
+        (new, false)
+    }
+}
+
+/// `to[i] ← limited(from[i], rate[i] · half_dt)`; returns how often the limiter bound.
+fn limited_half_kick(to: &mut [f64], from: &[f64], rate: &[f64], half_dt: f64) -> u64 {
+    to.par_iter_mut()
+        .zip(from.par_iter().zip(rate.par_iter()))
+        .map(|(u, (&u0, &du))| {
+            let (new, bound) = limited(u0, du * half_dt);
+            *u = new;
+            bound as u64
+        })
+        .sum()
 }
 
 impl Leapfrog {
@@ -139,6 +167,7 @@ impl Leapfrog {
         }
         let half = 0.5 * dt;
         let evolve_u = forces.evolves_internal_energy();
+        let mut limiter = 0u64;
         work.time(Module::Integration, |_| {
             // Kick, drift, predict: v ← v + a Δt/2, x ← x + v Δt, v ← v + a Δt/2 (prediction).
             let domain = particles.domain;
@@ -164,7 +193,14 @@ impl Leapfrog {
                     .for_each(|(h, div)| *h *= (div * dt / 3.0).clamp(-1.0, 1.0).exp());
             }
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
-                half_kick_energy(&mut gas.internal_energy, &gas.internal_energy_rate, half);
+                self.half_kicked_energy.clear();
+                self.half_kicked_energy.extend_from_slice(&gas.internal_energy);
+                limiter += limited_half_kick(
+                    &mut gas.internal_energy,
+                    &self.half_kicked_energy,
+                    &gas.internal_energy_rate,
+                    half,
+                );
                 self.old_energy_rate.clear();
                 self.old_energy_rate.extend_from_slice(&gas.internal_energy_rate);
             }
@@ -172,11 +208,13 @@ impl Leapfrog {
         sources.kick(particles, Targets::All, half, work)?;
         work.time(Module::Integration, |_| {
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
-                // Predict u with the old rate as well; corrected after the force evaluation.
-                gas.internal_energy
-                    .par_iter_mut()
-                    .zip(self.old_energy_rate.par_iter())
-                    .for_each(|(u, du)| *u += du * half);
+                // Predict u to the end of the step with the old rate, through the same limiter;
+                // the closing kick restarts from the half-kicked value (kept here, after the
+                // source terms' kick) with the new rate.
+                self.half_kicked_energy.clear();
+                self.half_kicked_energy.extend_from_slice(&gas.internal_energy);
+                limiter +=
+                    limited_half_kick(&mut gas.internal_energy, &self.half_kicked_energy, &self.old_energy_rate, half);
             }
             if let Some(gas) = &mut particles.gas {
                 gas.evaluation_interval = dt;
@@ -191,12 +229,15 @@ impl Leapfrog {
                 .zip(particles.accelerations.par_iter().zip(self.old_acceleration.par_iter()))
                 .for_each(|(v, (a_new, a_old))| *v += half * (*a_new - *a_old));
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
-                gas.internal_energy
-                    .par_iter_mut()
-                    .zip(gas.internal_energy_rate.par_iter().zip(self.old_energy_rate.par_iter()))
-                    .for_each(|(u, (du_new, du_old))| *u = (*u + half * (du_new - du_old)).max(0.0));
+                limiter += limited_half_kick(
+                    &mut gas.internal_energy,
+                    &self.half_kicked_energy,
+                    &gas.internal_energy_rate,
+                    half,
+                );
             }
         });
+        work.count(Counter::EnergyLimiterActivations, limiter);
         sources.kick(particles, Targets::All, half, work)
     }
 }
@@ -288,6 +329,53 @@ mod tests {
         }
         let err = (p.positions[0] - start).length();
         assert!(err < 1e-10, "returned {err:e} away from the start");
+    }
+
+    /// Gas cooling at a constant rate `rate` (du/dt < 0) far too fast for the step, with no
+    /// forces; records the smallest `u` the force evaluation sees.
+    struct FastCooling {
+        rate: f64,
+        smallest_seen: f64,
+    }
+
+    impl ForceModel for FastCooling {
+        fn evaluate(&mut self, p: &mut Particles, _: Targets<'_>, _: &mut WorkLog) -> Result<(), CoreError> {
+            let gas = p.gas.as_mut().unwrap();
+            self.smallest_seen = gas.internal_energy.iter().copied().fold(self.smallest_seen, f64::min);
+            gas.internal_energy_rate.iter_mut().for_each(|du| *du = self.rate);
+            Ok(())
+        }
+        fn limit_timesteps(&self, _: &Particles, _: &mut [f64]) {}
+        fn evolves_internal_energy(&self) -> bool {
+            true
+        }
+    }
+
+    #[test]
+    fn the_energy_limiter_acts_alike_on_both_kicks_and_the_prediction_and_is_counted() {
+        // u = 1 with du/dt = −10 over Δt = 1: each unlimited half kick would remove 5. With one
+        // limiter for all three updates, the opening kick leaves 1/2, the prediction the force
+        // evaluation sees 1/4 (not −4.5, which an unlimited prediction gives and the EOS would
+        // read as 0) and the closing kick 1/4: three activations per particle.
+        let mut p = Particles::with_kinds(vec![DVec3::ZERO; 2], vec![DVec3::ZERO; 2], vec![1.0; 2], [2, 0, 0]);
+        p.gas = Some(treesph_core::GasFields::new(vec![1.0; 2], vec![0.1; 2]));
+        let mut forces = FastCooling { rate: -10.0, smallest_seen: f64::INFINITY };
+        let mut lf = Leapfrog::new();
+        let mut work = WorkLog::new();
+        lf.initialise(&mut p, &mut forces, &mut work).unwrap();
+        lf.step(&mut p, &mut forces, &mut (), 1.0, &mut work).unwrap();
+        assert_eq!(forces.smallest_seen, 0.25, "the prediction the forces saw");
+        assert_eq!(p.gas.as_ref().unwrap().internal_energy, vec![0.25; 2]);
+        assert_eq!(work.get(Counter::EnergyLimiterActivations), 6);
+        // A gentle rate never triggers it and the kicks are the plain KDK ones: u = 1 − 0.1.
+        let mut p2 = Particles::with_kinds(vec![DVec3::ZERO], vec![DVec3::ZERO], vec![1.0], [1, 0, 0]);
+        p2.gas = Some(treesph_core::GasFields::new(vec![1.0], vec![0.1]));
+        let mut gentle = FastCooling { rate: -0.1, smallest_seen: f64::INFINITY };
+        let mut work = WorkLog::new();
+        lf.initialise(&mut p2, &mut gentle, &mut work).unwrap();
+        lf.step(&mut p2, &mut gentle, &mut (), 1.0, &mut work).unwrap();
+        assert!((p2.gas.as_ref().unwrap().internal_energy[0] - 0.9).abs() < 1e-15);
+        assert_eq!(work.get(Counter::EnergyLimiterActivations), 0);
     }
 
     #[test]
