@@ -85,6 +85,9 @@ fn an_isolated_particle_takes_the_smoothing_length_cap() {
     let far = sim.particles.positions.iter().position(|p| p.x > 10.0).unwrap();
     assert_eq!(gas.smoothing_length[far], 1.0);
     assert!(gas.density[far] > 0.0 && gas.neighbour_count[far] == 1);
+    // Its h no longer follows its density, so there is no grad-h correction: f = 1 (GADGET-4
+    // sets the same; the full formula gives Ω → 0 for a lone particle, floored to f = 5).
+    assert_eq!(gas.grad_h_factor[far], 1.0);
     sim.advance_to(0.01, &mut |_| {}).unwrap();
     assert_healthy(&sim, "isolated");
 }

@@ -59,6 +59,8 @@ pub struct DensitySolution {
     pub neighbour_count: u32,
     /// Tree walks spent (1 unless the cache had to grow).
     pub walks: u32,
+    /// True when `h` was held at `max_smoothing_length` (then `h` does not follow `ρ`).
+    pub capped: bool,
 }
 
 /// The neighbour cache reaches `CACHE_MARGIN · h`: enough for the few per cent h changes per
@@ -139,6 +141,7 @@ pub fn solve<K: Kernel>(
                 density_derivative: drho,
                 neighbour_count: count,
                 walks,
+                capped: true,
             });
         }
         let df = volume * (dimensions as f64 * rho / h + drho);
@@ -171,6 +174,7 @@ pub fn solve<K: Kernel>(
                 density_derivative: drho,
                 neighbour_count: count,
                 walks,
+                capped: false,
             });
         }
         h = next;

@@ -422,11 +422,15 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                         div -= nb.mass * v_ij.dot(grad);
                         curl += nb.mass * v_ij.cross(grad);
                     }
-                    // f_i = [1 + (h/dρ) ∂ρ/∂h]⁻¹ (Springel & Hernquist 2002 eq. 8; d = 3). For a particle
-                    // alone in its kernel the bracket → 0; it is floored at 0.2 (f ≤ 5), a
-                    // documented limiter that leaves the energy identity intact.
+                    // f_i = [1 + (h/dρ) ∂ρ/∂h]⁻¹ (Springel & Hernquist 2002 eq. 8; d = 3). The
+                    // grad-h term exists because h follows ρ; where it does not, f = 1, as
+                    // GADGET-4's density loop sets it: when h is held at the cap, and when the
+                    // bracket falls below 0.2 (a particle nearly alone in its kernel, where
+                    // ∂ρ/∂h ≈ −dρ/h and the factor would blow up). The same f_i enters the
+                    // momentum and energy equations, so the energy identity holds either way.
                     let d = kernel.dimensions() as f64;
-                    let omega = if F::GRAD_H { (1.0 + h / (d * rho) * sol.density_derivative).max(0.2) } else { 1.0 };
+                    let bracket = 1.0 + h / (d * rho) * sol.density_derivative;
+                    let omega = if F::GRAD_H && !sol.capped && bracket >= 0.2 { bracket } else { 1.0 };
                     Ok(DensityOutput {
                         smoothing_length: h,
                         density: rho,
