@@ -184,13 +184,9 @@ fn a_lower_dimensional_run_rejects_scenes_it_cannot_represent() {
     assert!(e.contains("self-gravity is three-dimensional"), "{e}");
 }
 
-#[test]
-fn self_gravity_in_a_periodic_box_is_refused_naming_both_fields() {
-    // The tree and direct solvers are open-space sums: in the Sedov scene's periodic box they
-    // would give forces that jump at the faces. The combination is an error that names the
-    // gravity block and the initial conditions that make the box.
+/// The Sedov scene (periodic box [-1/2, 1/2)³) at spacing 0.1.
+fn small_sedov_scene() -> Scene {
     let mut scene = Scene::from_json(include_str!("../../scenes/sedov.json"), "sedov.json").unwrap();
-    scene.gravity = Some(treesph::gravity::GravityParams { softening: 0.01, ..Default::default() });
     scene.initial_conditions = treesph::scene::InitialConditionsSpec::SedovBlast {
         spacing: 0.1,
         energy: 1.0,
@@ -198,6 +194,16 @@ fn self_gravity_in_a_periodic_box_is_refused_naming_both_fields() {
         injection_neighbours: 8,
         lattice: Default::default(),
     };
+    scene
+}
+
+#[test]
+fn self_gravity_in_a_periodic_box_is_refused_naming_both_fields() {
+    // The tree and direct solvers are open-space sums: in the Sedov scene's periodic box they
+    // would give forces that jump at the faces. The combination is an error that names the
+    // gravity block and the initial conditions that make the box.
+    let mut scene = small_sedov_scene();
+    scene.gravity = Some(treesph::gravity::GravityParams { softening: 0.01, ..Default::default() });
     let e = Simulation::from_scene(scene).err().expect("periodic self-gravity must be refused").to_string();
     assert!(e.contains("gravity") && e.contains("initial_conditions") && e.contains("periodic"), "{e}");
 }
@@ -207,14 +213,7 @@ fn gadget_files_keep_a_cubic_periodic_box_and_refuse_one_they_cannot_express() {
     // The Sedov scene's box [-1/2, 1/2)³ is written as BoxSize = 1 with positions shifted into
     // [0, 1) (what other codes expect) and treesph's origin in the header note; read back as
     // initial conditions, the run has the same periodic box and the same positions.
-    let mut scene = Scene::from_json(include_str!("../../scenes/sedov.json"), "sedov.json").unwrap();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::SedovBlast {
-        spacing: 0.1,
-        energy: 1.0,
-        background_pressure: 1e-6,
-        injection_neighbours: 8,
-        lattice: Default::default(),
-    };
+    let mut scene = small_sedov_scene();
     scene.output.snapshot_times.clear();
     let mut sim = Simulation::from_scene(scene.clone()).unwrap();
     sim.start().unwrap();

@@ -33,34 +33,13 @@ pub enum Error {
         /// The solver's error.
         source: CoreError,
     },
-    /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// A snapshot or data file is malformed.
-    #[error("{path}: {message}")]
-    Format {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong, with the byte offset where known.
-        message: String,
-    },
+    /// Reading or writing a file failed, or a file is malformed (names the file and, where
+    /// known, the byte offset).
+    #[error(transparent)]
+    File(#[from] treesph_io::IoError),
     /// Plot rendering failed.
     #[error(transparent)]
     Plot(#[from] treesph_plots::PlotError),
-}
-
-impl From<treesph_io::IoError> for Error {
-    fn from(e: treesph_io::IoError) -> Self {
-        match e {
-            treesph_io::IoError::Os { path, source } => Error::Io { path, source },
-            treesph_io::IoError::Format { path, message } => Error::Format { path, message },
-        }
-    }
 }
 
 /// Result with the driver's error.
@@ -74,7 +53,7 @@ impl Error {
 
     /// An OS error on `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+        Error::File(treesph_io::IoError::os(path, source))
     }
 }
 
