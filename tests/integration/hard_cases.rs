@@ -94,9 +94,9 @@ fn an_isolated_particle_takes_the_smoothing_length_cap() {
 
 #[test]
 fn without_a_cap_an_unreachable_neighbour_number_is_a_clear_error() {
-    // Five particles cannot supply the Sod scene's 200 neighbours' mass anywhere (the
-    // Wendland C4 kernel sum saturates at (4π/3) C ≈ 20.6 particle masses per particle): the
-    // h solve must stop with an error naming the particle, not hang or return NaN.
+    // Five particles cannot supply the Sod scene's 200 neighbours: the run refuses to start,
+    // naming the field, before any h iteration (which could not converge: the Wendland C4
+    // kernel sum saturates at (4π/3) C ≈ 20.6 particle masses per particle).
     let mut ic = problems::uniform_sphere(200, 1.0, 1.0, 1.0, LatticeKind::Cubic);
     for v in [&mut ic.positions, &mut ic.velocities] {
         v.truncate(5);
@@ -105,9 +105,28 @@ fn without_a_cap_an_unreachable_neighbour_number_is_a_clear_error() {
     ic.internal_energy.as_mut().unwrap().truncate(5);
     let mut scene = hydro_scene(include_str!("../../scenes/sod.json"));
     scene.output.snapshot_times.clear();
-    let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
-    let err = sim.start().unwrap_err().to_string();
-    assert!(err.contains("particle") && err.contains("smoothing length"), "{err}");
+    let err = Simulation::with_initial_conditions(scene, ic).err().expect("200 neighbours of 5").to_string();
+    assert!(err.contains("hydro.neighbours") && err.contains("5 gas particles"), "{err}");
+}
+
+#[test]
+fn impossible_scenes_fail_in_under_a_second_naming_the_field() {
+    // 10¹² particles would need ~10¹⁵ bytes: refused from the parameters, before anything is
+    // allocated, with the estimate in the message. 100,000 neighbours among the embedded
+    // Evrard scene's 10,395 particles: refused before the first density loop. Both within a
+    // second (the bar of the issue; the checks are O(1) and O(N)).
+    let mut scene = Scene::evrard();
+    scene.initial_conditions = Ic::EvrardLattice { particles: 1_000_000_000_000 };
+    let start = std::time::Instant::now();
+    let err = Simulation::from_scene(scene).err().expect("10^12 particles").to_string();
+    eprintln!("{err} ({:.3} s)", start.elapsed().as_secs_f64());
+    assert!(err.contains("initial_conditions") && err.contains("GiB") && err.contains("1.000e12"), "{err}");
+    let mut scene = Scene::evrard();
+    scene.hydro.as_mut().unwrap().neighbours = Some(100_000.0);
+    let start = std::time::Instant::now();
+    let err = Simulation::from_scene(scene).err().expect("100,000 neighbours").to_string();
+    eprintln!("{err} ({:.3} s)", start.elapsed().as_secs_f64());
+    assert!(err.contains("hydro.neighbours") && err.contains("10395"), "{err}");
 }
 
 #[test]

@@ -15,6 +15,7 @@
 
 pub mod error;
 mod explain;
+pub mod limits;
 pub mod physics;
 pub mod scene;
 pub mod simulation;

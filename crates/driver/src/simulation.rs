@@ -211,6 +211,7 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
             format!("the initial conditions hold {} gas particles: the scene needs a hydro block", counts[0]),
         ));
     }
+    crate::limits::check_neighbours(scene, counts[0])?;
     let sink_radii = ic.sink_accretion_radius;
     let mut p = Particles::with_kinds(ic.positions, ic.velocities, ic.masses, counts);
     p.domain = ic.domain;
@@ -272,6 +273,7 @@ impl Simulation {
     /// Builds the simulation a scene describes (no force evaluation yet).
     pub fn from_scene(scene: Scene) -> Result<Self> {
         scene.validate()?;
+        crate::limits::check_memory(&scene)?;
         let ic = initial_conditions(&scene)?;
         Self::with_initial_conditions(scene, ic)
     }

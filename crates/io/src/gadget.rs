@@ -286,6 +286,19 @@ impl Snapshot {
     }
 }
 
+/// Particles per kind (gas, collisionless, sinks) in a GADGET format-1 file, from its header
+/// alone: what a run may check before it reads (and allocates) the particles.
+pub fn read_counts(path: &Path) -> Result<[usize; 3]> {
+    use std::io::Read;
+    let mut head = [0u8; 4 + 24];
+    std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut head)).map_err(|e| Error::os(path, e))?;
+    if u32::from_le_bytes(head[..4].try_into().unwrap()) as usize != HEADER_BYTES {
+        return Err(Error::Format { path: path.into(), message: "byte 0: not a GADGET format-1 header record".into() });
+    }
+    let count = |k: usize| i32::from_le_bytes(head[4 + 4 * k..8 + 4 * k].try_into().unwrap()).max(0) as usize;
+    Ok([count(0), count(1) + count(2) + count(3) + count(4), count(5)])
+}
+
 /// Reads a GADGET format-1 snapshot (single file; f32 or f64 blocks; u32 or u64 ids). Blocks
 /// after MASS are read as gas fields only for the gas particles (type 0).
 pub fn read(path: &Path) -> Result<Snapshot> {

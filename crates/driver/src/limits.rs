@@ -1,0 +1,123 @@
+//! Limits that fail fast: before a scene allocates its particles, estimate what they will cost
+//! and refuse a run the machine cannot hold, with the estimate in the message; and refuse
+//! settings the particles cannot satisfy (more neighbours than gas particles) before any solver
+//! spends time on them.
+
+use crate::error::{Error, Result};
+use crate::scene::{InitialConditionsSpec as Ic, Scene};
+use std::f64::consts::PI;
+
+/// Bytes per particle held at the peak of a step, by what the scene turns on. Counted from the
+/// stored fields (f64 scalars, 24-byte vectors), the solvers' scratch and the trees:
+///
+/// * every particle: id, position, velocity, mass, acceleration and the integrator's copy of
+///   it (112 B), the Morton sort's keys and a field being permuted (44 B), the generator's
+///   arrays while the initial conditions are handed over (100 B);
+/// * with gravity: potentials, accelerations, the previous acceleration (64 B) and the tree:
+///   slot positions, masses, order, sort keys, nodes and moments at leaf size 4 (110 B);
+/// * for a gas particle: the 14 gas fields (132 B), the force loop's packed inputs (96 B),
+///   the neighbour tree (80 B), the density and force loops' outputs (96 B), the integrator's
+///   energy scratch (24 B).
+pub const BYTES_PER_PARTICLE: u64 = 112 + 44 + 100;
+/// Extra bytes per particle with gravity on.
+pub const GRAVITY_BYTES_PER_PARTICLE: u64 = 64 + 110;
+/// Extra bytes per gas particle.
+pub const GAS_BYTES_PER_PARTICLE: u64 = 132 + 96 + 80 + 96 + 24;
+
+/// The particles (gas, other) a scene's initial conditions will make, from their parameters
+/// alone (lattice counts are the volume over the spacing cubed; a GADGET file's header).
+pub fn estimated_particles(scene: &Scene) -> Result<(f64, f64)> {
+    let cube = |length: f64, spacing: f64| (length / spacing).powi(3);
+    let d = scene.hydro.as_ref().map_or(3, |h| h.dimensions);
+    Ok(match &scene.initial_conditions {
+        Ic::EvrardLattice { particles } | Ic::EvrardRandom { particles, .. } => (*particles as f64, 0.0),
+        Ic::UniformSphere { particles, .. } | Ic::PolytropeN1 { particles, .. } => (*particles as f64, 0.0),
+        Ic::BossBodenheimer { particles, .. } => (*particles as f64, 0.0),
+        Ic::Plummer { particles, .. } => (0.0, *particles as f64),
+        Ic::GasInPlummerHalo { gas_particles, halo_particles, .. } => (*gas_particles as f64, *halo_particles as f64),
+        // The light side has 1/8 of the dense side's particles.
+        Ic::SodTube { spacing, .. } if d == 1 => (1.125 / spacing, 0.0),
+        Ic::SodTube { spacing, width, .. } => ((width / spacing).powi(2) / spacing * 1.125, 0.0),
+        Ic::SedovBlast { spacing, .. } if d == 2 => ((2.0 / spacing).powi(2), 0.0),
+        Ic::SedovBlast { spacing, .. } => (cube(1.0, *spacing), 0.0),
+        Ic::NohImplosion { spacing, radius, .. } => (4.0 * PI / 3.0 * cube(*radius, *spacing), 0.0),
+        Ic::GreshoVortex { spacing, depth, .. } | Ic::KelvinHelmholtz { spacing, depth, .. } => {
+            (depth / spacing / (spacing * spacing), 0.0)
+        }
+        Ic::GadgetFile { path } => {
+            let [gas, other, sinks] = treesph_io::gadget::read_counts(path)?;
+            (gas as f64, (other + sinks) as f64)
+        }
+    })
+}
+
+/// Estimated peak memory of a scene in bytes.
+pub fn estimated_bytes(scene: &Scene) -> Result<f64> {
+    let (gas, other) = estimated_particles(scene)?;
+    let n = gas + other;
+    let gravity = if scene.gravity.is_some() || scene.external_potential.is_some() {
+        GRAVITY_BYTES_PER_PARTICLE as f64
+    } else {
+        0.0
+    };
+    let gas_bytes = if scene.hydro.is_some() { GAS_BYTES_PER_PARTICLE as f64 * gas } else { 0.0 };
+    Ok(n * (BYTES_PER_PARTICLE as f64 + gravity) + gas_bytes)
+}
+
+/// The memory the kernel says is available to a new process (`MemAvailable` in
+/// `/proc/meminfo`), or `None` where it cannot be read.
+pub fn available_memory() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024.0)
+}
+
+fn gib(bytes: f64) -> String {
+    format!("{:.3} GiB", bytes / (1u64 << 30) as f64)
+}
+
+/// Refuses a scene whose estimated peak memory exceeds what the machine has available, before
+/// anything is allocated; the error names the initial conditions and prints the estimate.
+pub fn check_memory(scene: &Scene) -> Result<()> {
+    let need = estimated_bytes(scene)?;
+    if !need.is_finite() || need > 1e30 {
+        return Err(Error::field(
+            "initial_conditions",
+            format!("asks for an unbounded number of particles ({need:e} bytes)"),
+        ));
+    }
+    if let Some(have) = available_memory() {
+        if need > have {
+            let (gas, other) = estimated_particles(scene)?;
+            return Err(Error::field(
+                "initial_conditions",
+                format!(
+                    "{:.3e} particles ({gas:.3e} gas) need an estimated {} but this machine has {} available",
+                    gas + other,
+                    gib(need),
+                    gib(have)
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a neighbour number the gas particles cannot supply: with `N_ngb` above the number of
+/// gas particles every smoothing length would have to span the whole gas.
+pub fn check_neighbours(scene: &Scene, gas_particles: usize) -> Result<()> {
+    if let Some(h) = &scene.hydro {
+        let n_ngb = h.neighbour_number();
+        if gas_particles > 0 && n_ngb > gas_particles as f64 {
+            return Err(Error::field(
+                "hydro.neighbours",
+                format!(
+                    "{n_ngb} neighbours exceed the {gas_particles} gas particles: every smoothing length would \
+                     span the whole gas"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
