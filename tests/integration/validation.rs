@@ -189,14 +189,28 @@ fn gas_in_live_halo(gas: usize, halo: usize, end: f64) -> HaloRun {
         let p = &s.particles;
         let h = p.range(Kind::Collisionless);
         let radii = v::lagrangian_radii_of(&p.positions[h.clone()], &p.masses[h], &[0.1, 0.5, 0.9]);
-        // Central gas density: the mean SPH density of the densest 2.5 % of the gas particles
-        // (the Plummer core is flat within ~0.5 a, so this is the central value smoothed by one
-        // kernel; taking the densest particles, rather than those nearest some centre, does not
-        // depend on where the core has wandered in the noisy halo potential).
-        let mut rho: Vec<f64> = p.gas.as_ref().unwrap().density.clone();
-        rho.sort_by(|a, b| b.total_cmp(a));
-        let core = (rho.len() / 40).max(1);
-        (radii, rho[..core].iter().sum::<f64>() / core as f64)
+        // Central gas density: the gas mass within 0.5 a of the gas's density centre (found by
+        // shrinking spheres, Power et al. 2003, so that the wandering of the core in the noisy
+        // halo potential does not count as a density change) over that sphere's volume.
+        let g = p.range(Kind::Gas);
+        let (x, m) = (&p.positions[g.clone()], &p.masses[g]);
+        let mut centre = x.iter().zip(m).map(|(x, m)| *m * *x).sum::<glam::DVec3>() / m.iter().sum::<f64>();
+        let mut radius = 4.0;
+        while radius > 0.5 {
+            let (mut sum, mut mass) = (glam::DVec3::ZERO, 0.0);
+            for (x, m) in x.iter().zip(m) {
+                if (*x - centre).length() < radius {
+                    sum += *m * *x;
+                    mass += m;
+                }
+            }
+            if mass > 0.0 {
+                centre = sum / mass;
+            }
+            radius *= 0.8;
+        }
+        let core: f64 = x.iter().zip(m).filter(|(x, _)| (**x - centre).length() < 0.5).map(|(_, m)| m).sum();
+        (radii, core / (4.0 * std::f64::consts::PI / 3.0 * 0.125))
     };
     /// The halo's Lagrangian radii and the central gas density at one time.
     type Sample = (Vec<f64>, f64);
@@ -211,9 +225,10 @@ fn gas_in_live_halo(gas: usize, halo: usize, end: f64) -> HaloRun {
     let radius = [0, 1, 2].map(|k| relative(&|m: &Sample| m.0[k], r0[k]));
     let density = relative(&|m: &Sample| m.1, rho0);
     // The Plummer central density is 3M/(4π a³); the gas holds 10 % of it.
+    // The gas holds 10 % of the Plummer mass M(<0.5 a) = 0.5³/1.25^{3/2} = 0.0894 M.
     eprintln!(
-        "gas in live halo: initial central gas density {rho0:.4e} (analytic {:.4e}, smoothed by the kernel), halo radii {r0:?}",
-        0.1 * 3.0 / (4.0 * std::f64::consts::PI)
+        "gas in live halo: initial mean gas density within 0.5 a {rho0:.4e} (analytic {:.4e}), halo radii {r0:?}",
+        0.1 * 0.125 / 1.25f64.powf(1.5) / (4.0 * std::f64::consts::PI / 3.0 * 0.125)
     );
     HaloRun {
         sim,
@@ -234,11 +249,12 @@ fn gas_in_a_live_halo_stays_in_equilibrium_for_five_crossing_times() {
     // (t = 31.3). Bars (issue: 5 %, aim 2 %): the halo radii's maximum deviation 5 % (measured
     // 3.8 / 1.8 / 3.1 % for r10 / r50 / r90; it includes the sample's Poisson noise and the
     // wandering of the halo core about its centre of mass) and their least-squares trends 2 %
-    // (measured −0.1 / +0.3 / +1.6 %); the central gas density's trend 5 % (measured −3.9 %).
-    // The density's instantaneous value follows the halo core's noise (dips of up to 10 %
-    // coincide with the r10 excursions), so its maximum deviation is printed, not asserted:
-    // the issue's 5 % on it is not met at this N. Total energy to 1e-3 (issue; measured
-    // 1.9e-4).
+    // (measured −0.1 / +0.3 / +1.6 %); the central gas density's trend 5 % (measured −4.1 %).
+    // The density's instantaneous value follows the halo core's noise (dips of up to 9 %
+    // coincide with the r10 excursions; the Cullen–Dehnen switch instead of constant α changes
+    // nothing, so it is not viscous heating), so its maximum deviation is printed, not
+    // asserted: the issue's 5 % on it is not met at this N. Total energy to 1e-3 (issue;
+    // measured 1.9e-4).
     let run = gas_in_live_halo(4000, 8000, 31.3);
     let sim = &run.sim;
     let e0 = sim.diagnostics[0].total;
