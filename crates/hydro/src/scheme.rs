@@ -337,8 +337,6 @@ impl PairForce for Classic {
 pub struct Sph<K: Kernel, F: PairForce> {
     /// Parameters.
     pub params: SphParams,
-    density: DensityParams,
-    timestep: HydroTimestep,
     kernel: K,
     _formula: F,
     force_inputs: Vec<ForceInput>,
@@ -347,14 +345,7 @@ pub struct Sph<K: Kernel, F: PairForce> {
 impl<K: Kernel, F: PairForce + Default> Sph<K, F> {
     /// A solver with kernel `kernel` (whose kind must match `params.kernel`).
     pub fn new(kernel: K, params: SphParams) -> Self {
-        Self {
-            density: params.density(),
-            timestep: params.timestep(),
-            params,
-            kernel,
-            _formula: F::default(),
-            force_inputs: Vec::new(),
-        }
+        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new() }
     }
 }
 
@@ -390,7 +381,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         targets: Targets<'_>,
     ) -> Result<Vec<DensityOutput>, CoreError> {
         let kernel = self.kernel;
-        let params = self.density;
+        let params = self.params.density();
         (0..targets.len(input.positions.len()))
             .into_par_iter()
             .with_min_len(32)
@@ -456,7 +447,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
     }
 
     fn limit_timesteps(&self, gas: &GasFields, accelerations: &[DVec3], limits: &mut [f64]) {
-        let criteria = self.timestep;
+        let criteria = self.params.timestep();
         for (i, (dt, a)) in limits.iter_mut().zip(accelerations).take(gas.len()).enumerate() {
             *dt = criteria.particle_timestep(gas, *a, i, *dt);
         }
