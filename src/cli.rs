@@ -26,18 +26,23 @@ pub fn run_with_progress(scene: Scene, out_dir: &Path) -> Result<RunSummary> {
     let mut progress = |s: &Simulation| {
         bar.set_position((s.time / end * TICKS as f64) as u64);
         let dt = s.diagnostics.last().map_or(0.0, |d| d.dt);
-        bar.set_message(format!("{:.4} / {end}, step {}, dt {:.2e}", s.time, s.step, dt));
+        let updates = s.work.get(crate::core::Counter::ParticleUpdates);
+        bar.set_message(format!(
+            "{:.4} / {end}, {updates:.3e} particle-updates, step {}, dt {:.2e}",
+            s.time, s.step, dt
+        ));
     };
     let summary = sim.run(out_dir, &mut progress);
     bar.finish();
     let summary = summary?;
     eprintln!("{}", sim.work.report());
     println!(
-        "finished: {} steps, {} particles, {:.1} s wall ({:.3e} particle-steps/s); max |ΔE/E0| = {:.3e}",
+        "finished: {} steps, {} particles, {} particle-updates, {:.1} s wall ({:.3e} particle-updates/s); max |ΔE/E0| = {:.3e}",
         summary.steps,
         summary.particles,
+        summary.updates,
         summary.wall_seconds,
-        summary.steps as f64 * summary.particles as f64 / summary.wall_seconds,
+        summary.updates as f64 / summary.wall_seconds,
         summary.max_energy_error
     );
     println!("outputs in {}:", out_dir.display());

@@ -8,4 +8,5 @@ mod hard_cases;
 mod io;
 mod neighbours;
 mod scenes;
+mod timesteps;
 mod validation;

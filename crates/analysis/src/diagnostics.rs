@@ -10,8 +10,12 @@ pub struct Diagnostics {
     pub time: f64,
     /// Step number.
     pub step: u64,
-    /// Last step size.
+    /// Last step size (with individual steps: the shortest step of the last macro step).
     pub dt: f64,
+    /// Particle-updates (force evaluations of single particles) since the start: particles ×
+    /// steps with a global step, the active particles summed over sync points with individual
+    /// steps. The difference between rows is the work between them.
+    pub updates: u64,
     /// K = Σ ½ m v².
     pub kinetic: f64,
     /// U = Σ m u.
@@ -29,7 +33,7 @@ pub struct Diagnostics {
 }
 
 /// Column header of `energy.csv`.
-pub const CSV_HEADER: &str = "time,step,dt,kinetic,thermal,potential,total,px,py,pz,lx,ly,lz,wall_seconds";
+pub const CSV_HEADER: &str = "time,step,dt,updates,kinetic,thermal,potential,total,px,py,pz,lx,ly,lz,wall_seconds";
 
 impl Diagnostics {
     /// Measures the particles (velocities and potentials must be synchronised, as after a
@@ -62,10 +66,11 @@ impl Diagnostics {
     /// The row as CSV (matching [`CSV_HEADER`]).
     pub fn csv_row(&self) -> String {
         format!(
-            "{:.9e},{},{:.6e},{:.12e},{:.12e},{:.12e},{:.12e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3}",
+            "{:.9e},{},{:.6e},{},{:.12e},{:.12e},{:.12e},{:.12e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3}",
             self.time,
             self.step,
             self.dt,
+            self.updates,
             self.kinetic,
             self.thermal,
             self.potential,

@@ -77,6 +77,10 @@ pub struct Particles {
     pub masses: Vec<f64>,
     /// Total acceleration (gravity + hydro + external), written by the force evaluation.
     pub accelerations: Vec<DVec3>,
+    /// Each particle's current time step, written by an integrator with individual time
+    /// steps (∞ before the first is assigned); empty with a global step. Modules read it to
+    /// compare neighbours' steps (the timestep limiter).
+    pub timesteps: Vec<f64>,
     /// Gravity outputs (all particles); `None` when the scene has no gravity of any kind.
     pub gravity: Option<GravityFields>,
     /// Gas fields (the gas block); `None` when the scene has no hydro.
@@ -128,11 +132,16 @@ pub struct GasFields {
     /// Per-particle viscosity strength α_i of a time-dependent switch (Cullen & Dehnen 2010);
     /// the scheme's constant α when no switch is on.
     pub viscosity_alpha: Vec<f64>,
-    /// Time since the previous hydro evaluation, set by the integrator before each force
-    /// evaluation (0 before the first one: there is no previous state).
-    pub evaluation_interval: f64,
+    /// Time since each particle's previous hydro evaluation, set by the integrator before
+    /// each force evaluation (0 before the first one: there is no previous state). Per
+    /// particle because with individual time steps each particle is evaluated on its own step.
+    pub evaluation_interval: Vec<f64>,
     /// `max_j v_sig,ij`, for the Courant criterion.
     pub max_signal_velocity: Vec<f64>,
+    /// Shortest and longest time step among the neighbours in the last force loop (from
+    /// [`crate::Particles::timesteps`]; ∞ and 0 when steps are global), for the timestep
+    /// limiter.
+    pub neighbour_timesteps: Vec<(f64, f64)>,
     /// Hydrodynamic acceleration (pressure + viscosity).
     pub acceleration: Vec<DVec3>,
     /// Number of neighbours inside `h` (including the particle itself).
@@ -192,8 +201,9 @@ impl GasFields {
             velocity_curl: vec![0.0; n],
             balsara: vec![1.0; n],
             viscosity_alpha: vec![0.0; n],
-            evaluation_interval: 0.0,
+            evaluation_interval: vec![0.0; n],
             max_signal_velocity: vec![0.0; n],
+            neighbour_timesteps: vec![(f64::INFINITY, 0.0); n],
             acceleration: vec![DVec3::ZERO; n],
             neighbour_count: vec![0; n],
         }
@@ -221,7 +231,9 @@ impl GasFields {
         permute(&mut self.velocity_curl, order);
         permute(&mut self.balsara, order);
         permute(&mut self.viscosity_alpha, order);
+        permute(&mut self.evaluation_interval, order);
         permute(&mut self.max_signal_velocity, order);
+        permute(&mut self.neighbour_timesteps, order);
         permute(&mut self.acceleration, order);
         permute(&mut self.neighbour_count, order);
     }
@@ -269,6 +281,7 @@ impl Particles {
             velocities,
             masses,
             accelerations: vec![DVec3::ZERO; n],
+            timesteps: Vec::new(),
             gravity: None,
             gas: None,
             sinks: None,
@@ -339,6 +352,9 @@ impl Particles {
         permute(&mut self.velocities, order);
         permute(&mut self.masses, order);
         permute(&mut self.accelerations, order);
+        if !self.timesteps.is_empty() {
+            permute(&mut self.timesteps, order);
+        }
         if let Some(g) = &mut self.gravity {
             g.reorder(order);
         }

@@ -123,6 +123,8 @@ pub struct HydroInput<'a> {
     pub masses: &'a [f64],
     /// Open space or periodic box.
     pub domain: &'a Domain,
+    /// Current time step of each gas particle (individual time steps), or empty.
+    pub timesteps: &'a [f64],
 }
 
 /// An SPH scheme: density (and smoothing length), EOS, and the momentum and energy equations.
@@ -151,6 +153,31 @@ pub trait HydroScheme: Send {
     /// particles' total accelerations.
     fn limit_timesteps(&self, gas: &GasFields, accelerations: &[DVec3], limits: &mut [f64]);
 
+    /// Predicts the scheme's own fields of every gas particle over `dt` since the last call,
+    /// from their last evaluated rates: the smoothing length, the density and what the EOS
+    /// derives from them (GADGET-4 `predict.cc`, SWIFT `drift.h`). The integrator has already
+    /// moved the positions and predicted `internal_energy`. With a global step this gives the
+    /// density solve its first guess; with individual time steps it is what inactive
+    /// neighbours show the active particles.
+    fn drift(&self, gas: &mut GasFields, dt: f64);
+
+    /// The neighbour timestep limiter of Saitoh & Makino (2009): no two neighbours' steps may
+    /// differ by more than a factor of 4. `steps` holds one step per gas particle: the
+    /// proposed new step of each `active` particle, the current step of every other. Lowers
+    /// each active particle's entry to 4× its shortest neighbour's, and for every neighbour
+    /// `j` (active or not) whose step exceeds 4× the (lowered) step of an active neighbour,
+    /// pushes `(j, that bound)` onto `requests`; the integrator shortens active `j` and wakes
+    /// inactive `j`. Neighbours are pairs closer than `max(h_i, h_j)`. The default does nothing.
+    fn limit_neighbour_timesteps(
+        &mut self,
+        _input: HydroInput<'_>,
+        _gas: &GasFields,
+        _active: Targets<'_>,
+        _steps: &mut [f64],
+        _requests: &mut Vec<(u32, f64)>,
+    ) {
+    }
+
     /// False for EOS without an energy equation (isothermal, barotropic): the integrator then
     /// leaves `internal_energy` untouched.
     fn evolves_internal_energy(&self) -> bool {
@@ -173,6 +200,22 @@ pub trait ForceModel {
 
     /// Lowers `limits[i]` (one per particle) to every force module's timestep criterion.
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]);
+
+    /// Predicts the force modules' own per-particle fields over `dt` (see
+    /// [`HydroScheme::drift`]); positions, velocities and `internal_energy` are the
+    /// integrator's. The default predicts nothing.
+    fn drift(&mut self, _particles: &mut Particles, _dt: f64) {}
+
+    /// The neighbour timestep limiter (see [`HydroScheme::limit_neighbour_timesteps`]), with
+    /// `steps` and the indices in `requests` over all particles. The default does nothing.
+    fn limit_neighbour_timesteps(
+        &mut self,
+        _particles: &Particles,
+        _active: Targets<'_>,
+        _steps: &mut [f64],
+        _requests: &mut Vec<(u32, f64)>,
+    ) {
+    }
 
     /// Whether `internal_energy` is integrated (false without gas or for isothermal gas).
     fn evolves_internal_energy(&self) -> bool;

@@ -66,11 +66,16 @@ pub enum Counter {
     /// Times the internal-energy limiter bound (a half kick or prediction that would have
     /// removed more than half of a particle's `u`).
     EnergyLimiterActivations,
+    /// Particle-updates: particles whose forces were evaluated, summed over evaluations (with
+    /// a global step, particles × steps; with individual steps, the active ones only).
+    ParticleUpdates,
+    /// Inactive particles woken early by the timestep limiter (Saitoh & Makino 2009).
+    LimiterWakeUps,
 }
 
 impl Counter {
     /// Every counter, in report order.
-    pub const ALL: [Counter; 8] = [
+    pub const ALL: [Counter; 10] = [
         Counter::TreeBuilds,
         Counter::MultipoleNodes,
         Counter::NeighbourSearches,
@@ -79,6 +84,8 @@ impl Counter {
         Counter::ExternalPotentialEvaluations,
         Counter::GasAllocations,
         Counter::EnergyLimiterActivations,
+        Counter::ParticleUpdates,
+        Counter::LimiterWakeUps,
     ];
 
     /// Name used in reports.
@@ -92,6 +99,8 @@ impl Counter {
             Counter::ExternalPotentialEvaluations => "external potential evaluations",
             Counter::GasAllocations => "gas field allocations",
             Counter::EnergyLimiterActivations => "internal-energy limiter activations",
+            Counter::ParticleUpdates => "particle-updates",
+            Counter::LimiterWakeUps => "timestep-limiter wake-ups",
         }
     }
 }

@@ -46,6 +46,7 @@ impl ForceModel for Physics {
         particles.validate()?;
         let n = particles.len();
         targets.validate(n)?;
+        work.count(treesph_core::Counter::ParticleUpdates, targets.len(n) as u64);
         for_each_target(targets, n, |i| particles.accelerations[i] = DVec3::ZERO);
         if !self.gravity.is_empty() {
             let g = particles.gravity.get_or_insert_with(|| treesph_core::GravityFields::new(n));
@@ -91,6 +92,7 @@ impl ForceModel for Physics {
                 velocities: &particles.velocities[block.clone()],
                 masses: &particles.masses[block.clone()],
                 domain: &particles.domain,
+                timesteps: particles.timesteps.get(block.clone()).unwrap_or_default(),
             };
             hydro.compute(input, gas, gas_targets, work)?;
             for_each_target(gas_targets, block.len(), |i| particles.accelerations[i] += gas.acceleration[i]);
@@ -110,5 +112,41 @@ impl ForceModel for Physics {
 
     fn evolves_internal_energy(&self) -> bool {
         self.hydro.as_ref().is_some_and(|h| h.evolves_internal_energy())
+    }
+
+    fn drift(&mut self, particles: &mut Particles, dt: f64) {
+        if let (Some(hydro), Some(gas)) = (&self.hydro, &mut particles.gas) {
+            hydro.drift(gas, dt);
+        }
+    }
+
+    fn limit_neighbour_timesteps(
+        &mut self,
+        particles: &Particles,
+        active: Targets<'_>,
+        steps: &mut [f64],
+        requests: &mut Vec<(u32, f64)>,
+    ) {
+        let (Some(hydro), Some(gas)) = (&mut self.hydro, &particles.gas) else {
+            return;
+        };
+        // Gas occupies the first block, so gas-local indices are global ones.
+        let block = particles.range(Kind::Gas);
+        let gas_active = match active {
+            Targets::All => Targets::All,
+            Targets::Only(list) => {
+                self.gas_targets.clear();
+                self.gas_targets.extend(list.iter().copied().filter(|&i| (i as usize) < block.end));
+                Targets::Only(&self.gas_targets)
+            }
+        };
+        let input = HydroInput {
+            positions: &particles.positions[block.clone()],
+            velocities: &particles.velocities[block.clone()],
+            masses: &particles.masses[block.clone()],
+            domain: &particles.domain,
+            timesteps: particles.timesteps.get(block.clone()).unwrap_or_default(),
+        };
+        hydro.limit_neighbour_timesteps(input, gas, gas_active, &mut steps[block], requests);
     }
 }

@@ -13,7 +13,7 @@ use treesph_core::{
 use treesph_gravity::ExternalField;
 use treesph_hydro::{make_scheme, Eos};
 use treesph_ics::{self as ics, InitialConditions};
-use treesph_integrators::{Leapfrog, TimestepCriteria};
+use treesph_integrators::{HierarchicalLeapfrog, Leapfrog, TimestepCriteria, TimestepMode};
 use treesph_io::gadget as snapshot;
 use treesph_kernels::KernelKind;
 use treesph_octree::morton_order;
@@ -29,8 +29,11 @@ pub struct Simulation {
     /// Source terms (cooling, sinks, ...) called through the hook at the points documented on
     /// [`SourceTerms`]; empty unless a user adds some.
     pub sources: Vec<Box<dyn SourceTerms>>,
-    /// Time integrator.
+    /// Time integrator with a global step.
     pub integrator: Leapfrog,
+    /// Time integrator with individual steps, when the scene asks for them
+    /// (`integrator.timesteps = "individual"`).
+    pub individual: Option<HierarchicalLeapfrog>,
     /// Timestep criteria.
     pub criteria: TimestepCriteria,
     /// Simulated time.
@@ -41,6 +44,9 @@ pub struct Simulation {
     pub work: WorkLog,
     /// Diagnostics rows so far.
     pub diagnostics: Vec<Diagnostics>,
+    /// With individual steps: after each macro step, its end time and how many particles took
+    /// each step `max_step / 2^k` (index k).
+    pub timestep_bins: Vec<(f64, Vec<u64>)>,
     started: bool,
     wall_start: Instant,
 }
@@ -52,6 +58,9 @@ pub struct RunSummary {
     pub steps: u64,
     /// Particles.
     pub particles: usize,
+    /// Particle-updates (force evaluations of single particles; particles × steps with a
+    /// global step).
+    pub updates: u64,
     /// Wall time of the whole run, seconds.
     pub wall_seconds: f64,
     /// Files written.
@@ -294,11 +303,14 @@ impl Simulation {
             physics: Physics::new(gravity, hydro),
             sources: Vec::new(),
             integrator: Leapfrog::new(),
+            individual: (criteria.timesteps == TimestepMode::Individual)
+                .then(|| HierarchicalLeapfrog::new(criteria.limiter)),
             criteria,
             time: 0.0,
             step: 0,
             work,
             diagnostics: Vec::new(),
+            timestep_bins: Vec::new(),
             started: false,
             wall_start: Instant::now(),
         })
@@ -329,23 +341,46 @@ impl Simulation {
         }
         self.wall_start = Instant::now();
         self.reorder();
-        self.integrator
-            .initialise(&mut self.particles, &mut self.physics, &mut self.work)
-            .map_err(|e| self.physics_error(e))?;
+        let initialised = match &mut self.individual {
+            Some(individual) => individual.initialise(&mut self.particles, &mut self.physics, &mut self.work),
+            None => self.integrator.initialise(&mut self.particles, &mut self.physics, &mut self.work),
+        };
+        initialised.map_err(|e| self.physics_error(e))?;
         self.started = true;
         self.record_diagnostics(0.0);
         Ok(())
     }
 
     fn record_diagnostics(&mut self, dt: f64) {
-        let d =
+        let mut d =
             Diagnostics::measure(&self.particles, self.time, self.step, dt, self.wall_start.elapsed().as_secs_f64());
+        d.updates = self.work.get(Counter::ParticleUpdates);
         self.diagnostics.push(d);
     }
 
-    /// The next step size: the criteria's global step, shortened to land exactly on `until`.
+    /// Counts the particles per step `max_step / 2^k` (steps of a shortened last macro step
+    /// or of woken particles fall in the bin below them).
+    fn record_timestep_bins(&mut self) {
+        let mut counts: Vec<u64> = Vec::new();
+        for &dt in &self.particles.timesteps {
+            let k = (self.criteria.max_step / dt).log2().ceil().max(0.0) as usize;
+            if counts.len() <= k {
+                counts.resize(k + 1, 0);
+            }
+            counts[k] += 1;
+        }
+        self.timestep_bins.push((self.time, counts));
+    }
+
+    /// The next step size, shortened to land exactly on `until`: the criteria's global step,
+    /// or with individual steps the next macro step (`max_step`, within which each particle
+    /// takes its own).
     pub fn next_timestep(&self, until: f64) -> f64 {
-        let dt = self.criteria.global_timestep(&self.particles, &self.physics, &self.sources);
+        let dt = if self.individual.is_some() {
+            self.criteria.max_step
+        } else {
+            self.criteria.global_timestep(&self.particles, &self.physics, &self.sources)
+        };
         let remaining = until - self.time;
         // Avoid a sliver step: if the step would leave less than 1e-3 of itself, take it all.
         if dt >= remaining * (1.0 - 1e-9) || remaining - dt < 1e-3 * dt {
@@ -369,14 +404,31 @@ impl Simulation {
                     self.criteria.min_step
                 ))));
             }
-            self.integrator
-                .step(&mut self.particles, &mut self.physics, &mut self.sources, dt, &mut self.work)
-                .map_err(|e| self.physics_error(e))?;
+            let stepped = match &mut self.individual {
+                Some(individual) => individual
+                    .macro_step(
+                        &mut self.particles,
+                        &mut self.physics,
+                        &mut self.sources,
+                        dt,
+                        self.criteria.min_step,
+                        &mut self.work,
+                    )
+                    .map(|report| (report.syncs, report.shortest_step)),
+                None => self
+                    .integrator
+                    .step(&mut self.particles, &mut self.physics, &mut self.sources, dt, &mut self.work)
+                    .map(|()| (1, dt)),
+            };
+            let (syncs, shortest) = stepped.map_err(|e| self.physics_error(e))?;
             self.time += dt;
             if (until - self.time).abs() < 1e-12 * until.max(1.0) {
                 self.time = until;
             }
-            self.step += 1;
+            self.step += syncs;
+            if self.individual.is_some() {
+                self.record_timestep_bins();
+            }
             let changed = self
                 .sources
                 .after_step(&mut self.particles, self.time, &mut self.work)
@@ -394,7 +446,7 @@ impl Simulation {
             let last = self.diagnostics.last().map_or(f64::NEG_INFINITY, |d| d.time);
             if interval == 0.0 || self.time >= last + interval * (1.0 - 1e-9) || self.time >= self.scene.end_time {
                 let start = Instant::now();
-                self.record_diagnostics(dt);
+                self.record_diagnostics(shortest);
                 self.work.add_time(Module::Output, start.elapsed());
             }
             progress(self);
@@ -462,9 +514,23 @@ impl Simulation {
         files.push(energy_path);
         if self.scene.output.plots {
             files.extend(treesph_plots::energy_plots(out_dir, &self.scene.name, &self.diagnostics)?);
+            if !self.timestep_bins.is_empty() {
+                let max_step = self.criteria.max_step;
+                files.push(treesph_plots::timestep_bins_plot(
+                    out_dir,
+                    &self.scene.name,
+                    max_step,
+                    &self.timestep_bins,
+                )?);
+            }
             if let (Some(p), Some(t)) = (&profiles, self.scene.output.profile_time) {
                 files.push(treesph_plots::profile_plot(out_dir, &self.scene.name, self.gamma(), p, t)?);
             }
+        }
+        if !self.timestep_bins.is_empty() {
+            let path = out_dir.join("timestep_bins.csv");
+            write_atomically(&path, timestep_bins_csv(self.criteria.max_step, &self.timestep_bins).as_bytes())?;
+            files.push(path);
         }
         if let Some(p) = &profiles {
             let path = out_dir.join("profiles.csv");
@@ -480,6 +546,7 @@ impl Simulation {
         Ok(RunSummary {
             steps: self.step,
             particles: self.particles.len(),
+            updates: self.work.get(Counter::ParticleUpdates),
             wall_seconds: self.wall_start.elapsed().as_secs_f64(),
             files,
             first,
@@ -493,6 +560,24 @@ impl Simulation {
     pub fn gamma(&self) -> f64 {
         scene_gamma(&self.scene)
     }
+}
+
+/// `timestep_bins.csv`: time, then particles per step `max_step / 2^k` for k = 0, 1, ...
+fn timestep_bins_csv(max_step: f64, rows: &[(f64, Vec<u64>)]) -> String {
+    let depth = rows.iter().map(|(_, c)| c.len()).max().unwrap_or(0);
+    let mut s = String::from("time");
+    for k in 0..depth {
+        s.push_str(&format!(",dt_{:.3e}", max_step * 0.5f64.powi(k as i32)));
+    }
+    s.push('\n');
+    for (t, counts) in rows {
+        s.push_str(&format!("{t:.9e}"));
+        for k in 0..depth {
+            s.push_str(&format!(",{}", counts.get(k).copied().unwrap_or(0)));
+        }
+        s.push('\n');
+    }
+    s
 }
 
 /// Largest |E − E₀| / |E₀| over a run's diagnostics.

@@ -223,6 +223,8 @@ pub struct ForceInput {
     pub internal_energy: f64,
     /// Pressure (for the conduction signal speed).
     pub pressure: f64,
+    /// Current time step (individual steps; ∞ when steps are global), for the limiter.
+    pub timestep: f64,
 }
 
 /// The pair formula of a scheme's momentum and energy equations.
@@ -340,12 +342,15 @@ pub struct Sph<K: Kernel, F: PairForce> {
     kernel: K,
     _formula: F,
     force_inputs: Vec<ForceInput>,
+    /// The neighbour tree of the last `compute` (with its smoothing lengths), reused by the
+    /// timestep limiter at the same sync point.
+    neighbour_tree: Option<Octree>,
 }
 
 impl<K: Kernel, F: PairForce + Default> Sph<K, F> {
     /// A solver with kernel `kernel` (whose kind must match `params.kernel`).
     pub fn new(kernel: K, params: SphParams) -> Self {
-        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new() }
+        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new(), neighbour_tree: None }
     }
 }
 
@@ -359,6 +364,10 @@ pub fn make_scheme(params: SphParams) -> Box<dyn HydroScheme> {
         (SchemeKind::Classic, d) => Box::new(Sph::<_, Classic>::new(InDimensions::new(k, d), params)),
     })
 }
+
+/// Per-target output of the force loop: acceleration, du/dt, the largest signal velocity, the
+/// shortest and longest neighbour step, and the pair count.
+type ForceOutput = (DVec3, f64, f64, (f64, f64), u64);
 
 /// Per-particle output of the density loop.
 #[derive(Debug, Clone, Copy)]
@@ -503,7 +512,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 gas.viscosity_alpha[i],
                 d.divergence,
                 previous_divergence,
-                gas.evaluation_interval,
+                gas.evaluation_interval[i],
                 d.smoothing_length,
                 c,
                 gas.max_signal_velocity[i],
@@ -532,11 +541,12 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 * if viscosity.alpha > 0.0 { gas.viscosity_alpha[i] / viscosity.alpha } else { 0.0 },
             internal_energy: gas.internal_energy[i],
             pressure: gas.pressure[i],
+            timestep: input.timesteps.get(i).copied().unwrap_or(f64::INFINITY),
         }));
         let kernel = self.kernel;
         let inputs = &self.force_inputs;
         let domain: &Domain = input.domain;
-        let results: Vec<(DVec3, f64, f64, u64)> = (0..targets.len(n))
+        let results: Vec<ForceOutput> = (0..targets.len(n))
             .into_par_iter()
             .with_min_len(32)
             .map(|k| {
@@ -546,34 +556,128 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 let mut du = 0.0;
                 // A particle alone still has its own signal velocity 2c for the Courant step.
                 let mut v_sig_max = 2.0 * me.sound_speed;
+                let mut steps = (f64::INFINITY, 0.0f64);
                 let mut count = 0u64;
                 tree.for_each_symmetric(domain, input.positions[i], me.smoothing_length, |j, dx, r2| {
                     if j == i || r2 == 0.0 {
                         return;
                     }
-                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, &inputs[j], dx, r2.sqrt());
+                    let other = &inputs[j];
+                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r2.sqrt());
                     acc += a;
                     du += d;
                     v_sig_max = v_sig_max.max(v_sig);
+                    steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
                     count += 1;
                 });
-                (acc, du, v_sig_max, count)
+                (acc, du, v_sig_max, steps, count)
             })
             .collect();
         let evolve = eos.evolves_internal_energy();
-        for (k, (a, du, v_sig, count)) in results.into_iter().enumerate() {
+        for (k, (a, du, v_sig, steps, count)) in results.into_iter().enumerate() {
             let i = targets.get(k);
             gas.acceleration[i] = a;
             gas.internal_energy_rate[i] = if evolve { du } else { 0.0 };
             gas.max_signal_velocity[i] = v_sig;
+            gas.neighbour_timesteps[i] = steps;
             pairs += count;
         }
         work.add_time(Module::HydroForces, start.elapsed());
         work.count(Counter::NeighbourSearches, targets.len(n) as u64);
         work.count(Counter::HydroPairs, pairs);
+        self.neighbour_tree = Some(tree);
         if let Some(k) = (0..targets.len(n)).position(|k| !gas.acceleration[targets.get(k)].is_finite()) {
             return Err(CoreError::NonFinite { field: "hydro acceleration", particle: targets.get(k) });
         }
         Ok(())
+    }
+
+    fn drift(&self, gas: &mut GasFields, dt: f64) {
+        // Continuity: dρ/dt = −ρ ∇·v, and h ∝ ρ^(−1/d) at fixed neighbour mass, so
+        // dh/dt = (h/d) ∇·v (GADGET-4 `drift_particle` predicts both the same way). The
+        // exponent is clamped at ±1 so that one long drift cannot change h or ρ by more than e.
+        let d = self.kernel.dimensions() as f64;
+        let eos = self.params.eos;
+        let fields = gas
+            .smoothing_length
+            .par_iter_mut()
+            .zip(gas.density.par_iter_mut())
+            .zip(gas.pressure.par_iter_mut().zip(gas.sound_speed.par_iter_mut()))
+            .zip(gas.velocity_divergence.par_iter().zip(gas.internal_energy.par_iter()));
+        fields.for_each(|(((h, rho), (p, c)), (div, u))| {
+            *h *= (div * dt / d).clamp(-1.0, 1.0).exp();
+            if *rho > 0.0 {
+                *rho *= (-div * dt).clamp(-1.0, 1.0).exp();
+                (*p, *c) = eos.pressure_and_sound_speed(*rho, *u);
+            }
+        });
+    }
+
+    fn limit_neighbour_timesteps(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &GasFields,
+        active: Targets<'_>,
+        steps: &mut [f64],
+        requests: &mut Vec<(u32, f64)>,
+    ) {
+        let n = input.positions.len();
+        if n == 0 || active.is_empty(n) {
+            return;
+        }
+        // The last force loop's tree serves if the particles have not moved or been reordered
+        // since (the limiter runs at the sync point of that force loop); otherwise rebuild.
+        let current = self.neighbour_tree.as_ref().is_some_and(|tree| {
+            tree.len() == n
+                && tree.order().iter().zip(tree.slot_positions()).all(|(&k, x)| input.positions[k as usize] == *x)
+        });
+        if !current {
+            let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: false };
+            let Ok(mut tree) = Octree::build(input.positions, None, config) else {
+                return;
+            };
+            tree.set_smoothing_lengths(&gas.smoothing_length);
+            self.neighbour_tree = Some(tree);
+        }
+        let Some(tree) = self.neighbour_tree.as_ref() else {
+            return;
+        };
+        let before: &[f64] = steps;
+        let domain = input.domain;
+        let limited: Vec<(f64, Vec<(u32, f64)>)> = (0..active.len(n))
+            .into_par_iter()
+            .with_min_len(32)
+            .map_init(
+                || Vec::<u32>::with_capacity(256),
+                |neighbours, k| {
+                    let i = active.get(k);
+                    // The last force loop saw the neighbours' steps (an active neighbour's
+                    // before its new one, which is at most twice as long): walk again only
+                    // where that cannot settle both directions of the bound.
+                    let (shortest_seen, longest_seen) = gas.neighbour_timesteps[i];
+                    let step = before[i].min(4.0 * shortest_seen);
+                    if 4.0 * step >= 2.0 * longest_seen {
+                        return (step, Vec::new());
+                    }
+                    neighbours.clear();
+                    let mut shortest = f64::INFINITY;
+                    tree.for_each_symmetric(domain, input.positions[i], gas.smoothing_length[i], |j, _, _| {
+                        if j != i {
+                            shortest = shortest.min(before[j]);
+                            neighbours.push(j as u32);
+                        }
+                    });
+                    let step = step.min(4.0 * shortest);
+                    let bound = 4.0 * step;
+                    let wake =
+                        neighbours.iter().filter(|&&j| before[j as usize] > bound).map(|&j| (j, bound)).collect();
+                    (step, wake)
+                },
+            )
+            .collect();
+        for (k, (step, wake)) in limited.into_iter().enumerate() {
+            steps[active.get(k)] = step;
+            requests.extend(wake);
+        }
     }
 }

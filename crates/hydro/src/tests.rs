@@ -22,6 +22,7 @@ impl Setup {
             velocities: &self.velocities,
             masses: &self.masses,
             domain: &self.domain,
+            timesteps: &[],
         };
         scheme.compute(input, &mut self.gas, Targets::All, &mut WorkLog::new()).unwrap();
     }
@@ -233,12 +234,17 @@ fn grad_h_energy_identity_holds_with_per_particle_alpha_from_the_switch() {
     let mut scheme = make_scheme(params);
     let mut rng = StdRng::seed_from_u64(15);
     for step in 0..2 {
-        s.gas.evaluation_interval = if step == 0 { 0.0 } else { 1e-3 };
+        s.gas.evaluation_interval.fill(if step == 0 { 0.0 } else { 1e-3 });
         if step == 1 {
             s.velocities.iter_mut().for_each(|v| *v += 0.3 * (DVec3::new(rng.gen(), rng.gen(), rng.gen()) - 0.5));
         }
-        let input =
-            HydroInput { positions: &s.positions, velocities: &s.velocities, masses: &s.masses, domain: &s.domain };
+        let input = HydroInput {
+            positions: &s.positions,
+            velocities: &s.velocities,
+            masses: &s.masses,
+            domain: &s.domain,
+            timesteps: &[],
+        };
         scheme.compute(input, &mut s.gas, Targets::All, &mut WorkLog::new()).unwrap();
     }
     let alphas = &s.gas.viscosity_alpha;

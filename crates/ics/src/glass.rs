@@ -50,7 +50,13 @@ pub fn relax(n: usize, seed: u64, steps: usize) -> (Vec<DVec3>, f64) {
     let mut work = WorkLog::new();
     let mut scatter = 1.0;
     for _ in 0..=steps {
-        let input = HydroInput { positions: &positions, velocities: &velocities, masses: &masses, domain: &domain };
+        let input = HydroInput {
+            positions: &positions,
+            velocities: &velocities,
+            masses: &masses,
+            domain: &domain,
+            timesteps: &[],
+        };
         scheme.compute(input, &mut gas, Targets::All, &mut work).expect("glass relaxation of finite random points");
         let mean = gas.density.iter().sum::<f64>() / n as f64;
         scatter = (gas.density.iter().map(|r| (r / mean - 1.0).powi(2)).sum::<f64>() / n as f64).sqrt();

@@ -42,6 +42,21 @@ use treesph_core::{
     positive, CoreError, Counter, FieldError, ForceModel, Module, Particles, SourceTerms, Targets, WorkLog,
 };
 
+mod individual;
+pub use individual::{HierarchicalLeapfrog, MacroStep, Timeline, DEPTH};
+
+/// How particles share time steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum TimestepMode {
+    /// Every particle takes the shortest particle's step.
+    #[default]
+    Global,
+    /// Each particle takes its own step in power-of-two bins below `max_step`, and forces are
+    /// computed for the particles whose step ends (GADGET-4, SWIFT, Phantom).
+    Individual,
+}
+
 /// The integrator's own timestep bounds (the scene's `integrator` block); the physical
 /// criteria come from the modules.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -54,6 +69,18 @@ pub struct TimestepCriteria {
     /// stuck) instead of being silently accepted.
     #[serde(default = "default_min_step")]
     pub min_step: f64,
+    /// A global step, or individual steps in power-of-two bins.
+    #[serde(default)]
+    pub timesteps: TimestepMode,
+    /// With individual steps: no particle's step may exceed four times a neighbour's, and
+    /// inactive neighbours of a particle on a short step are woken (Saitoh & Makino 2009).
+    /// Switch it off only to see what it prevents.
+    #[serde(default = "yes")]
+    pub limiter: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_max_step() -> f64 {
@@ -65,7 +92,12 @@ fn default_min_step() -> f64 {
 
 impl Default for TimestepCriteria {
     fn default() -> Self {
-        Self { max_step: default_max_step(), min_step: default_min_step() }
+        Self {
+            max_step: default_max_step(),
+            min_step: default_min_step(),
+            timesteps: TimestepMode::Global,
+            limiter: true,
+        }
     }
 }
 
@@ -111,7 +143,7 @@ pub struct Leapfrog {
 /// `u + Δu`, but never below `u/2`: the internal-energy limiter (GADGET-2 limits entropy
 /// changes the same way). Returns the new value and whether the limiter bound.
 #[inline(always)]
-fn limited(u: f64, change: f64) -> (f64, bool) {
+pub(crate) fn limited(u: f64, change: f64) -> (f64, bool) {
     let floor = 0.5 * u;
     let new = u + change;
     if new < floor {
@@ -147,7 +179,7 @@ impl Leapfrog {
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
         if let Some(gas) = &mut particles.gas {
-            gas.evaluation_interval = 0.0;
+            gas.evaluation_interval.fill(0.0);
         }
         forces.evaluate(particles, Targets::All, work)
     }
@@ -183,15 +215,6 @@ impl Leapfrog {
                 });
             self.old_acceleration.clear();
             self.old_acceleration.extend_from_slice(&particles.accelerations);
-            if let Some(gas) = &mut particles.gas {
-                // Predict h with the continuity equation, dh/dt = (h/3) ∇·v (GADGET-2 drifts
-                // Hsml the same way): only the density solve's first guess, so it saves
-                // iterations and never changes the converged result.
-                gas.smoothing_length
-                    .par_iter_mut()
-                    .zip(gas.velocity_divergence.par_iter())
-                    .for_each(|(h, div)| *h *= (div * dt / 3.0).clamp(-1.0, 1.0).exp());
-            }
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 self.half_kicked_energy.clear();
                 self.half_kicked_energy.extend_from_slice(&gas.internal_energy);
@@ -205,6 +228,9 @@ impl Leapfrog {
                 self.old_energy_rate.extend_from_slice(&gas.internal_energy_rate);
             }
         });
+        // The modules predict their own fields (h by the continuity equation: only the density
+        // solve's first guess, so it saves iterations and never changes the converged result).
+        work.time(Module::Integration, |_| forces.drift(particles, dt));
         sources.kick(particles, Targets::All, half, work)?;
         work.time(Module::Integration, |_| {
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
@@ -217,7 +243,7 @@ impl Leapfrog {
                     limited_half_kick(&mut gas.internal_energy, &self.half_kicked_energy, &self.old_energy_rate, half);
             }
             if let Some(gas) = &mut particles.gas {
-                gas.evaluation_interval = dt;
+                gas.evaluation_interval.fill(dt);
             }
         });
         forces.evaluate(particles, Targets::All, work)?;
@@ -380,7 +406,7 @@ mod tests {
 
     #[test]
     fn timestep_criteria_pick_the_smallest() {
-        let c = TimestepCriteria { max_step: 1.0, min_step: 1e-9 };
+        let c = TimestepCriteria { max_step: 1.0, min_step: 1e-9, ..Default::default() };
         let mut p = Particles::new(vec![DVec3::ZERO], vec![DVec3::ZERO], vec![1.0]);
         p.accelerations[0] = DVec3::new(4.0, 0.0, 0.0);
         // Kepler's module limits by √(2 η ε / |a|) with η = 0.02, ε = 0.5.

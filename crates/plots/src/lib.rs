@@ -152,6 +152,36 @@ fn positive_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     }
 }
 
+/// `timestep_bins.png`: how many particles take each power-of-two step `max_step / 2^k`
+/// against time (individual time steps), from rows of `(time, particles per k)`.
+pub fn timestep_bins_plot(out_dir: &Path, name: &str, max_step: f64, rows: &[(f64, Vec<u64>)]) -> Result<PathBuf> {
+    const COLOURS: [RGBColor; 10] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    let depth = rows.iter().map(|(_, c)| c.len()).max().unwrap_or(0);
+    let names: Vec<String> = (0..depth).map(|k| format!("Δt = {:.2e}", max_step * 0.5f64.powi(k as i32))).collect();
+    let series = (0..depth)
+        .filter(|&k| rows.iter().any(|(_, c)| c.get(k).is_some_and(|&n| n > 0)))
+        .map(|k| Series {
+            name: &names[k],
+            colour: COLOURS[k % COLOURS.len()],
+            points: rows.iter().filter_map(|(t, c)| c.get(k).filter(|&&n| n > 0).map(|&n| (*t, n as f64))).collect(),
+        })
+        .collect();
+    let title = format!("{name}: particles per time-step bin");
+    let curves = Curves { title: &title, x_label: "time", y_label: "particles", series, log_y: true };
+    line_chart(&out_dir.join("timestep_bins.png"), (900, 600), &curves)
+}
+
 /// `energy.png` (K, U, W, E against time) and `energy_error.png` (|E − E₀|/|E₀|).
 pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<Vec<PathBuf>> {
     let series = |f: fn(&Diagnostics) -> f64| rows.iter().map(|d| (d.time, f(d))).collect::<Vec<_>>();

@@ -156,8 +156,13 @@ pub fn hydro_study(tile: usize, multiples: &[f64]) -> Vec<Point> {
             let h0 = (3.0 * params.neighbour_number() / (4.0 * std::f64::consts::PI * n as f64)).cbrt();
             let mut gas = GasFields::new(vec![1.0; n], vec![h0; n]);
             let (seconds, ()) = time_best(3, || {
-                let input =
-                    HydroInput { positions: &positions, velocities: &velocities, masses: &masses, domain: &domain };
+                let input = HydroInput {
+                    positions: &positions,
+                    velocities: &velocities,
+                    masses: &masses,
+                    domain: &domain,
+                    timesteps: &[],
+                };
                 scheme.compute(input, &mut gas, Targets::All, &mut WorkLog::new()).expect("glass is valid input");
             });
             let rms = (gas.density.iter().map(|r| (r - 1.0).powi(2)).sum::<f64>() / n as f64).sqrt();
@@ -222,7 +227,10 @@ fn gadget_1472() -> Scene {
         .expect("embedded scene")
 }
 
-/// Integration: Courant factor and gravity η on the 1472-particle Evrard sphere to `end`.
+/// Integration: Courant factor and gravity η on the 1472-particle Evrard sphere to `end`, with
+/// a global step (`courant`, `gravity_eta`) and with individual steps, limiter on
+/// (`individual_courant`) and off (`individual_no_limiter`). Each point's `interactions` is its
+/// particle-update count, the exact measure of what individual steps save.
 pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec<Point>> {
     let mut points = Vec::new();
     let mut run = |series: &str, parameter: f64, tweak: &dyn Fn(&mut Scene)| -> Result<()> {
@@ -250,12 +258,21 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
             error_max: f64::NAN,
             seconds,
             particles: sim.particles.len(),
-            interactions: 0,
+            interactions: sim.work.get(treesph_core::Counter::ParticleUpdates),
         });
         Ok(())
     };
     for &c in courants {
         run("courant", c, &|s: &mut Scene| s.hydro.as_mut().expect("Evrard has hydro").courant = c)?;
+    }
+    for (series, limiter) in [("individual_courant", true), ("individual_no_limiter", false)] {
+        for &c in courants {
+            run(series, c, &|s: &mut Scene| {
+                s.hydro.as_mut().expect("Evrard has hydro").courant = c;
+                s.integrator.timesteps = treesph_integrators::TimestepMode::Individual;
+                s.integrator.limiter = limiter;
+            })?;
+        }
     }
     for &eta in etas {
         run("gravity_eta", eta, &|s: &mut Scene| s.gravity.as_mut().expect("Evrard has gravity").timestep_eta = eta)?;

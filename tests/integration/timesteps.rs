@@ -1,0 +1,132 @@
+//! Individual (hierarchical) time steps against conservation laws, with and without the
+//! Saitoh & Makino (2009) limiter.
+
+use treesph::integrators::TimestepMode;
+use treesph::scene::InitialConditionsSpec;
+use treesph::validation::{self as v, scenes};
+use treesph::{Scene, Simulation};
+
+/// Largest |E − E₀|/|E₀| and |Σ m v| over the recorded (synchronised) rows.
+fn conservation(sim: &Simulation) -> (f64, f64) {
+    let e0 = sim.diagnostics[0].total;
+    let energy = sim.diagnostics.iter().map(|d| ((d.total - e0) / e0).abs()).fold(0.0, f64::max);
+    let momentum = sim.diagnostics.iter().map(|d| d.momentum.length()).fold(0.0, f64::max);
+    (energy, momentum)
+}
+
+/// Phantom's Sedov test (`test_sedov.F90`): 16³ cubic lattice, E = 1, t = 0.1, the largest
+/// step the whole run (its `dtmax = tmax`), Courant 0.025 in our support-radius units (its
+/// C_cour = 0.1 with h half the support, with Phantom's own v_sig).
+fn sedov_with_individual_steps(limiter: bool) -> Simulation {
+    v::run_scene(scenes::SEDOV, "sedov.json", |s| {
+        s.initial_conditions = InitialConditionsSpec::SedovBlast {
+            spacing: 1.0 / 16.0,
+            energy: 1.0,
+            background_pressure: 1e-6,
+            injection_neighbours: 32,
+            lattice: Default::default(),
+        };
+        s.hydro.as_mut().unwrap().courant = 0.025;
+        s.integrator.max_step = 0.1;
+        s.integrator.timesteps = TimestepMode::Individual;
+        s.integrator.limiter = limiter;
+        s.end_time = 0.1;
+        s.output.snapshot_times.clear();
+    })
+    .unwrap()
+}
+
+#[test]
+fn sedov_with_individual_steps_meets_phantoms_energy_bar_only_with_the_limiter() {
+    // Phantom requires |ΔE/E| ≤ 2e-4 of its individual-timestep Sedov test (its comment: 1.3e-4
+    // measured); momentum stays zero by the blast's symmetry, to round-off (1e-12). Measured
+    // here: 1.92e-4 with the limiter (the global step, in
+    // `sedov_energy_is_conserved_to_phantoms_bar_with_a_global_step`: 1.80e-4), in 196 sync
+    // points and 3.2e5 particle-updates against the global step's 140 steps and 5.8e5; 0.63
+    // without it, where cold particles on steps of up to 0.1 sit unaware in front of the blast.
+    let with = sedov_with_individual_steps(true);
+    let (energy, momentum) = conservation(&with);
+    let updates = with.work.get(treesph::core::Counter::ParticleUpdates);
+    let wake_ups = with.work.get(treesph::core::Counter::LimiterWakeUps);
+    eprintln!("limiter on: max |dE/E0| = {energy:.3e}, |p| = {momentum:.1e}, {} syncs, {updates} updates, {wake_ups} wake-ups", with.step);
+    assert!(energy <= 2e-4, "max |dE/E0| = {energy:.3e} with the limiter");
+    assert!(momentum < 1e-12, "|Σ m v| = {momentum:e}");
+    assert!(wake_ups > 0, "the limiter never woke a particle");
+    assert!(
+        updates < 4096 * with.step / 2,
+        "individual steps did not save work: {updates} updates in {} syncs",
+        with.step
+    );
+    let (unlimited, _) = conservation(&sedov_with_individual_steps(false));
+    eprintln!("limiter off: max |dE/E0| = {unlimited:.3e}");
+    assert!(
+        unlimited > 10.0 * 2e-4,
+        "without the limiter the energy error should be far above the bar: {unlimited:.3e}"
+    );
+}
+
+#[test]
+fn individual_steps_do_not_depend_on_the_thread_count() {
+    // Active sets are built in particle order, wake-ups are applied in index order, and every
+    // parallel loop is gather-only: 1 and 2 threads must agree bit for bit.
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
+            let sim = v::run_scene(scenes::SEDOV, "sedov.json", |s| {
+                s.initial_conditions = InitialConditionsSpec::SedovBlast {
+                    spacing: 1.0 / 12.0,
+                    energy: 1.0,
+                    background_pressure: 1e-6,
+                    injection_neighbours: 32,
+                    lattice: Default::default(),
+                };
+                s.integrator.max_step = 0.01;
+                s.integrator.timesteps = TimestepMode::Individual;
+                s.end_time = 0.02;
+                s.output.snapshot_times.clear();
+            })
+            .unwrap();
+            (
+                sim.diagnostics.iter().map(|d| (d.total, d.momentum, d.updates)).collect::<Vec<_>>(),
+                sim.particles.positions,
+            )
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+/// A Plummer sphere of 2,000 particles in N-body units, gravity only (the Plummer scene's tree),
+/// softening 0.05, steps up to 0.16.
+fn plummer(mode: TimestepMode) -> Simulation {
+    v::run_scene(scenes::PLUMMER, "plummer.json", |s: &mut Scene| {
+        if let InitialConditionsSpec::Plummer { particles, .. } = &mut s.initial_conditions {
+            *particles = 2000;
+        }
+        s.gravity.as_mut().unwrap().softening = 0.05;
+        s.integrator.max_step = 0.16;
+        s.integrator.timesteps = mode;
+        s.output.diagnostics_interval = 0.0;
+    })
+    .unwrap()
+}
+
+#[test]
+fn a_plummer_sphere_on_individual_steps_keeps_its_energy_over_ten_crossing_times() {
+    // Four bins are occupied (0.16 in the outskirts down to 0.02 near the half-mass radius,
+    // where |a| peaks). A leapfrog whose steps change with the particle's own acceleration is
+    // no longer symplectic: choosing each step from the acceleration at its start makes the
+    // error grow slowly (measured 7.6e-4 after five crossing times, 1.4e-3 after ten; the
+    // global step, the minimum over all particles, gives 5.5e-4 with no growth; with fixed
+    // per-particle steps the hierarchical scheme's error lies between the two global steps',
+    // as it should). The bar, 3e-3, is twice the measured ten-crossing value: it fails if the
+    // drift doubles.
+    let sim = plummer(TimestepMode::Individual);
+    let (energy, _) = conservation(&sim);
+    let occupied = sim.timestep_bins.iter().map(|(_, c)| c.iter().filter(|&&n| n > 0).count()).max().unwrap_or(0);
+    eprintln!(
+        "plummer individual: max |dE/E0| = {energy:.2e}, up to {occupied} bins occupied, {} syncs, {} updates",
+        sim.step,
+        sim.work.get(treesph::core::Counter::ParticleUpdates)
+    );
+    assert!(occupied >= 4, "only {occupied} bins occupied: the test needs a spread of steps");
+    assert!(energy < 3e-3, "max |dE/E0| = {energy:.2e}");
+}
