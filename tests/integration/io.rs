@@ -41,9 +41,9 @@ fn bad_scenes_are_rejected_with_the_offending_field_named() {
     assert!(e.contains("hydro.viscosity.switch") && e.contains("cullen_dehnen"), "{e}");
     let e = scene_error(&evrard_json_with(
         "\"balsara\": true",
-        "\"balsara\": true, \"switch\": \"cullen_dehnen\", \"decay\": 0",
+        "\"balsara\": true, \"switch\": \"cullen_dehnen\", \"decay_length\": 0",
     ));
-    assert!(e.contains("hydro.viscosity.decay"), "{e}");
+    assert!(e.contains("hydro.viscosity.decay_length"), "{e}");
     let e = scene_error("{ \"name\": \"x\", ");
     assert!(e.contains("test.json"), "{e}");
 }

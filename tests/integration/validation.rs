@@ -111,10 +111,11 @@ fn sedov_in_two_dimensions_meets_gandalfs_pressure_bar() {
 fn noh_post_shock_density_within_ten_per_cent_of_64() {
     // t = 0.6, shock at r = 0.2 = 5 lattice spacings (spacing 0.04, ~65,000 particles): mean ρ
     // over t/6 < r < 0.8 t/3, inside the shock and away from the wall-heated centre and the
-    // smoothed front. scenes/noh.json runs the Cullen–Dehnen switch (decay 0.25): measured
-    // 59.0 (−7.8 %), |ΔE/E₀| ≤ 2.6e-4. With constant α = 1 the converging pre-shock gas is
-    // viscously heated (u = 0.045 at r = 0.3 instead of ~0) and the plateau reaches 27.6 at
-    // spacing 0.05 (the switch: 52.3 there). Bar: 64 ± 10 % (issue).
+    // smoothed front. scenes/noh.json runs the Cullen–Dehnen switch (source only where
+    // ∇·v < 0, decay length 2): measured 62.4 (−2.6 %; 59.0 before the ∇·v < 0 condition),
+    // |ΔE/E₀| ≤ 2.6e-4. With constant α = 1 the converging pre-shock gas is viscously heated
+    // (u = 0.045 at r = 0.3 instead of ~0) and the plateau reaches 27.6 at spacing 0.05 (the
+    // switch: 54.8 there; 41.3 with CD10's published decay length 0.05). Bar: 64 ± 10 %.
     let sim = v::noh(0.04).unwrap();
     let m = v::noh_measurement(&sim.particles, sim.time);
     let e0 = sim.diagnostics[0].total;

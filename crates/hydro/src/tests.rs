@@ -1,5 +1,6 @@
 //! Unit tests of the SPH equations against exact properties.
 
+use crate::viscosity::AlphaStart;
 use crate::{make_scheme, Eos, SchemeKind, SphParams, Viscosity, ViscositySwitch};
 use glam::DVec3;
 use rand::{rngs::StdRng, Rng, SeedableRng};
@@ -228,7 +229,6 @@ fn grad_h_energy_identity_holds_with_per_particle_alpha_from_the_switch() {
         conduction: 1.0,
         switch: ViscositySwitch::CullenDehnen,
         alpha_min: 0.0,
-        decay: 0.25,
         ..Default::default()
     };
     let mut scheme = make_scheme(params);
@@ -256,25 +256,23 @@ fn grad_h_energy_identity_holds_with_per_particle_alpha_from_the_switch() {
 
 #[test]
 fn cullen_dehnen_alpha_rises_at_once_and_decays_on_its_timescale() {
-    let v = Viscosity {
-        alpha: 1.5,
-        switch: ViscositySwitch::CullenDehnen,
-        alpha_min: 0.05,
-        decay: 0.25,
-        ..Default::default()
-    };
-    // First evaluation: no previous ∇·v, start at the floor.
+    let v = Viscosity { alpha: 1.5, switch: ViscositySwitch::CullenDehnen, alpha_min: 0.05, ..Default::default() };
+    // First evaluation: no previous ∇·v; start at the floor (or, if asked, at the maximum).
     assert_eq!(v.particle_alpha(0.0, -3.0, 0.0, 0.0, 0.1, 1.0, 2.0), 0.05);
+    let from_top = Viscosity { alpha_start: AlphaStart::Maximum, ..v };
+    assert_eq!(from_top.particle_alpha(0.0, -3.0, 0.0, 0.0, 0.1, 1.0, 2.0), 1.5);
     // Compression rate 100 with h = 0.1: h²A = 1; v = max(½ · 2, 1) = 1 → α_loc = 1.5 / 2.
     let risen = v.particle_alpha(0.05, -1.0, 0.0, 0.01, 0.1, 1.0, 2.0);
     assert!((risen - 0.75).abs() < 1e-12, "{risen}");
-    // No compression: decay towards the floor with τ = 0.25 h / v = 0.025; after one τ the
-    // excess over α_loc = 0 falls by e (then the floor clamps).
+    // A divergence falling but still positive (an expansion slowing down) is no shock: no
+    // source, as SPHENIX counts compression only where ∇·v < 0 (main raised α to 0.75 here).
+    let expanding = v.particle_alpha(0.05, 0.5, 1.5, 0.01, 0.1, 1.0, 2.0);
+    assert_eq!(expanding, 0.05, "expanding flow raised α to {expanding}");
+    // No compression: τ = h / (2ℓ v) = 0.1 / (2 · 2 · 1) = 0.025; after one τ the excess over
+    // α_loc = 0 falls by e. With CD10's ℓ = 0.05, τ = 1 and the same interval removes 2.5 %.
     let decayed = v.particle_alpha(0.75, 0.0, 0.0, 0.025, 0.1, 1.0, 2.0);
     assert!((decayed - 0.75 / std::f64::consts::E).abs() < 1e-12, "{decayed}");
-    assert_eq!(v.particle_alpha(0.06, 0.0, 0.0, 1.0, 0.1, 1.0, 2.0), 0.05);
-    // Expansion is no shock indicator; constant α ignores all of this.
-    assert!(v.particle_alpha(0.05, 5.0, 0.0, 0.01, 0.1, 1.0, 2.0) <= 0.05 + 1e-15);
-    let constant = Viscosity { alpha: 0.8, ..Default::default() };
-    assert_eq!(constant.particle_alpha(0.0, -1.0, 0.0, 0.01, 0.1, 1.0, 2.0), 0.8);
+    let published = Viscosity { decay_length: 0.05, ..v };
+    let slow = published.particle_alpha(0.75, 0.0, 0.0, 0.025, 0.1, 1.0, 2.0);
+    assert!((slow - 0.75 * (-0.025f64).exp()).abs() < 1e-12, "{slow}");
 }

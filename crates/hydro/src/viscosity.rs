@@ -15,15 +15,18 @@ pub enum ViscositySwitch {
     Constant,
     /// Cullen & Dehnen (2010) in the simplified form of SWIFT's SPHENIX (Borrow et al. 2022):
     /// the shock indicator is the Lagrangian rate of compression, `A_i = max(−d(∇·v)_i/dt, 0)`,
-    /// estimated by differencing `∇·v` between successive evaluations. It is large where a
-    /// particle enters a shock and small in a flow that is merely convergent, so the pre-shock
-    /// gas of an implosion is no longer heated (the constant-α scheme heats it). The target
+    /// estimated by differencing `∇·v` between successive evaluations and counted only where
+    /// the flow converges (`∇·v < 0`, as SPHENIX requires). It is large where a particle enters
+    /// a shock and small in a flow that is merely convergent, so the pre-shock gas of an
+    /// implosion is not heated (the constant-α scheme heats it). The target
     /// `α_loc = α_max h²A / (v² + h²A)` (CD10 eq. 13 with `h` the support radius and `v` the
     /// particle's signal speed, half the pair `v_sig` of the previous force loop and at least
-    /// its sound speed) is taken at once when larger than α_i; otherwise α_i decays towards it
-    /// on `τ = decay · h / v`. α_max is [`Viscosity::alpha`]; the Balsara factor, when on,
-    /// still multiplies Π as the shear limiter (SPHENIX does the same). Its parameters are
-    /// [`Viscosity::alpha_min`] and [`Viscosity::decay`].
+    /// its sound speed) is taken at once when larger than α_i; otherwise α_i relaxes towards it
+    /// as `dα/dt = −(α − α_loc) 2ℓ v / h`, CD10's eq. 14 (τ = h / (2ℓ v), `ℓ` =
+    /// [`Viscosity::decay_length`]), integrated exactly over the step. α_max is
+    /// [`Viscosity::alpha`]; the Balsara factor, when on, still multiplies Π as the shear
+    /// limiter (SPHENIX does the same). The first evaluation has no previous ∇·v: α starts at
+    /// [`Viscosity::alpha_start`].
     CullenDehnen,
 }
 
@@ -57,10 +60,34 @@ pub struct Viscosity {
     /// Floor α_min of the Cullen–Dehnen switch (0 in SPHENIX).
     #[serde(default)]
     pub alpha_min: f64,
-    /// Decay time of the Cullen–Dehnen switch's α, in units of the signal crossing time of the
-    /// support, `h / v`.
-    #[serde(default = "default_decay")]
-    pub decay: f64,
+    /// Decay length ℓ of the Cullen–Dehnen switch: α relaxes to its local target over
+    /// `τ = h / (2ℓ v)` (Cullen & Dehnen 2010 eq. 14, h the support radius, v the particle's
+    /// signal speed), i.e. over 1/(2ℓ) signal-crossing times of the kernel support. Default 2
+    /// (τ = h/4v). CD10 publish ℓ = 0.05 (τ = 10 h/v) and SPHENIX ℓ = 0.05 on the sound speed
+    /// (τ = 20 h/c), but with this switch's indicator (∇·v differenced between steps) a slow
+    /// decay holds α at the indicator's noise peaks in the cold converging gas of the Noh
+    /// implosion and heats it: measured at spacing 0.05, the post-shock density is 41.3 with
+    /// ℓ = 0.05 and 54.8 with ℓ = 2 (exact: 64).
+    #[serde(default = "default_decay_length")]
+    pub decay_length: f64,
+    /// α of the Cullen–Dehnen switch at the first evaluation, before any compression rate is
+    /// known: `"minimum"` (α = `alpha_min`, the default) or `"maximum"` (α = `alpha`, so shocks
+    /// in the initial conditions get full viscosity on the first step, as SPHENIX starts). The
+    /// default is measured: starting at the maximum heats the Noh pre-shock gas until α has
+    /// decayed (post-shock density 51.2 against 54.8 at spacing 0.05).
+    #[serde(default)]
+    pub alpha_start: AlphaStart,
+}
+
+/// Where the Cullen–Dehnen α starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum AlphaStart {
+    /// α = α_min.
+    #[default]
+    Minimum,
+    /// α = α_max.
+    Maximum,
 }
 
 fn one() -> f64 {
@@ -72,8 +99,8 @@ fn three() -> f64 {
 fn yes() -> bool {
     true
 }
-fn default_decay() -> f64 {
-    0.25
+fn default_decay_length() -> f64 {
+    2.0
 }
 
 impl Default for Viscosity {
@@ -85,7 +112,8 @@ impl Default for Viscosity {
             conduction: 0.0,
             switch: ViscositySwitch::Constant,
             alpha_min: 0.0,
-            decay: default_decay(),
+            decay_length: default_decay_length(),
+            alpha_start: AlphaStart::Minimum,
         }
     }
 }
@@ -97,7 +125,7 @@ impl Viscosity {
         non_negative("beta", self.signal_velocity_beta)?;
         non_negative("conduction", self.conduction)?;
         non_negative("alpha_min", self.alpha_min)?;
-        positive("decay", self.decay)
+        positive("decay_length", self.decay_length)
     }
 
     /// `(Π_ij, v_sig,ij)` for a pair approaching or receding with `w = v_ij·r̂_ij`.
@@ -130,8 +158,8 @@ impl Viscosity {
 
     /// The particle's α for this evaluation. `previous_alpha` and `previous_divergence` are the
     /// values of the last evaluation, `interval` the time since it (0 at the first, which starts
-    /// the switch at α_min), `signal_speed` the particle's `max_j v_sig,ij` from the last force
-    /// loop (0 at the first).
+    /// the switch at [`Viscosity::alpha_start`]), `signal_speed` the particle's `max_j v_sig,ij`
+    /// from the last force loop (0 at the first).
     #[allow(clippy::too_many_arguments)]
     #[inline]
     pub fn particle_alpha(
@@ -148,20 +176,23 @@ impl Viscosity {
             ViscositySwitch::Constant => self.alpha,
             ViscositySwitch::CullenDehnen => {
                 let alpha_min = self.alpha_min.min(self.alpha);
-                let decay = self.decay;
                 if interval <= 0.0 {
-                    return alpha_min;
+                    return match self.alpha_start {
+                        AlphaStart::Maximum => self.alpha,
+                        AlphaStart::Minimum => alpha_min,
+                    };
                 }
-                let compression_rate = (-(divergence - previous_divergence) / interval).max(0.0);
+                // Only converging flow can be entering a shock (SPHENIX).
+                let compression_rate =
+                    if divergence < 0.0 { (-(divergence - previous_divergence) / interval).max(0.0) } else { 0.0 };
                 let v = (0.5 * signal_speed).max(sound_speed);
                 let source = support * support * compression_rate;
                 let local = if source > 0.0 { self.alpha * source / (v * v + source) } else { 0.0 };
                 let alpha = if previous_alpha < local {
                     local
-                } else if v > 0.0 {
-                    local + (previous_alpha - local) * (-interval * v / (decay * support)).exp()
                 } else {
-                    previous_alpha
+                    // dα/dt = −(α − α_loc) 2ℓ v / h (CD10 eq. 14), integrated exactly.
+                    local + (previous_alpha - local) * (-interval * 2.0 * self.decay_length * v / support).exp()
                 };
                 alpha.clamp(alpha_min, self.alpha)
             }
