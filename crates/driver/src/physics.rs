@@ -27,6 +27,19 @@ impl Physics {
     }
 }
 
+/// The targets that are gas particles, as indices into the gas block: the gas block starts at
+/// index 0, so they are the targets below its end (`buffer` holds the list).
+fn gas_only<'a>(targets: Targets<'_>, gas_end: usize, buffer: &'a mut Vec<u32>) -> Targets<'a> {
+    match targets {
+        Targets::All => Targets::All,
+        Targets::Only(list) => {
+            buffer.clear();
+            buffer.extend(list.iter().copied().filter(|&i| (i as usize) < gas_end));
+            Targets::Only(buffer)
+        }
+    }
+}
+
 /// Calls `f` on every target index.
 fn for_each_target(targets: Targets<'_>, n: usize, mut f: impl FnMut(usize)) {
     for k in 0..targets.len(n) {
@@ -78,15 +91,7 @@ impl ForceModel for Physics {
             let gas = particles.gas.as_mut().ok_or_else(|| {
                 CoreError::InvalidInput("a hydro scheme is on but the particles carry no gas fields".into())
             })?;
-            // The gas block starts at index 0, so gas targets are the targets below its end.
-            let gas_targets = match targets {
-                Targets::All => Targets::All,
-                Targets::Only(list) => {
-                    self.gas_targets.clear();
-                    self.gas_targets.extend(list.iter().copied().filter(|&i| (i as usize) < block.end));
-                    Targets::Only(&self.gas_targets)
-                }
-            };
+            let gas_targets = gas_only(targets, block.end, &mut self.gas_targets);
             let input = HydroInput {
                 positions: &particles.positions[block.clone()],
                 velocities: &particles.velocities[block.clone()],
@@ -130,16 +135,8 @@ impl ForceModel for Physics {
         let (Some(hydro), Some(gas)) = (&mut self.hydro, &particles.gas) else {
             return;
         };
-        // Gas occupies the first block, so gas-local indices are global ones.
         let block = particles.range(Kind::Gas);
-        let gas_active = match active {
-            Targets::All => Targets::All,
-            Targets::Only(list) => {
-                self.gas_targets.clear();
-                self.gas_targets.extend(list.iter().copied().filter(|&i| (i as usize) < block.end));
-                Targets::Only(&self.gas_targets)
-            }
-        };
+        let gas_active = gas_only(active, block.end, &mut self.gas_targets);
         let input = HydroInput {
             positions: &particles.positions[block.clone()],
             velocities: &particles.velocities[block.clone()],

@@ -338,13 +338,16 @@ impl HierarchicalLeapfrog {
         groups
     }
 
-    /// Opening half kick of the active set over its new steps, then the source terms'.
-    fn open(
+    /// A half kick of the active set over half its step, then the source terms' kick: the
+    /// opening one from the synchronised state (`closing = false`), the closing one from the
+    /// half-kicked state with the new rates (`closing = true`).
+    fn half_kick(
         &mut self,
         particles: &mut Particles,
         sources: &mut dyn SourceTerms,
         timeline: &Timeline,
         evolve_u: bool,
+        closing: bool,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
         let mut bound = 0u64;
@@ -352,14 +355,16 @@ impl HierarchicalLeapfrog {
             for &i in &self.active {
                 let i = i as usize;
                 let half = 0.5 * timeline.duration(self.end[i] - self.begin[i]);
-                particles.velocities[i] += half * particles.accelerations[i];
+                let from = if closing { self.half_velocity[i] } else { particles.velocities[i] };
+                particles.velocities[i] = from + half * particles.accelerations[i];
             }
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 let n_gas = gas.len();
                 for &i in self.active.iter().take_while(|&&i| (i as usize) < n_gas) {
                     let i = i as usize;
                     let half = 0.5 * timeline.duration(self.end[i] - self.begin[i]);
-                    let (u, hit) = limited(gas.internal_energy[i], gas.internal_energy_rate[i] * half);
+                    let from = if closing { self.half_energy[i] } else { gas.internal_energy[i] };
+                    let (u, hit) = limited(from, gas.internal_energy_rate[i] * half);
                     gas.internal_energy[i] = u;
                     bound += hit as u64;
                 }
@@ -369,6 +374,20 @@ impl HierarchicalLeapfrog {
         for (ticks, group) in self.groups() {
             sources.kick(particles, Targets::Only(&group), 0.5 * timeline.duration(ticks), work)?;
         }
+        Ok(())
+    }
+
+    /// Opening half kick; keeps the half-kicked state (after the source terms) for the drift,
+    /// the predictions and the closing kick.
+    fn open(
+        &mut self,
+        particles: &mut Particles,
+        sources: &mut dyn SourceTerms,
+        timeline: &Timeline,
+        evolve_u: bool,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        self.half_kick(particles, sources, timeline, evolve_u, false, work)?;
         for &i in &self.active {
             let i = i as usize;
             self.half_velocity[i] = particles.velocities[i];
@@ -402,7 +421,7 @@ impl HierarchicalLeapfrog {
         }
     }
 
-    /// Closing half kick of the active set with the new rates, then the source terms'.
+    /// Closing half kick with the new rates.
     fn close(
         &mut self,
         particles: &mut Particles,
@@ -411,29 +430,7 @@ impl HierarchicalLeapfrog {
         evolve_u: bool,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
-        let mut bound = 0u64;
-        work.time(Module::Integration, |_| {
-            for &i in &self.active {
-                let i = i as usize;
-                let half = 0.5 * timeline.duration(self.end[i] - self.begin[i]);
-                particles.velocities[i] = self.half_velocity[i] + half * particles.accelerations[i];
-            }
-            if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
-                let n_gas = gas.len();
-                for &i in self.active.iter().take_while(|&&i| (i as usize) < n_gas) {
-                    let i = i as usize;
-                    let half = 0.5 * timeline.duration(self.end[i] - self.begin[i]);
-                    let (u, hit) = limited(self.half_energy[i], gas.internal_energy_rate[i] * half);
-                    gas.internal_energy[i] = u;
-                    bound += hit as u64;
-                }
-            }
-        });
-        work.count(Counter::EnergyLimiterActivations, bound);
-        for (ticks, group) in self.groups() {
-            sources.kick(particles, Targets::Only(&group), 0.5 * timeline.duration(ticks), work)?;
-        }
-        Ok(())
+        self.half_kick(particles, sources, timeline, evolve_u, true, work)
     }
 }
 
