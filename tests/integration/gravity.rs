@@ -108,3 +108,38 @@ fn degenerate_gravity_inputs_give_finite_results() {
     };
     assert_eq!(tree_accelerations(&one, &GravityParams::default(), None), vec![DVec3::ZERO]);
 }
+
+#[test]
+fn the_first_evaluation_with_the_relative_criterion_carries_its_accuracy() {
+    // A relative opening criterion (GADGET's α|a_old|) has no |a_old| at the first evaluation.
+    // With only the geometric fallback (θ = 1, loose on purpose) the initial potential energy
+    // and the first kick would carry the fallback's error; as in GADGET-4 the first evaluation
+    // is made twice, the second with the relative criterion on the first's result, so its
+    // error must match a later evaluation's. Evrard random IC, N = 10⁴, α = 0.0025.
+    let ic = evrard_random(10_000, 3);
+    let params = GravityParams {
+        opening: Opening::Relative { alpha: 0.0025, fallback_theta: 1.0 },
+        order: MultipoleOrder::Quadrupole,
+        softening: 0.01,
+        ..Default::default()
+    };
+    let (exact, _) = DirectSummation::new(1.0, 0.01).evaluate(&ic.positions, &ic.masses);
+    let fallback_only = relative_force_errors(
+        &tree_accelerations(&ic, &geometric(1.0, MultipoleOrder::Quadrupole, 0.01), None),
+        &exact,
+    );
+    let mut particles = treesph::core::Particles::new(ic.positions.clone(), ic.velocities.clone(), ic.masses.clone());
+    let mut physics = treesph::physics::Physics::new(vec![params.build()], None);
+    let mut work = treesph::core::WorkLog::new();
+    use treesph::core::ForceModel;
+    physics.evaluate(&mut particles, treesph::core::Targets::All, &mut work).unwrap();
+    let first = relative_force_errors(&particles.gravity.as_ref().unwrap().acceleration, &exact);
+    physics.evaluate(&mut particles, treesph::core::Targets::All, &mut work).unwrap();
+    let second = relative_force_errors(&particles.gravity.as_ref().unwrap().acceleration, &exact);
+    eprintln!(
+        "p99 force error: fallback θ = 1 alone {:.2e}, first evaluation {:.2e}, second {:.2e}",
+        fallback_only.p99, first.p99, second.p99
+    );
+    assert!(first.p99 <= 1.2 * second.p99, "first evaluation p99 {:.2e} against {:.2e} later", first.p99, second.p99);
+    assert!(fallback_only.p99 > 2.0 * second.p99, "the fallback must be looser for this test to mean anything");
+}

@@ -106,6 +106,12 @@ pub trait GravitySolver: Send {
     /// stricter. The default sets no limit.
     fn limit_timesteps(&self, _particles: &Particles, _limits: &mut [f64]) {}
 
+    /// True if the solver's accuracy depends on `previous_acceleration` (a relative opening
+    /// criterion): the first evaluation is then made twice (see the driver's `Physics`).
+    fn uses_previous_acceleration(&self) -> bool {
+        false
+    }
+
     /// True for external (fixed) potentials: their potential energy is `Σ m φ`, not half of it.
     fn is_external(&self) -> bool {
         false

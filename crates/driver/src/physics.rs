@@ -63,25 +63,34 @@ impl ForceModel for Physics {
         for_each_target(targets, n, |i| particles.accelerations[i] = DVec3::ZERO);
         if !self.gravity.is_empty() {
             let g = particles.gravity.get_or_insert_with(|| treesph_core::GravityFields::new(n));
-            self.previous_gravity.clear();
-            self.previous_gravity.extend_from_slice(&g.acceleration);
-            for_each_target(targets, n, |i| {
-                g.acceleration[i] = DVec3::ZERO;
-                g.potential[i] = 0.0;
-                g.external_potential[i] = 0.0;
-            });
-            let previous = if self.has_previous { Some(self.previous_gravity.as_slice()) } else { None };
-            for solver in &mut self.gravity {
-                let potential = if solver.is_external() { &mut g.external_potential } else { &mut g.potential };
-                solver.accumulate(
-                    &particles.positions,
-                    &particles.masses,
-                    targets,
-                    previous,
-                    &mut g.acceleration,
-                    potential,
-                    work,
-                )?;
+            // A relative opening criterion needs the previous acceleration, which the first
+            // evaluation lacks: as GADGET-4 does, that evaluation is made twice, first with the
+            // geometric fallback and then with the relative criterion on its result, so that
+            // W₀ and the first kick carry the requested accuracy.
+            let passes =
+                if !self.has_previous && self.gravity.iter().any(|s| s.uses_previous_acceleration()) { 2 } else { 1 };
+            for pass in 0..passes {
+                self.previous_gravity.clear();
+                self.previous_gravity.extend_from_slice(&g.acceleration);
+                for_each_target(targets, n, |i| {
+                    g.acceleration[i] = DVec3::ZERO;
+                    g.potential[i] = 0.0;
+                    g.external_potential[i] = 0.0;
+                });
+                let previous =
+                    if self.has_previous || pass > 0 { Some(self.previous_gravity.as_slice()) } else { None };
+                for solver in &mut self.gravity {
+                    let potential = if solver.is_external() { &mut g.external_potential } else { &mut g.potential };
+                    solver.accumulate(
+                        &particles.positions,
+                        &particles.masses,
+                        targets,
+                        previous,
+                        &mut g.acceleration,
+                        potential,
+                        work,
+                    )?;
+                }
             }
             for_each_target(targets, n, |i| particles.accelerations[i] += g.acceleration[i]);
             self.has_previous = true;

@@ -370,4 +370,8 @@ impl GravitySolver for BarnesHut {
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
         limit_by_softening(particles, self.params.timestep_eta, self.params.softening, limits);
     }
+
+    fn uses_previous_acceleration(&self) -> bool {
+        matches!(self.params.opening, Opening::Relative { .. })
+    }
 }
