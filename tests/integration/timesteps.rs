@@ -1,6 +1,7 @@
 //! Individual (hierarchical) time steps against conservation laws, with and without the
 //! Saitoh & Makino (2009) limiter.
 
+use treesph::core::DVec3;
 use treesph::integrators::TimestepMode;
 use treesph::scene::InitialConditionsSpec;
 use treesph::validation::{self as v, scenes};
@@ -129,4 +130,51 @@ fn a_plummer_sphere_on_individual_steps_keeps_its_energy_over_ten_crossing_times
     );
     assert!(occupied >= 4, "only {occupied} bins occupied: the test needs a spread of steps");
     assert!(energy < 3e-3, "max |dE/E0| = {energy:.2e}");
+}
+
+#[test]
+fn isothermal_gas_conserves_kinetic_plus_compression_energy() {
+    // Gas without an energy equation keeps u fixed, so K + Σ m u is not conserved: a sound
+    // wave trades K against compression energy Σ m ∫P/ρ² dρ = Σ m c² ln ρ, which the
+    // diagnostics now report as the thermal energy. An isothermal standing wave (c = 1,
+    // velocity amplitude 0.05 along x, 16³ lattice in a periodic unit box, no viscosity) over
+    // one sound-crossing time: K swings between ~0 and its maximum, while E = K + U must stay
+    // flat to the leapfrog's Δt² error. Measured: see the eprintln; the bar, 2 % of K's swing,
+    // fails if U were still Σ m u (then E swings by all of K's).
+    use treesph::ics::lattice::cubic_lattice;
+    use treesph::ics::InitialConditions;
+    let n = 16;
+    let positions = cubic_lattice(DVec3::splat(-0.5), DVec3::ONE, [n, n, n]);
+    let velocities =
+        positions.iter().map(|x| DVec3::new(0.05 * (std::f64::consts::TAU * x.x).sin(), 0.0, 0.0)).collect();
+    let count = positions.len();
+    let ic = InitialConditions {
+        masses: vec![1.0 / count as f64; count],
+        positions,
+        velocities,
+        internal_energy: Some(vec![1.5; count]),
+        sink_accretion_radius: Vec::new(),
+        domain: treesph::core::Domain::periodic_box(DVec3::splat(-0.5), DVec3::ONE, [true; 3]),
+    };
+    let mut scene = Scene::from_json(scenes::SEDOV, "sedov.json").unwrap();
+    let hydro = scene.hydro.as_mut().unwrap();
+    hydro.eos = treesph::hydro::Eos::Isothermal { sound_speed: 1.0 };
+    hydro.viscosity.alpha = 0.0;
+    hydro.viscosity.conduction = 0.0;
+    scene.integrator.max_step = 0.005;
+    scene.end_time = 1.0;
+    scene.output.snapshot_times.clear();
+    scene.output.diagnostics_interval = 0.0;
+    let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
+    sim.advance_to(1.0, &mut |_| {}).unwrap();
+    let k = sim.diagnostics.iter().map(|d| d.kinetic);
+    let (k_min, k_max) = k.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+    let e0 = sim.diagnostics[0].total;
+    let swing = sim.diagnostics.iter().map(|d| (d.total - e0).abs()).fold(0.0, f64::max);
+    eprintln!(
+        "isothermal wave: K in [{k_min:.3e}, {k_max:.3e}], max |E - E0| = {swing:.3e} ({:.2e} of K's swing)",
+        swing / (k_max - k_min)
+    );
+    assert!(k_max - k_min > 0.5 * k_max, "the wave must trade K for compression energy: K in [{k_min}, {k_max}]");
+    assert!(swing < 0.02 * (k_max - k_min), "max |E - E0| = {swing:e} against K's swing {:e}", k_max - k_min);
 }

@@ -18,7 +18,8 @@ pub struct Diagnostics {
     pub updates: u64,
     /// K = Σ ½ m v².
     pub kinetic: f64,
-    /// U = Σ m u.
+    /// U = Σ m u; for gas without an energy equation (isothermal, barotropic) the driver
+    /// replaces it by the compression energy Σ m ∫ P/ρ² dρ, so that E stays the conserved sum.
     pub thermal: f64,
     /// W = ½ Σ m φ_self + Σ m φ_ext.
     pub potential: f64,

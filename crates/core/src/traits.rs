@@ -184,6 +184,13 @@ pub trait HydroScheme: Send {
     ) {
     }
 
+    /// The gas's share of the conserved energy when it is not `Σ m u`: for an EOS without an
+    /// energy equation, `Σ m ∫ P/ρ² dρ` (so `K + W` plus this is what the dynamics conserve).
+    /// `None` (the default) means `Σ m u`.
+    fn thermal_energy(&self, _gas: &GasFields, _masses: &[f64]) -> Option<f64> {
+        None
+    }
+
     /// False for EOS without an energy equation (isothermal, barotropic): the integrator then
     /// leaves `internal_energy` untouched.
     fn evolves_internal_energy(&self) -> bool {
@@ -206,6 +213,12 @@ pub trait ForceModel {
 
     /// Lowers `limits[i]` (one per particle) to every force module's timestep criterion.
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]);
+
+    /// The gas's share of the conserved energy when it is not `Σ m u` (see
+    /// [`HydroScheme::thermal_energy`]); `None` by default.
+    fn thermal_energy(&self, _particles: &Particles) -> Option<f64> {
+        None
+    }
 
     /// Predicts the force modules' own per-particle fields over `dt` (see
     /// [`HydroScheme::drift`]); positions, velocities and `internal_energy` are the

@@ -128,6 +128,11 @@ impl ForceModel for Physics {
         self.hydro.as_ref().is_some_and(|h| h.evolves_internal_energy())
     }
 
+    fn thermal_energy(&self, particles: &Particles) -> Option<f64> {
+        let (hydro, gas) = (self.hydro.as_ref()?, particles.gas.as_ref()?);
+        hydro.thermal_energy(gas, &particles.masses[particles.range(Kind::Gas)])
+    }
+
     fn drift(&mut self, particles: &mut Particles, dt: f64) {
         if let (Some(hydro), Some(gas)) = (&self.hydro, &mut particles.gas) {
             hydro.drift(gas, dt);

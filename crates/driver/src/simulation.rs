@@ -355,6 +355,11 @@ impl Simulation {
         let mut d =
             Diagnostics::measure(&self.particles, self.time, self.step, dt, self.wall_start.elapsed().as_secs_f64());
         d.updates = self.work.get(Counter::ParticleUpdates);
+        if let Some(thermal) = self.physics.thermal_energy(&self.particles) {
+            // Isothermal or barotropic gas: its energy is the compression energy Σ m ∫P/ρ²dρ.
+            d.thermal = thermal;
+            d.total = d.kinetic + d.thermal + d.potential;
+        }
         self.diagnostics.push(d);
     }
 

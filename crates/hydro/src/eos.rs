@@ -50,6 +50,27 @@ impl Eos {
         }
     }
 
+    /// For an EOS without an energy equation, the specific compression energy
+    /// `e(ρ) = ∫ P/ρ'² dρ'` from a reference density (1 for isothermal gas, `ρ_c` for the
+    /// barotropic EOS) to `ρ`: `Σ m e(ρ)` is the gas's share of the conserved energy
+    /// `K + W + Σ m e(ρ)` (its reference only adds a constant). `None` for an ideal gas, whose
+    /// energy is `Σ m u`.
+    ///
+    /// Isothermal: `e = c² ln ρ`. Barotropic, with `y = (ρ/ρ_c)^{2/3}`:
+    /// `e = (3/2) c² [√(1 + y²) − asinh(1/y) − 1 + ln 2]`, which tends to `c² ln(ρ/ρ_c)` for
+    /// `ρ ≪ ρ_c` (d e/dρ = P/ρ² is checked by a test).
+    pub fn compression_energy(&self, rho: f64) -> Option<f64> {
+        match *self {
+            Eos::IdealGas { .. } => None,
+            Eos::Isothermal { sound_speed } => Some(sound_speed * sound_speed * rho.ln()),
+            Eos::Barotropic { sound_speed, critical_density } => {
+                let y = (rho / critical_density).powf(2.0 / 3.0);
+                let c2 = sound_speed * sound_speed;
+                Some(1.5 * c2 * ((1.0 + y * y).sqrt() - (1.0 / y).asinh() - 1.0 + std::f64::consts::LN_2))
+            }
+        }
+    }
+
     /// True if the EOS uses the specific internal energy (so `du/dt` must be integrated).
     pub fn evolves_internal_energy(&self) -> bool {
         matches!(self, Eos::IdealGas { .. })
@@ -85,7 +106,19 @@ mod tests {
             let c = eos.pressure_and_sound_speed(rho, 0.0).1;
             assert!((c * c - dp).abs() < 1e-7 * dp, "ρ = {rho}");
         }
+        // The compression energy's derivative is P/ρ², and at low density it is isothermal.
+        for rho in [1e-4, 0.01, 1.0, 2.0, 50.0, 1e4] {
+            let d = 1e-6 * rho;
+            let de = (eos.compression_energy(rho + d).unwrap() - eos.compression_energy(rho - d).unwrap()) / (2.0 * d);
+            let p = eos.pressure_and_sound_speed(rho, 0.0).0;
+            assert!((de - p / (rho * rho)).abs() < 1e-6 * p / (rho * rho), "ρ = {rho}: {de} vs {}", p / (rho * rho));
+        }
+        let low = eos.compression_energy(1e-6).unwrap();
+        assert!((low - 0.09 * (1e-6f64 / 2.0).ln()).abs() < 1e-6, "{low}");
+        let iso = Eos::Isothermal { sound_speed: 0.3 };
+        assert!((iso.compression_energy(std::f64::consts::E).unwrap() - 0.09).abs() < 1e-15);
         let ideal = Eos::IdealGas { gamma: 5.0 / 3.0 };
+        assert_eq!(ideal.compression_energy(1.0), None);
         let (p, c) = ideal.pressure_and_sound_speed(2.0, 0.3);
         assert!((p - 0.4).abs() < 1e-15 && (c * c - 5.0 / 3.0 * p / 2.0).abs() < 1e-15);
     }

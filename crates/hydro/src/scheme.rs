@@ -592,6 +592,12 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         Ok(())
     }
 
+    fn thermal_energy(&self, gas: &GasFields, masses: &[f64]) -> Option<f64> {
+        let eos = self.params.eos;
+        eos.compression_energy(1.0)?;
+        Some(gas.density.iter().zip(masses).map(|(&rho, m)| m * eos.compression_energy(rho).unwrap_or(0.0)).sum())
+    }
+
     fn drift(&self, gas: &mut GasFields, dt: f64) {
         // Continuity: dρ/dt = −ρ ∇·v, and h ∝ ρ^(−1/d) at fixed neighbour mass, so
         // dh/dt = (h/d) ∇·v (GADGET-4 `drift_particle` predicts both the same way). The
