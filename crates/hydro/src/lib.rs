@@ -33,7 +33,7 @@ mod viscosity;
 
 pub use eos::Eos;
 pub use scheme::{make_scheme, Classic, GradH, HydroTimestep, PairForce, SchemeKind, Sph, SphParams};
-pub use viscosity::{AlphaStart, Viscosity, ViscositySwitch};
+pub use viscosity::{AlphaStart, ConductionSignal, Viscosity, ViscositySwitch};
 
 #[cfg(test)]
 mod tests;

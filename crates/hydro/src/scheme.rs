@@ -291,6 +291,7 @@ impl PairForce for GradH {
             j.pressure,
             i.density,
             j.density,
+            v_ij.dot(dx) / r,
         );
         let du = j.mass * ((i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx + conduction * g_mean * r);
         (acc, du, v_sig)
@@ -328,6 +329,7 @@ impl PairForce for Classic {
             j.pressure,
             i.density,
             j.density,
+            v_ij.dot(dx) / r,
         );
         let du = j.mass * ((i.pressure_term + 0.5 * pi_ij) * v_ij.dot(dx) + conduction * g * r);
         (acc, du, v_sig)

@@ -276,3 +276,20 @@ fn cullen_dehnen_alpha_rises_at_once_and_decays_on_its_timescale() {
     let slow = published.particle_alpha(0.75, 0.0, 0.0, 0.025, 0.1, 1.0, 2.0);
     assert!((slow - 0.75 * (-0.025f64).exp()).abs() < 1e-12, "{slow}");
 }
+
+#[test]
+fn velocity_signal_conduction_ignores_pressure_jumps_at_rest() {
+    // The pressure signal conducts wherever pressure differs, as across a hydrostatic pressure
+    // gradient; the velocity signal |v_ij · r̂_ij| only where particles approach or recede.
+    use crate::ConductionSignal;
+    let pressure = Viscosity { conduction: 1.0, ..Default::default() };
+    let velocity = Viscosity { conduction_signal: ConductionSignal::Velocity, ..pressure };
+    // u_i = 2, u_j = 1, P_i = 4, P_j = 1, ρ = 1: v_u = √3 for the pressure signal.
+    let at_rest = |v: &Viscosity| v.conduction_factor(2.0, 1.0, 4.0, 1.0, 1.0, 1.0, 0.0);
+    assert!((at_rest(&pressure) - 3f64.sqrt()).abs() < 1e-15);
+    assert_eq!(at_rest(&velocity), 0.0);
+    // Approaching at w = −0.5: v_u = 0.5, antisymmetric under i ↔ j.
+    let moving = velocity.conduction_factor(2.0, 1.0, 4.0, 1.0, 1.0, 1.0, -0.5);
+    assert_eq!(moving, 0.5);
+    assert_eq!(velocity.conduction_factor(1.0, 2.0, 1.0, 4.0, 1.0, 1.0, -0.5), -moving);
+}

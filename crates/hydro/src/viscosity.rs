@@ -54,6 +54,12 @@ pub struct Viscosity {
     /// entropy of the Evrard collapse at t = 0.8 against the PPM solution).
     #[serde(default)]
     pub conduction: f64,
+    /// The conduction signal speed `v_u`: `"pressure"`, `√(|P_i − P_j| / ρ̄_ij)` (Price 2008), or
+    /// `"velocity"`, the pair's approach or recession speed `|v_ij · r̂_ij|` (Phantom's choice
+    /// when gravity is on, Wadsley et al. 2008), which does not conduct across the pressure
+    /// gradient of a gas in hydrostatic equilibrium.
+    #[serde(default)]
+    pub conduction_signal: ConductionSignal,
     /// Constant α, or a time-dependent switch with `alpha` as its maximum.
     #[serde(default)]
     pub switch: ViscositySwitch,
@@ -77,6 +83,17 @@ pub struct Viscosity {
     /// decayed (post-shock density 51.2 against 54.8 at spacing 0.05).
     #[serde(default)]
     pub alpha_start: AlphaStart,
+}
+
+/// Which signal speed drives artificial conduction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ConductionSignal {
+    /// `√(|ΔP| / ρ̄)`.
+    #[default]
+    Pressure,
+    /// `|v_ij · r̂_ij|`.
+    Velocity,
 }
 
 /// Where the Cullen–Dehnen α starts.
@@ -110,6 +127,7 @@ impl Default for Viscosity {
             signal_velocity_beta: 3.0,
             balsara: true,
             conduction: 0.0,
+            conduction_signal: ConductionSignal::Pressure,
             switch: ViscositySwitch::Constant,
             alpha_min: 0.0,
             decay_length: default_decay_length(),
@@ -144,15 +162,20 @@ impl Viscosity {
     }
 
     /// Conductive `du_i/dt` contribution per unit `m_j · dW̄/dr` (Price 2008, eq. 28):
-    /// `α_u v_u (u_i − u_j) / ρ̄_ij` with `v_u = √(|P_i − P_j| / ρ̄_ij)`. Antisymmetric in
-    /// i ↔ j, so total energy is conserved exactly; `dW̄/dr ≤ 0` makes heat flow from hot to cold.
+    /// `α_u v_u (u_i − u_j) / ρ̄_ij` with the signal speed `v_u` of
+    /// [`Viscosity::conduction_signal`] (`w` is `v_ij · r̂_ij`). Antisymmetric in i ↔ j, so total
+    /// energy is conserved exactly; `dW̄/dr ≤ 0` makes heat flow from hot to cold.
+    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    pub fn conduction_factor(&self, u_i: f64, u_j: f64, p_i: f64, p_j: f64, rho_i: f64, rho_j: f64) -> f64 {
+    pub fn conduction_factor(&self, u_i: f64, u_j: f64, p_i: f64, p_j: f64, rho_i: f64, rho_j: f64, w: f64) -> f64 {
         if self.conduction == 0.0 {
             return 0.0;
         }
         let rho_mean = 0.5 * (rho_i + rho_j);
-        let v_u = ((p_i - p_j).abs() / rho_mean).sqrt();
+        let v_u = match self.conduction_signal {
+            ConductionSignal::Pressure => ((p_i - p_j).abs() / rho_mean).sqrt(),
+            ConductionSignal::Velocity => w.abs(),
+        };
         self.conduction * v_u * (u_i - u_j) / rho_mean
     }
 
