@@ -633,6 +633,21 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         if n == 0 || active.is_empty(n) {
             return;
         }
+        // The last force loop saw the neighbours' steps (an active neighbour's before its new
+        // one, which is at most twice as long): a particle needs a walk only where that cannot
+        // settle both directions of the bound.
+        let bounded = |i: usize, steps: &[f64]| {
+            let (shortest_seen, longest_seen) = gas.neighbour_timesteps[i];
+            let step = steps[i].min(4.0 * shortest_seen);
+            (step, 4.0 * step < 2.0 * longest_seen)
+        };
+        if !(0..active.len(n)).any(|k| bounded(active.get(k), steps).1) {
+            for k in 0..active.len(n) {
+                let i = active.get(k);
+                steps[i] = bounded(i, steps).0;
+            }
+            return;
+        }
         // The last force loop's tree serves if the particles have not moved or been reordered
         // since (the limiter runs at the sync point of that force loop); otherwise rebuild.
         let current = self.neighbour_tree.as_ref().is_some_and(|tree| {
@@ -659,12 +674,8 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 || Vec::<u32>::with_capacity(256),
                 |neighbours, k| {
                     let i = active.get(k);
-                    // The last force loop saw the neighbours' steps (an active neighbour's
-                    // before its new one, which is at most twice as long): walk again only
-                    // where that cannot settle both directions of the bound.
-                    let (shortest_seen, longest_seen) = gas.neighbour_timesteps[i];
-                    let step = before[i].min(4.0 * shortest_seen);
-                    if 4.0 * step >= 2.0 * longest_seen {
+                    let (step, walk) = bounded(i, before);
+                    if !walk {
                         return (step, Vec::new());
                     }
                     neighbours.clear();

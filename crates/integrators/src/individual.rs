@@ -146,11 +146,8 @@ impl HierarchicalLeapfrog {
         forces: &mut dyn ForceModel,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
-        if let Some(gas) = &mut particles.gas {
-            gas.evaluation_interval.fill(0.0);
-        }
         particles.timesteps = vec![f64::INFINITY; particles.len()];
-        forces.evaluate(particles, Targets::All, work)
+        crate::initial_forces(particles, forces, work)
     }
 
     /// Advances every particle by one macro step of length `top_step` (forces at the current,

@@ -131,6 +131,19 @@ impl TimestepCriteria {
     }
 }
 
+/// The forces of every particle at the initial state, with no previous evaluation for the
+/// hydro scheme to difference against (shared by both integrators).
+pub(crate) fn initial_forces(
+    particles: &mut Particles,
+    forces: &mut dyn ForceModel,
+    work: &mut WorkLog,
+) -> Result<(), CoreError> {
+    if let Some(gas) = &mut particles.gas {
+        gas.evaluation_interval.fill(0.0);
+    }
+    forces.evaluate(particles, Targets::All, work)
+}
+
 /// Kick–drift–kick leapfrog with a global step. Keeps scratch copies of the old rates and of
 /// the half-kicked internal energy.
 #[derive(Debug, Clone, Default)]
@@ -178,10 +191,7 @@ impl Leapfrog {
         forces: &mut dyn ForceModel,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
-        if let Some(gas) = &mut particles.gas {
-            gas.evaluation_interval.fill(0.0);
-        }
-        forces.evaluate(particles, Targets::All, work)
+        initial_forces(particles, forces, work)
     }
 
     /// Advances the particles by `dt` (forces at the current time must already be evaluated),
