@@ -59,13 +59,14 @@ fn check_table(rows: &[(f64, MultipoleOrder, ErrorPercentiles)], label: &str) {
 }
 
 /// GADGET's relative criterion with α = 0.005, seeded by a θ = 0.5 first evaluation as in a
-/// run, must keep the 99th-percentile error ≤ 1 % (issue bar); measured 1.5–1.7e-3, so a
-/// tighter guard of 4e-3 is asserted as well.
+/// run, must keep the 99th-percentile error ≤ 1 % (issue bar); measured 3.0–3.2e-3 with
+/// GADGET-4's quadrupole scaling M l³/r⁵ (1.5–2.1e-3 with the monopole scaling, at 1.3–1.5×
+/// the interactions), so a tighter guard of 4e-3 is asserted as well.
 fn check_relative(ic: &InitialConditions, softening: f64, label: &str) {
     let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
     let first = tree_accelerations(ic, &geometric(0.5, MultipoleOrder::Quadrupole, softening), None);
     let params = GravityParams {
-        opening: Opening::Relative { alpha: 0.005, fallback_theta: 0.5 },
+        opening: Opening::relative(0.005, 0.5),
         order: MultipoleOrder::Quadrupole,
         softening,
         ..Default::default()
@@ -118,7 +119,7 @@ fn the_first_evaluation_with_the_relative_criterion_carries_its_accuracy() {
     // error must match a later evaluation's. Evrard random IC, N = 10⁴, α = 0.0025.
     let ic = evrard_random(10_000, 3);
     let params = GravityParams {
-        opening: Opening::Relative { alpha: 0.0025, fallback_theta: 1.0 },
+        opening: Opening::relative(0.0025, 1.0),
         order: MultipoleOrder::Quadrupole,
         softening: 0.01,
         ..Default::default()
@@ -142,4 +143,101 @@ fn the_first_evaluation_with_the_relative_criterion_carries_its_accuracy() {
     );
     assert!(first.p99 <= 1.2 * second.p99, "first evaluation p99 {:.2e} against {:.2e} later", first.p99, second.p99);
     assert!(fallback_only.p99 > 2.0 * second.p99, "the fallback must be looser for this test to mean anything");
+}
+
+/// Tree accelerations and the interaction count.
+fn tree_with_count(ic: &InitialConditions, params: &GravityParams, previous: Option<&[DVec3]>) -> (Vec<DVec3>, u64) {
+    let tree =
+        Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: params.leaf_size, multipoles: true })
+            .unwrap();
+    let mut acc = vec![DVec3::ZERO; ic.len()];
+    let mut pot = vec![0.0; ic.len()];
+    let count = tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
+    (acc, count)
+}
+
+#[test]
+fn the_relative_criterion_bounds_each_nodes_first_neglected_term() {
+    // GADGET's relative criterion accepts a node when its first neglected multipole term is
+    // below α|a_old|: M l²/r⁴ for a monopole node, M l³/r⁵ for a quadrupole node (GADGET-4's
+    // tree walk). At one α a quadrupole tree may therefore accept nodes at larger angles: it
+    // must need fewer interactions than the monopole tree and still be more accurate. (With
+    // the monopole scaling for both, as before, the counts were equal: 642 per particle on
+    // this set.) Measured: monopole 642 per particle, p99 7.2e-3; quadrupole 489, p99 3.2e-3.
+    let ic = evrard_random(12_000, 5);
+    let (exact, _) = DirectSummation::new(1.0, 0.01).evaluate(&ic.positions, &ic.masses);
+    let run = |order| {
+        let params =
+            GravityParams { opening: Opening::relative(0.005, 0.5), order, softening: 0.01, ..Default::default() };
+        let (acc, count) = tree_with_count(&ic, &params, Some(&exact));
+        (relative_force_errors(&acc, &exact), count as f64 / ic.len() as f64)
+    };
+    let (monopole, monopole_count) = run(MultipoleOrder::Monopole);
+    let (quadrupole, quadrupole_count) = run(MultipoleOrder::Quadrupole);
+    eprintln!(
+        "α = 0.005: monopole {monopole_count:.0} interactions/particle p99 {:.2e}; quadrupole {quadrupole_count:.0} p99 {:.2e}",
+        monopole.p99, quadrupole.p99
+    );
+    assert!(
+        quadrupole_count < 0.85 * monopole_count,
+        "the quadrupole scaling must accept nodes the monopole one opens"
+    );
+    assert!(quadrupole.p99 < monopole.p99, "and still beat the monopole tree's accuracy");
+
+    // GADGET-4's θ_max guard: a previous acceleration that overstates the force 1000-fold (a
+    // stale one, say) loosens α|a_old| without limit, but no node beyond l/r = θ_max = 1 may
+    // be accepted, so the errors stay those of the geometric criterion at θ = 1. Without the
+    // guard (main) every node outside its 1.2× cube was accepted: p99 0.62, max 1.18.
+    let stale: Vec<DVec3> = exact.iter().map(|a| 1000.0 * *a).collect();
+    let params = GravityParams { opening: Opening::relative(0.005, 0.5), softening: 0.01, ..Default::default() };
+    let guarded = relative_force_errors(&tree_with_count(&ic, &params, Some(&stale)).0, &exact);
+    let theta_one = relative_force_errors(
+        &tree_accelerations(&ic, &geometric(1.0, MultipoleOrder::Quadrupole, 0.01), None),
+        &exact,
+    );
+    eprintln!("stale a_old ×1000: p99 {:.2e}; geometric θ = 1: p99 {:.2e}", guarded.p99, theta_one.p99);
+    assert!(guarded.p99 <= 1.001 * theta_one.p99 && guarded.max <= 1.001 * theta_one.max);
+}
+
+#[test]
+fn an_external_field_does_not_loosen_the_relative_criterion() {
+    // The relative criterion bounds the tree error by α|a_old| with a_old the self-gravity
+    // acceleration: an external field is exact, and a uniform field 100× the sphere's own
+    // gravity must leave the self-gravity accelerations exactly as without it (on main, where
+    // |a_old| included the field, p99 was 0.28 against 2.0e-3 without it).
+    use treesph::core::ForceModel;
+    let ic = evrard_random(10_000, 3);
+    let params = GravityParams { opening: Opening::relative(0.005, 0.5), softening: 0.01, ..Default::default() };
+    let (exact, _) = DirectSummation::new(1.0, 0.01).evaluate(&ic.positions, &ic.masses);
+    let self_gravity = |field: Option<[f64; 3]>| {
+        let mut solvers = vec![params.build()];
+        if let Some(acceleration) = field {
+            let potential = treesph::gravity::ExternalPotential::UniformField { acceleration, timestep_eta: 0.025 };
+            solvers.insert(
+                0,
+                Box::new(treesph::gravity::ExternalField { potential }) as Box<dyn treesph::core::GravitySolver>,
+            );
+        }
+        let mut particles =
+            treesph::core::Particles::new(ic.positions.clone(), ic.velocities.clone(), ic.masses.clone());
+        let mut physics = treesph::physics::Physics::new(solvers, None);
+        let mut work = treesph::core::WorkLog::new();
+        for _ in 0..2 {
+            physics.evaluate(&mut particles, treesph::core::Targets::All, &mut work).unwrap();
+        }
+        // The total is the self-gravity plus the field, to round-off.
+        let field = DVec3::from_array(field.unwrap_or([0.0; 3]));
+        let self_gravity = particles.gravity.as_ref().unwrap().acceleration.clone();
+        for (total, a) in particles.accelerations.iter().zip(&self_gravity) {
+            assert!((*total - (*a + field)).length() <= 1e-12 * field.length().max(a.length()));
+        }
+        self_gravity
+    };
+    let without = self_gravity(None);
+    let strong = 100.0 * exact.iter().map(|a| a.length()).sum::<f64>() / exact.len() as f64;
+    let with = self_gravity(Some([strong, 0.0, 0.0]));
+    let (e_without, e_with) = (relative_force_errors(&without, &exact), relative_force_errors(&with, &exact));
+    eprintln!("self-gravity p99 error: without the field {:.2e}, with it {:.2e}", e_without.p99, e_with.p99);
+    assert_eq!(with, without, "the field changed the self-gravity walk");
+    assert!(e_with.p99 <= 4e-3, "self-gravity p99 {:.2e} above the relative criterion's bar", e_with.p99);
 }

@@ -209,6 +209,17 @@ fn self_gravity_in_a_periodic_box_is_refused_naming_both_fields() {
 }
 
 #[test]
+fn newtonian_self_gravity_with_collisionless_particles_is_refused_naming_the_softening() {
+    // √(2ηε/|a|) gives collisionless particles no step at ε = 0 (gas has its smoothing
+    // length); the old criterion silently skipped the limit and left them on max_step.
+    let mut scene: treesph::Scene = serde_json::from_str(treesph::validation::scenes::PLUMMER).unwrap();
+    scene.gravity.as_mut().unwrap().softening = 0.0;
+    let e =
+        Simulation::from_scene(scene).err().expect("ε = 0 with collisionless particles must be refused").to_string();
+    assert!(e.contains("gravity.softening") && e.contains("collisionless"), "{e}");
+}
+
+#[test]
 fn gadget_files_keep_a_cubic_periodic_box_and_refuse_one_they_cannot_express() {
     // The Sedov scene's box [-1/2, 1/2)³ is written as BoxSize = 1 with positions shifted into
     // [0, 1) (what other codes expect) and treesph's origin in the header note; read back as

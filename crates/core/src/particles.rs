@@ -96,7 +96,8 @@ pub struct Particles {
 /// Gravity outputs per particle.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct GravityFields {
-    /// Gravitational acceleration (self-gravity plus external potentials).
+    /// Self-gravity acceleration (external fields excluded: they add to the total
+    /// acceleration directly). The relative opening criterion reads it as |a_old|.
     pub acceleration: Vec<DVec3>,
     /// Gravitational potential per unit mass; `W = ½ Σ m φ_self + Σ m φ_ext`.
     pub potential: Vec<f64>,

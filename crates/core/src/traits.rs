@@ -88,8 +88,9 @@ pub trait GravitySolver: Send {
     /// Adds the acceleration and potential per unit mass at every target particle, with all
     /// particles as sources. The slices are indexed by particle (all particles).
     ///
-    /// `previous_acceleration` is the total gravitational acceleration of the last evaluation
-    /// (same particle order), for relative opening criteria; `None` on the first call.
+    /// `previous_acceleration` is the self-gravity acceleration of the last evaluation (same
+    /// particle order; external fields excluded), for relative opening criteria; `None` on the
+    /// first call.
     #[allow(clippy::too_many_arguments)]
     fn accumulate(
         &mut self,
@@ -317,8 +318,9 @@ impl SourceTerms for Vec<Box<dyn SourceTerms>> {
 }
 
 /// Lowers `limits[i]` to `√(2 η ε / |a_i|)` for every particle with non-zero acceleration:
-/// the gravity step of GADGET (Springel 2005 eq. 34), for a solver with softening (or scale
-/// length) `ε > 0`. Shared by every gravity module.
+/// the gravity step of GADGET (Springel 2005 eq. 34), for a solver with one length `ε > 0`
+/// for every particle (an external potential's scale). Self-gravity, which resolves gas on its
+/// smoothing length, has its own form in the gravity crate.
 pub fn limit_by_softening(particles: &Particles, eta: f64, softening: f64, limits: &mut [f64]) {
     if softening <= 0.0 {
         return;

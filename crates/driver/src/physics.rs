@@ -66,7 +66,11 @@ impl ForceModel for Physics {
             // A relative opening criterion needs the previous acceleration, which the first
             // evaluation lacks: as GADGET-4 does, that evaluation is made twice, first with the
             // geometric fallback and then with the relative criterion on its result, so that
-            // W₀ and the first kick carry the requested accuracy.
+            // W₀ and the first kick carry the requested accuracy. The criterion sees the
+            // self-gravity acceleration only (`GravityFields::acceleration`): an external field
+            // is exact, and a strong one would otherwise loosen the tree's accuracy on the
+            // self-gravity it does not carry (α|a_old| bounds the tree's error relative to the
+            // tree's own force).
             let passes =
                 if !self.has_previous && self.gravity.iter().any(|s| s.uses_previous_acceleration()) { 2 } else { 1 };
             for pass in 0..passes {
@@ -75,22 +79,32 @@ impl ForceModel for Physics {
                 for_each_target(targets, n, |i| {
                     g.acceleration[i] = DVec3::ZERO;
                     g.potential[i] = 0.0;
-                    g.external_potential[i] = 0.0;
                 });
                 let previous =
                     if self.has_previous || pass > 0 { Some(self.previous_gravity.as_slice()) } else { None };
-                for solver in &mut self.gravity {
-                    let potential = if solver.is_external() { &mut g.external_potential } else { &mut g.potential };
+                for solver in self.gravity.iter_mut().filter(|s| !s.is_external()) {
                     solver.accumulate(
                         &particles.positions,
                         &particles.masses,
                         targets,
                         previous,
                         &mut g.acceleration,
-                        potential,
+                        &mut g.potential,
                         work,
                     )?;
                 }
+            }
+            for_each_target(targets, n, |i| g.external_potential[i] = 0.0);
+            for solver in self.gravity.iter_mut().filter(|s| s.is_external()) {
+                solver.accumulate(
+                    &particles.positions,
+                    &particles.masses,
+                    targets,
+                    None,
+                    &mut particles.accelerations,
+                    &mut g.external_potential,
+                    work,
+                )?;
             }
             for_each_target(targets, n, |i| particles.accelerations[i] += g.acceleration[i]);
             self.has_previous = true;

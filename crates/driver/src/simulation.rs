@@ -234,6 +234,21 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
              remove the gravity block or use initial conditions in open space",
         ));
     }
+    if let Some(gravity) = &scene.gravity {
+        // The self-gravity step √(2ηε/|a|) needs a length: gas has its smoothing length, but
+        // a collisionless or sink particle in Newtonian gravity has none, and its step would
+        // be left to max_step alone.
+        if gravity.softening == 0.0 && counts[1] + counts[2] > 0 {
+            return Err(Error::field(
+                "gravity.softening",
+                format!(
+                    "0 leaves the {} collisionless and sink particles without a gravity time step \
+                     (dt = sqrt(2 eta softening / |a|)): give a softening > 0",
+                    counts[1] + counts[2]
+                ),
+            ));
+        }
+    }
     if !sink_radii.is_empty() {
         p.sinks = Some(treesph_core::SinkFields::new(sink_radii));
     }

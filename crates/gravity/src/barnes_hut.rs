@@ -7,8 +7,7 @@ use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use treesph_core::{
-    limit_by_softening, non_negative, positive, CoreError, Counter, FieldError, GravitySolver, Module, Particles,
-    Targets, WorkLog,
+    non_negative, positive, CoreError, Counter, FieldError, GravitySolver, Module, Particles, Targets, WorkLog,
 };
 use treesph_octree::{Octree, TreeConfig};
 
@@ -51,9 +50,15 @@ pub enum Opening {
         #[serde(default = "default_theta")]
         theta: f64,
     },
-    /// GADGET (Springel 2005, eq. 18): accept if `G M l² / r⁴ ≤ α |a_old|`, using the target's
-    /// acceleration from the previous evaluation. Without one (first evaluation) the geometric
-    /// criterion with `theta` is used, as GADGET does.
+    /// GADGET's relative criterion (Springel 2005, eq. 18): accept a node if the size of its
+    /// first neglected multipole term is below `α |a_old|`, with `a_old` the target's
+    /// self-gravity acceleration from the previous evaluation. That term is `G M l² / r⁴` for
+    /// monopole nodes (the quadrupole term) and `G M l³ / r⁵` for quadrupole nodes (the
+    /// octupole term), as GADGET-4's tree walk scales it with its multipole order; and a node
+    /// is always opened when `l / r > θ_max`, GADGET-4's guard against pathological errors at
+    /// large angles (where `α |a_old|` is large compared with the node's own force). Without a
+    /// previous acceleration (the first evaluation) the geometric criterion with `theta` is
+    /// used.
     Relative {
         /// Tolerance α on the relative force error (GADGET's `ErrTolForceAcc`; 0.005 typical).
         #[serde(default = "default_alpha")]
@@ -61,7 +66,18 @@ pub enum Opening {
         /// θ for evaluations without a previous acceleration.
         #[serde(default = "default_theta", rename = "theta")]
         fallback_theta: f64,
+        /// Largest opening angle ever accepted (GADGET-4's `ErrTolThetaMax`).
+        #[serde(default = "default_theta_max")]
+        theta_max: f64,
     },
+}
+
+impl Opening {
+    /// The relative criterion with tolerance `alpha`, geometric `fallback_theta` for the first
+    /// evaluation and GADGET-4's default θ_max.
+    pub fn relative(alpha: f64, fallback_theta: f64) -> Self {
+        Opening::Relative { alpha, fallback_theta, theta_max: default_theta_max() }
+    }
 }
 
 impl Default for Opening {
@@ -72,6 +88,10 @@ impl Default for Opening {
 
 fn default_theta() -> f64 {
     0.5
+}
+fn default_theta_max() -> f64 {
+    // GADGET-4's example parameter files use ErrTolThetaMax = 1.0.
+    1.0
 }
 fn default_alpha() -> f64 {
     0.005
@@ -137,9 +157,10 @@ impl GravityParams {
         non_negative("softening", self.softening)?;
         match self.opening {
             Opening::Geometric { theta } => non_negative("opening.theta", theta)?,
-            Opening::Relative { alpha, fallback_theta } => {
+            Opening::Relative { alpha, fallback_theta, theta_max } => {
                 positive("opening.alpha", alpha)?;
                 non_negative("opening.theta", fallback_theta)?;
+                positive("opening.theta_max", theta_max)?;
             }
         }
         if self.leaf_size == 0 {
@@ -193,12 +214,13 @@ fn gravity_walk(tree: &Octree, slot: usize, params: &GravityParams, previous_acc
         let support = SPLINE_SOFTENING_FACTOR * params.softening;
         let support2 = support * support;
         let quadrupole = params.order == MultipoleOrder::Quadrupole;
-        // Either θ² (geometric) or α|a_old|/G (relative) decides acceptance.
+        // Either θ² (geometric) or α|a_old|/G with the θ_max guard (relative) decides
+        // acceptance.
         let (theta2, relative_bound) = match params.opening {
             Opening::Geometric { theta } => (theta * theta, None),
-            Opening::Relative { alpha, fallback_theta } => {
+            Opening::Relative { alpha, fallback_theta, theta_max } => {
                 if previous_acceleration > 0.0 {
-                    (0.0, Some(alpha * previous_acceleration / params.gravitational_constant))
+                    (theta_max * theta_max, Some(alpha * previous_acceleration / params.gravitational_constant))
                 } else {
                     (fallback_theta * fallback_theta, None)
                 }
@@ -238,8 +260,11 @@ fn gravity_walk(tree: &Octree, slot: usize, params: &GravityParams, previous_acc
             let inside = (point - moments.cube_centre).abs().max_element() < 0.6 * side;
             let accept = !inside
                 && r2 > support2
+                && side * side < theta2 * r2
                 && match relative_bound {
-                    None => side * side < theta2 * r2,
+                    None => true,
+                    // The first neglected term: M l²/r⁴ (monopole), M l³/r⁵ (quadrupole).
+                    Some(bound) if quadrupole => moments.mass * side * side * side <= bound * r2 * r2 * r2.sqrt(),
                     Some(bound) => moments.mass * side * side <= bound * r2 * r2,
                 };
             if !accept {
@@ -368,7 +393,12 @@ impl GravitySolver for BarnesHut {
     }
 
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
-        limit_by_softening(particles, self.params.timestep_eta, self.params.softening, limits);
+        crate::softening::limit_self_gravity_timesteps(
+            particles,
+            self.params.timestep_eta,
+            self.params.softening,
+            limits,
+        );
     }
 
     fn uses_previous_acceleration(&self) -> bool {

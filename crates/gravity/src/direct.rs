@@ -4,7 +4,7 @@
 use crate::softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
 use glam::DVec3;
 use rayon::prelude::*;
-use treesph_core::{limit_by_softening, CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
+use treesph_core::{CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
 
 /// Direct-summation self-gravity with the same GADGET-2 spline softening as the tree.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -94,6 +94,6 @@ impl GravitySolver for DirectSummation {
     }
 
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
-        limit_by_softening(particles, self.timestep_eta, self.softening, limits);
+        crate::softening::limit_self_gravity_timesteps(particles, self.timestep_eta, self.softening, limits);
     }
 }

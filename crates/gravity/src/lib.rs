@@ -25,4 +25,4 @@ mod softening;
 pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, SolverKind, TreeGravity};
 pub use direct::DirectSummation;
 pub use external::{ExternalField, ExternalPotential};
-pub use softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
+pub use softening::{limit_self_gravity_timesteps, softened_interaction, SPLINE_SOFTENING_FACTOR};

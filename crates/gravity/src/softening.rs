@@ -4,8 +4,32 @@
 //! `ε` is the Plummer-equivalent softening (the potential at `r = 0` is `−Gm/ε`, as for a
 //! Plummer sphere of scale ε). Beyond `h_s` the interaction is exactly Newtonian.
 
+use treesph_core::{Kind, Particles};
+
 /// Ratio of the spline support to the Plummer-equivalent softening length.
 pub const SPLINE_SOFTENING_FACTOR: f64 = 2.8;
+
+/// Lowers `limits[i]` to the self-gravity step `√(2 η ℓ_i / |a_i|)` (Springel 2005, eq. 34).
+///
+/// `ℓ_i` is the length on which particle `i`'s force is resolved: the softening ε for
+/// collisionless and sink particles, and for gas the larger of ε and the Plummer-equivalent
+/// length of its kernel, `h/2.8` (`h` the support radius), as GADGET-4 takes the smoothing
+/// length for gas. Diffuse gas with `h ≫ ε` is thus not forced onto the steps of the softening
+/// scale, and gas keeps a gravity step when ε = 0. A particle with `ℓ = 0` (a collisionless one
+/// in Newtonian gravity) gets no limit here; the driver refuses that combination.
+pub fn limit_self_gravity_timesteps(particles: &Particles, eta: f64, softening: f64, limits: &mut [f64]) {
+    let gas = particles.range(Kind::Gas);
+    let smoothing = particles.gas.as_ref().map(|g| g.smoothing_length.as_slice()).unwrap_or_default();
+    for (i, (dt, a)) in limits.iter_mut().zip(&particles.accelerations).enumerate() {
+        let kernel_length =
+            if gas.contains(&i) { smoothing.get(i).map_or(0.0, |h| h / SPLINE_SOFTENING_FACTOR) } else { 0.0 };
+        let length = softening.max(kernel_length);
+        let a = a.length();
+        if length > 0.0 && a > 0.0 {
+            *dt = dt.min((2.0 * eta * length / a).sqrt());
+        }
+    }
+}
 
 /// Softened interaction with a point mass `m` at separation `r`: returns `(g, φ)` such that
 /// the acceleration is `−g · (x_target − x_source)` and the potential is `φ`, both without the
@@ -40,6 +64,33 @@ pub fn softened_interaction(m: f64, r2: f64, softening_support: f64) -> (f64, f6
 #[cfg(test)]
 mod tests {
     use super::*;
+    use treesph_core::{DVec3, GasFields};
+
+    #[test]
+    fn gas_takes_its_gravity_step_from_the_smoothing_length_and_keeps_one_without_softening() {
+        // Two gas particles (h = 0.28, so h/2.8 = 0.1; and h = 0.0028 < 2.8 ε) and one
+        // collisionless particle, |a| = 1, η = 0.025, ε = 0.01.
+        let mut particles = Particles::with_kinds(vec![DVec3::ZERO; 3], vec![DVec3::ZERO; 3], vec![1.0; 3], [2, 1, 0]);
+        particles.gas = Some(GasFields::new(vec![1.0; 2], vec![0.28, 0.0028]));
+        particles.accelerations = vec![DVec3::X; 3];
+        let steps = |softening: f64| {
+            let mut limits = vec![f64::INFINITY; 3];
+            limit_self_gravity_timesteps(&particles, 0.025, softening, &mut limits);
+            limits
+        };
+        let expected = |length: f64| (2.0 * 0.025 * length).sqrt();
+        // Diffuse gas: h/2.8 = 0.1 sets the step, not ε (the old criterion gave it √(2ηε), 3.2×
+        // shorter); dense gas with h/2.8 < ε keeps ε; the collisionless particle takes ε.
+        let with_softening = steps(0.01);
+        assert!((with_softening[0] - expected(0.1)).abs() < 1e-15);
+        assert!((with_softening[1] - expected(0.01)).abs() < 1e-15);
+        assert!((with_softening[2] - expected(0.01)).abs() < 1e-15);
+        // Newtonian gravity: gas still has a step (the old criterion set none at all).
+        let newtonian = steps(0.0);
+        assert!((newtonian[0] - expected(0.1)).abs() < 1e-15);
+        assert!((newtonian[1] - expected(0.001)).abs() < 1e-15);
+        assert_eq!(newtonian[2], f64::INFINITY);
+    }
 
     #[test]
     fn spline_softening_is_continuous_and_newtonian_outside_support() {

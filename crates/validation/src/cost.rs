@@ -127,11 +127,7 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
     // The relative criterion needs |a_old|: the exact accelerations stand in for the previous
     // step's, which isolates the criterion from the history of a run.
     for &alpha in alphas {
-        let params = GravityParams {
-            opening: Opening::Relative { alpha, fallback_theta: 0.5 },
-            softening,
-            ..Default::default()
-        };
+        let params = GravityParams { opening: Opening::relative(alpha, 0.5), softening, ..Default::default() };
         let (seconds, (acc, interactions)) = time_best(3, || evaluate(&params, Some(&exact)));
         let e = treesph_analysis::errors::relative_force_errors(&acc, &exact);
         points.push(Point { interactions, ..force_point("relative", alpha, &e, seconds, n) });
