@@ -2,7 +2,7 @@
 //! measure. Each states its tolerance and why; `treesph validate` runs the same measurements
 //! at more resolutions and draws them.
 
-use treesph::validation::{self as v, scenes};
+use treesph::validation::{self as v};
 
 #[test]
 fn sod_velocity_l1_against_the_exact_riemann_solution() {
@@ -39,32 +39,6 @@ fn sod_in_one_dimension_meets_gandalfs_bar() {
     assert!(e.velocity < 9e-3, "L1(v_x) = {:.3e}", e.velocity);
     assert!(e.density < 6e-3 && e.pressure < 6e-3, "{e:?}");
     assert!(drift < 1e-4, "max |dE/E0| = {drift:.2e}");
-}
-
-#[test]
-fn sedov_energy_is_conserved_to_phantoms_bar_with_a_global_step() {
-    // Phantom's test (16³, t = 0.1, global step): |ΔE/E| ≤ 2e-4. Our Courant number is
-    // defined on the support radius; 0.025 here is Phantom's C_cour = 0.05 in its h = support/2
-    // units, half the step of Phantom's own test (its 0.1 is our 0.05, where we measure
-    // 6.1e-4). Measured max |ΔE/E₀| = 1.80e-4 (2.1e-3 at 0.15); from 0.05 to 0.025 the error
-    // falls 3.4×, close to the leapfrog's Δt².
-    let sim = v::run_scene(scenes::SEDOV, "sedov.json", |s| {
-        s.initial_conditions = treesph::scene::InitialConditionsSpec::SedovBlast {
-            spacing: 1.0 / 16.0,
-            energy: 1.0,
-            background_pressure: 1e-6,
-            injection_neighbours: 32,
-            lattice: Default::default(),
-        };
-        s.hydro.as_mut().unwrap().courant = 0.025;
-        s.integrator.max_step = 0.01;
-        s.end_time = 0.1;
-        s.output.snapshot_times.clear();
-    })
-    .unwrap();
-    let e0 = sim.diagnostics[0].total;
-    let worst = sim.diagnostics.iter().map(|d| ((d.total - e0) / e0).abs()).fold(0.0, f64::max);
-    assert!(worst < 2e-4, "max |dE/E0| = {worst:.3e}");
 }
 
 #[test]

@@ -413,8 +413,8 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                     )?;
                     let h = sol.smoothing_length;
                     let rho = sol.density;
-                    // Pairwise velocity derivatives (seed; Price 2012 eq. 79):
-                    // ∇·v_i = −(1/ρ_i) Σ m_j v_ij·∇W_ij,  ∇×v_i = (1/ρ_i) Σ m_j v_ij×∇W_ij.
+                    // Pairwise velocity derivatives (Price 2012 eqs. 79 and 101):
+                    // ∇·v_i = −(1/Ω_i ρ_i) Σ m_j v_ij·∇W_ij,  ∇×v_i = (1/Ω_i ρ_i) Σ m_j v_ij×∇W_ij.
                     let mut div = 0.0;
                     let mut curl = DVec3::ZERO;
                     let h2 = h * h;
@@ -437,8 +437,11 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                         smoothing_length: h,
                         density: rho,
                         grad_h_factor: 1.0 / omega,
-                        divergence: div / rho,
-                        curl: curl.length() / rho,
+                        // The same Ω corrects the velocity derivatives (Price 2012 eq. 101):
+                        // with it ∇·v is the continuity equation's −(1/ρ) dρ/dt of the density
+                        // sum with h following ρ, which the drift predicts ρ and h with.
+                        divergence: div / (omega * rho),
+                        curl: curl.length() / (omega * rho),
                         neighbour_count: sol.neighbour_count,
                         walks: sol.walks,
                     })

@@ -293,3 +293,61 @@ fn velocity_signal_conduction_ignores_pressure_jumps_at_rest() {
     assert_eq!(moving, 0.5);
     assert_eq!(velocity.conduction_factor(1.0, 2.0, 1.0, 4.0, 1.0, 1.0, -0.5), -moving);
 }
+
+#[test]
+fn the_density_prediction_of_a_drift_is_second_order_accurate() {
+    // An inactive particle's density and smoothing length are predicted by the drift from its
+    // ∇·v (dρ/dt = −ρ ∇·v, dh/dt = (h/3) ∇·v). The density sum with h following ρ changes
+    // at the rate (1/Ω) Σ m_j v_ij·∇W_ij (Price 2012 eq. 101): only with the 1/Ω in ∇·v is
+    // the prediction exact to first order, so that its error against the density summed at
+    // the drifted positions falls 4× when the drift is halved. Without it the error is first
+    // order and falls 2× (measured: mean density error 9.3e-4 → 4.6e-4 without, 2.4e-5 →
+    // 5.9e-6 with). Random particles (so Ω varies) in a smooth, compressive velocity field.
+    use std::f64::consts::TAU;
+    let mut s = random_gas(3000, 21);
+    for (v, x) in s.velocities.iter_mut().zip(&s.positions) {
+        *v = DVec3::new(0.3 * (TAU * x.x).sin(), 0.2 * (TAU * x.y).cos(), 0.1 * (TAU * (x.z + x.x)).sin());
+    }
+    let params = SphParams { h_tolerance: 1e-12, ..SphParams::for_kernel(KernelKind::CubicSpline) };
+    s.run(SchemeKind::GradH, params);
+    let scheme = make_scheme(SphParams { scheme: SchemeKind::GradH, ..params });
+    let errors = |dt: f64| {
+        let mut predicted = s.gas.clone();
+        scheme.drift(&mut predicted, dt);
+        let mut moved = Setup {
+            positions: s
+                .positions
+                .iter()
+                .zip(&s.velocities)
+                .map(|(x, v)| (*x + *v * dt).rem_euclid(DVec3::ONE))
+                .collect(),
+            velocities: s.velocities.clone(),
+            masses: s.masses.clone(),
+            gas: s.gas.clone(),
+            domain: s.domain,
+        };
+        moved.run(SchemeKind::GradH, params);
+        let n = s.masses.len() as f64;
+        let density = (0..s.masses.len())
+            .map(|i| ((predicted.density[i] - moved.gas.density[i]) / moved.gas.density[i]).abs())
+            .sum::<f64>()
+            / n;
+        let smoothing = (0..s.masses.len())
+            .map(|i| {
+                ((predicted.smoothing_length[i] - moved.gas.smoothing_length[i]) / moved.gas.smoothing_length[i]).abs()
+            })
+            .sum::<f64>()
+            / n;
+        (density, smoothing)
+    };
+    let (rho_1, h_1) = errors(0.004);
+    let (rho_2, h_2) = errors(0.002);
+    eprintln!(
+        "mean error of the prediction: ρ {rho_1:.3e} → {rho_2:.3e} (×{:.2}), h {h_1:.3e} → {h_2:.3e} (×{:.2})",
+        rho_1 / rho_2,
+        h_1 / h_2
+    );
+    // Second order gives 4, first order 2; 3 separates them with room for the O(dt³) terms.
+    assert!(rho_1 / rho_2 > 3.0, "density prediction is not second order: ×{:.2}", rho_1 / rho_2);
+    assert!(h_1 / h_2 > 3.0, "smoothing-length prediction is not second order: ×{:.2}", h_1 / h_2);
+}
