@@ -1,7 +1,7 @@
 //! Finds the two fragments of a Boss–Bodenheimer snapshot and prints their masses, peak
 //! densities, separation and relative motion.
 //!
-//! `cargo run --release --example fragments -- <snapshot.gadget> [critical density]`
+//! `cargo run --release --example fragments -- <snapshot (.hdf5 or .gadget)> [critical density]`
 //!
 //! Method: the gas above the critical density (default 628.5 code units = 10⁻¹⁴ g cm⁻³, where
 //! the barotropic EOS stiffens) is split in two by the principal axis of its mass distribution
@@ -27,11 +27,11 @@ struct Fragment {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(path) = args.first() else {
-        eprintln!("usage: fragments <snapshot.gadget> [critical density]");
+        eprintln!("usage: fragments <snapshot (.hdf5 or .gadget)> [critical density]");
         return ExitCode::FAILURE;
     };
     let critical: f64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(628.5);
-    let snap = match treesph::snapshot::read(std::path::Path::new(path)) {
+    let snap = match treesph::io::read(std::path::Path::new(path)) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("fragments: {e}");

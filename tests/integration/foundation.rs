@@ -211,3 +211,52 @@ fn gadget_files_with_gas_collisionless_and_sink_particles_round_trip() {
     assert_eq!(snapshot::read(&again).unwrap().counts, [1472, 1997, 0, 0, 0, 3]);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn hdf5_files_with_gas_collisionless_and_sink_particles_read_back_bit_for_bit() {
+    // The HDF5 snapshot (GADGET-4 / SWIFT layout) at float64 holds every particle of every
+    // kind exactly: PartType0 gas, PartType1 the halo, PartType5 sinks with their accretion
+    // radii, accreted mass and spin. Read back, each field is bit-identical; loaded as initial
+    // conditions, the run has the same kinds and masses.
+    let mut sim = mixed_simulation();
+    let p = sim.particles.clone();
+    let counts = p.counts();
+    let mut q = Particles::with_kinds(
+        p.positions.clone(),
+        p.velocities.clone(),
+        p.masses.clone(),
+        [counts[0], counts[1] - 3, 3],
+    );
+    q.ids = p.ids.clone();
+    q.gas = p.gas.clone();
+    q.sinks = Some(treesph::core::SinkFields::new(vec![0.01, 0.02, 0.03]));
+    sim.particles = q.clone();
+    sim.scene.output.snapshot_precision = Precision::Double;
+    let dir = std::env::temp_dir().join(format!("treesph-mixed-hdf5-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("mixed.hdf5");
+    sim.write_snapshot(&path, treesph::io::SnapshotFormat::Hdf5).unwrap();
+    let snap = treesph::io::read(&path).unwrap();
+    assert_eq!(snap.counts, [1472, 1997, 0, 0, 0, 3]);
+    assert_eq!(snap.time, sim.time);
+    assert_eq!(snap.ids, q.ids);
+    assert_eq!(snap.positions, q.positions);
+    assert_eq!(snap.velocities, q.velocities);
+    assert_eq!(snap.masses, q.masses);
+    let gas = q.gas.as_ref().unwrap();
+    let (u, rho, h) = snap.gas.clone().unwrap();
+    assert_eq!((u, rho, h), (gas.internal_energy.clone(), gas.density.clone(), gas.smoothing_length.clone()));
+    assert_eq!(snap.sink_accretion_radius, vec![0.01, 0.02, 0.03]);
+    assert_eq!(snap.domain(), q.domain);
+    assert_eq!(treesph::io::read_counts(&path).unwrap(), [1472, 1997, 3]);
+
+    let mut scene = sim.scene.clone();
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    let loaded = Simulation::from_scene(scene).unwrap();
+    assert_eq!(loaded.particles.counts(), [1472, 1997, 3]);
+    assert_eq!(loaded.particles.sinks.as_ref().unwrap().accretion_radius.len(), 3);
+    let mut radii = loaded.particles.sinks.as_ref().unwrap().accretion_radius.clone();
+    radii.sort_by(f64::total_cmp);
+    assert_eq!(radii, vec![0.01, 0.02, 0.03]);
+    std::fs::remove_dir_all(&dir).ok();
+}

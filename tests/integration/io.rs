@@ -209,6 +209,48 @@ fn self_gravity_in_a_periodic_box_is_refused_naming_both_fields() {
 }
 
 #[test]
+fn hdf5_snapshots_state_a_non_cubic_box_per_axis_and_read_back_as_initial_conditions() {
+    // The Sod tube's box is 2 × w × w, periodic along every axis, which format 1 cannot say
+    // (its one BoxSize is a cube). HDF5 writes BoxSize per axis with PeriodicAxes; read back,
+    // the domain is the same, and positions come back to within the round-off of the shift
+    // into [0, L) and back (|Δx| ≤ 1e-15 of the box), every other field exactly (float64).
+    let mut scene = Scene::from_json(include_str!("../../scenes/sod.json"), "sod.json").unwrap();
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::SodTube { spacing: 0.04, width: 0.8, lattice: Default::default() };
+    scene.output.snapshot_precision = Precision::Double;
+    let mut sim = Simulation::from_scene(scene.clone()).unwrap();
+    sim.start().unwrap();
+    let domain = sim.particles.domain;
+    assert_eq!(domain.periodic, [true; 3]);
+    assert!(domain.length.x > domain.length.y, "{domain:?}");
+    let dir = std::env::temp_dir().join(format!("treesph-slab-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("sod.hdf5");
+    sim.write_snapshot(&path, treesph::io::SnapshotFormat::Hdf5).unwrap();
+    let snap = treesph::io::read(&path).unwrap();
+    assert_eq!(snap.domain(), domain);
+    assert_eq!(snap.periodic, [true; 3]);
+    assert_eq!(snap.box_edges, domain.length);
+    for (a, b) in snap.positions.iter().zip(&sim.particles.positions) {
+        assert!((*a - *b).abs().max_element() <= 1e-15 * domain.length.max_element(), "{a} vs {b}");
+    }
+    assert_eq!(snap.velocities, sim.particles.velocities);
+    assert_eq!(snap.gas.as_ref().unwrap().0, sim.particles.gas.as_ref().unwrap().internal_energy);
+    // Format 1 refuses the same box, naming the field to change.
+    scene.output.snapshot_times = vec![0.0];
+    scene.output.snapshot_format = treesph::io::SnapshotFormat::Gadget;
+    let e = Simulation::from_scene(scene.clone()).unwrap().run(&dir.join("gadget-run"), &mut |_| {}).err().unwrap();
+    assert!(e.to_string().contains("output.snapshot_format"), "{e}");
+    // As initial conditions the slab runs with the same box.
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    scene.output.snapshot_times.clear();
+    let loaded = Simulation::from_scene(scene).unwrap();
+    assert_eq!(loaded.particles.domain, domain);
+    assert_eq!(loaded.particles.len(), sim.particles.len());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn newtonian_self_gravity_with_collisionless_particles_is_refused_naming_the_softening() {
     // √(2ηε/|a|) gives collisionless particles no step at ε = 0 (gas has its smoothing
     // length); the old criterion silently skipped the limit and left them on max_step.
@@ -258,9 +300,10 @@ fn gadget_files_keep_a_cubic_periodic_box_and_refuse_one_they_cannot_express() {
     sod.initial_conditions =
         treesph::scene::InitialConditionsSpec::SodTube { spacing: 0.04, width: 0.8, lattice: Default::default() };
     sod.output.snapshot_times = vec![0.1];
+    sod.output.snapshot_format = treesph::io::SnapshotFormat::Gadget;
     let mut run = Simulation::from_scene(sod).unwrap();
     let e = run.run(&dir.join("sod"), &mut |_| {}).expect_err("an inexpressible box").to_string();
-    assert!(e.contains("output.snapshot_times") && e.contains("BoxSize") && e.contains("periodic"), "{e}");
+    assert!(e.contains("output.snapshot_format") && e.contains("BoxSize") && e.contains("periodic"), "{e}");
     assert_eq!(run.step, 0, "the run stopped before its first step");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -51,7 +51,7 @@ fn neighbour_sets_match_brute_force_in_a_uniform_cube_with_coincident_points() {
     for k in 0..40 {
         positions.push(positions[k * 7]);
     }
-    positions.extend(std::iter::repeat(DVec3::new(0.5, 0.5, 0.5)).take(30));
+    positions.extend(std::iter::repeat_n(DVec3::new(0.5, 0.5, 0.5), 30));
     let h = (3.0 * 50.0 / (4.0 * std::f64::consts::PI * n as f64)).cbrt();
     let radii = jittered_radii(&vec![h; positions.len()], &mut rng);
     assert_identical_neighbour_sets(&positions, &radii, Domain::open(), 8);

@@ -45,7 +45,7 @@ pub fn estimated_particles(scene: &Scene) -> Result<(f64, f64)> {
             (depth / spacing / (spacing * spacing), 0.0)
         }
         Ic::GadgetFile { path } => {
-            let [gas, other, sinks] = treesph_io::gadget::read_counts(path)?;
+            let [gas, other, sinks] = treesph_io::read_counts(path)?;
             (gas as f64, (other + sinks) as f64)
         }
     })

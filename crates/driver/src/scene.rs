@@ -15,7 +15,8 @@ use treesph_gravity::{ExternalPotential, GravityParams};
 use treesph_hydro::SphParams;
 use treesph_ics::LatticeKind;
 use treesph_integrators::TimestepCriteria;
-use treesph_io::gadget::Precision;
+use treesph_io::hdf5::UnitSystem;
+use treesph_io::{Precision, SnapshotFormat};
 
 /// The embedded default scene (Evrard collapse, N ≈ 10⁴, to t = 3).
 pub const EVRARD_SCENE_JSON: &str = include_str!("../../../scenes/evrard.json");
@@ -281,12 +282,21 @@ pub struct OutputSpec {
     /// Simulated time between rows of `energy.csv` (0 = every step).
     #[serde(default = "default_diag")]
     pub diagnostics_interval: f64,
-    /// Times of GADGET format-1 snapshots (steps are shortened to hit them exactly).
+    /// Times of snapshots (steps are shortened to hit them exactly).
     #[serde(default)]
     pub snapshot_times: Vec<f64>,
-    /// Float width of snapshot blocks (float32 is what GADGET readers expect).
+    /// Snapshot format: `hdf5` (GADGET-4 / SWIFT layout, the default) or `gadget` (format 1).
+    #[serde(default)]
+    pub snapshot_format: SnapshotFormat,
+    /// Float width of snapshot fields (HDF5: all but `Coordinates`, which are always f64;
+    /// float32 is what GADGET format-1 readers expect).
     #[serde(default)]
     pub snapshot_precision: Precision,
+    /// What one code unit of length, mass and time is in CGS, written into HDF5 snapshots
+    /// (`/Units` and every dataset's conversion factor). Without it the factors are 1 and the
+    /// file says the units were not declared.
+    #[serde(default)]
+    pub units: Option<UnitSystem>,
     /// Time of the radial-profile plot (Evrard: 0.8, compared with the PPM solution).
     #[serde(default)]
     pub profile_time: Option<f64>,
@@ -320,7 +330,9 @@ impl Default for OutputSpec {
         Self {
             diagnostics_interval: default_diag(),
             snapshot_times: Vec::new(),
+            snapshot_format: SnapshotFormat::default(),
             snapshot_precision: Precision::Single,
+            units: None,
             profile_time: None,
             plots: true,
             column_density: None,

@@ -14,7 +14,7 @@ use treesph_gravity::ExternalField;
 use treesph_hydro::{make_scheme, Eos};
 use treesph_ics::{self as ics, InitialConditions};
 use treesph_integrators::{HierarchicalLeapfrog, Leapfrog, TimestepCriteria, TimestepMode};
-use treesph_io::gadget as snapshot;
+use treesph_io::{gadget as snapshot, SnapshotFormat};
 use treesph_kernels::KernelKind;
 use treesph_octree::morton_order;
 
@@ -169,7 +169,7 @@ pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
             )
         }
         Ic::GadgetFile { ref path } => {
-            let snap = snapshot::read(path)?;
+            let snap = treesph_io::read(path)?;
             let [n_gas, _, n_sinks] = snap.kind_counts();
             let domain = snap.domain();
             if (n_gas > 0) != scene.hydro.is_some() {
@@ -184,7 +184,11 @@ pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
                 velocities: snap.velocities,
                 masses: snap.masses,
                 internal_energy: snap.gas.map(|g| g.0),
-                sink_accretion_radius: vec![0.0; n_sinks],
+                sink_accretion_radius: if snap.sink_accretion_radius.len() == n_sinks {
+                    snap.sink_accretion_radius
+                } else {
+                    vec![0.0; n_sinks]
+                },
                 domain,
             }
         }
@@ -474,16 +478,46 @@ impl Simulation {
         Ok(())
     }
 
+    /// Writes the particles as a snapshot at the current time, atomically.
+    pub fn write_snapshot(&self, path: &Path, format: SnapshotFormat) -> Result<()> {
+        let kernel = self.scene.hydro.as_ref().map_or("none", |h| h.kernel.name());
+        let precision = self.scene.output.snapshot_precision;
+        match format {
+            SnapshotFormat::Gadget => snapshot::write(path, &self.particles, self.time, kernel, precision)?,
+            SnapshotFormat::Hdf5 => {
+                let meta = treesph_io::hdf5::Metadata {
+                    time: self.time,
+                    kernel: kernel.to_string(),
+                    dimension: self.scene.hydro.as_ref().map_or(3, |h| h.dimensions.max(1) as usize),
+                    units: self.scene.output.units,
+                    parameters_json: serde_json::to_string(&self.scene).unwrap_or_default(),
+                    precision,
+                    policy: vec![
+                        ("hydro".into(), self.physics.hydro.is_some()),
+                        ("self gravity".into(), self.physics.gravity.iter().any(|g| !g.is_external())),
+                        ("external gravity".into(), self.physics.gravity.iter().any(|g| g.is_external())),
+                        ("sinks".into(), self.particles.count(treesph_core::Kind::Sink) > 0),
+                    ],
+                };
+                treesph_io::hdf5::write(path, &self.particles, &meta)?
+            }
+        }
+        Ok(())
+    }
+
     /// Runs the whole scene, writing outputs into `out_dir` (created if needed): `energy.csv`
     /// (rewritten atomically as the run goes), snapshots, plots, `work.txt`.
     pub fn run(&mut self, out_dir: &Path, progress: &mut dyn FnMut(&Simulation)) -> Result<RunSummary> {
-        if !self.scene.output.snapshot_times.is_empty() {
-            snapshot::expressible_box(&self.particles.domain)
-                .map_err(|m| Error::field("output.snapshot_times", format!("{m}; remove the snapshot times")))?;
+        let format = self.scene.output.snapshot_format;
+        if !self.scene.output.snapshot_times.is_empty() && format == SnapshotFormat::Gadget {
+            snapshot::expressible_box(&self.particles.domain).map_err(|m| {
+                Error::field(
+                    "output.snapshot_format",
+                    format!("{m}; write HDF5 (which states the box per axis) or remove the snapshot times"),
+                )
+            })?;
         }
         std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
-        let precision = self.scene.output.snapshot_precision;
-        let kernel = self.scene.hydro.as_ref().map_or("none", |h| h.kernel.name());
         let mut events: Vec<f64> = self.scene.output.snapshot_times.clone();
         if let Some(t) = self.scene.output.profile_time {
             events.push(t);
@@ -511,8 +545,8 @@ impl Simulation {
             self.advance_to(t, &mut flush)?;
             let start = Instant::now();
             if self.scene.output.snapshot_times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
-                let path = out_dir.join(format!("snapshot_t{t:.3}.gadget"));
-                snapshot::write(&path, &self.particles, self.time, kernel, precision)?;
+                let path = out_dir.join(format!("snapshot_t{t:.3}.{}", format.extension()));
+                self.write_snapshot(&path, format)?;
                 files.push(path);
             }
             if let Some(c) = self.scene.output.column_density.clone() {

@@ -34,7 +34,7 @@
 //! expressed, and writing it is an error ([`expressible_box`]) rather than a file on which
 //! other codes would wrap the wrong axes.
 
-use crate::{write_atomically, IoError as Error, Result};
+use crate::{write_atomically, IoError as Error, Result, Snapshot};
 use glam::DVec3;
 use std::path::Path;
 use treesph_core::{Domain, GasFields, Kind, Particles};
@@ -49,32 +49,6 @@ pub enum Precision {
     /// f64.
     #[serde(rename = "float64")]
     Double,
-}
-
-/// What a snapshot holds, as read back.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Snapshot {
-    /// Simulated time.
-    pub time: f64,
-    /// Box size (0 for open space).
-    pub box_size: f64,
-    /// Origin of the periodic box in the frame of the run that wrote it (from the treesph note;
-    /// zero for other codes' files). Positions are already shifted back by it.
-    pub origin: DVec3,
-    /// Particle counts per GADGET type.
-    pub counts: [u32; 6],
-    /// Positions (in type order: gas first).
-    pub positions: Vec<DVec3>,
-    /// Velocities.
-    pub velocities: Vec<DVec3>,
-    /// Ids.
-    pub ids: Vec<u64>,
-    /// Masses.
-    pub masses: Vec<f64>,
-    /// Gas internal energy, density and smoothing length (support radius), if any gas.
-    pub gas: Option<(Vec<f64>, Vec<f64>, Vec<f64>)>,
-    /// The note found in the header padding (kernel and h convention), if treesph wrote it.
-    pub note: String,
 }
 
 const HEADER_BYTES: usize = 256;
@@ -268,24 +242,6 @@ fn to_vectors(v: Vec<f64>) -> Vec<DVec3> {
     v.chunks_exact(3).map(|c| DVec3::new(c[0], c[1], c[2])).collect()
 }
 
-impl Snapshot {
-    /// The domain the file describes: open space for BoxSize 0, else the periodic cube
-    /// `[origin, origin + BoxSize)³`.
-    pub fn domain(&self) -> Domain {
-        if self.box_size > 0.0 {
-            Domain::periodic_box(self.origin, DVec3::splat(self.box_size), [true; 3])
-        } else {
-            Domain::open()
-        }
-    }
-
-    /// Particles per kind (gas = type 0, collisionless = types 1–4, sinks = type 5).
-    pub fn kind_counts(&self) -> [usize; 3] {
-        let c = |k: usize| self.counts[k] as usize;
-        [c(0), c(1) + c(2) + c(3) + c(4), c(5)]
-    }
-}
-
 /// Particles per kind (gas, collisionless, sinks) in a GADGET format-1 file, from its header
 /// alone: what a run may check before it reads (and allocates) the particles.
 pub fn read_counts(path: &Path) -> Result<[usize; 3]> {
@@ -384,5 +340,21 @@ pub fn read(path: &Path) -> Result<Snapshot> {
     if !(box_size.is_finite() && box_size >= 0.0) {
         return Err(Error::Format { path: path.into(), message: format!("BoxSize {box_size} is not a length") });
     }
-    Ok(Snapshot { time, box_size, origin, counts, positions, velocities, ids, masses, gas, note })
+    let periodic = [box_size > 0.0; 3];
+    let sink_accretion_radius = vec![0.0; counts[5] as usize];
+    Ok(Snapshot {
+        time,
+        box_size,
+        box_edges: DVec3::splat(box_size),
+        periodic,
+        origin,
+        counts,
+        positions,
+        velocities,
+        ids,
+        masses,
+        gas,
+        sink_accretion_radius,
+        note,
+    })
 }
