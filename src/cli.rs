@@ -7,8 +7,18 @@ use std::path::Path;
 /// Runs a scene into `out_dir` with a progress bar (simulated time and ETA) on stderr, then
 /// prints the work table and where the outputs are.
 pub fn run_with_progress(scene: Scene, out_dir: &Path) -> Result<RunSummary> {
-    let end = scene.end_time;
-    let mut sim = Simulation::from_scene(scene)?;
+    run_simulation(Simulation::from_scene(scene)?, out_dir)
+}
+
+/// Runs (or continues) a simulation into `out_dir` with a progress bar: simulated time,
+/// particle-updates per second, the ETA, and where the next checkpoint and snapshot go.
+/// SIGINT and SIGTERM make it checkpoint and stop between two steps.
+pub fn run_simulation(mut sim: Simulation, out_dir: &Path) -> Result<RunSummary> {
+    let end = sim.scene.end_time;
+    let stop = sim.stop.clone();
+    // A second handler cannot be installed in one process (examples may run twice): then the
+    // run simply has no signal handling.
+    let _ = ctrlc::set_handler(move || stop.store(true, std::sync::atomic::Ordering::Relaxed));
     eprintln!(
         "treesph: scene `{}`: {} particles, gravity {}, hydro {}, to t = {end}",
         sim.scene.name,
@@ -23,13 +33,24 @@ pub fn run_with_progress(scene: Scene, out_dir: &Path) -> Result<RunSummary> {
             .expect("valid template")
             .progress_chars("=> "),
     );
+    let started = std::time::Instant::now();
+    let updates_at_start = sim.work.get(crate::core::Counter::ParticleUpdates);
+    let checkpoint_minutes = sim.scene.output.checkpoint_minutes;
+    let checkpoint = out_dir.join(crate::checkpoint::FILE_NAME);
     let mut progress = |s: &Simulation| {
         bar.set_position((s.time / end * TICKS as f64) as u64);
         let dt = s.diagnostics.last().map_or(0.0, |d| d.dt);
         let updates = s.work.get(crate::core::Counter::ParticleUpdates);
+        let rate = (updates - updates_at_start) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        let next_snapshot = s.scene.output.snapshot_times.iter().copied().find(|&t| t >= s.time);
+        let snapshot = next_snapshot.map_or("none".to_string(), |t| format!("t = {t}"));
         bar.set_message(format!(
-            "{:.4} / {end}, {updates:.3e} particle-updates, step {}, dt {:.2e}",
-            s.time, s.step, dt
+            "{:.4} / {end}, step {}, dt {:.2e}, {rate:.3e} particle-updates/s; next snapshot {snapshot}, \
+             checkpoint every {checkpoint_minutes} min to {}",
+            s.time,
+            s.step,
+            dt,
+            checkpoint.display()
         ));
     };
     let summary = sim.run(out_dir, &mut progress);

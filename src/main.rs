@@ -22,6 +22,12 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Continue a run from the checkpoint in its directory (`checkpoint.treesph`), writing
+    /// into the same directory. The result is bit-identical to an uninterrupted run.
+    Resume {
+        /// The run directory.
+        dir: PathBuf,
+    },
     /// Measure what accuracy costs in time (gravity, hydro, integration, resolution sweeps):
     /// writes cost.csv, Pareto plots and report.md.
     Cost {
@@ -69,7 +75,13 @@ fn main() -> ExitCode {
                 None => Scene::evrard(),
             };
             let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&scene.name));
-            treesph::cli::run_with_progress(scene, &out).map(|_| ())
+            let sim = treesph::Simulation::from_scene(scene)?;
+            treesph::cli::run_simulation(sim, &out).map(|_| ())
+        })(),
+        Command::Resume { dir } => (|| {
+            let sim = treesph::Simulation::resume(&dir.join(treesph::checkpoint::FILE_NAME))?;
+            eprintln!("treesph: resuming `{}` at t = {}, step {}", sim.scene.name, sim.time, sim.step);
+            treesph::cli::run_simulation(sim, &dir).map(|_| ())
         })(),
         Command::Cost { quick, out } => {
             let out_dir = out.unwrap_or_else(|| PathBuf::from(if quick { "runs/cost-quick" } else { "runs/cost" }));

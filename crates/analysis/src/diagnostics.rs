@@ -4,7 +4,7 @@ use glam::DVec3;
 use treesph_core::Particles;
 
 /// One row of `energy.csv`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Diagnostics {
     /// Simulated time.
     pub time: f64,

@@ -3,7 +3,7 @@ use glam::DVec3;
 /// The spatial domain: open space, or a box `[min, min + length)` periodic along the axes
 /// whose `periodic` flag is set (hydro test problems such as the Sod tube, periodic across the
 /// tube). Separations use the minimum-image convention along periodic axes.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Domain {
     /// Lower corner of the box (ignored for non-periodic axes).
     pub min: DVec3,

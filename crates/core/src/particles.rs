@@ -65,7 +65,7 @@ impl Kind {
 /// block (owned first, imported last), with a per-kind count of imported particles; solvers
 /// already take explicit target sets ([`crate::Targets`]) and treat every stored particle as a
 /// source, so nothing in the solvers changes when imports arrive.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Particles {
     /// Persistent particle identifiers (survive reordering; written to snapshots).
     pub ids: Vec<u64>,
@@ -94,7 +94,7 @@ pub struct Particles {
 }
 
 /// Gravity outputs per particle.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GravityFields {
     /// Self-gravity acceleration (external fields excluded: they add to the total
     /// acceleration directly). The relative opening criterion reads it as |a_old|.
@@ -107,7 +107,7 @@ pub struct GravityFields {
 
 /// Gas (SPH) fields per particle. Conventions: `smoothing_length` is the kernel **support
 /// radius** (W = 0 for r ≥ h); `internal_energy` is specific (per unit mass).
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GasFields {
     /// Specific internal energy `u`.
     pub internal_energy: Vec<f64>,
@@ -150,7 +150,7 @@ pub struct GasFields {
 }
 
 /// Sink-particle fields (Bate, Bonnell & Price 1995), per sink.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SinkFields {
     /// Accretion radius `h_acc`: gas inside it may be accreted.
     pub accretion_radius: Vec<f64>,

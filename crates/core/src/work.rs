@@ -109,7 +109,7 @@ impl Counter {
 ///
 /// Solvers receive `&mut WorkLog` and record their own work; nothing global, so two
 /// simulations in one process (as in tests) never mix their accounts.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct WorkLog {
     times: [Duration; Module::ALL.len()],
     counts: [u64; Counter::ALL.len()],

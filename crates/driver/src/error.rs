@@ -37,6 +37,20 @@ pub enum Error {
     /// known, the byte offset).
     #[error(transparent)]
     File(#[from] treesph_io::IoError),
+    /// The run was asked to stop (SIGINT, SIGTERM, or [`crate::Simulation::stop`]) and
+    /// stopped between two steps, after writing its checkpoint.
+    #[error("stopped at t = {time}, step {step}{}", match checkpoint {
+        Some(p) => format!(": checkpoint written to {}; continue with `treesph resume {}`", p.display(), p.parent().map_or(".".into(), |d| d.display().to_string())),
+        None => String::new(),
+    })]
+    Interrupted {
+        /// Simulated time.
+        time: f64,
+        /// Step number.
+        step: u64,
+        /// The checkpoint written before stopping.
+        checkpoint: Option<PathBuf>,
+    },
     /// Plot rendering failed.
     #[error(transparent)]
     Plot(#[from] treesph_plots::PlotError),

@@ -13,6 +13,7 @@
 //! treesph-plots).
 #![warn(missing_docs)]
 
+pub mod checkpoint;
 pub mod error;
 mod explain;
 pub mod limits;

@@ -25,6 +25,18 @@ impl Physics {
     pub fn reset(&mut self) {
         self.has_previous = false;
     }
+
+    /// Whether the particles' gravity fields hold a previous evaluation (a relative opening
+    /// criterion then uses them; a checkpoint records it).
+    pub fn has_previous_gravity(&self) -> bool {
+        self.has_previous
+    }
+
+    /// Declares that the particles' gravity fields hold a previous evaluation (on resuming
+    /// from a checkpoint that says so).
+    pub fn set_previous_gravity(&mut self, has_previous: bool) {
+        self.has_previous = has_previous;
+    }
 }
 
 /// The targets that are gas particles, as indices into the gas block: the gas block starts at

@@ -297,6 +297,11 @@ pub struct OutputSpec {
     /// file says the units were not declared.
     #[serde(default)]
     pub units: Option<UnitSystem>,
+    /// Wall-clock minutes between checkpoints (`checkpoint.treesph` in the run directory);
+    /// 0 writes one after every step. A run also writes one when it is asked to stop
+    /// (SIGINT, SIGTERM).
+    #[serde(default = "default_checkpoint_minutes")]
+    pub checkpoint_minutes: f64,
     /// Time of the radial-profile plot (Evrard: 0.8, compared with the PPM solution).
     #[serde(default)]
     pub profile_time: Option<f64>,
@@ -321,6 +326,11 @@ pub struct ColumnDensitySpec {
     pub pixels: usize,
 }
 
+fn default_checkpoint_minutes() -> f64 {
+    // GADGET-4's CpuTimeBetRestartFile and SWIFT's restart interval are of this order.
+    15.0
+}
+
 fn default_pixels() -> usize {
     512
 }
@@ -333,6 +343,7 @@ impl Default for OutputSpec {
             snapshot_format: SnapshotFormat::default(),
             snapshot_precision: Precision::Single,
             units: None,
+            checkpoint_minutes: default_checkpoint_minutes(),
             profile_time: None,
             plots: true,
             column_density: None,
@@ -540,6 +551,12 @@ impl Scene {
         block("integrator", self.integrator.validate())?;
         let o = &self.output;
         non_negative("output.diagnostics_interval", o.diagnostics_interval)?;
+        non_negative("output.checkpoint_minutes", o.checkpoint_minutes)?;
+        if let Some(u) = &o.units {
+            positive("output.units.length_cgs", u.length_cgs)?;
+            positive("output.units.mass_cgs", u.mass_cgs)?;
+            positive("output.units.time_cgs", u.time_cgs)?;
+        }
         for (k, &t) in o.snapshot_times.iter().enumerate() {
             if !(t.is_finite() && t >= 0.0 && t <= self.end_time) {
                 return Err(Error::field(

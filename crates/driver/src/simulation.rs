@@ -5,6 +5,8 @@ use crate::physics::Physics;
 use crate::scene::{InitialConditionsSpec, Scene};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 use treesph_analysis::diagnostics::{csv, Diagnostics};
 use treesph_core::{
@@ -47,6 +49,9 @@ pub struct Simulation {
     /// With individual steps: after each macro step, its end time and how many particles took
     /// each step `max_step / 2^k` (index k).
     pub timestep_bins: Vec<(f64, Vec<u64>)>,
+    /// Set to ask the run to stop at the next step boundary, after writing its checkpoint
+    /// (the `treesph` binary sets it on SIGINT and SIGTERM).
+    pub stop: Arc<AtomicBool>,
     started: bool,
     wall_start: Instant,
 }
@@ -310,13 +315,18 @@ impl Simulation {
     pub fn with_initial_conditions(scene: Scene, ic: InitialConditions) -> Result<Self> {
         let mut work = WorkLog::new();
         let particles = particles_from(ic, &scene, &mut work)?;
+        Ok(Self::assemble(scene, particles, work))
+    }
+
+    /// The solvers and integrators of `scene` around a particle store.
+    fn assemble(scene: Scene, particles: Particles, work: WorkLog) -> Self {
         let mut gravity: Vec<Box<dyn GravitySolver>> = gravity_solver(&scene).into_iter().collect();
         if let Some(p) = scene.external_potential {
             gravity.push(Box::new(ExternalField { potential: p }));
         }
         let hydro = scene.hydro.map(make_scheme);
         let criteria = scene.integrator;
-        Ok(Self {
+        Self {
             scene,
             particles,
             physics: Physics::new(gravity, hydro),
@@ -330,9 +340,52 @@ impl Simulation {
             work,
             diagnostics: Vec::new(),
             timestep_bins: Vec::new(),
+            stop: Arc::new(AtomicBool::new(false)),
             started: false,
             wall_start: Instant::now(),
-        })
+        }
+    }
+
+    /// The run's state between two steps, for a checkpoint.
+    pub fn checkpoint_state(&self) -> crate::checkpoint::State {
+        crate::checkpoint::State {
+            time: self.time,
+            step: self.step,
+            particles: self.particles.clone(),
+            diagnostics: self.diagnostics.clone(),
+            timestep_bins: self.timestep_bins.clone(),
+            work: self.work.clone(),
+            has_previous_gravity: self.physics.has_previous_gravity(),
+            wall_seconds: self.wall_start.elapsed().as_secs_f64(),
+        }
+    }
+
+    /// Writes a checkpoint to `path` (atomically). Between steps only: the run loop calls it
+    /// at step boundaries.
+    pub fn write_checkpoint(&self, path: &Path) -> Result<()> {
+        let bytes = crate::checkpoint::encode(&self.scene, &self.checkpoint_state())?;
+        crate::checkpoint::write(path, &bytes)
+    }
+
+    /// A simulation continuing from a checkpoint file: the same scene, particles, clock,
+    /// diagnostics and work log, so that running on gives bit for bit what the uninterrupted
+    /// run would have (source terms added by a program are not in the checkpoint and must be
+    /// added again).
+    pub fn resume(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let (scene, state) = crate::checkpoint::decode(&bytes, path)?;
+        scene.validate()?;
+        let mut sim = Self::assemble(scene, state.particles, state.work);
+        sim.time = state.time;
+        sim.step = state.step;
+        sim.diagnostics = state.diagnostics;
+        sim.timestep_bins = state.timestep_bins;
+        sim.physics.set_previous_gravity(state.has_previous_gravity);
+        sim.wall_start = Instant::now()
+            .checked_sub(std::time::Duration::from_secs_f64(state.wall_seconds.max(0.0)))
+            .unwrap_or_else(Instant::now);
+        sim.started = true;
+        Ok(sim)
     }
 
     fn physics_error(&self, source: treesph_core::CoreError) -> Error {
@@ -474,6 +527,9 @@ impl Simulation {
                 self.work.add_time(Module::Output, start.elapsed());
             }
             progress(self);
+            if self.stop.load(Ordering::Relaxed) && self.time < until * (1.0 - 1e-12) {
+                return Err(Error::Interrupted { time: self.time, step: self.step, checkpoint: None });
+            }
         }
         Ok(())
     }
@@ -532,8 +588,17 @@ impl Simulation {
         let mut profiles = None;
         let mut last_flush = Instant::now();
         let energy_path = out_dir.join("energy.csv");
+        let checkpoint_path = out_dir.join(crate::checkpoint::FILE_NAME);
+        let checkpoint_every = self.scene.output.checkpoint_minutes * 60.0;
+        let mut last_checkpoint = Instant::now();
+        let mut checkpoint_error = None;
         self.start()?;
         for &t in &events {
+            // A resumed run has passed the events before its time (their outputs are written);
+            // an event at exactly its time is still to do (the checkpoint came first).
+            if t < self.time * (1.0 - 1e-12) {
+                continue;
+            }
             let mut flush = |sim: &Simulation| {
                 progress(sim);
                 if last_flush.elapsed().as_secs_f64() > 10.0 {
@@ -541,8 +606,25 @@ impl Simulation {
                     let _ = write_atomically(&energy_path, csv(&sim.diagnostics).as_bytes());
                     last_flush = Instant::now();
                 }
+                if last_checkpoint.elapsed().as_secs_f64() >= checkpoint_every && checkpoint_error.is_none() {
+                    checkpoint_error = sim.write_checkpoint(&checkpoint_path).err();
+                    last_checkpoint = Instant::now();
+                }
             };
-            self.advance_to(t, &mut flush)?;
+            let advanced = self.advance_to(t, &mut flush);
+            if let Some(e) = checkpoint_error.take() {
+                return Err(e);
+            }
+            match advanced {
+                Err(Error::Interrupted { time, step, .. }) => {
+                    // Stopped between steps: the state is whole, so it is checkpointed, and
+                    // energy.csv is brought up to date.
+                    self.write_checkpoint(&checkpoint_path)?;
+                    write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
+                    return Err(Error::Interrupted { time, step, checkpoint: Some(checkpoint_path) });
+                }
+                other => other?,
+            }
             let start = Instant::now();
             if self.scene.output.snapshot_times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
                 let path = out_dir.join(format!("snapshot_t{t:.3}.{}", format.extension()));
