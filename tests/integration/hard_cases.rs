@@ -127,6 +127,16 @@ fn impossible_scenes_fail_in_under_a_second_naming_the_field() {
     let err = Simulation::from_scene(scene).err().expect("100,000 neighbours").to_string();
     eprintln!("{err} ({:.3} s)", start.elapsed().as_secs_f64());
     assert!(err.contains("hydro.neighbours") && err.contains("10395"), "{err}");
+    // Fewer neighbours than particles but still a kernel as wide as the gas: 6,000 of 10,395
+    // at the mean density of the bounding box need a support radius of 0.99 across a cloud
+    // 1.9 wide. Refused naming the field, before the first density loop.
+    let mut scene = Scene::evrard();
+    scene.hydro.as_mut().unwrap().neighbours = Some(6_000.0);
+    let start = std::time::Instant::now();
+    let err = Simulation::from_scene(scene).err().expect("a kernel spanning the gas").to_string();
+    eprintln!("{err} ({:.3} s)", start.elapsed().as_secs_f64());
+    assert!(err.contains("hydro.neighbours") && err.contains("spans the whole gas"), "{err}");
+    assert!(start.elapsed().as_secs_f64() < 1.0);
 }
 
 #[test]

@@ -147,3 +147,29 @@ fn a_run_killed_while_writing_a_checkpoint_keeps_the_previous_one() {
     assert!(e.contains("truncated"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_step_below_min_step_leaves_a_final_snapshot_and_a_checkpoint() {
+    // The Evrard sphere's steps shrink as it collapses (0.01 at first, 7e-3 by t = 0.5); with
+    // min_step = 8e-3 the run stops when its step first falls below it. It must not lose what
+    // it reached: a final snapshot at that time and (global step: the check precedes the
+    // step, so the state is whole) a checkpoint that resumes.
+    let dir = scratch("min-step");
+    let mut s = scene(TimestepMode::Global);
+    s.end_time = 2.0;
+    s.integrator.min_step = 8e-3;
+    s.output.snapshot_times.clear();
+    let mut sim = Simulation::from_scene(s).unwrap();
+    let e = sim.run(&dir, &mut |_| {}).expect_err("the step falls below min_step");
+    let message = e.to_string();
+    assert!(message.contains("below integrator.min_step") && message.contains("final snapshot"), "{message}");
+    let treesph::Error::BelowMinimumStep { snapshot, checkpoint, time, .. } = e else { panic!("{message}") };
+    assert!(time > 0.1, "stopped at t = {time}");
+    let snap = treesph::io::read(&snapshot).unwrap();
+    assert_eq!(snap.time, sim.time);
+    assert_eq!(snap.positions.len(), 1472);
+    let resumed = Simulation::resume(&checkpoint.expect("a global-step run checkpoints")).unwrap();
+    assert_eq!(resumed.time, sim.time);
+    assert!(resumed.particles == sim.particles);
+    std::fs::remove_dir_all(&dir).ok();
+}

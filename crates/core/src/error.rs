@@ -29,6 +29,15 @@ pub enum CoreError {
         /// Iterations spent.
         iterations: usize,
     },
+    /// A particle (or the global step) needs a time step below the scene's `min_step`.
+    StepBelowMinimum {
+        /// The particle, with individual steps.
+        particle: Option<usize>,
+        /// The step it needs.
+        step: f64,
+        /// `integrator.min_step`.
+        min_step: f64,
+    },
     /// A solver was asked for something inconsistent with its configuration.
     InvalidInput(String),
 }
@@ -46,6 +55,12 @@ impl fmt::Display for CoreError {
                 f,
                 "particle {particle}: smoothing length did not converge after {iterations} iterations (last h = {smoothing_length})"
             ),
+            CoreError::StepBelowMinimum { particle: Some(i), step, min_step } => {
+                write!(f, "particle {i} needs a timestep of {step:e}, below integrator.min_step = {min_step:e}")
+            }
+            CoreError::StepBelowMinimum { particle: None, step, min_step } => {
+                write!(f, "timestep {step:e} fell below integrator.min_step = {min_step:e}")
+            }
             CoreError::InvalidInput(msg) => write!(f, "{msg}"),
         }
     }

@@ -51,6 +51,24 @@ pub enum Error {
         /// The checkpoint written before stopping.
         checkpoint: Option<PathBuf>,
     },
+    /// A time step fell below `integrator.min_step`; the run wrote a final snapshot (and a
+    /// checkpoint where its state was whole) before stopping.
+    #[error("at t = {time}, step {step}: {source}; final snapshot {}{}", snapshot.display(), match checkpoint {
+        Some(p) => format!(", checkpoint {}", p.display()),
+        None => ", no checkpoint".to_string(),
+    })]
+    BelowMinimumStep {
+        /// Simulated time.
+        time: f64,
+        /// Step number.
+        step: u64,
+        /// The integrator's report.
+        source: CoreError,
+        /// The final snapshot.
+        snapshot: PathBuf,
+        /// The checkpoint, if one holds the run's state.
+        checkpoint: Option<PathBuf>,
+    },
     /// Plot rendering failed.
     #[error(transparent)]
     Plot(#[from] treesph_plots::PlotError),

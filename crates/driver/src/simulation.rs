@@ -275,6 +275,20 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
         let volume = extent.to_array()[..d as usize].iter().product::<f64>();
         let ball = treesph_kernels::unit_ball_volume(d);
         let h0 = (params.neighbour_number() * volume / (ball * n as f64)).powf(1.0 / d as f64);
+        let widest = extent.to_array()[..d as usize].iter().copied().fold(0.0, f64::max);
+        if !p.domain.is_periodic() && n > 1 && 2.0 * h0 >= widest {
+            // In open space a kernel as wide as the gas holds every particle: there is no
+            // local density to speak of (periodic boxes have their own check, against half
+            // the box, in the density solver).
+            return Err(Error::field(
+                "hydro.neighbours",
+                format!(
+                    "{} neighbours of the {n} gas particles need, at the gas's mean density, a kernel of support \
+                     radius {h0:.3e}, whose diameter spans the whole gas ({widest:.3e} across): lower the neighbour number",
+                    params.neighbour_number()
+                ),
+            ));
+        }
         if d < 3 {
             // A d-dimensional run lives in the plane z = 0 (d = 2) or on the line y = z = 0.
             let off = gas_positions.iter().position(|x| x.to_array()[d as usize..].iter().any(|c| *c != 0.0));
@@ -476,10 +490,11 @@ impl Simulation {
         while self.time < until * (1.0 - 1e-12) {
             let dt = self.next_timestep(until);
             if dt < self.criteria.min_step && until - self.time > self.criteria.min_step {
-                return Err(self.physics_error(treesph_core::CoreError::InvalidInput(format!(
-                    "timestep {dt:e} fell below integrator.min_step = {:e}",
-                    self.criteria.min_step
-                ))));
+                return Err(self.physics_error(treesph_core::CoreError::StepBelowMinimum {
+                    particle: None,
+                    step: dt,
+                    min_step: self.criteria.min_step,
+                }));
             }
             let stepped = match &mut self.individual {
                 Some(individual) => individual
@@ -622,6 +637,27 @@ impl Simulation {
                     self.write_checkpoint(&checkpoint_path)?;
                     write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
                     return Err(Error::Interrupted { time, step, checkpoint: Some(checkpoint_path) });
+                }
+                Err(Error::Physics {
+                    time,
+                    step,
+                    source: source @ treesph_core::CoreError::StepBelowMinimum { .. },
+                }) => {
+                    // A step below min_step: the run cannot go on, but what it reached is kept.
+                    // With a global step the check comes before the step, so the state is
+                    // whole and is checkpointed; with individual steps it failed inside a
+                    // macro step, so the snapshot shows that sync point and the checkpoint on
+                    // disk stays the last one taken between macro steps.
+                    let snapshot = out_dir.join(format!("snapshot_final_t{:.6}.{}", self.time, format.extension()));
+                    self.write_snapshot(&snapshot, format)?;
+                    let checkpoint = if self.individual.is_none() {
+                        self.write_checkpoint(&checkpoint_path)?;
+                        Some(checkpoint_path)
+                    } else {
+                        checkpoint_path.exists().then_some(checkpoint_path)
+                    };
+                    write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
+                    return Err(Error::BelowMinimumStep { time, step, source, snapshot, checkpoint });
                 }
                 other => other?,
             }

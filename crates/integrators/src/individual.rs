@@ -282,10 +282,10 @@ impl HierarchicalLeapfrog {
         for &i in &self.active {
             let i = i as usize;
             let step = self.steps[i];
-            let bin = timeline.bin_for(step).filter(|_| step >= min_step).ok_or_else(|| {
-                CoreError::InvalidInput(format!(
-                    "particle {i} needs a timestep of {step:e}, below integrator.min_step = {min_step:e}"
-                ))
+            let bin = timeline.bin_for(step).filter(|_| step >= min_step).ok_or(CoreError::StepBelowMinimum {
+                particle: Some(i),
+                step,
+                min_step,
             })?;
             let bin = Timeline::aligned_bin(now, bin);
             self.begin[i] = now;
