@@ -14,7 +14,9 @@
 
 pub mod cli;
 
-pub use treesph_driver::{checkpoint, error, physics, scene, simulation, Error, Result, RunSummary, Scene, Simulation};
+pub use treesph_driver::{
+    checkpoint, error, limits, physics, scene, simulation, Error, Result, RunSummary, Scene, Simulation,
+};
 
 pub use treesph_analysis as analysis;
 pub use treesph_analysis::{analytic, diagnostics, profiles};
