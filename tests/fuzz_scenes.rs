@@ -140,9 +140,9 @@ fn mutate(text: &str, kind: u8, which: usize, noise: u64) -> String {
             // A number scaled by a factor from 1e-12 to 1e12, or negated.
             let v = at(&mut doc, path);
             match v.as_f64() {
-                Some(x) => {
-                    Value::from(x * 10f64.powi((noise % 25) as i32 - 12) * if noise % 2 == 0 { 1.0 } else { -1.0 })
-                }
+                Some(x) => Value::from(
+                    x * 10f64.powi((noise % 25) as i32 - 12) * if noise.is_multiple_of(2) { 1.0 } else { -1.0 },
+                ),
                 None => v.clone(),
             }
         }
@@ -157,7 +157,7 @@ fn mutate(text: &str, kind: u8, which: usize, noise: u64) -> String {
             }
             return String::from_utf8_lossy(&bytes).into_owned();
         }
-        8 => Value::from(serde_json::json!([[[[[[noise]]]]]])),
+        8 => serde_json::json!([[[[[[noise]]]]]]),
         _ => Value::from("NaN"),
     };
     *at(&mut doc, path) = replacement;
