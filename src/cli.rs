@@ -43,7 +43,10 @@ pub fn run_simulation(mut sim: Simulation, out_dir: &Path) -> Result<RunSummary>
         let updates = s.work.get(crate::core::Counter::ParticleUpdates);
         let rate = (updates - updates_at_start) as f64 / started.elapsed().as_secs_f64().max(1e-9);
         let next_snapshot = s.scene.output.snapshot_times.iter().copied().find(|&t| t >= s.time);
-        let snapshot = next_snapshot.map_or("none".to_string(), |t| format!("t = {t}"));
+        let extension = s.scene.output.snapshot_format.extension();
+        let snapshot = next_snapshot.map_or("none".to_string(), |t| {
+            format!("{} at t = {t}", out_dir.join(format!("snapshot_t{t:.3}.{extension}")).display())
+        });
         bar.set_message(format!(
             "{:.4} / {end}, step {}, dt {:.2e}, {rate:.3e} particle-updates/s; next snapshot {snapshot}, \
              checkpoint every {checkpoint_minutes} min to {}",

@@ -149,9 +149,33 @@ fn a_run_killed_while_writing_a_checkpoint_keeps_the_previous_one() {
 }
 
 #[test]
+fn with_individual_steps_a_step_below_min_step_checkpoints_the_start_of_its_macro_step() {
+    // Inside a macro step the state is not whole (particles sit at different times), so the
+    // checkpoint written is the one of the macro step's start, which the driver keeps: it
+    // resumes, and resumed with the same min_step it fails at the same point.
+    let dir = scratch("min-step-individual");
+    let mut s = scene(TimestepMode::Individual);
+    s.end_time = 2.0;
+    s.integrator.min_step = 8e-3;
+    s.output.snapshot_times.clear();
+    let mut sim = Simulation::from_scene(s).unwrap();
+    let e = sim.run(&dir, &mut |_| {}).expect_err("a step falls below min_step");
+    let message = e.to_string();
+    let treesph::Error::BelowMinimumStep { snapshot, checkpoint, .. } = e else { panic!("{message}") };
+    assert!(message.contains("needs a timestep"), "{message}");
+    assert!(treesph::io::read(&snapshot).is_ok());
+    let checkpoint = checkpoint.expect("the macro step's start is checkpointed");
+    let mut resumed = Simulation::resume(&checkpoint).unwrap();
+    assert!(resumed.time < sim.time + 1e-12 && resumed.time > 0.0, "{} vs {}", resumed.time, sim.time);
+    let again = resumed.run(&dir.join("again"), &mut |_| {}).expect_err("the same failure");
+    assert_eq!(again.to_string().split("; final").next(), message.split("; final").next());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn a_step_below_min_step_leaves_a_final_snapshot_and_a_checkpoint() {
-    // The Evrard sphere's steps shrink as it collapses (0.01 at first, 7e-3 by t = 0.5); with
-    // min_step = 8e-3 the run stops when its step first falls below it. It must not lose what
+    // The Evrard sphere's steps shrink as it collapses (from max_step = 0.01); with
+    // min_step = 8e-3 the run stops when its step first falls below it, after t = 0.1. It must not lose what
     // it reached: a final snapshot at that time and (global step: the check precedes the
     // step, so the state is whole) a checkpoint that resumes.
     let dir = scratch("min-step");

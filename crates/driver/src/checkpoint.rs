@@ -49,17 +49,53 @@ pub struct State {
     pub wall_seconds: f64,
 }
 
-/// Encodes a checkpoint.
-pub fn encode(scene: &Scene, state: &State) -> Result<Vec<u8>> {
+/// [`State`] by reference, for encoding without copying the particles (serde writes a
+/// reference as its value, so it decodes as a [`State`]). The fields must stay in `State`'s
+/// order.
+#[derive(Serialize)]
+pub struct StateRef<'a> {
+    /// Simulated time.
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// The particle store.
+    pub particles: &'a Particles,
+    /// Rows of `energy.csv` so far.
+    pub diagnostics: &'a [Diagnostics],
+    /// Time-step histogram so far.
+    pub timestep_bins: &'a [(f64, Vec<u64>)],
+    /// Work log.
+    pub work: &'a WorkLog,
+    /// Whether the gravity fields hold a previous acceleration.
+    pub has_previous_gravity: bool,
+    /// Wall time so far, seconds.
+    pub wall_seconds: f64,
+}
+
+/// Encodes a checkpoint into `out` (cleared first; its allocation is reused).
+pub fn encode_into(scene: &Scene, state: &StateRef<'_>, mut out: Vec<u8>) -> Result<Vec<u8>> {
     let scene_json = serde_json::to_vec(scene).map_err(|e| Error::field("scene", format!("cannot encode: {e}")))?;
-    let body = postcard::to_stdvec(state).map_err(|e| Error::field("checkpoint", format!("cannot encode: {e}")))?;
-    let mut out = Vec::with_capacity(body.len() + scene_json.len() + 32);
+    out.clear();
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&(scene_json.len() as u64).to_le_bytes());
     out.extend_from_slice(&scene_json);
-    out.extend_from_slice(&body);
-    Ok(out)
+    postcard::to_extend(state, out).map_err(|e| Error::field("checkpoint", format!("cannot encode: {e}")))
+}
+
+/// Encodes a checkpoint.
+pub fn encode(scene: &Scene, state: &State) -> Result<Vec<u8>> {
+    let borrowed = StateRef {
+        time: state.time,
+        step: state.step,
+        particles: &state.particles,
+        diagnostics: &state.diagnostics,
+        timestep_bins: &state.timestep_bins,
+        work: &state.work,
+        has_previous_gravity: state.has_previous_gravity,
+        wall_seconds: state.wall_seconds,
+    };
+    encode_into(scene, &borrowed, Vec::new())
 }
 
 /// Decodes a checkpoint read from `path` (named in errors).

@@ -23,6 +23,11 @@ pub const BYTES_PER_PARTICLE: u64 = 112 + 44 + 100;
 pub const GRAVITY_BYTES_PER_PARTICLE: u64 = 64 + 110;
 /// Extra bytes per gas particle.
 pub const GAS_BYTES_PER_PARTICLE: u64 = 132 + 96 + 80 + 96 + 24;
+/// With individual time steps the driver keeps the encoded state at the start of each macro
+/// step (written as the checkpoint if a step inside it falls below `min_step`): the stored
+/// fields of every particle (id, position, velocity, mass, acceleration, step: 96 B), with
+/// gravity its fields (40 B), and of a gas particle its 17 fields (172 B).
+pub const INDIVIDUAL_STEP_BYTES: (u64, u64, u64) = (96, 40, 172);
 
 /// The particles (gas, other) a scene's initial conditions will make, from their parameters
 /// alone (lattice counts are the volume over the spacing cubed; a GADGET file's header).
@@ -61,7 +66,14 @@ pub fn estimated_bytes(scene: &Scene) -> Result<f64> {
         0.0
     };
     let gas_bytes = if scene.hydro.is_some() { GAS_BYTES_PER_PARTICLE as f64 * gas } else { 0.0 };
-    Ok(n * (BYTES_PER_PARTICLE as f64 + gravity) + gas_bytes)
+    let kept = if scene.integrator.timesteps == treesph_integrators::TimestepMode::Individual {
+        let (all, with_gravity, per_gas) = INDIVIDUAL_STEP_BYTES;
+        let g = if gravity > 0.0 { with_gravity } else { 0 };
+        n * (all + g) as f64 + if scene.hydro.is_some() { per_gas as f64 * gas } else { 0.0 }
+    } else {
+        0.0
+    };
+    Ok(n * (BYTES_PER_PARTICLE as f64 + gravity) + gas_bytes + kept)
 }
 
 /// The memory the kernel says is available to a new process (`MemAvailable` in

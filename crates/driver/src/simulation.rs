@@ -52,6 +52,10 @@ pub struct Simulation {
     /// Set to ask the run to stop at the next step boundary, after writing its checkpoint
     /// (the `treesph` binary sets it on SIGINT and SIGTERM).
     pub stop: Arc<AtomicBool>,
+    /// With individual steps: the encoded checkpoint of the state at the start of the current
+    /// macro step, which a failure inside the macro step (a step below `min_step`) writes out,
+    /// since the state it leaves is not whole.
+    macro_step_start: Vec<u8>,
     started: bool,
     wall_start: Instant,
 }
@@ -355,6 +359,7 @@ impl Simulation {
             diagnostics: Vec::new(),
             timestep_bins: Vec::new(),
             stop: Arc::new(AtomicBool::new(false)),
+            macro_step_start: Vec::new(),
             started: false,
             wall_start: Instant::now(),
         }
@@ -377,8 +382,23 @@ impl Simulation {
     /// Writes a checkpoint to `path` (atomically). Between steps only: the run loop calls it
     /// at step boundaries.
     pub fn write_checkpoint(&self, path: &Path) -> Result<()> {
-        let bytes = crate::checkpoint::encode(&self.scene, &self.checkpoint_state())?;
+        let bytes = self.checkpoint_bytes(Vec::new())?;
         crate::checkpoint::write(path, &bytes)
+    }
+
+    /// The checkpoint of the current state, encoded into `buffer` (reused).
+    fn checkpoint_bytes(&self, buffer: Vec<u8>) -> Result<Vec<u8>> {
+        let state = crate::checkpoint::StateRef {
+            time: self.time,
+            step: self.step,
+            particles: &self.particles,
+            diagnostics: &self.diagnostics,
+            timestep_bins: &self.timestep_bins,
+            work: &self.work,
+            has_previous_gravity: self.physics.has_previous_gravity(),
+            wall_seconds: self.wall_start.elapsed().as_secs_f64(),
+        };
+        crate::checkpoint::encode_into(&self.scene, &state, buffer)
     }
 
     /// A simulation continuing from a checkpoint file: the same scene, particles, clock,
@@ -495,6 +515,10 @@ impl Simulation {
                     step: dt,
                     min_step: self.criteria.min_step,
                 }));
+            }
+            if self.individual.is_some() {
+                let buffer = std::mem::take(&mut self.macro_step_start);
+                self.macro_step_start = self.checkpoint_bytes(buffer)?;
             }
             let stepped = match &mut self.individual {
                 Some(individual) => individual
@@ -646,16 +670,16 @@ impl Simulation {
                     // A step below min_step: the run cannot go on, but what it reached is kept.
                     // With a global step the check comes before the step, so the state is
                     // whole and is checkpointed; with individual steps it failed inside a
-                    // macro step, so the snapshot shows that sync point and the checkpoint on
-                    // disk stays the last one taken between macro steps.
+                    // macro step, so the snapshot shows that sync point and the checkpoint is
+                    // the state at the start of that macro step, kept for this.
                     let snapshot = out_dir.join(format!("snapshot_final_t{:.6}.{}", self.time, format.extension()));
                     self.write_snapshot(&snapshot, format)?;
-                    let checkpoint = if self.individual.is_none() {
+                    if self.individual.is_none() {
                         self.write_checkpoint(&checkpoint_path)?;
-                        Some(checkpoint_path)
-                    } else {
-                        checkpoint_path.exists().then_some(checkpoint_path)
-                    };
+                    } else if !self.macro_step_start.is_empty() {
+                        crate::checkpoint::write(&checkpoint_path, &self.macro_step_start)?;
+                    }
+                    let checkpoint = checkpoint_path.exists().then_some(checkpoint_path);
                     write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
                     return Err(Error::BelowMinimumStep { time, step, source, snapshot, checkpoint });
                 }
