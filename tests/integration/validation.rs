@@ -12,6 +12,9 @@ fn sod_velocity_l1_against_the_exact_riemann_solution() {
     // 2.35x along x by the rarefaction biases the kernel density by ~4 %, which leaves the left
     // star state 1.3 % slow at every resolution (see validation/README). This 3D run is a
     // regression guard: 10 % above the measured value; the star velocity to 2 % of u* = 0.92745.
+    // The truth it heads for is the exact Riemann solution (L1 → 0 at order 0.46 between
+    // spacings 0.01 and 0.005); what limits it is the smoothing of the rarefaction's ends and
+    // of the shock (~75 % of the L1 at 0.005) and that star-state bias of the stretched lattice.
     let (sim, e) = v::sod(0.01).unwrap();
     assert!(e.velocity < 1.8e-2, "L1(v_x) = {:.3e}", e.velocity);
     assert!(e.density < 2.5e-2 && e.pressure < 2.5e-2, "{e:?}");
@@ -46,9 +49,13 @@ fn sedov_shock_radius_and_pressure_against_the_similarity_solution() {
     // 16³ at t = 0.05 (R_s = 0.3475, h ≈ 0.16). Measured: R_s off by 0.85 % (the binned
     // density peak; bins are 2 % of R_s wide), L1(P)/P_s = 0.234 over 0.4 < r/R_s < 1 (0.153 at
     // 32³, order 0.6). Bars: R_s within 3 % (the 5 %, tightened); L1(P) guarded 10 %
-    // above the measured value. GANDALF's 4e-2 is a 2D bar, met in 2D by
-    // `sedov_in_two_dimensions_meets_gandalfs_pressure_bar`; in 3D it would need ~8x finer
-    // spacing at this order.
+    // above the measured value (a regression guard, not a truth). The truth it heads for is
+    // the similarity solution itself (L1 → 0): what limits it at this size is the shock, smeared
+    // over ~2h with only 17 spacings across R_s even at 48³, and the injection region, which
+    // keeps too much entropy (central pressure 2.7 against 1.75 at 48³), so L1(P) falls only as
+    // order 0.1–0.6 (0.234, 0.153, 0.146 at 16³, 32³, 48³; `treesph validate`). GANDALF's 4e-2
+    // is a 2D bar, met in 2D by `sedov_in_two_dimensions_meets_gandalfs_pressure_bar`, where
+    // the same scheme converges at order ~0.9.
     let (_, m) = v::sedov(1.0 / 16.0).unwrap();
     let off = m.shock_radius / m.exact_shock_radius - 1.0;
     assert!(off.abs() < 0.03, "R_s = {} vs {} ({off:+.3})", m.shock_radius, m.exact_shock_radius);
