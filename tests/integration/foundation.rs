@@ -162,13 +162,9 @@ fn hydro_acts_on_gas_only_and_gravity_on_every_kind() {
     assert_eq!(gas_ids, (0..1472).collect::<Vec<u64>>());
 }
 
-#[test]
-fn gadget_files_with_gas_collisionless_and_sink_particles_round_trip() {
-    // Types 0, 1 and 5 are written in one file, read back as initial conditions with the same
-    // kinds, and every field survives (float64 snapshot: exactly).
-    let mut sim = mixed_simulation();
-    // Make the last 3 collisionless particles sinks by rebuilding with kinds [gas, coll, sink].
-    let mut p = sim.particles.clone();
+/// The mixed store with its last three collisionless particles made sinks of the given
+/// accretion radii (rebuilt with kinds [gas, collisionless − 3, 3]).
+fn with_three_sinks(p: &Particles, accretion_radius: Vec<f64>) -> Particles {
     let counts = p.counts();
     let mut q = Particles::with_kinds(
         p.positions.clone(),
@@ -177,8 +173,17 @@ fn gadget_files_with_gas_collisionless_and_sink_particles_round_trip() {
         [counts[0], counts[1] - 3, 3],
     );
     q.ids = p.ids.clone();
-    q.gas = p.gas.take();
-    q.sinks = Some(treesph::core::SinkFields::new(vec![0.01; 3]));
+    q.gas = p.gas.clone();
+    q.sinks = Some(treesph::core::SinkFields::new(accretion_radius));
+    q
+}
+
+#[test]
+fn gadget_files_with_gas_collisionless_and_sink_particles_round_trip() {
+    // Types 0, 1 and 5 are written in one file, read back as initial conditions with the same
+    // kinds, and every field survives (float64 snapshot: exactly).
+    let mut sim = mixed_simulation();
+    let q = with_three_sinks(&sim.particles, vec![0.01; 3]);
     let dir = std::env::temp_dir().join(format!("treesph-mixed-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("mixed.gadget");
@@ -219,17 +224,7 @@ fn hdf5_files_with_gas_collisionless_and_sink_particles_read_back_bit_for_bit() 
     // radii, accreted mass and spin. Read back, each field is bit-identical; loaded as initial
     // conditions, the run has the same kinds and masses.
     let mut sim = mixed_simulation();
-    let p = sim.particles.clone();
-    let counts = p.counts();
-    let mut q = Particles::with_kinds(
-        p.positions.clone(),
-        p.velocities.clone(),
-        p.masses.clone(),
-        [counts[0], counts[1] - 3, 3],
-    );
-    q.ids = p.ids.clone();
-    q.gas = p.gas.clone();
-    q.sinks = Some(treesph::core::SinkFields::new(vec![0.01, 0.02, 0.03]));
+    let q = with_three_sinks(&sim.particles, vec![0.01, 0.02, 0.03]);
     sim.particles = q.clone();
     sim.scene.output.snapshot_precision = Precision::Double;
     let dir = std::env::temp_dir().join(format!("treesph-mixed-hdf5-{}", std::process::id()));

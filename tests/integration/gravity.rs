@@ -7,13 +7,7 @@ use treesph::ics::{evrard_random, plummer_sphere, InitialConditions};
 use treesph::octree::{Octree, TreeConfig};
 
 fn tree_accelerations(ic: &InitialConditions, params: &GravityParams, previous: Option<&[DVec3]>) -> Vec<DVec3> {
-    let tree =
-        Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: params.leaf_size, multipoles: true })
-            .unwrap();
-    let mut acc = vec![DVec3::ZERO; ic.len()];
-    let mut pot = vec![0.0; ic.len()];
-    tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
-    acc
+    tree_with_count(ic, params, previous).0
 }
 
 fn geometric(theta: f64, order: MultipoleOrder, softening: f64) -> GravityParams {
