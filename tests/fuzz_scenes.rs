@@ -1,6 +1,8 @@
 //! The scene parser under fuzzing: thousands of mutations of the shipped scenes (values,
 //! types, missing and extra fields, raw bytes, huge numbers) must each give a clear error or a
-//! valid start, never a panic, a hang, or an allocation beyond the memory estimate.
+//! valid start, never a panic, a hang, or an allocation beyond the memory estimate (the
+//! peak bytes in use while the scene's initial conditions are made and its first forces
+//! evaluated, against `limits::estimated_bytes`).
 //!
 //! Its own test binary, because it counts every allocation with a global allocator.
 
@@ -244,6 +246,7 @@ fn mutated_scenes_give_a_clear_error_or_a_valid_start() {
     let longest = std::sync::Mutex::new((Duration::ZERO, String::new()));
     let worst_ratio = std::sync::Mutex::new(0.0f64);
     let samples = std::sync::Mutex::new(Vec::<String>::new());
+    let worst_excess = std::sync::Mutex::new(f64::NEG_INFINITY);
     let result = runner.run(&strategy, |(scene, kind, which, noise)| {
         let (name, text) = &corpus[scene];
         let mutated = mutate(text, kind, which, noise);
@@ -282,11 +285,12 @@ fn mutated_scenes_give_a_clear_error_or_a_valid_start() {
             Outcome::TooLargeToStart => c[2] += 1,
             Outcome::Started { peak_bytes, estimate } => {
                 c[1] += 1;
-                // The estimate counts per-particle bytes; a start also holds fixed costs (the
-                // relaxed glass tile, kernel tables, thread-local scratch): 64 MiB of slack.
-                let ratio = peak_bytes as f64 / (estimate + 64.0 * 1048576.0);
+                // The estimate (per-particle bytes plus the fixed costs) must bound the peak.
+                let ratio = peak_bytes as f64 / estimate;
                 let mut w = worst_ratio.lock().unwrap();
                 *w = w.max(peak_bytes as f64 / estimate.max(1.0));
+                let mut x = worst_excess.lock().unwrap();
+                *x = x.max(peak_bytes as f64 - estimate);
                 prop_assert!(
                     ratio <= 1.0,
                     "{name}: a start allocated {peak_bytes} bytes against an estimate of {estimate}: {mutated}"
@@ -304,6 +308,10 @@ fn mutated_scenes_give_a_clear_error_or_a_valid_start() {
         corpus.len() / 2,
         time.as_secs_f64(),
         *worst_ratio.lock().unwrap()
+    );
+    eprintln!(
+        "largest excess of a start's peak over its estimate: {:.2} MiB",
+        *worst_excess.lock().unwrap() / 1048576.0
     );
     for sample in samples.lock().unwrap().iter() {
         eprintln!("  e.g. {sample}");
