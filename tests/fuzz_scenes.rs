@@ -58,6 +58,12 @@ fn corpus() -> Vec<(String, String)> {
             ic["spacing"] = Value::from(d.max(0.08));
         }
         small["end_time"] = Value::from(small["end_time"].as_f64().unwrap_or(1.0).min(1e-3));
+        // Output times beyond the shortened end would make every small copy invalid.
+        if let Some(output) = small.get_mut("output").and_then(Value::as_object_mut) {
+            output.remove("snapshot_times");
+            output.remove("profile_time");
+            output.remove("column_density");
+        }
         scenes.push((format!("small {name}"), small.to_string()));
         scenes.push((name, text));
     }
