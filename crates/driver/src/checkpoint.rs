@@ -72,7 +72,8 @@ pub struct StateRef<'a> {
     pub wall_seconds: f64,
 }
 
-/// Encodes a checkpoint into `out` (cleared first; its allocation is reused).
+/// Encodes a checkpoint into `out` (cleared first; its allocation is reused). It decodes as a
+/// [`State`] with [`decode`].
 pub fn encode_into(scene: &Scene, state: &StateRef<'_>, mut out: Vec<u8>) -> Result<Vec<u8>> {
     let scene_json = serde_json::to_vec(scene).map_err(|e| Error::field("scene", format!("cannot encode: {e}")))?;
     out.clear();
@@ -81,21 +82,6 @@ pub fn encode_into(scene: &Scene, state: &StateRef<'_>, mut out: Vec<u8>) -> Res
     out.extend_from_slice(&(scene_json.len() as u64).to_le_bytes());
     out.extend_from_slice(&scene_json);
     postcard::to_extend(state, out).map_err(|e| Error::field("checkpoint", format!("cannot encode: {e}")))
-}
-
-/// Encodes a checkpoint.
-pub fn encode(scene: &Scene, state: &State) -> Result<Vec<u8>> {
-    let borrowed = StateRef {
-        time: state.time,
-        step: state.step,
-        particles: &state.particles,
-        diagnostics: &state.diagnostics,
-        timestep_bins: &state.timestep_bins,
-        work: &state.work,
-        has_previous_gravity: state.has_previous_gravity,
-        wall_seconds: state.wall_seconds,
-    };
-    encode_into(scene, &borrowed, Vec::new())
 }
 
 /// Decodes a checkpoint read from `path` (named in errors).

@@ -365,20 +365,6 @@ impl Simulation {
         }
     }
 
-    /// The run's state between two steps, for a checkpoint.
-    pub fn checkpoint_state(&self) -> crate::checkpoint::State {
-        crate::checkpoint::State {
-            time: self.time,
-            step: self.step,
-            particles: self.particles.clone(),
-            diagnostics: self.diagnostics.clone(),
-            timestep_bins: self.timestep_bins.clone(),
-            work: self.work.clone(),
-            has_previous_gravity: self.physics.has_previous_gravity(),
-            wall_seconds: self.wall_start.elapsed().as_secs_f64(),
-        }
-    }
-
     /// Writes a checkpoint to `path` (atomically). Between steps only: the run loop calls it
     /// at step boundaries.
     pub fn write_checkpoint(&self, path: &Path) -> Result<()> {

@@ -480,17 +480,23 @@ fn numbers(attrs: &HashMap<String, AttrValue>, name: &str) -> Option<Vec<f64>> {
 /// Particle counts per kind (gas, collisionless, sinks) from the header alone.
 pub fn read_counts(path: &Path) -> Result<[usize; 3]> {
     let file = hdf5_pure::File::open(path).map_err(|e| format_error(path, format!("not a readable HDF5 file: {e}")))?;
-    let counts = header_counts(&file, path)?;
+    let attrs = header_attributes(&file, path)?;
+    let counts = header_counts(&attrs, path)?;
     let c = |k: usize| counts[k] as usize;
     Ok([c(0), c(1) + c(2) + c(3) + c(4), c(5)])
 }
 
-fn header_counts(file: &hdf5_pure::File, path: &Path) -> Result<[u64; 6]> {
+/// The `/Header` group's attributes.
+fn header_attributes(file: &hdf5_pure::File, path: &Path) -> Result<HashMap<String, AttrValue>> {
     let header = file.group("Header").map_err(|e| format_error(path, format!("no /Header group: {e}")))?;
-    let attrs = header.attrs().map_err(|e| format_error(path, format!("/Header attributes: {e}")))?;
-    let this_file = numbers(&attrs, "NumPart_ThisFile")
+    header.attrs().map_err(|e| format_error(path, format!("/Header attributes: {e}")))
+}
+
+/// Particle counts per GADGET type from the `/Header` attributes.
+fn header_counts(attrs: &HashMap<String, AttrValue>, path: &Path) -> Result<[u64; 6]> {
+    let this_file = numbers(attrs, "NumPart_ThisFile")
         .ok_or_else(|| format_error(path, "/Header has no NumPart_ThisFile attribute"))?;
-    if let Some(files) = numbers(&attrs, "NumFilesPerSnapshot") {
+    if let Some(files) = numbers(attrs, "NumFilesPerSnapshot") {
         if files.first().is_some_and(|&f| f > 1.0) {
             return Err(format_error(
                 path,
@@ -514,9 +520,8 @@ fn header_counts(file: &hdf5_pure::File, path: &Path) -> Result<[u64; 6]> {
 /// `SmoothingLength`) read as zeros.
 pub fn read(path: &Path) -> Result<Snapshot> {
     let file = hdf5_pure::File::open(path).map_err(|e| format_error(path, format!("not a readable HDF5 file: {e}")))?;
-    let counts = header_counts(&file, path)?;
-    let header = file.group("Header").map_err(|e| format_error(path, e.to_string()))?;
-    let attrs = header.attrs().map_err(|e| format_error(path, e.to_string()))?;
+    let attrs = header_attributes(&file, path)?;
+    let counts = header_counts(&attrs, path)?;
     let time = numbers(&attrs, "Time").and_then(|v| v.first().copied()).unwrap_or(0.0);
     let mass_table = numbers(&attrs, "MassTable").unwrap_or_else(|| vec![0.0; 6]);
     let box_size = numbers(&attrs, "BoxSize").unwrap_or_default();
