@@ -30,7 +30,8 @@ fn main() -> ExitCode {
 /// Prints the physics bars of issue 3: W₀, energy conservation, kinetic-energy peak, and the
 /// t = 0.8 profiles against the PPM solution outside the shock (which sits at r ≈ 0.13–0.25).
 fn report(summary: &treesph::RunSummary) {
-    use treesph::profiles::{deviation_from_reference, evrard_ppm_reference};
+    use treesph::problems::evrard::ppm_reference;
+    use treesph::profiles::deviation_from_reference;
     println!("W0 = {:.5} (continuum -2/3); E0 = {:.5}", summary.first.potential, summary.first.total);
     println!(
         "max |dE/E0| = {:.3e}; at the end |dE/E0| = {:.3e}",
@@ -38,7 +39,7 @@ fn report(summary: &treesph::RunSummary) {
         ((summary.last.total - summary.first.total) / summary.first.total).abs()
     );
     if let Some(p) = &summary.profiles {
-        let reference = evrard_ppm_reference(5.0 / 3.0);
+        let reference = ppm_reference(5.0 / 3.0);
         for (lo, hi, what) in [(0.02, 0.08, "post-shock core"), (0.35, 0.9, "pre-shock infall")] {
             let d = deviation_from_reference(p, &reference, lo, hi);
             println!(

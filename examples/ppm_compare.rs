@@ -1,7 +1,8 @@
 //! Compares a run's `profiles.csv` (Evrard, t = 0.8) with the PPM solution:
 //! `cargo run --release --example ppm_compare -- runs/evrard/profiles.csv`.
 
-use treesph::profiles::{deviation_from_reference, evrard_ppm_reference, RadialProfiles};
+use treesph::problems::evrard::ppm_reference;
+use treesph::profiles::{deviation_from_reference, RadialProfiles};
 
 fn main() {
     let path = std::env::args().nth(1).unwrap_or_else(|| "runs/evrard/profiles.csv".into());
@@ -25,7 +26,7 @@ fn main() {
         p.entropy.push(f[3]);
         p.count.push(f[4] as usize);
     }
-    let reference = evrard_ppm_reference(5.0 / 3.0);
+    let reference = ppm_reference(5.0 / 3.0);
     for (lo, hi, what) in [(0.02, 0.08, "post-shock core"), (0.35, 0.9, "pre-shock infall")] {
         let d = deviation_from_reference(&p, &reference, lo, hi);
         println!(

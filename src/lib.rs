@@ -7,6 +7,7 @@
 //!
 //! * [`core`]: particles and kinds, the swap and hook traits, work accounting;
 //! * [`kernels`], [`octree`], [`gravity`], [`hydro`], [`integrators`]: the physics;
+//! * [`problems`]: one folder per test problem (set-up, truth, measure, ladder, scene);
 //! * [`ics`], [`io`] (with [`snapshot`]), [`analysis`], [`plots`]: around the physics;
 //! * [`scene`], [`simulation`], [`physics`], [`error`]: the driver;
 //! * [`validation`], [`validate`], [`cost`]: the long checks.
@@ -19,7 +20,7 @@ pub use treesph_driver::{
 };
 
 pub use treesph_analysis as analysis;
-pub use treesph_analysis::{analytic, diagnostics, profiles};
+pub use treesph_analysis::{diagnostics, profiles};
 pub use treesph_core as core;
 pub use treesph_gravity as gravity;
 pub use treesph_hydro as hydro;
@@ -30,5 +31,6 @@ pub use treesph_io::gadget as snapshot;
 pub use treesph_kernels as kernels;
 pub use treesph_octree as octree;
 pub use treesph_plots as plots;
+pub use treesph_problems as problems;
 pub use treesph_validation::problems as validation;
 pub use treesph_validation::{cost, suite as validate};

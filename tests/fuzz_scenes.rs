@@ -40,12 +40,10 @@ static ALLOCATOR: Counting = Counting;
 /// Every shipped scene, and a copy of each with its particle count (or spacing) scaled to at
 /// most a few thousand particles, so that valid mutations of those can be started here.
 fn corpus() -> Vec<(String, String)> {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut scenes = Vec::new();
-    let mut paths: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
-    paths.sort();
-    for path in paths.into_iter().filter(|p| p.extension().is_some_and(|e| e == "json")) {
-        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+    for path in treesph::problems::scene_files(root).unwrap() {
+        let name = path.strip_prefix(root).unwrap().display().to_string();
         let text = std::fs::read_to_string(&path).unwrap();
         let mut small: Value = serde_json::from_str(&text).unwrap();
         let ic = &mut small["initial_conditions"];

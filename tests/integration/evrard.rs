@@ -3,7 +3,7 @@
 
 use treesph::diagnostics::parse_energy_csv;
 use treesph::gravity::DirectSummation;
-use treesph::ics::evrard_lattice;
+use treesph::problems::evrard::evrard_lattice;
 use treesph::{Scene, Simulation};
 
 fn potential_energy(softening: f64) -> f64 {
@@ -42,7 +42,7 @@ fn gadget_lattice_has_the_published_initial_potential_energy() {
 }
 
 pub fn gadget_scene() -> Scene {
-    Scene::from_json(include_str!("../../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json").unwrap()
+    Scene::from_json(include_str!("../../problems/evrard/scene_gadget_1472.json"), "evrard_gadget_1472.json").unwrap()
 }
 
 /// Runs the GADGET 1472 scene to `t_end` with an optional tweak, returning the energy rows.

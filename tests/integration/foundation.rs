@@ -4,7 +4,8 @@
 use glam::DVec3;
 use rand::{rngs::StdRng, seq::SliceRandom, SeedableRng};
 use treesph::core::{ForceModel, Kind, Particles, Targets};
-use treesph::ics::{evrard_lattice, plummer_sphere};
+use treesph::ics::plummer_sphere;
+use treesph::problems::evrard::evrard_lattice;
 use treesph::snapshot::{self, Precision};
 use treesph::{Scene, Simulation};
 
@@ -12,7 +13,8 @@ use treesph::{Scene, Simulation};
 /// sphere of 0.5 the gas mass): every kind of work at once.
 fn mixed_simulation() -> Simulation {
     let scene =
-        Scene::from_json(include_str!("../../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json").unwrap();
+        Scene::from_json(include_str!("../../problems/evrard/scene_gadget_1472.json"), "evrard_gadget_1472.json")
+            .unwrap();
     let halo = plummer_sphere(2000, 0.5, 0.5, 7);
     let ic = evrard_lattice(14).with_collisionless(halo);
     let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
@@ -142,7 +144,8 @@ fn hydro_acts_on_gas_only_and_gravity_on_every_kind() {
     // gas-only run's.
     let gas_only = {
         let scene =
-            Scene::from_json(include_str!("../../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json").unwrap();
+            Scene::from_json(include_str!("../../problems/evrard/scene_gadget_1472.json"), "evrard_gadget_1472.json")
+                .unwrap();
         let mut s = Simulation::with_initial_conditions(scene, evrard_lattice(14)).unwrap();
         s.start().unwrap();
         s.particles
@@ -199,7 +202,10 @@ fn gadget_files_with_gas_collisionless_and_sink_particles_round_trip() {
     assert_eq!(hsml, q.gas.as_ref().unwrap().smoothing_length);
 
     let mut scene = sim.scene.clone();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::GadgetFile(treesph::problems::snapshot_file::GadgetFile {
+            path: path.clone(),
+        });
     scene.end_time = 0.01;
     let loaded = Simulation::from_scene(scene).unwrap();
     assert_eq!(loaded.particles.counts(), [1472, 1997, 3]);
@@ -246,7 +252,10 @@ fn hdf5_files_with_gas_collisionless_and_sink_particles_read_back_bit_for_bit() 
     assert_eq!(treesph::io::read_counts(&path).unwrap(), [1472, 1997, 3]);
 
     let mut scene = sim.scene.clone();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::GadgetFile(treesph::problems::snapshot_file::GadgetFile {
+            path: path.clone(),
+        });
     let loaded = Simulation::from_scene(scene).unwrap();
     assert_eq!(loaded.particles.counts(), [1472, 1997, 3]);
     assert_eq!(loaded.particles.sinks.as_ref().unwrap().accretion_radius.len(), 3);

@@ -3,8 +3,9 @@
 use treesph::analysis::errors::{relative_force_errors, ErrorPercentiles};
 use treesph::core::DVec3;
 use treesph::gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, TreeGravity};
-use treesph::ics::{evrard_random, plummer_sphere, InitialConditions};
+use treesph::ics::{plummer_sphere, InitialConditions};
 use treesph::octree::{Octree, TreeConfig};
+use treesph::problems::evrard::evrard_random;
 
 fn tree_accelerations(ic: &InitialConditions, params: &GravityParams, previous: Option<&[DVec3]>) -> Vec<DVec3> {
     tree_with_count(ic, params, previous).0

@@ -3,7 +3,7 @@
 //! iteration, and a clear error where the input is truly invalid.
 
 use treesph::core::DVec3;
-use treesph::ics::{problems, LatticeKind};
+use treesph::ics::{uniform_sphere, LatticeKind};
 use treesph::scene::InitialConditionsSpec as Ic;
 use treesph::{Scene, Simulation};
 
@@ -33,13 +33,13 @@ fn energy_drift(sim: &Simulation) -> f64 {
 fn coincident_and_near_coincident_particles_stay_finite() {
     // A hot uniform sphere expanding into vacuum with two particles at exactly the same
     // position and a cluster of 20 within 1e-9 of each other.
-    let mut ic = problems::uniform_sphere(2000, 1.0, 1.0, 1.0, LatticeKind::Cubic);
+    let mut ic = uniform_sphere(2000, 1.0, 1.0, 1.0, LatticeKind::Cubic);
     let p0 = ic.positions[100];
     ic.positions[101] = p0;
     for k in 0..20 {
         ic.positions[200 + k] = ic.positions[300] + DVec3::splat(1e-9 * k as f64);
     }
-    let mut scene = hydro_scene(include_str!("../../scenes/sod.json"));
+    let mut scene = hydro_scene(include_str!("../../problems/sod/scene.json"));
     scene.end_time = 0.05;
     scene.output.snapshot_times.clear();
     let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
@@ -54,14 +54,14 @@ fn coincident_and_near_coincident_particles_stay_finite() {
 fn zero_internal_energy_cold_collapse_stays_finite() {
     // u = 0 everywhere: P = 0 and c = 0; only gravity moves the gas, and the viscosity's signal
     // velocity −3w takes over once particles converge.
-    let mut scene = hydro_scene(include_str!("../../scenes/cold_collapse.json"));
-    scene.initial_conditions = Ic::UniformSphere {
+    let mut scene = hydro_scene(include_str!("../../problems/cold_collapse/scene.json"));
+    scene.initial_conditions = Ic::UniformSphere(treesph::problems::cold_collapse::UniformSphere {
         particles: 1500,
         mass: 1.0,
         radius: 1.0,
         internal_energy: 0.0,
         lattice: LatticeKind::Cubic,
-    };
+    });
     scene.end_time = 0.5;
     let mut sim = Simulation::from_scene(scene).unwrap();
     sim.advance_to(0.5, &mut |_| {}).unwrap();
@@ -73,9 +73,9 @@ fn zero_internal_energy_cold_collapse_stays_finite() {
 fn an_isolated_particle_takes_the_smoothing_length_cap() {
     // One particle far from a small gas cloud cannot gather 64 neighbours' mass within the cap:
     // it takes h = max_smoothing_length and a finite density instead of iterating forever.
-    let mut ic = problems::uniform_sphere(500, 1.0, 0.1, 1e-3, LatticeKind::Cubic);
+    let mut ic = uniform_sphere(500, 1.0, 0.1, 1e-3, LatticeKind::Cubic);
     ic.positions[0] = DVec3::new(50.0, 0.0, 0.0);
-    let mut scene = hydro_scene(include_str!("../../scenes/sod.json"));
+    let mut scene = hydro_scene(include_str!("../../problems/sod/scene.json"));
     scene.hydro.as_mut().unwrap().max_smoothing_length = Some(1.0);
     scene.end_time = 0.01;
     scene.output.snapshot_times.clear();
@@ -97,13 +97,13 @@ fn without_a_cap_an_unreachable_neighbour_number_is_a_clear_error() {
     // Five particles cannot supply the Sod scene's 200 neighbours: the run refuses to start,
     // naming the field, before any h iteration (which could not converge: the Wendland C4
     // kernel sum saturates at (4π/3) C ≈ 20.6 particle masses per particle).
-    let mut ic = problems::uniform_sphere(200, 1.0, 1.0, 1.0, LatticeKind::Cubic);
+    let mut ic = uniform_sphere(200, 1.0, 1.0, 1.0, LatticeKind::Cubic);
     for v in [&mut ic.positions, &mut ic.velocities] {
         v.truncate(5);
     }
     ic.masses.truncate(5);
     ic.internal_energy.as_mut().unwrap().truncate(5);
-    let mut scene = hydro_scene(include_str!("../../scenes/sod.json"));
+    let mut scene = hydro_scene(include_str!("../../problems/sod/scene.json"));
     scene.output.snapshot_times.clear();
     let err = Simulation::with_initial_conditions(scene, ic).err().expect("200 neighbours of 5").to_string();
     assert!(err.contains("hydro.neighbours") && err.contains("5 gas particles"), "{err}");
@@ -116,7 +116,8 @@ fn impossible_scenes_fail_in_under_a_second_naming_the_field() {
     // Evrard scene's 10,395 particles: refused before the first density loop. Both within a
     // second (the bar of the issue; the checks are O(1) and O(N)).
     let mut scene = Scene::evrard();
-    scene.initial_conditions = Ic::EvrardLattice { particles: 1_000_000_000_000 };
+    scene.initial_conditions =
+        Ic::EvrardLattice(treesph::problems::evrard::EvrardLattice { particles: 1_000_000_000_000 });
     let start = std::time::Instant::now();
     let err = Simulation::from_scene(scene).err().expect("10^12 particles").to_string();
     eprintln!("{err} ({:.3} s)", start.elapsed().as_secs_f64());
@@ -143,14 +144,14 @@ fn impossible_scenes_fail_in_under_a_second_naming_the_field() {
 fn mach_1000_blast_into_cold_gas_stays_finite_and_conserves_energy() {
     // Sedov blast with a background pressure giving a Mach number ~1000 at t = 0.01
     // (shock speed ~ 2/5 R_s/t ≈ 8.6; background c = √(γ P/ρ) ≈ 0.009 for P = 5e-5).
-    let mut scene = hydro_scene(include_str!("../../scenes/sedov.json"));
-    scene.initial_conditions = Ic::SedovBlast {
+    let mut scene = hydro_scene(include_str!("../../problems/sedov/scene.json"));
+    scene.initial_conditions = Ic::SedovBlast(treesph::problems::sedov::SedovBlast {
         spacing: 1.0 / 16.0,
         energy: 1.0,
         background_pressure: 5e-5,
         injection_neighbours: 32,
         lattice: LatticeKind::Cubic,
-    };
+    });
     scene.end_time = 0.01;
     scene.output.snapshot_times.clear();
     let mut sim = Simulation::from_scene(scene).unwrap();
@@ -166,8 +167,8 @@ fn gas_sphere_expanding_into_vacuum_keeps_a_finite_free_surface() {
     // A hot uniform sphere (u = 1, no gravity) with nothing around it: the surface particles
     // lose neighbours as it expands and their h grows; density, u and h must stay finite and
     // positive, momentum stay zero, energy be conserved and the expansion be real.
-    let ic = problems::uniform_sphere(1500, 1.0, 1.0, 1.0, LatticeKind::Cubic);
-    let mut scene = hydro_scene(include_str!("../../scenes/sod.json"));
+    let ic = uniform_sphere(1500, 1.0, 1.0, 1.0, LatticeKind::Cubic);
+    let mut scene = hydro_scene(include_str!("../../problems/sod/scene.json"));
     scene.end_time = 0.6;
     scene.output.snapshot_times.clear();
     let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
@@ -222,7 +223,7 @@ fn a_million_to_one_density_contrast_stays_finite_and_in_pressure_balance() {
         domain: treesph::core::Domain::open(),
         ..Default::default()
     };
-    let mut scene = hydro_scene(include_str!("../../scenes/sedov.json"));
+    let mut scene = hydro_scene(include_str!("../../problems/sedov/scene.json"));
     scene.end_time = 0.02;
     scene.output.snapshot_times.clear();
     let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
@@ -249,9 +250,14 @@ fn a_million_to_one_density_contrast_stays_finite_and_in_pressure_balance() {
 /// at the fixed step `dt` (max_step binds; the η criterion is off through a huge η), and the
 /// step count.
 fn plummer_64_energy_error(dt: f64) -> (f64, u64) {
-    let mut scene = Scene::from_json(include_str!("../../scenes/plummer.json"), "plummer.json").unwrap();
-    scene.initial_conditions =
-        Ic::Plummer { particles: 64, mass: 1.0, scale_radius: 0.589_048_622_548_086_2, seed: 7, virial_scaling: false };
+    let mut scene = Scene::from_json(include_str!("../../problems/plummer/scene.json"), "plummer.json").unwrap();
+    scene.initial_conditions = Ic::Plummer(treesph::problems::plummer::Plummer {
+        particles: 64,
+        mass: 1.0,
+        scale_radius: 0.589_048_622_548_086_2,
+        seed: 7,
+        virial_scaling: false,
+    });
     scene.gravity = Some(treesph::gravity::GravityParams {
         solver: treesph::gravity::SolverKind::Direct,
         softening: 0.1,
@@ -291,14 +297,14 @@ fn a_self_gravitating_sphere_compressed_a_thousandfold_stays_finite() {
     // falls by orders of magnitude. Measured energy error 3.6e-3 |W₀|. Everything must stay finite and positive, and the
     // total energy (gravity + kinetic + thermal, with viscous heating at the bounce) must be
     // conserved to 1 % of |W₀| through the bounce.
-    let mut scene = hydro_scene(include_str!("../../scenes/cold_collapse.json"));
-    scene.initial_conditions = Ic::UniformSphere {
+    let mut scene = hydro_scene(include_str!("../../problems/cold_collapse/scene.json"));
+    scene.initial_conditions = Ic::UniformSphere(treesph::problems::cold_collapse::UniformSphere {
         particles: 6000,
         mass: 1.0,
         radius: 1.0,
         internal_energy: 1e-6,
         lattice: LatticeKind::Cubic,
-    };
+    });
     if let Some(g) = scene.gravity.as_mut() {
         g.softening = 0.003;
     }
@@ -326,8 +332,9 @@ fn a_self_gravitating_sphere_compressed_a_thousandfold_stays_finite() {
 fn a_periodic_box_thinner_than_two_kernel_supports_is_a_clear_error() {
     // Pairs are taken once, at their minimum image: a support reaching half the periodic box
     // would silently miss the second image. The density solve refuses and says what to change.
-    let mut scene = hydro_scene(include_str!("../../scenes/sod.json"));
-    scene.initial_conditions = Ic::SodTube { spacing: 0.02, width: 0.08, lattice: LatticeKind::Cubic };
+    let mut scene = hydro_scene(include_str!("../../problems/sod/scene.json"));
+    scene.initial_conditions =
+        Ic::SodTube(treesph::problems::sod::SodTube { spacing: 0.02, width: 0.08, lattice: LatticeKind::Cubic });
     let mut sim = Simulation::from_scene(scene).unwrap();
     let err = sim.start().unwrap_err().to_string();
     assert!(err.contains("half the periodic box") && err.contains("hydro.neighbours"), "{err}");

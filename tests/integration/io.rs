@@ -82,7 +82,10 @@ fn scene_explain_is_generated_from_the_types_and_covers_every_block() {
 #[test]
 fn non_finite_particles_are_an_error_naming_the_particle() {
     let mut scene = Scene::evrard();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 500 };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::EvrardLattice(treesph::problems::evrard::EvrardLattice {
+            particles: 500,
+        });
     let mut ic = treesph::simulation::initial_conditions(&scene).unwrap();
     ic.positions[42].x = f64::NAN;
     let err = Simulation::with_initial_conditions(scene, ic).err().expect("NaN must be rejected");
@@ -96,7 +99,10 @@ fn non_finite_particles_are_an_error_naming_the_particle() {
 #[test]
 fn gadget_snapshots_round_trip_in_single_and_double_precision() {
     let mut scene = Scene::evrard();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 800 };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::EvrardLattice(treesph::problems::evrard::EvrardLattice {
+            particles: 800,
+        });
     let mut sim = Simulation::from_scene(scene).unwrap();
     sim.start().unwrap();
     let dir = std::env::temp_dir().join(format!("treesph-snap-{}", std::process::id()));
@@ -139,14 +145,20 @@ fn a_scene_can_start_from_a_gadget_snapshot() {
     // Write the t = 0 Evrard particles, then run a scene whose initial conditions are that
     // file: the loaded particles must be the written ones (f64 snapshot: exactly).
     let mut scene = Scene::evrard();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 600 };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::EvrardLattice(treesph::problems::evrard::EvrardLattice {
+            particles: 600,
+        });
     let mut sim = Simulation::from_scene(scene.clone()).unwrap();
     sim.start().unwrap();
     let dir = std::env::temp_dir().join(format!("treesph-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("ic.gadget");
     snapshot::write(&path, &sim.particles, 0.0, "cubic_spline", Precision::Double).unwrap();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::GadgetFile(treesph::problems::snapshot_file::GadgetFile {
+            path: path.clone(),
+        });
     scene.end_time = 0.02;
     scene.output.snapshot_times.clear();
     scene.output.profile_time = None;
@@ -174,7 +186,10 @@ fn a_lower_dimensional_run_rejects_scenes_it_cannot_represent() {
     assert!(e.contains("hydro.dimensions"), "{e}");
     // A 1D Evrard sphere: particles off the x axis, and self-gravity, have no 1D meaning.
     let mut scene = Scene::evrard();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::EvrardLattice { particles: 500 };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::EvrardLattice(treesph::problems::evrard::EvrardLattice {
+            particles: 500,
+        });
     scene.hydro.as_mut().unwrap().dimensions = 1;
     let e = Simulation::from_scene(scene.clone()).err().expect("3D particles in a 1D run").to_string();
     assert!(e.contains("hydro.dimensions") && e.contains("y = z = 0"), "{e}");
@@ -186,14 +201,15 @@ fn a_lower_dimensional_run_rejects_scenes_it_cannot_represent() {
 
 /// The Sedov scene (periodic box [-1/2, 1/2)³) at spacing 0.1.
 fn small_sedov_scene() -> Scene {
-    let mut scene = Scene::from_json(include_str!("../../scenes/sedov.json"), "sedov.json").unwrap();
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::SedovBlast {
-        spacing: 0.1,
-        energy: 1.0,
-        background_pressure: 1e-6,
-        injection_neighbours: 8,
-        lattice: Default::default(),
-    };
+    let mut scene = Scene::from_json(include_str!("../../problems/sedov/scene.json"), "sedov.json").unwrap();
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::SedovBlast(treesph::problems::sedov::SedovBlast {
+            spacing: 0.1,
+            energy: 1.0,
+            background_pressure: 1e-6,
+            injection_neighbours: 8,
+            lattice: Default::default(),
+        });
     scene
 }
 
@@ -214,9 +230,12 @@ fn hdf5_snapshots_state_a_non_cubic_box_per_axis_and_read_back_as_initial_condit
     // (its one BoxSize is a cube). HDF5 writes BoxSize per axis with PeriodicAxes; read back,
     // the domain is the same, and positions come back to within the round-off of the shift
     // into [0, L) and back (|Δx| ≤ 1e-15 of the box), every other field exactly (float64).
-    let mut scene = Scene::from_json(include_str!("../../scenes/sod.json"), "sod.json").unwrap();
-    scene.initial_conditions =
-        treesph::scene::InitialConditionsSpec::SodTube { spacing: 0.04, width: 0.8, lattice: Default::default() };
+    let mut scene = Scene::from_json(include_str!("../../problems/sod/scene.json"), "sod.json").unwrap();
+    scene.initial_conditions = treesph::scene::InitialConditionsSpec::SodTube(treesph::problems::sod::SodTube {
+        spacing: 0.04,
+        width: 0.8,
+        lattice: Default::default(),
+    });
     scene.output.snapshot_precision = Precision::Double;
     let mut sim = Simulation::from_scene(scene.clone()).unwrap();
     sim.start().unwrap();
@@ -242,7 +261,10 @@ fn hdf5_snapshots_state_a_non_cubic_box_per_axis_and_read_back_as_initial_condit
     let e = Simulation::from_scene(scene.clone()).unwrap().run(&dir.join("gadget-run"), &mut |_| {}).err().unwrap();
     assert!(e.to_string().contains("output.snapshot_format"), "{e}");
     // As initial conditions the slab runs with the same box.
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::GadgetFile(treesph::problems::snapshot_file::GadgetFile {
+            path: path.clone(),
+        });
     scene.output.snapshot_times.clear();
     let loaded = Simulation::from_scene(scene).unwrap();
     assert_eq!(loaded.particles.domain, domain);
@@ -254,7 +276,7 @@ fn hdf5_snapshots_state_a_non_cubic_box_per_axis_and_read_back_as_initial_condit
 fn newtonian_self_gravity_with_collisionless_particles_is_refused_naming_the_softening() {
     // √(2ηε/|a|) gives collisionless particles no step at ε = 0 (gas has its smoothing
     // length); the old criterion silently skipped the limit and left them on max_step.
-    let mut scene: treesph::Scene = serde_json::from_str(treesph::validation::scenes::PLUMMER).unwrap();
+    let mut scene: treesph::Scene = serde_json::from_str(treesph::problems::plummer::SCENE).unwrap();
     scene.gravity.as_mut().unwrap().softening = 0.0;
     let e =
         Simulation::from_scene(scene).err().expect("ε = 0 with collisionless particles must be refused").to_string();
@@ -281,7 +303,10 @@ fn gadget_files_keep_a_cubic_periodic_box_and_refuse_one_they_cannot_express() {
     let raw = std::fs::read(&path).unwrap();
     let first_x = f64::from_le_bytes(raw[268..276].try_into().unwrap());
     assert!((0.0..1.0).contains(&first_x), "x on disk = {first_x}");
-    scene.initial_conditions = treesph::scene::InitialConditionsSpec::GadgetFile { path: path.clone() };
+    scene.initial_conditions =
+        treesph::scene::InitialConditionsSpec::GadgetFile(treesph::problems::snapshot_file::GadgetFile {
+            path: path.clone(),
+        });
     let loaded = Simulation::from_scene(scene).unwrap();
     assert_eq!(loaded.particles.domain, sim.particles.domain);
     for (a, b) in loaded.particles.positions.iter().zip(&sim.particles.positions) {
@@ -296,9 +321,12 @@ fn gadget_files_keep_a_cubic_periodic_box_and_refuse_one_they_cannot_express() {
     assert_eq!(d, treesph::core::Domain::periodic_box(glam::DVec3::ZERO, glam::DVec3::ONE, [true; 3]));
     // The Sod slab (2 × w × w, periodic on all axes) cannot be written in format 1: a clear
     // error naming the box, and a run asking for snapshots of it stops before it starts.
-    let mut sod = Scene::from_json(include_str!("../../scenes/sod.json"), "sod.json").unwrap();
-    sod.initial_conditions =
-        treesph::scene::InitialConditionsSpec::SodTube { spacing: 0.04, width: 0.8, lattice: Default::default() };
+    let mut sod = Scene::from_json(include_str!("../../problems/sod/scene.json"), "sod.json").unwrap();
+    sod.initial_conditions = treesph::scene::InitialConditionsSpec::SodTube(treesph::problems::sod::SodTube {
+        spacing: 0.04,
+        width: 0.8,
+        lattice: Default::default(),
+    });
     sod.output.snapshot_times = vec![0.1];
     sod.output.snapshot_format = treesph::io::SnapshotFormat::Gadget;
     let mut run = Simulation::from_scene(sod).unwrap();

@@ -10,7 +10,8 @@ use treesph::{Scene, Simulation};
 /// grad-h SPH with viscosity), run to t = 0.3.
 fn scene(mode: TimestepMode) -> Scene {
     let mut scene =
-        Scene::from_json(include_str!("../../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json").unwrap();
+        Scene::from_json(include_str!("../../problems/evrard/scene_gadget_1472.json"), "evrard_gadget_1472.json")
+            .unwrap();
     scene.end_time = 0.3;
     scene.integrator.timesteps = mode;
     scene.output.diagnostics_interval = 0.0;

@@ -4,37 +4,50 @@ use treesph::core::{Counter, Module};
 use treesph::scene::InitialConditionsSpec as Ic;
 use treesph::{Scene, Simulation};
 
+/// A problem folder's scene (`problems/<name>/scene.json`), or an example scene
+/// (`scenes/<name>.json`).
 fn scene_file(name: &str) -> Scene {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(format!("{name}.json"));
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let folder = root.join("problems").join(name).join("scene.json");
+    let path = if folder.exists() { folder } else { root.join("scenes").join(format!("{name}.json")) };
     Scene::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
 /// Shrinks a scene for a quick test: fewer particles (or coarser spacing) and a short run.
 fn shrink(mut scene: Scene, end_time: f64) -> Scene {
     match &mut scene.initial_conditions {
-        Ic::EvrardLattice { particles }
-        | Ic::EvrardRandom { particles, .. }
-        | Ic::Plummer { particles, .. }
-        | Ic::UniformSphere { particles, .. }
-        | Ic::PolytropeN1 { particles, .. }
-        | Ic::BossBodenheimer { particles, .. } => *particles = (*particles).min(1500),
+        Ic::EvrardLattice(treesph::problems::evrard::EvrardLattice { particles })
+        | Ic::EvrardRandom(treesph::problems::evrard::EvrardRandom { particles, .. })
+        | Ic::Plummer(treesph::problems::plummer::Plummer { particles, .. })
+        | Ic::UniformSphere(treesph::problems::cold_collapse::UniformSphere { particles, .. })
+        | Ic::PolytropeN1(treesph::problems::polytrope::PolytropeN1 { particles, .. })
+        | Ic::BossBodenheimer(treesph::problems::boss_bodenheimer::BossBodenheimer { particles, .. }) => {
+            *particles = (*particles).min(1500)
+        }
         // Coarser spacing means larger kernels: periodic widths grow with it so that every
         // support stays below half the box (the density solve errors otherwise).
-        Ic::SodTube { spacing, width, .. } => {
+        Ic::SodTube(treesph::problems::sod::SodTube { spacing, width, .. }) => {
             *spacing = spacing.max(0.02);
             *width = width.max(20.0 * *spacing);
         }
-        Ic::SedovBlast { spacing, .. } => *spacing = spacing.max(1.0 / 20.0),
-        Ic::GreshoVortex { spacing, depth, .. } | Ic::KelvinHelmholtz { spacing, depth, .. } => {
+        Ic::SedovBlast(treesph::problems::sedov::SedovBlast { spacing, .. }) => *spacing = spacing.max(1.0 / 20.0),
+        Ic::GreshoVortex(treesph::problems::gresho::GreshoVortex { spacing, depth, .. })
+        | Ic::KelvinHelmholtz(treesph::problems::kelvin_helmholtz::KelvinHelmholtz { spacing, depth, .. }) => {
             *spacing = spacing.max(1.0 / 20.0);
             *depth = depth.max(10.0 * *spacing);
         }
-        Ic::NohImplosion { spacing, radius, .. } => *spacing = spacing.max(*radius / 10.0),
-        Ic::GasInPlummerHalo { gas_particles, halo_particles, .. } => {
+        Ic::NohImplosion(treesph::problems::noh::NohImplosion { spacing, radius, .. }) => {
+            *spacing = spacing.max(*radius / 10.0)
+        }
+        Ic::GasInPlummerHalo(treesph::problems::gas_in_live_halo::GasInPlummerHalo {
+            gas_particles,
+            halo_particles,
+            ..
+        }) => {
             *gas_particles = (*gas_particles).min(500);
             *halo_particles = (*halo_particles).min(1000);
         }
-        Ic::GadgetFile { .. } => {}
+        Ic::GadgetFile(treesph::problems::snapshot_file::GadgetFile { .. }) => {}
     }
     scene.end_time = end_time;
     scene.output.snapshot_times.clear();
@@ -52,15 +65,13 @@ fn run(scene: Scene) -> Simulation {
 
 #[test]
 fn every_scene_file_parses_and_runs() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
-    let mut names: Vec<String> = std::fs::read_dir(&dir)
-        .unwrap()
-        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(String::from))
-        .collect();
-    names.sort();
-    assert!(names.len() >= 12, "scenes/ holds {names:?}");
-    for name in names {
-        let sim = run(shrink(scene_file(&name), 0.003));
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let files = treesph::problems::scene_files(root).unwrap();
+    assert!(files.len() >= 19, "shipped scenes: {files:?}");
+    for path in files {
+        let name = path.strip_prefix(root).unwrap().display().to_string();
+        let scene = Scene::from_file(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let sim = run(shrink(scene, 0.003));
         assert!(sim.step >= 1, "{name}: no step taken");
         let d = sim.diagnostics.last().unwrap();
         assert!(d.total.is_finite() && d.kinetic >= 0.0, "{name}: diagnostics {d:?}");
@@ -130,7 +141,8 @@ fn grad_h_and_classic_schemes_agree_on_the_sod_tube() {
     // < 2.5 % of mean ρ.
     let mut scene = shrink(scene_file("sod"), 0.1);
     // Cubic spline / 50: support 2.3 light spacings = 0.092, below half the 0.2 width.
-    scene.initial_conditions = Ic::SodTube { spacing: 0.02, width: 0.2, lattice: Default::default() };
+    scene.initial_conditions =
+        Ic::SodTube(treesph::problems::sod::SodTube { spacing: 0.02, width: 0.2, lattice: Default::default() });
     let hydro = scene.hydro.as_mut().unwrap();
     hydro.kernel = treesph::kernels::KernelKind::CubicSpline;
     hydro.neighbours = Some(50.0);

@@ -3,8 +3,9 @@
 
 use treesph::core::DVec3;
 use treesph::integrators::TimestepMode;
+use treesph::problems::{plummer, sedov};
 use treesph::scene::InitialConditionsSpec;
-use treesph::validation::{self as v, scenes};
+use treesph::validation as v;
 use treesph::{Scene, Simulation};
 
 /// Largest |E − E₀|/|E₀| and |Σ m v| over the recorded (synchronised) rows.
@@ -20,14 +21,14 @@ fn conservation(sim: &Simulation) -> (f64, f64) {
 /// the step of Phantom's C_cour = 0.1 (its h is half the support, and its signal speed at rest
 /// is c where ours is 2c), as in the global-step test.
 fn sedov_with(mode: TimestepMode, limiter: bool) -> Simulation {
-    v::run_scene(scenes::SEDOV, "sedov.json", |s| {
-        s.initial_conditions = InitialConditionsSpec::SedovBlast {
+    v::run_scene(sedov::SCENE, "sedov/scene.json", |s| {
+        s.initial_conditions = InitialConditionsSpec::SedovBlast(sedov::SedovBlast {
             spacing: 1.0 / 16.0,
             energy: 1.0,
             background_pressure: 1e-6,
             injection_neighbours: 32,
             lattice: Default::default(),
-        };
+        });
         s.hydro.as_mut().unwrap().courant = 0.025;
         s.integrator.timesteps = mode;
         s.integrator.max_step = if mode == TimestepMode::Individual { 0.1 } else { 0.01 };
@@ -83,14 +84,14 @@ fn individual_steps_do_not_depend_on_the_thread_count() {
     // parallel loop is gather-only: 1 and 2 threads must agree bit for bit.
     let run = |threads: usize| {
         rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
-            let sim = v::run_scene(scenes::SEDOV, "sedov.json", |s| {
-                s.initial_conditions = InitialConditionsSpec::SedovBlast {
+            let sim = v::run_scene(sedov::SCENE, "sedov/scene.json", |s| {
+                s.initial_conditions = InitialConditionsSpec::SedovBlast(sedov::SedovBlast {
                     spacing: 1.0 / 12.0,
                     energy: 1.0,
                     background_pressure: 1e-6,
                     injection_neighbours: 32,
                     lattice: Default::default(),
-                };
+                });
                 s.integrator.max_step = 0.01;
                 s.integrator.timesteps = TimestepMode::Individual;
                 s.end_time = 0.02;
@@ -109,8 +110,8 @@ fn individual_steps_do_not_depend_on_the_thread_count() {
 /// A Plummer sphere of 2,000 particles in N-body units, gravity only (the Plummer scene's tree),
 /// softening 0.05, steps up to 0.16.
 fn plummer(mode: TimestepMode) -> Simulation {
-    v::run_scene(scenes::PLUMMER, "plummer.json", |s: &mut Scene| {
-        if let InitialConditionsSpec::Plummer { particles, .. } = &mut s.initial_conditions {
+    v::run_scene(plummer::SCENE, "plummer/scene.json", |s: &mut Scene| {
+        if let InitialConditionsSpec::Plummer(plummer::Plummer { particles, .. }) = &mut s.initial_conditions {
             *particles = 2000;
         }
         s.gravity.as_mut().unwrap().softening = 0.05;
@@ -167,7 +168,7 @@ fn isothermal_gas_conserves_kinetic_plus_compression_energy() {
         sink_accretion_radius: Vec::new(),
         domain: treesph::core::Domain::periodic_box(DVec3::splat(-0.5), DVec3::ONE, [true; 3]),
     };
-    let mut scene = Scene::from_json(scenes::SEDOV, "sedov.json").unwrap();
+    let mut scene = Scene::from_json(sedov::SCENE, "sedov/scene.json").unwrap();
     let hydro = scene.hydro.as_mut().unwrap();
     hydro.eos = treesph::hydro::Eos::Isothermal { sound_speed: 1.0 };
     hydro.viscosity.alpha = 0.0;

@@ -2,7 +2,13 @@
 //! measure. Each states its tolerance and why; `treesph validate` runs the same measurements
 //! at more resolutions and draws them.
 
-use treesph::validation::{self as v};
+use treesph::problems::{cold_collapse, gas_in_live_halo, noh, plummer, sedov, sedov_2d, sod, sod_1d};
+use treesph::validation::DriverRunner;
+
+/// The driver, running each problem's scene as the problem asks.
+fn runner() -> DriverRunner {
+    DriverRunner::new()
+}
 
 #[test]
 fn sod_velocity_l1_against_the_exact_riemann_solution() {
@@ -15,7 +21,7 @@ fn sod_velocity_l1_against_the_exact_riemann_solution() {
     // The truth it heads for is the exact Riemann solution (L1 → 0 at order 0.46 between
     // spacings 0.01 and 0.005); what limits it is the smoothing of the rarefaction's ends and
     // of the shock (~75 % of the L1 at 0.005) and that star-state bias of the stretched lattice.
-    let (sim, e) = v::sod(0.01).unwrap();
+    let (sim, e) = sod::run(&runner(), 0.01).unwrap();
     assert!(e.velocity < 1.8e-2, "L1(v_x) = {:.3e}", e.velocity);
     assert!(e.density < 2.5e-2 && e.pressure < 2.5e-2, "{e:?}");
     let plateau: Vec<f64> = (0..sim.particles.len())
@@ -29,12 +35,12 @@ fn sod_velocity_l1_against_the_exact_riemann_solution() {
 #[test]
 fn sod_in_one_dimension_meets_gandalfs_bar() {
     // GANDALF's bar (L1(v_x) < 9e-3, tests/hydro_tests/test_adsod.py) is for a 1D tube, so it
-    // is checked in 1D (scenes/sod_1d.json: Sod's (1978) states, cubic spline with the 3D
+    // is checked in 1D (problems/sod_1d/scene.json: Sod's (1978) states, cubic spline with the 3D
     // default's support in spacings, N_ngb = 2hρ/m = 4.96, α = 1, conduction 1). Dense spacing
     // 1/800: 450 particles in 0 ≤ x < 1, the light side 8× coarser. Measured L1(v_x) = 6.1e-3
     // (2.19e-2, 1.09e-2, 6.1e-3, 2.6e-3 at spacings 1/200 ... 1/1600: first order, as a
     // shock-capturing scheme should be); max |ΔE/E₀| = 4.7e-6 (bar 1e-4).
-    let (sim, e) = v::sod_1d(0.00125).unwrap();
+    let (sim, e) = sod_1d::run(&runner(), 0.00125).unwrap();
     let e0 = sim.diagnostics[0].total;
     let drift = sim.diagnostics.iter().map(|d| ((d.total - e0) / e0).abs()).fold(0.0, f64::max);
     eprintln!("sod 1D spacing 1/800: {e:?}, max |dE/E0| = {drift:.2e}");
@@ -56,7 +62,7 @@ fn sedov_shock_radius_and_pressure_against_the_similarity_solution() {
     // order 0.1–0.6 (0.234, 0.153, 0.146 at 16³, 32³, 48³; `treesph validate`). GANDALF's 4e-2
     // is a 2D bar, met in 2D by `sedov_in_two_dimensions_meets_gandalfs_pressure_bar`, where
     // the same scheme converges at order ~0.9.
-    let (_, m) = v::sedov(1.0 / 16.0).unwrap();
+    let (_, m) = sedov::run(&runner(), 1.0 / 16.0).unwrap();
     let off = m.shock_radius / m.exact_shock_radius - 1.0;
     assert!(off.abs() < 0.03, "R_s = {} vs {} ({off:+.3})", m.shock_radius, m.exact_shock_radius);
     assert!(m.errors.pressure < 0.26, "L1(P)/P_s = {:.3}", m.errors.pressure);
@@ -67,14 +73,14 @@ fn sedov_in_two_dimensions_meets_gandalfs_pressure_bar() {
     // GANDALF's bar (tests/hydro_tests/test_sedov.py: L1(P) < 4e-2) is for its 2D test:
     // 128 × 128 hexagonal lattice, E = 1, t = 0.5, and its norm is the mean |P − P_exact| over
     // the particles with 0.4 < r < 1 in absolute radius (R_s = 0.816 here, so the window also
-    // holds undisturbed gas). scenes/sedov_2d.json reproduces that setup against our own
-    // cylindrical similarity solution (src/analytic/sedov.rs, ν = 2), with conduction.
+    // holds undisturbed gas). problems/sedov_2d/scene.json reproduces that setup against our own
+    // cylindrical similarity solution (problems/sedov/similarity.rs, ν = 2), with conduction.
     // Measured (GANDALF's norm; the stricter mean |P − P_exact|/P_s over 0.4 < r/R_s < 1):
     // 64²: 5.6e-2, 8.8e-2; 128²: 3.1e-2, 4.5e-2; 192²: 2.45e-2, 3.22e-2; 256²: 1.9e-2, 2.4e-2.
     // At 192² (36,864 particles) both are below 4e-2, so both are asserted here.
-    let run = v::sedov_2d(192).unwrap();
+    let run = sedov_2d::run(&runner(), 192).unwrap();
     let m = run.measurement;
-    let sim = &run.simulation;
+    let sim = &run.run;
     let e0 = sim.diagnostics[0].total;
     let drift = sim.diagnostics.iter().map(|d| ((d.total - e0) / e0).abs()).fold(0.0, f64::max);
     eprintln!(
@@ -92,13 +98,12 @@ fn sedov_in_two_dimensions_meets_gandalfs_pressure_bar() {
 fn noh_post_shock_density_within_ten_per_cent_of_64() {
     // t = 0.6, shock at r = 0.2 = 5 lattice spacings (spacing 0.04, ~65,000 particles): mean ρ
     // over t/6 < r < 0.8 t/3, inside the shock and away from the wall-heated centre and the
-    // smoothed front. scenes/noh.json runs the Cullen–Dehnen switch (source only where
+    // smoothed front. problems/noh/scene.json runs the Cullen–Dehnen switch (source only where
     // ∇·v < 0, decay length 2): measured 62.4 (−2.6 %; 59.0 before the ∇·v < 0 condition),
     // |ΔE/E₀| ≤ 2.6e-4. With constant α = 1 the converging pre-shock gas is viscously heated
     // (u = 0.045 at r = 0.3 instead of ~0) and the plateau reaches 27.6 at spacing 0.05 (the
     // switch: 54.8 there; 41.3 with CD10's published decay length 0.05). Bar: 64 ± 10 %.
-    let sim = v::noh(0.04).unwrap();
-    let m = v::noh_measurement(&sim.particles, sim.time);
+    let (sim, m) = noh::run(&runner(), 0.04).unwrap();
     let e0 = sim.diagnostics[0].total;
     let drift = sim.diagnostics.iter().map(|d| ((d.total - e0) / e0).abs()).fold(0.0, f64::max);
     eprintln!("noh spacing 0.04: {m:?}, max |dE/E0| = {drift:.2e}");
@@ -114,15 +119,15 @@ fn cold_uniform_sphere_reaches_half_its_radius_at_the_free_fall_time() {
     // has u = 1e-4 (E_th/|W| = 1.7e-4) and softening 0.01; the delay is numerical and falls
     // with N (measured by `treesph validate`: 1.99 % at N = 2,176, 0.57 % at 10,395, order 2.3).
     // Bar: 2 % (issue) at N ≈ 5,000, printed.
-    let run = v::cold_collapse(5000).unwrap();
-    let off = run.half_radius_time / v::COLD_COLLAPSE_HALF_TIME - 1.0;
+    let run = cold_collapse::run(&runner(), 5000).unwrap();
+    let off = run.half_radius_time / cold_collapse::COLD_COLLAPSE_HALF_TIME - 1.0;
     eprintln!("cold collapse: {} particles, t_half = {:.5} ({off:+.4})", run.particles, run.half_radius_time);
     assert!(off.abs() < 0.02, "t_half = {} ({off:+.4})", run.half_radius_time);
 }
 
 #[test]
 fn plummer_lagrangian_radii_show_no_secular_drift_over_ten_crossing_times() {
-    // Gravity only, N = 16,384 (scenes/plummer.json: the sample rescaled to exact virial
+    // Gravity only, N = 16,384 (problems/plummer/scene.json: the sample rescaled to exact virial
     // equilibrium, geometric θ = 0.8 with quadrupoles, Δt ≤ 0.02), 10 crossing times (2√2
     // each). The instantaneous radii carry the sample's Poisson noise (max deviation 3.5 / 1.3 /
     // 1.7 % for r10 / r50 / r90 here, ∝ N^{-1/2}: `treesph validate`), so the bar is on the
@@ -132,93 +137,10 @@ fn plummer_lagrangian_radii_show_no_secular_drift_over_ten_crossing_times() {
     // 0.02), at 16,384 +1.3 % (seed 1) and −0.1 % (seed 2). Measured here (seed 1): −0.1 %,
     // +0.2 %, +1.3 %. Bar: 2 % on all three (issue), tightened to 1 % for r10 and r50, which
     // beat it by a wide margin (seed 2 gives −0.8 % and −0.5 % there).
-    let run = v::plummer(16_384).unwrap();
+    let run = plummer::run(&runner(), 16_384).unwrap();
     eprintln!("plummer N = 16384: max dev {:?}, trend {:?}", run.max_drift, run.trend);
     assert!(run.trend[0].abs() < 0.01 && run.trend[1].abs() < 0.01, "trends {:?}", run.trend);
     assert!(run.trend[2].abs() < 0.02, "r90 trend {:?}", run.trend[2]);
-}
-
-/// What a gas-in-a-live-halo run measured, each relative to its value at t = 0.
-struct HaloRun {
-    sim: treesph::Simulation,
-    /// max_t |r/r(0) − 1| of the halo's 10/50/90 % Lagrangian radii.
-    radii_max_deviation: [f64; 3],
-    /// The least-squares line's change over the run, per radius.
-    radii_trend: [f64; 3],
-    /// max_t |ρ_c/ρ_c(0) − 1| of the gas's central density.
-    density_max_deviation: f64,
-    /// Its least-squares trend over the run.
-    density_trend: f64,
-}
-
-/// Gas in a live halo (scenes/gas_in_live_halo.json) with the given particle numbers to `end`,
-/// sampled every step.
-fn gas_in_live_halo(gas: usize, halo: usize, end: f64) -> HaloRun {
-    use treesph::core::Kind;
-    let mut scene =
-        treesph::Scene::from_json(include_str!("../../scenes/gas_in_live_halo.json"), "gas_in_live_halo.json").unwrap();
-    if let treesph::scene::InitialConditionsSpec::GasInPlummerHalo { gas_particles, halo_particles, .. } =
-        &mut scene.initial_conditions
-    {
-        *gas_particles = gas;
-        *halo_particles = halo;
-    }
-    scene.end_time = end;
-    scene.output.plots = false;
-    let mut sim = treesph::Simulation::from_scene(scene).unwrap();
-    sim.start().unwrap();
-    let measure = |s: &treesph::Simulation| {
-        let p = &s.particles;
-        let h = p.range(Kind::Collisionless);
-        let radii = v::lagrangian_radii_of(&p.positions[h.clone()], &p.masses[h], &[0.1, 0.5, 0.9]);
-        // Central gas density: the gas mass within 0.5 a of the gas's density centre (found by
-        // shrinking spheres, Power et al. 2003, so that the wandering of the core in the noisy
-        // halo potential does not count as a density change) over that sphere's volume.
-        let g = p.range(Kind::Gas);
-        let (x, m) = (&p.positions[g.clone()], &p.masses[g]);
-        let mut centre = x.iter().zip(m).map(|(x, m)| *m * *x).sum::<glam::DVec3>() / m.iter().sum::<f64>();
-        let mut radius = 4.0;
-        while radius > 0.5 {
-            let (mut sum, mut mass) = (glam::DVec3::ZERO, 0.0);
-            for (x, m) in x.iter().zip(m) {
-                if (*x - centre).length() < radius {
-                    sum += *m * *x;
-                    mass += m;
-                }
-            }
-            if mass > 0.0 {
-                centre = sum / mass;
-            }
-            radius *= 0.8;
-        }
-        let core: f64 = x.iter().zip(m).filter(|(x, _)| (**x - centre).length() < 0.5).map(|(_, m)| m).sum();
-        (radii, core / (4.0 * std::f64::consts::PI / 3.0 * 0.125))
-    };
-    /// The halo's Lagrangian radii and the central gas density at one time.
-    type Sample = (Vec<f64>, f64);
-    let mut series: Vec<(f64, Sample)> = vec![(0.0, measure(&sim))];
-    sim.advance_to(end, &mut |s| series.push((s.time, measure(s)))).unwrap();
-    let (r0, rho0) = series[0].1.clone();
-    let relative = |f: &dyn Fn(&Sample) -> f64, x0: f64| -> (f64, f64) {
-        let points: Vec<(f64, f64)> = series.iter().map(|(t, m)| (*t, f(m) / x0)).collect();
-        let max = points.iter().map(|p| (p.1 - 1.0).abs()).fold(0.0, f64::max);
-        (max, v::least_squares_slope(&points) * end)
-    };
-    let radius = [0, 1, 2].map(|k| relative(&|m: &Sample| m.0[k], r0[k]));
-    let density = relative(&|m: &Sample| m.1, rho0);
-    // The Plummer central density is 3M/(4π a³); the gas holds 10 % of it.
-    // The gas holds 10 % of the Plummer mass M(<0.5 a) = 0.5³/1.25^{3/2} = 0.0894 M.
-    eprintln!(
-        "gas in live halo: initial mean gas density within 0.5 a {rho0:.4e} (analytic {:.4e}), halo radii {r0:?}",
-        0.1 * 0.125 / 1.25f64.powf(1.5) / (4.0 * std::f64::consts::PI / 3.0 * 0.125)
-    );
-    HaloRun {
-        sim,
-        radii_max_deviation: radius.map(|r| r.0),
-        radii_trend: radius.map(|r| r.1),
-        density_max_deviation: density.0,
-        density_trend: density.1,
-    }
 }
 
 #[test]
@@ -237,14 +159,20 @@ fn gas_in_a_live_halo_stays_in_equilibrium_for_five_crossing_times() {
     // nothing, so it is not viscous heating), so its maximum deviation is printed, not
     // asserted: the issue's 5 % on it is not met at this N. Total energy to 1e-3 (issue;
     // measured 1.9e-4).
-    let run = gas_in_live_halo(4000, 8000, 31.3);
-    let sim = &run.sim;
-    let e0 = sim.diagnostics[0].total;
-    let drift = sim.diagnostics.iter().map(|d| ((d.total - e0) / e0).abs()).fold(0.0, f64::max);
+    let run = gas_in_live_halo::run(&runner(), 4000, 8000, gas_in_live_halo::END_TIME).unwrap();
+    let drift = run.energy_error;
+    // The gas holds 10 % of the Plummer mass M(<0.5 a) = 0.5³/1.25^{3/2} = 0.0894 M.
+    let analytic = 0.1 * 0.125 / 1.25f64.powf(1.5) / (4.0 * std::f64::consts::PI / 3.0 * 0.125);
     eprintln!(
-        "gas in live halo: halo radii (r10, r50, r90) max deviation {:?}, trend {:?}; central gas density max \
-         deviation {:.3e}, trend {:+.3e}; max |dE/E0| = {drift:.2e}, {} steps",
-        run.radii_max_deviation, run.radii_trend, run.density_max_deviation, run.density_trend, sim.step
+        "gas in live halo: initial central gas density {:.4e} (analytic {analytic:.4e}); halo radii (r10, r50, \
+         r90) max deviation {:?}, trend {:?}; central gas density max deviation {:.3e}, trend {:+.3e}; max \
+         |dE/E0| = {drift:.2e}, {} steps",
+        run.initial_density,
+        run.radii_max_deviation,
+        run.radii_trend,
+        run.density_max_deviation,
+        run.density_trend,
+        run.run.steps
     );
     assert!(
         run.radii_max_deviation.iter().all(|&d| d < 0.05),

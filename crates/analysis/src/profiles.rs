@@ -79,51 +79,6 @@ pub fn radial_profiles(particles: &Particles, gamma: f64, bins: usize) -> Radial
     p
 }
 
-/// The Steinmetz & Müller (1993) 1D PPM Evrard solution at t = 0.8 (as shipped with GADGET-4),
-/// in code units (M = R = G = 1), converted as GADGET-4's `analyze_snapshots.py` for its gas-sphere example does.
-pub fn evrard_ppm_reference(gamma: f64) -> RadialProfiles {
-    const TEXT: &str = include_str!("../../../validation/evrard/ppm_t0.8.txt");
-    let rho_st = 3.0 / (4.0 * std::f64::consts::PI);
-    let e_st = 1.054811e-1 / 1.05;
-    let mut p = RadialProfiles::default();
-    for line in TEXT.lines().skip(1) {
-        let f: Vec<f64> = line.split_whitespace().filter_map(|t| t.parse().ok()).collect();
-        if f.len() < 5 {
-            continue;
-        }
-        let r = f[1] / 1.257607e11;
-        let rho = f[2] / rho_st * rho_st;
-        let pressure = f[3] / (rho_st * e_st) * 1e-16 * rho_st;
-        let v = f[4] / e_st.sqrt() * 1e-8;
-        if r > 1.2 || rho < 1e-6 {
-            // Beyond the sphere the file holds a vacuum floor (ρ = 1e-13 g/cm³).
-            continue;
-        }
-        p.radius.push(r);
-        p.density.push(rho);
-        p.radial_velocity.push(v);
-        p.entropy.push(pressure / rho.powf(gamma));
-        p.count.push(1);
-    }
-    p
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn ppm_reference_is_a_collapsed_sphere_with_an_outward_shock() {
-        let p = evrard_ppm_reference(5.0 / 3.0);
-        assert!(p.radius.len() > 300);
-        assert!(p.radius.windows(2).all(|w| w[1] > w[0]));
-        // Central density of hundreds, outer infall at a fraction of the virial speed.
-        assert!(p.density[0] > 100.0 && p.density[0] < 2000.0, "ρ(0) = {}", p.density[0]);
-        let v_outer = RadialProfiles::interpolate(&p.radius, &p.radial_velocity, 0.8).unwrap();
-        assert!(v_outer < -0.5 && v_outer > -2.0, "v(0.8) = {v_outer}");
-    }
-}
-
 /// How far binned profiles are from a reference solution over a radial range.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ProfileDeviation {

@@ -74,6 +74,22 @@ pub enum Error {
     Plot(#[from] treesph_plots::PlotError),
 }
 
+impl From<treesph_problems::Error> for Error {
+    fn from(e: treesph_problems::Error) -> Self {
+        use treesph_problems::Error as P;
+        match e {
+            P::Field(f) => Error::field(f.field, f.message),
+            P::File(f) => Error::File(f),
+            P::Plot(p) => Error::Plot(p),
+            // A runner's error is the driver's own when the driver ran the problem.
+            P::Run(other) => match other.downcast::<Error>() {
+                Ok(driver) => *driver,
+                Err(other) => Error::field("initial_conditions", other.to_string()),
+            },
+        }
+    }
+}
+
 /// Result with the driver's error.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 

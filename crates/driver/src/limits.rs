@@ -4,8 +4,7 @@
 //! spends time on them.
 
 use crate::error::{Error, Result};
-use crate::scene::{InitialConditionsSpec as Ic, Scene};
-use std::f64::consts::PI;
+use crate::scene::Scene;
 
 /// Bytes per particle held at the peak of a step, by what the scene turns on. Counted from the
 /// stored fields (f64 scalars, 24-byte vectors), the solvers' scratch and the trees:
@@ -34,30 +33,11 @@ pub const GAS_BYTES_PER_PARTICLE: u64 = 132 + 96 + 80 + 96 + 24;
 pub const INDIVIDUAL_STEP_BYTES: (u64, u64, u64) = (96, 40, 172);
 
 /// The particles (gas, other) a scene's initial conditions will make, from their parameters
-/// alone (lattice counts are the volume over the spacing cubed; a GADGET file's header).
+/// alone (lattice counts are the volume over the spacing cubed; a snapshot's header).
 pub fn estimated_particles(scene: &Scene) -> Result<(f64, f64)> {
-    let cube = |length: f64, spacing: f64| (length / spacing).powi(3);
-    let d = scene.hydro.as_ref().map_or(3, |h| h.dimensions);
-    Ok(match &scene.initial_conditions {
-        Ic::EvrardLattice { particles } | Ic::EvrardRandom { particles, .. } => (*particles as f64, 0.0),
-        Ic::UniformSphere { particles, .. } | Ic::PolytropeN1 { particles, .. } => (*particles as f64, 0.0),
-        Ic::BossBodenheimer { particles, .. } => (*particles as f64, 0.0),
-        Ic::Plummer { particles, .. } => (0.0, *particles as f64),
-        Ic::GasInPlummerHalo { gas_particles, halo_particles, .. } => (*gas_particles as f64, *halo_particles as f64),
-        // The light side has 1/8 of the dense side's particles.
-        Ic::SodTube { spacing, .. } if d == 1 => (1.125 / spacing, 0.0),
-        Ic::SodTube { spacing, width, .. } => ((width / spacing).powi(2) / spacing * 1.125, 0.0),
-        Ic::SedovBlast { spacing, .. } if d == 2 => ((2.0 / spacing).powi(2), 0.0),
-        Ic::SedovBlast { spacing, .. } => (cube(1.0, *spacing), 0.0),
-        Ic::NohImplosion { spacing, radius, .. } => (4.0 * PI / 3.0 * cube(*radius, *spacing), 0.0),
-        Ic::GreshoVortex { spacing, depth, .. } | Ic::KelvinHelmholtz { spacing, depth, .. } => {
-            (depth / spacing / (spacing * spacing), 0.0)
-        }
-        Ic::GadgetFile { path } => {
-            let [gas, other, sinks] = treesph_io::read_counts(path)?;
-            (gas as f64, (other + sinks) as f64)
-        }
-    })
+    let unused = |_: &treesph_ics::InitialConditions| Ok(0.0);
+    let context = scene.initial_conditions_context(&unused);
+    Ok(scene.initial_conditions.as_type().estimated_particles(&context)?)
 }
 
 /// Estimated peak memory of a scene in bytes.

@@ -4,22 +4,22 @@
 //! fields and builds no neighbour trees; a scene without `gravity` builds no multipoles.
 //! Unknown fields are errors (serde names them, with the line); values out of range are
 //! errors naming the dotted field path. The default scene is the Evrard collapse, embedded
-//! in the binary from `scenes/evrard.json`.
+//! in the binary from `problems/evrard/scene.json`. The `initial_conditions` block is
+//! treesph-problems' [`InitialConditionsSpec`]: one type per problem folder.
 
 use crate::error::{Error, Result};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
 use treesph_core::FieldError;
 use treesph_gravity::{ExternalPotential, GravityParams};
 use treesph_hydro::SphParams;
-use treesph_ics::LatticeKind;
 use treesph_integrators::TimestepCriteria;
 use treesph_io::hdf5::UnitSystem;
 use treesph_io::{Precision, SnapshotFormat};
+pub use treesph_problems::InitialConditionsSpec;
 
 /// The embedded default scene (Evrard collapse, N ≈ 10⁴, to t = 3).
-pub const EVRARD_SCENE_JSON: &str = include_str!("../../../scenes/evrard.json");
+pub const EVRARD_SCENE_JSON: &str = treesph_problems::evrard::SCENE;
 
 /// A complete scene.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -52,225 +52,6 @@ pub struct Scene {
     pub output: OutputSpec,
 }
 
-/// Initial-condition generators.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum InitialConditionsSpec {
-    /// GADGET's stretched-lattice Evrard sphere with about `particles` particles (1472 is
-    /// GADGET's own set, grid 14).
-    EvrardLattice {
-        /// Approximate particle count (the lattice picks the nearest grid).
-        particles: usize,
-    },
-    /// Randomly sampled Evrard sphere.
-    EvrardRandom {
-        /// Particle count.
-        particles: usize,
-        /// Random seed.
-        #[serde(default = "default_seed")]
-        seed: u64,
-    },
-    /// Plummer sphere (collisionless).
-    Plummer {
-        /// Particle count.
-        particles: usize,
-        /// Total mass.
-        #[serde(default = "one")]
-        mass: f64,
-        /// Scale radius a.
-        #[serde(default = "one")]
-        scale_radius: f64,
-        /// Random seed.
-        #[serde(default = "default_seed")]
-        seed: u64,
-        /// Rescale the sample to exact virial equilibrium, W = −3π/32 M²/a and 2K = |W|
-        /// (`treesph_ics::plummer::scale_to_virial_equilibrium`).
-        #[serde(default = "yes")]
-        virial_scaling: bool,
-    },
-    /// Uniform gas sphere at rest (the seed's cold collapse when `internal_energy` ≈ 0).
-    UniformSphere {
-        /// Approximate particle count.
-        particles: usize,
-        /// Total mass.
-        #[serde(default = "one")]
-        mass: f64,
-        /// Radius.
-        #[serde(default = "one")]
-        radius: f64,
-        /// Specific internal energy.
-        #[serde(default)]
-        internal_energy: f64,
-        /// Lattice.
-        #[serde(default)]
-        lattice: LatticeKind,
-    },
-    /// Sod shock tube, periodic, two mirror tubes in x ∈ [−½, 3/2); standard one at x = ½.
-    SodTube {
-        /// Dense-side particle spacing.
-        spacing: f64,
-        /// Cross-section edge.
-        #[serde(default = "default_sod_width")]
-        width: f64,
-        /// Lattice.
-        #[serde(default)]
-        lattice: LatticeKind,
-    },
-    /// Sedov–Taylor blast in the periodic unit box.
-    SedovBlast {
-        /// Particle spacing.
-        spacing: f64,
-        /// Blast energy.
-        #[serde(default = "one")]
-        energy: f64,
-        /// Background pressure.
-        #[serde(default = "default_cold_pressure")]
-        background_pressure: f64,
-        /// Particles sharing the injected energy.
-        #[serde(default = "default_injection")]
-        injection_neighbours: usize,
-        /// Lattice.
-        #[serde(default)]
-        lattice: LatticeKind,
-    },
-    /// Noh implosion of a sphere.
-    NohImplosion {
-        /// Particle spacing.
-        spacing: f64,
-        /// Sphere radius.
-        #[serde(default = "one")]
-        radius: f64,
-        /// Specific internal energy (≈ 0).
-        #[serde(default = "default_cold_energy")]
-        internal_energy: f64,
-        /// Lattice.
-        #[serde(default)]
-        lattice: LatticeKind,
-    },
-    /// Gresho–Chan vortex in a periodic slab.
-    GreshoVortex {
-        /// Particle spacing.
-        spacing: f64,
-        /// Slab depth (z).
-        #[serde(default = "default_depth")]
-        depth: f64,
-        /// Lattice.
-        #[serde(default)]
-        lattice: LatticeKind,
-    },
-    /// Kelvin–Helmholtz instability, McNally et al. (2012) smooth interface, periodic slab.
-    KelvinHelmholtz {
-        /// Dense-layer particle spacing.
-        spacing: f64,
-        /// Slab depth (z).
-        #[serde(default = "default_depth")]
-        depth: f64,
-        /// Lattice.
-        #[serde(default)]
-        lattice: LatticeKind,
-    },
-    /// n = 1 polytrope in hydrostatic equilibrium (γ = 2).
-    PolytropeN1 {
-        /// Approximate particle count.
-        particles: usize,
-        /// Mass.
-        #[serde(default = "one")]
-        mass: f64,
-        /// Radius.
-        #[serde(default = "one")]
-        radius: f64,
-        /// Lattice.
-        #[serde(default)]
-        lattice: LatticeKind,
-    },
-    /// Boss & Bodenheimer (1979) rotating cloud with an m = 2 perturbation (Bate & Burkert
-    /// 1997), code units M = R = G = 1.
-    BossBodenheimer {
-        /// Approximate particle count.
-        particles: usize,
-        /// Solid-body angular velocity (0.6987 = 7.2e-13 s⁻¹ for M☉ and 5e16 cm).
-        #[serde(default = "default_bb_omega")]
-        omega: f64,
-        /// Amplitude of the cos 2φ density perturbation.
-        #[serde(default = "default_bb_amplitude")]
-        amplitude: f64,
-        /// Isothermal sound speed (0.3222 = 1.66e4 cm/s).
-        #[serde(default = "default_bb_sound_speed")]
-        sound_speed: f64,
-        /// Lattice.
-        #[serde(default)]
-        lattice: LatticeKind,
-    },
-    /// Gas in a live halo: a gas sphere inside a collisionless Plummer halo, sharing one
-    /// Plummer profile, the gas hydrostatic in the total potential
-    /// (`treesph_ics::gas_in_plummer_halo`).
-    GasInPlummerHalo {
-        /// Gas particles.
-        gas_particles: usize,
-        /// Halo (collisionless) particles.
-        halo_particles: usize,
-        /// Total mass of gas and halo.
-        #[serde(default = "one")]
-        mass: f64,
-        /// Plummer scale radius a of both.
-        #[serde(default = "one")]
-        scale_radius: f64,
-        /// Fraction of the mass in gas (0.1: a halo of nine times the gas mass).
-        #[serde(default = "default_gas_fraction")]
-        gas_fraction: f64,
-        /// Random seed of the halo sample.
-        #[serde(default = "default_seed")]
-        seed: u64,
-        /// The gas's lattice before the radial remap.
-        #[serde(default = "glass")]
-        lattice: LatticeKind,
-    },
-    /// Particles read from a GADGET format-1 snapshot (gas if it holds type-0 particles).
-    GadgetFile {
-        /// File path (relative to the working directory).
-        path: PathBuf,
-    },
-}
-
-fn default_sod_width() -> f64 {
-    0.16
-}
-fn default_cold_pressure() -> f64 {
-    1e-6
-}
-fn default_cold_energy() -> f64 {
-    1e-6
-}
-fn default_injection() -> usize {
-    32
-}
-fn default_depth() -> f64 {
-    0.16
-}
-fn default_bb_omega() -> f64 {
-    0.6987
-}
-fn default_bb_amplitude() -> f64 {
-    0.1
-}
-fn default_bb_sound_speed() -> f64 {
-    0.3222
-}
-
-fn glass() -> LatticeKind {
-    LatticeKind::Glass
-}
-
-fn default_gas_fraction() -> f64 {
-    0.1
-}
-
-fn default_seed() -> u64 {
-    1
-}
-fn one() -> f64 {
-    1.0
-}
 fn yes() -> bool {
     true
 }
@@ -399,125 +180,24 @@ impl Scene {
         Self::from_json(&text, &path.display().to_string())
     }
 
-    fn validate_initial_conditions(&self) -> Result<()> {
-        use InitialConditionsSpec as Ic;
-        let gas_needed = |what: &str| {
-            if self.hydro.is_none() {
-                Err(Error::field("hydro", format!("{what} initial conditions are gas: the scene needs a hydro block")))
-            } else {
-                Ok(())
-            }
-        };
-        let count = |n: usize| {
-            if n == 0 {
-                Err(Error::field("initial_conditions.particles", "must be at least 1"))
-            } else {
-                Ok(())
-            }
-        };
-        // A spacing of 10⁻³ fills a unit volume with 10⁹ particles in 3D; in d dimensions the
-        // same count comes at 10^{−9/d}.
-        let dimensions = self.hydro.as_ref().map_or(3, |h| h.dimensions.clamp(1, 3));
-        let finest = 10f64.powf(-9.0 / dimensions as f64);
-        let spacing = |d: f64, limit: f64| {
-            positive("initial_conditions.spacing", d)?;
-            if d > limit {
-                Err(Error::field(
-                    "initial_conditions.spacing",
-                    format!("{d} leaves fewer than a few particles across the problem (≤ {limit})"),
-                ))
-            } else if d < finest {
-                Err(Error::field("initial_conditions.spacing", format!("{d} would make more than 10⁹ particles")))
-            } else {
-                Ok(())
-            }
-        };
-        match &self.initial_conditions {
-            Ic::EvrardLattice { particles } | Ic::EvrardRandom { particles, .. } => {
-                gas_needed("Evrard")?;
-                count(*particles)
-            }
-            Ic::Plummer { particles, mass, scale_radius, .. } => {
-                positive("initial_conditions.mass", *mass)?;
-                positive("initial_conditions.scale_radius", *scale_radius)?;
-                if self.hydro.is_some() {
-                    return Err(Error::field("hydro", "a Plummer sphere is collisionless: remove the hydro block"));
-                }
-                count(*particles)
-            }
-            Ic::UniformSphere { particles, mass, radius, internal_energy, .. } => {
-                gas_needed("uniform-sphere")?;
-                positive("initial_conditions.mass", *mass)?;
-                positive("initial_conditions.radius", *radius)?;
-                non_negative("initial_conditions.internal_energy", *internal_energy)?;
-                count(*particles)
-            }
-            Ic::SodTube { spacing: d, width, .. } => {
-                gas_needed("Sod")?;
-                spacing(*d, 0.1)?;
-                positive("initial_conditions.width", *width)
-            }
-            Ic::SedovBlast { spacing: d, energy, background_pressure, injection_neighbours, .. } => {
-                gas_needed("Sedov")?;
-                spacing(*d, 0.1)?;
-                positive("initial_conditions.energy", *energy)?;
-                non_negative("initial_conditions.background_pressure", *background_pressure)?;
-                if *injection_neighbours == 0 {
-                    return Err(Error::field("initial_conditions.injection_neighbours", "must be at least 1"));
-                }
-                Ok(())
-            }
-            Ic::NohImplosion { spacing: d, radius, internal_energy, .. } => {
-                gas_needed("Noh")?;
-                positive("initial_conditions.radius", *radius)?;
-                spacing(*d, 0.1 * radius)?;
-                non_negative("initial_conditions.internal_energy", *internal_energy)
-            }
-            Ic::GreshoVortex { spacing: d, depth, .. } | Ic::KelvinHelmholtz { spacing: d, depth, .. } => {
-                gas_needed("vortex / shear-layer")?;
-                spacing(*d, 0.05)?;
-                positive("initial_conditions.depth", *depth)
-            }
-            Ic::PolytropeN1 { particles, mass, radius, .. } => {
-                gas_needed("polytrope")?;
-                positive("initial_conditions.mass", *mass)?;
-                positive("initial_conditions.radius", *radius)?;
-                count(*particles)
-            }
-            Ic::BossBodenheimer { particles, omega, amplitude, sound_speed, .. } => {
-                gas_needed("Boss–Bodenheimer")?;
-                non_negative("initial_conditions.omega", *omega)?;
-                if !(amplitude.is_finite() && (0.0..1.0).contains(amplitude)) {
-                    return Err(Error::field(
-                        "initial_conditions.amplitude",
-                        format!("must be in [0, 1), got {amplitude}"),
-                    ));
-                }
-                positive("initial_conditions.sound_speed", *sound_speed)?;
-                count(*particles)
-            }
-            Ic::GasInPlummerHalo { gas_particles, halo_particles, mass, scale_radius, gas_fraction, .. } => {
-                gas_needed("gas-in-halo")?;
-                positive("initial_conditions.mass", *mass)?;
-                positive("initial_conditions.scale_radius", *scale_radius)?;
-                if !(gas_fraction.is_finite() && *gas_fraction > 0.0 && *gas_fraction < 1.0) {
-                    return Err(Error::field(
-                        "initial_conditions.gas_fraction",
-                        format!("must be in (0, 1), got {gas_fraction}"),
-                    ));
-                }
-                if *halo_particles == 0 {
-                    return Err(Error::field("initial_conditions.halo_particles", "must be at least 1"));
-                }
-                count(*gas_particles)
-            }
-            Ic::GadgetFile { path } => {
-                if path.as_os_str().is_empty() {
-                    return Err(Error::field("initial_conditions.path", "must name a file"));
-                }
-                Ok(())
-            }
+    /// What the initial-condition types may know of this scene; `potential_energy` is what
+    /// set-ups scaled to virial equilibrium call.
+    pub fn initial_conditions_context<'a>(
+        &self,
+        potential_energy: &'a dyn Fn(&treesph_ics::InitialConditions) -> Result<f64, treesph_problems::Error>,
+    ) -> treesph_problems::Context<'a> {
+        treesph_problems::Context {
+            hydro: self.hydro.is_some(),
+            dimensions: self.hydro.as_ref().map_or(3, |h| h.dimensions.clamp(1, 3) as usize),
+            gamma: crate::simulation::scene_gamma(self),
+            potential_energy,
         }
+    }
+
+    fn validate_initial_conditions(&self) -> Result<()> {
+        let unused = |_: &treesph_ics::InitialConditions| Ok(0.0);
+        let context = self.initial_conditions_context(&unused);
+        self.initial_conditions.as_type().validate(&context).map_err(|e| Error::field(e.field, e.message))
     }
 
     /// Range and consistency checks; the error names the field.

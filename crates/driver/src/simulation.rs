@@ -2,7 +2,7 @@
 
 use crate::error::{write_atomically, Error, Result};
 use crate::physics::Physics;
-use crate::scene::{InitialConditionsSpec, Scene};
+use crate::scene::Scene;
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -118,90 +118,14 @@ fn sample_potential_energy(scene: &Scene, ic: &InitialConditions) -> Result<f64>
     Ok(0.5 * ic.masses.iter().zip(&potential).map(|(m, phi)| m * phi).sum::<f64>())
 }
 
-/// Builds the initial conditions a scene asks for.
+/// Builds the initial conditions a scene asks for (its `initial_conditions` type's generator,
+/// from treesph-problems).
 pub fn initial_conditions(scene: &Scene) -> Result<InitialConditions> {
-    use treesph_ics::problems as p;
-    use InitialConditionsSpec as Ic;
-    let gamma = scene_gamma(scene);
-    Ok(match scene.initial_conditions {
-        Ic::EvrardLattice { particles } => ics::evrard_lattice(ics::evrard_lattice_grid_for(particles)),
-        Ic::EvrardRandom { particles, seed } => ics::evrard_random(particles, seed),
-        Ic::Plummer { particles, mass, scale_radius, seed, virial_scaling } => {
-            let mut ic = ics::plummer_sphere(particles, mass, scale_radius, seed);
-            if virial_scaling {
-                let target = -3.0 * std::f64::consts::PI / 32.0 * mass * mass / scale_radius;
-                let potential = sample_potential_energy(scene, &ic)?;
-                ics::plummer::scale_to_virial_equilibrium(&mut ic, potential, target);
-            }
-            ic
-        }
-        Ic::UniformSphere { particles, mass, radius, internal_energy, lattice } => {
-            p::uniform_sphere(particles, mass, radius, internal_energy, lattice)
-        }
-        Ic::SodTube { spacing, .. } if scene.hydro.as_ref().is_some_and(|h| h.dimensions == 1) => {
-            p::sod_tube_1d(spacing, gamma)
-        }
-        Ic::SodTube { spacing, width, lattice } => p::sod_tube(spacing, width, gamma, lattice),
-        Ic::SedovBlast { spacing, energy, background_pressure, injection_neighbours, .. }
-            if scene.hydro.as_ref().is_some_and(|h| h.dimensions == 2) =>
-        {
-            p::sedov_blast_2d(
-                (2.0 / spacing).round() as usize,
-                energy,
-                background_pressure,
-                gamma,
-                injection_neighbours,
-            )
-        }
-        Ic::SedovBlast { spacing, energy, background_pressure, injection_neighbours, lattice } => {
-            p::sedov_blast(spacing, energy, background_pressure, gamma, injection_neighbours, lattice)
-        }
-        Ic::NohImplosion { spacing, radius, internal_energy, lattice } => {
-            p::noh_implosion(spacing, radius, internal_energy, lattice)
-        }
-        Ic::GreshoVortex { spacing, depth, lattice } => p::gresho_vortex(spacing, depth, gamma, lattice),
-        Ic::KelvinHelmholtz { spacing, depth, lattice } => p::kelvin_helmholtz(spacing, depth, gamma, lattice),
-        Ic::PolytropeN1 { particles, mass, radius, lattice } => p::polytrope_n1(particles, mass, radius, lattice),
-        Ic::BossBodenheimer { particles, omega, amplitude, sound_speed, lattice } => {
-            p::boss_bodenheimer(particles, omega, amplitude, sound_speed, lattice)
-        }
-        Ic::GasInPlummerHalo { gas_particles, halo_particles, mass, scale_radius, gas_fraction, seed, lattice } => {
-            ics::gas_in_plummer_halo(
-                gas_particles,
-                halo_particles,
-                mass,
-                scale_radius,
-                gas_fraction,
-                gamma,
-                seed,
-                lattice,
-            )
-        }
-        Ic::GadgetFile { ref path } => {
-            let snap = treesph_io::read(path)?;
-            let [n_gas, _, n_sinks] = snap.kind_counts();
-            let domain = snap.domain();
-            if (n_gas > 0) != scene.hydro.is_some() {
-                let need = if n_gas > 0 { "present" } else { "absent" };
-                return Err(Error::field(
-                    "hydro",
-                    format!("{} holds {n_gas} gas particles: the scene's hydro block must be {need}", path.display()),
-                ));
-            }
-            InitialConditions {
-                positions: snap.positions,
-                velocities: snap.velocities,
-                masses: snap.masses,
-                internal_energy: snap.gas.map(|g| g.0),
-                sink_accretion_radius: if snap.sink_accretion_radius.len() == n_sinks {
-                    snap.sink_accretion_radius
-                } else {
-                    vec![0.0; n_sinks]
-                },
-                domain,
-            }
-        }
-    })
+    let potential_energy = |ic: &InitialConditions| {
+        sample_potential_energy(scene, ic).map_err(|e| treesph_problems::Error::Run(Box::new(e)))
+    };
+    let context = scene.initial_conditions_context(&potential_energy);
+    Ok(scene.initial_conditions.as_type().generate(&context)?)
 }
 
 /// The self-gravity solver of a scene's gravity block.
@@ -706,7 +630,8 @@ impl Simulation {
                 )?);
             }
             if let (Some(p), Some(t)) = (&profiles, self.scene.output.profile_time) {
-                files.push(treesph_plots::profile_plot(out_dir, &self.scene.name, self.gamma(), p, t)?);
+                let reference = treesph_problems::evrard::reference_for(&self.scene.name, t, self.gamma());
+                files.push(treesph_plots::profile_plot(out_dir, p, t, reference.as_ref())?);
             }
         }
         if !self.timestep_bins.is_empty() {

@@ -1,24 +1,24 @@
 //! # treesph-ics
 //!
-//! Owns initial-condition generators: lattices (cubic, close-packed) and relaxed glasses, the
-//! Evrard and Plummer spheres, and the test problems' set-ups. Each is a deterministic function
-//! of its parameters and seed (rand's `StdRng` seeded with `seed_from_u64`; the lock file pins
-//! the generator), returning [`InitialConditions`] in the particle store's kind order.
+//! Owns the building blocks of initial conditions: lattices (cubic, close-packed) and relaxed
+//! glasses, the Plummer sampler, a uniform sphere, radial remaps onto a mass profile, and the
+//! [`InitialConditions`] they fill, in the particle store's kind order. Each is a
+//! deterministic function of its parameters and seed (rand's `StdRng` seeded with
+//! `seed_from_u64`; the lock file pins the generator). The test problems' own set-ups are in
+//! their folders (`problems/<name>/`, crate treesph-problems), built from these.
 //!
-//! It must not know about scenes or the run loop; it uses treesph-hydro only to relax glasses
-//! and treesph-analysis only for the analytic states some set-ups start from.
+//! It must not know about scenes, test problems or the run loop; it uses treesph-hydro only to
+//! relax glasses.
 #![warn(missing_docs)]
 
-mod evrard;
+mod building;
 pub mod glass;
 pub mod lattice;
 pub mod plummer;
-pub mod problems;
 
-pub use evrard::{evrard_lattice, evrard_lattice_grid_for, evrard_random, EVRARD_INTERNAL_ENERGY};
+pub use building::{gas, lattice_tile, remap_radially, uniform_sphere};
 pub use lattice::LatticeKind;
 pub use plummer::plummer_sphere;
-pub use problems::gas_in_plummer_halo;
 
 use glam::DVec3;
 use treesph_core::Domain;
@@ -75,7 +75,7 @@ impl InitialConditions {
 }
 
 /// A uniformly random direction on the unit sphere.
-pub(crate) fn random_direction(rng: &mut impl rand::Rng) -> DVec3 {
+pub fn random_direction(rng: &mut impl rand::Rng) -> DVec3 {
     let cos_theta: f64 = rng.gen_range(-1.0..=1.0);
     let phi: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
     let sin_theta = (1.0 - cos_theta * cos_theta).max(0.0).sqrt();

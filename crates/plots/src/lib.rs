@@ -12,7 +12,7 @@ use plotters::style::FontStyle;
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 use treesph_analysis::diagnostics::Diagnostics;
-use treesph_analysis::profiles::{evrard_ppm_reference, RadialProfiles};
+use treesph_analysis::profiles::RadialProfiles;
 
 static FONT: Once = Once::new();
 
@@ -218,13 +218,16 @@ pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<
 }
 
 /// Three panels (density, radial velocity, entropy against radius, log radius) of the binned
-/// particle profiles, with the Evrard PPM solution when the time is 0.8 and the run (named
-/// `name`) is an Evrard run.
-pub fn profile_plot(out_dir: &Path, name: &str, gamma: f64, profiles: &RadialProfiles, time: f64) -> Result<PathBuf> {
+/// particle profiles at `time`, with a reference solution's when one is given (the Evrard PPM
+/// solution at t = 0.8).
+pub fn profile_plot(
+    out_dir: &Path,
+    profiles: &RadialProfiles,
+    time: f64,
+    reference: Option<&RadialProfiles>,
+) -> Result<PathBuf> {
     register_embedded_font();
     let path = out_dir.join(format!("profiles_t{time:.2}.png"));
-    let reference =
-        if (time - 0.8).abs() < 1e-9 && name.starts_with("evrard") { Some(evrard_ppm_reference(gamma)) } else { None };
     let root = BitMapBackend::new(&path, (1500, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_error(&path, e))?;
     let panels = root.split_evenly((1, 3));
@@ -237,7 +240,6 @@ pub fn profile_plot(out_dir: &Path, name: &str, gamma: f64, profiles: &RadialPro
     for (panel, (label, column, log_y)) in panels.iter().zip(columns) {
         let sim: Vec<(f64, f64)> = profiles.radius.iter().copied().zip(column(profiles).iter().copied()).collect();
         let refp: Vec<(f64, f64)> = reference
-            .as_ref()
             .map(|r| r.radius.iter().copied().zip(column(r).iter().copied()).filter(|p| p.0 > 0.005).collect())
             .unwrap_or_default();
         let all = || sim.iter().chain(refp.iter()).map(|p| p.1);

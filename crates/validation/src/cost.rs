@@ -25,6 +25,7 @@ use treesph_ics::{glass::glass_tile, plummer_sphere};
 use treesph_kernels::KernelKind;
 use treesph_octree::{Octree, TreeConfig};
 use treesph_plots::{line_chart, Curves, Series};
+use treesph_problems::sod::SodTube;
 
 /// One measured configuration.
 #[derive(Debug, Clone, PartialEq)]
@@ -187,20 +188,20 @@ pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
         for &multiple in multiples {
             let neighbours = kernel.default_neighbours() * multiple;
             let start = Instant::now();
-            let sim = crate::problems::run_scene(crate::problems::scenes::SOD, "sod.json", |s| {
-                s.initial_conditions = treesph_driver::scene::InitialConditionsSpec::SodTube {
+            let sim = crate::problems::run_scene(treesph_problems::sod::SCENE, "sod/scene.json", |s| {
+                s.initial_conditions = treesph_driver::scene::InitialConditionsSpec::SodTube(SodTube {
                     spacing,
                     // Supports up to ~8.3 spacings (C4 / 300 on the light side): width above twice that.
                     width: (20.0 * spacing).max(0.1),
                     lattice: Default::default(),
-                };
+                });
                 s.output.snapshot_times.clear();
                 let h = s.hydro.as_mut().expect("sod has hydro");
                 h.kernel = kernel;
                 h.neighbours = Some(neighbours);
             })?;
             let seconds = start.elapsed().as_secs_f64() / sim.step.max(1) as f64;
-            let e = crate::problems::sod_errors(&sim.particles, sim.time, 1.4);
+            let e = treesph_problems::sod::sod_errors(&sim.particles, sim.time, 1.4);
             points.push(Point {
                 study: "sod",
                 series: kernel.name().into(),
@@ -219,7 +220,7 @@ pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
 }
 
 fn gadget_1472() -> Scene {
-    Scene::from_json(include_str!("../../../scenes/evrard_gadget_1472.json"), "evrard_gadget_1472.json")
+    Scene::from_json(include_str!("../../../problems/evrard/scene_gadget_1472.json"), "evrard/scene_gadget_1472.json")
         .expect("embedded scene")
 }
 
@@ -282,7 +283,10 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
     let mut points = Vec::new();
     for &n in evrard_sizes {
         let mut scene = Scene::evrard();
-        scene.initial_conditions = treesph_driver::scene::InitialConditionsSpec::EvrardLattice { particles: n };
+        scene.initial_conditions =
+            treesph_driver::scene::InitialConditionsSpec::EvrardLattice(treesph_problems::evrard::EvrardLattice {
+                particles: n,
+            });
         scene.output.snapshot_times.clear();
         scene.output.profile_time = None;
         let mut sim = Simulation::from_scene(scene)?;

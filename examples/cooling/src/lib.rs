@@ -88,14 +88,15 @@ mod tests {
         // The Sedov scene's periodic unit box at spacing 1/12 without the blast: a uniform
         // lattice at rest, ρ = 1, u₀ = 1.5 (P = 1 for γ = 5/3). Λ = 0.5, μ = 1: du/dt = −0.5
         // until the floor 0.1 at t = 2.8; run to t = 2.0, where u = 0.5.
-        let mut scene = Scene::from_json(include_str!("../../../scenes/sedov.json"), "sedov.json").unwrap();
-        scene.initial_conditions = treesph::scene::InitialConditionsSpec::SedovBlast {
-            spacing: 1.0 / 12.0,
-            energy: 1e-12,
-            background_pressure: 1.0,
-            injection_neighbours: 1,
-            lattice: Default::default(),
-        };
+        let mut scene = Scene::from_json(include_str!("../../../problems/sedov/scene.json"), "sedov.json").unwrap();
+        scene.initial_conditions =
+            treesph::scene::InitialConditionsSpec::SedovBlast(treesph::problems::sedov::SedovBlast {
+                spacing: 1.0 / 12.0,
+                energy: 1e-12,
+                background_pressure: 1.0,
+                injection_neighbours: 1,
+                lattice: Default::default(),
+            });
         scene.end_time = 2.0;
         scene.integrator.max_step = 0.05;
         scene.output.snapshot_times.clear();

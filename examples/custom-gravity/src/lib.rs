@@ -76,7 +76,7 @@ mod tests {
     fn a_user_solver_runs_the_gadget_evrard_scene() {
         // GADGET's 1472-particle sphere with Plummer ε = 0.04 has W₀ = −0.649 (issue 3); the
         // user's solver, plugged into an unchanged driver, must reproduce it to ±1e-3.
-        let json = include_str!("../../../scenes/evrard_gadget_1472.json");
+        let json = include_str!("../../../problems/evrard/scene_gadget_1472.json");
         let mut scene = Scene::from_json(json, "evrard_gadget_1472.json").unwrap();
         scene.end_time = 0.05;
         let mut sim = Simulation::from_scene(scene).unwrap();
