@@ -7,7 +7,8 @@
 //!   their initial values; total energy is conserved.
 //! * Measure ([`run`]): each quantity's maximum deviation and least-squares trend over five
 //!   halo crossing times (t_cross = 2√2 (a/a_NB)^{3/2} = 6.26 with a_NB = 3π/16).
-//! * Ladder: (gas, halo) particles (2,000, 4,000), (4,000, 8,000), (8,000, 16,000).
+//! * Ladder: (gas, halo) particles (4,000, 8,000), (8,000, 16,000), (16,000, 32,000): the
+//!   central density's excursions follow the halo core's particle noise and fall with N.
 
 use crate::suite::{climb, folder, initial_conditions_of, Measured};
 use crate::{Context, Error, Finished, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
@@ -254,19 +255,19 @@ pub fn ladder(
 ) -> Result<ProblemResult, Error> {
     let label = |(g, h): (usize, usize)| format!("{g} gas + {h} halo");
     let scale = |_, n: usize| (n as f64).powf(-1.0 / 3.0);
-    let (rows, run) =
-        climb(options, &[(2000usize, 4000usize), (4000, 8000), (8000, 16000)], progress, "gas in live halo", label, scale, |(g, h)| {
-            let run = run(runner, g, h, END_TIME)?;
-            let errors = vec![
-                ("max dev r10", run.radii_max_deviation[0]),
-                ("max dev r50", run.radii_max_deviation[1]),
-                ("max dev r90", run.radii_max_deviation[2]),
-                ("max dev rho_c", run.density_max_deviation),
-                ("trend rho_c", run.density_trend.abs()),
-                ("max dE/E0", run.energy_error),
-            ];
-            Ok(Measured { particles: run.run.particles.len(), errors, result: run })
-        })?;
+    let rungs = [(4000usize, 8000usize), (8000, 16000), (16000, 32000)];
+    let (rows, run) = climb(options, &rungs, progress, "gas in live halo", label, scale, |(g, h)| {
+        let run = run(runner, g, h, END_TIME)?;
+        let errors = vec![
+            ("max dev r10", run.radii_max_deviation[0]),
+            ("max dev r50", run.radii_max_deviation[1]),
+            ("max dev r90", run.radii_max_deviation[2]),
+            ("max dev rho_c", run.density_max_deviation),
+            ("trend rho_c", run.density_trend.abs()),
+            ("max dE/E0", run.energy_error),
+        ];
+        Ok(Measured { particles: run.run.particles.len(), errors, result: run })
+    })?;
     let resolution = &rows.last().expect("a row per run").resolution;
     let curve = |title: String, y_label, f: &dyn Fn(&Sample) -> f64| Panel {
         title,

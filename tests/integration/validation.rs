@@ -154,11 +154,16 @@ fn gas_in_a_live_halo_stays_in_equilibrium_for_five_crossing_times() {
     // 3.8 / 1.8 / 3.1 % for r10 / r50 / r90; it includes the sample's Poisson noise and the
     // wandering of the halo core about its centre of mass) and their least-squares trends 2 %
     // (measured −0.1 / +0.3 / +1.6 %); the central gas density's trend 5 % (measured −4.1 %).
-    // The density's instantaneous value follows the halo core's noise (dips of up to 9 %
-    // coincide with the r10 excursions; the Cullen–Dehnen switch instead of constant α changes
-    // nothing, so it is not viscous heating), so its maximum deviation is printed, not
-    // asserted: the issue's 5 % on it is not met at this N. Total energy to 1e-3 (issue;
-    // measured 1.9e-4).
+    // The density's instantaneous value follows the halo core's particle noise: dips of up to
+    // 9 % coincide with the r10 excursions. They are not viscous heating (the Cullen–Dehnen
+    // switch gives the same), not the gas's start (u set from the SPH density instead of the
+    // analytic one: 9.8 %), not a sampling artefact of the halo (stratified, mirrored halo
+    // sample: 10.6 %) and not the sharp 0.5 a window (a kernel-weighted density of the same
+    // width: 9.4 %); they fall with N: 9.2 % (4,000 gas + 8,000 halo), 7.3 % (4k + 16k),
+    // 7.6 % (8k + 8k), 5.8 % (8k + 16k). The issue's 5 % on it is met only at higher N, which
+    // `treesph validate --only gas_in_live_halo` measures (problems/gas_in_live_halo/, and
+    // validation/gas_in_live_halo/results.md); here it is a regression guard 20 % above the
+    // measured 9.2 %. Total energy to 1e-3 (issue; measured 1.9e-4).
     let run = gas_in_live_halo::run(&runner(), 4000, 8000, gas_in_live_halo::END_TIME).unwrap();
     let drift = run.energy_error;
     // The gas holds 10 % of the Plummer mass M(<0.5 a) = 0.5³/1.25^{3/2} = 0.0894 M.
@@ -181,5 +186,6 @@ fn gas_in_a_live_halo_stays_in_equilibrium_for_five_crossing_times() {
     );
     assert!(run.radii_trend.iter().all(|&d| d.abs() < 0.02), "halo radii trends {:?}", run.radii_trend);
     assert!(run.density_trend.abs() < 0.05, "central gas density trend {:+.3e}", run.density_trend);
+    assert!(run.density_max_deviation < 0.11, "central gas density max deviation {:.3e}", run.density_max_deviation);
     assert!(drift < 1e-3, "max |dE/E0| = {drift:.2e}");
 }

@@ -418,67 +418,78 @@ impl Simulation {
         let until = until.min(self.scene.end_time);
         let interval = self.scene.output.diagnostics_interval;
         while self.time < until * (1.0 - 1e-12) {
-            let dt = self.next_timestep(until);
-            if dt < self.criteria.min_step && until - self.time > self.criteria.min_step {
-                return Err(self.physics_error(treesph_core::CoreError::StepBelowMinimum {
-                    particle: None,
-                    step: dt,
-                    min_step: self.criteria.min_step,
-                }));
-            }
-            if self.individual.is_some() {
-                let buffer = std::mem::take(&mut self.macro_step_start);
-                self.macro_step_start = self.checkpoint_bytes(buffer)?;
-            }
-            let stepped = match &mut self.individual {
-                Some(individual) => individual
-                    .macro_step(
-                        &mut self.particles,
-                        &mut self.physics,
-                        &mut self.sources,
-                        dt,
-                        self.criteria.min_step,
-                        &mut self.work,
-                    )
-                    .map(|report| (report.syncs, report.shortest_step)),
-                None => self
-                    .integrator
-                    .step(&mut self.particles, &mut self.physics, &mut self.sources, dt, &mut self.work)
-                    .map(|()| (1, dt)),
-            };
-            let (syncs, shortest) = stepped.map_err(|e| self.physics_error(e))?;
-            self.time += dt;
-            if (until - self.time).abs() < 1e-12 * until.max(1.0) {
-                self.time = until;
-            }
-            self.step += syncs;
-            if self.individual.is_some() {
-                self.record_timestep_bins();
-            }
-            let changed = self
-                .sources
-                .after_step(&mut self.particles, self.time, &mut self.work)
-                .map_err(|e| self.physics_error(e))?;
-            self.reorder();
-            if changed {
-                // The particle set changed: gravity fields are re-made at the new size and the
-                // next step starts from forces of the new set.
-                self.particles.gravity = None;
-                self.physics.reset();
-                self.physics
-                    .evaluate(&mut self.particles, Targets::All, &mut self.work)
-                    .map_err(|e| self.physics_error(e))?;
-            }
-            let last = self.diagnostics.last().map_or(f64::NEG_INFINITY, |d| d.time);
-            if interval == 0.0 || self.time >= last + interval * (1.0 - 1e-9) || self.time >= self.scene.end_time {
-                let start = Instant::now();
-                self.record_diagnostics(shortest);
-                self.work.add_time(Module::Output, start.elapsed());
-            }
+            // The step runs on a rayon worker thread, so that its parallel loops start from
+            // inside the pool: called from outside, every loop would hand its work to the pool
+            // and put this thread to sleep until it is done, a wake-up per loop that costs more
+            // than the work of a small system (64 particles: 0.24 ms of each 0.27 ms step).
+            rayon::scope(|_| self.step_once(until, interval))?;
             progress(self);
             if self.stop.load(Ordering::Relaxed) && self.time < until * (1.0 - 1e-12) {
                 return Err(Error::Interrupted { time: self.time, step: self.step, checkpoint: None });
             }
+        }
+        Ok(())
+    }
+
+    /// One step (or macro step) of [`Simulation::advance_to`], with its source terms, reorder
+    /// and diagnostics row.
+    fn step_once(&mut self, until: f64, interval: f64) -> Result<()> {
+        let dt = self.next_timestep(until);
+        if dt < self.criteria.min_step && until - self.time > self.criteria.min_step {
+            return Err(self.physics_error(treesph_core::CoreError::StepBelowMinimum {
+                particle: None,
+                step: dt,
+                min_step: self.criteria.min_step,
+            }));
+        }
+        if self.individual.is_some() {
+            let buffer = std::mem::take(&mut self.macro_step_start);
+            self.macro_step_start = self.checkpoint_bytes(buffer)?;
+        }
+        let stepped = match &mut self.individual {
+            Some(individual) => individual
+                .macro_step(
+                    &mut self.particles,
+                    &mut self.physics,
+                    &mut self.sources,
+                    dt,
+                    self.criteria.min_step,
+                    &mut self.work,
+                )
+                .map(|report| (report.syncs, report.shortest_step)),
+            None => self
+                .integrator
+                .step(&mut self.particles, &mut self.physics, &mut self.sources, dt, &mut self.work)
+                .map(|()| (1, dt)),
+        };
+        let (syncs, shortest) = stepped.map_err(|e| self.physics_error(e))?;
+        self.time += dt;
+        if (until - self.time).abs() < 1e-12 * until.max(1.0) {
+            self.time = until;
+        }
+        self.step += syncs;
+        if self.individual.is_some() {
+            self.record_timestep_bins();
+        }
+        let changed = self
+            .sources
+            .after_step(&mut self.particles, self.time, &mut self.work)
+            .map_err(|e| self.physics_error(e))?;
+        self.reorder();
+        if changed {
+            // The particle set changed: gravity fields are re-made at the new size and the
+            // next step starts from forces of the new set.
+            self.particles.gravity = None;
+            self.physics.reset();
+            self.physics
+                .evaluate(&mut self.particles, Targets::All, &mut self.work)
+                .map_err(|e| self.physics_error(e))?;
+        }
+        let last = self.diagnostics.last().map_or(f64::NEG_INFINITY, |d| d.time);
+        if interval == 0.0 || self.time >= last + interval * (1.0 - 1e-9) || self.time >= self.scene.end_time {
+            let start = Instant::now();
+            self.record_diagnostics(shortest);
+            self.work.add_time(Module::Output, start.elapsed());
         }
         Ok(())
     }
