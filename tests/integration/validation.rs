@@ -160,10 +160,10 @@ fn gas_in_a_live_halo_stays_in_equilibrium_for_five_crossing_times() {
     // analytic one: 9.8 %), not a sampling artefact of the halo (stratified, mirrored halo
     // sample: 10.6 %) and not the sharp 0.5 a window (a kernel-weighted density of the same
     // width: 9.4 %); they fall with N: 9.2 % (4,000 gas + 8,000 halo), 7.3 % (4k + 16k),
-    // 7.6 % (8k + 8k), 5.8 % (8k + 16k). The issue's 5 % on it is met only at higher N, which
-    // `treesph validate --only gas_in_live_halo` measures (problems/gas_in_live_halo/, and
-    // validation/gas_in_live_halo/results.md); here it is a regression guard 20 % above the
-    // measured 9.2 %. Total energy to 1e-3 (issue; measured 1.9e-4).
+    // 7.6 % (8k + 8k), 5.8 % (8k + 16k), 3.8 % (16k + 32k, with the halo radii within 1.8 %,
+    // the density trend 0.3 % and energy to 6.3e-5: `treesph validate --only gas_in_live_halo`,
+    // validation/gas_in_live_halo/results.md). The issue's 5 % on it is met there, at four
+    // times this test's cost; here it is a regression guard 20 % above the measured 9.2 %. Total energy to 1e-3 (issue; measured 1.9e-4).
     let run = gas_in_live_halo::run(&runner(), 4000, 8000, gas_in_live_halo::END_TIME).unwrap();
     let drift = run.energy_error;
     // The gas holds 10 % of the Plummer mass M(<0.5 a) = 0.5³/1.25^{3/2} = 0.0894 M.
