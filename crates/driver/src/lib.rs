@@ -7,7 +7,8 @@
 //! loop itself holds nothing module-specific (source terms enter through
 //! [`treesph_core::SourceTerms`]).
 //!
-//! Data flows one way: [`scene::Scene`] → initial conditions (treesph-ics) →
+//! Data flows one way: [`scene::Scene`] → initial conditions (the scene's `initial_conditions`
+//! type, from its problem folder in treesph-problems) →
 //! [`treesph_core::Particles`] → each step: trees and neighbours → density → forces (as the
 //! scene asks) → integrator → diagnostics and outputs (treesph-analysis, treesph-io,
 //! treesph-plots).
