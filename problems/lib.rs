@@ -111,3 +111,24 @@ pub fn scene_files(root: &std::path::Path) -> std::io::Result<Vec<std::path::Pat
     files.sort();
     Ok(files)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_registered_ladder_has_its_folder_and_a_scene_with_initial_conditions() {
+        // The registry line names the folder; the ladder runs the folder's scene.json. A line
+        // without its folder, or a scene whose set-up no registered type parses, fails here.
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        assert!(PROBLEMS.len() >= 12, "{} ladders", PROBLEMS.len());
+        for (name, _) in PROBLEMS {
+            let path = root.join(name).join("scene.json");
+            let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            let ic = suite::initial_conditions_of(&text);
+            let context = Context { hydro: true, dimensions: 3, gamma: 5.0 / 3.0, potential_energy: &|_| Ok(0.0) };
+            let (gas, other) = ic.as_type().estimated_particles(&context).unwrap();
+            assert!(gas + other >= 1.0, "{name}: its scene makes no particles");
+        }
+    }
+}
