@@ -43,6 +43,14 @@ impl<'a> RunRequest<'a> {
         self
     }
 
+    /// With the scene's own initial conditions, changed by `edit` (a problem's run sets one
+    /// parameter of its own set-up, a spacing or a particle count).
+    pub fn with_edited_initial_conditions(self, edit: impl FnOnce(&mut InitialConditionsSpec)) -> Self {
+        let mut ic = initial_conditions_of(self.scene);
+        edit(&mut ic);
+        self.with_initial_conditions(ic)
+    }
+
     /// With another end time.
     pub fn until(mut self, end_time: f64) -> Self {
         self.end_time = Some(end_time);
@@ -61,10 +69,6 @@ pub struct Finished {
     pub diagnostics: Vec<Diagnostics>,
     /// Steps taken (sync points with individual time steps).
     pub steps: u64,
-    /// The EOS's adiabatic index.
-    pub gamma: f64,
-    /// The scene's name.
-    pub scene_name: String,
 }
 
 /// Runs scenes for the problems. treesph-validation implements it with the driver; a test

@@ -6,7 +6,7 @@
 //! * Measure: the time the 50 % Lagrangian radius halves.
 //! * Ladder: N = 2,000, 10,000, 30,000 (`scene.json`), to t = 1.
 
-use crate::suite::{climb, count_label, count_scale, folder, initial_conditions_of, Measured};
+use crate::suite::{climb, count_label, count_scale, folder, Measured};
 use crate::{Context, Error, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
 use crate::{Runner, ValidateOptions};
 use schemars::JsonSchema;
@@ -86,12 +86,13 @@ pub struct CollapseRun {
 
 /// The uniform cold sphere with about `n` particles, to t = 1.
 pub fn run(runner: &dyn Runner, n: usize) -> Result<CollapseRun, Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::UniformSphere(sphere) = &mut ic {
-        sphere.particles = n;
-    }
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::UniformSphere(sphere) = ic {
+            sphere.particles = n;
+        }
+    };
     let mut radii = Vec::new();
-    let request = RunRequest::new(SCENE, "cold_collapse/scene.json").with_initial_conditions(ic);
+    let request = RunRequest::new(SCENE, "cold_collapse/scene.json").with_edited_initial_conditions(edit);
     let run = runner.run(request, &mut |p, t| radii.push((t, lagrangian_radii(p, &COLLAPSE_FRACTIONS))))?;
     let r0 = radii[0].1[1];
     let half_radius_time = radii.windows(2).find(|w| w[1].1[1] <= 0.5 * r0).map_or(f64::NAN, |w| {

@@ -48,10 +48,15 @@ pub struct EvrardRandom {
     pub seed: u64,
 }
 
+/// The checks both samplings of the sphere share: it is gas, and it has particles.
+fn validate_sphere(context: &Context, particles: usize) -> Result<(), FieldError> {
+    context.gas_needed("Evrard")?;
+    crate::count("initial_conditions.particles", particles)
+}
+
 impl InitialConditionsType for EvrardLattice {
     fn validate(&self, context: &Context) -> Result<(), FieldError> {
-        context.gas_needed("Evrard")?;
-        crate::count("initial_conditions.particles", self.particles)
+        validate_sphere(context, self.particles)
     }
 
     fn estimated_particles(&self, _: &Context) -> Result<(f64, f64), Error> {
@@ -65,8 +70,7 @@ impl InitialConditionsType for EvrardLattice {
 
 impl InitialConditionsType for EvrardRandom {
     fn validate(&self, context: &Context) -> Result<(), FieldError> {
-        context.gas_needed("Evrard")?;
-        crate::count("initial_conditions.particles", self.particles)
+        validate_sphere(context, self.particles)
     }
 
     fn estimated_particles(&self, _: &Context) -> Result<(f64, f64), Error> {

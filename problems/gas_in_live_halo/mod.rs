@@ -10,7 +10,7 @@
 //! * Ladder: (gas, halo) particles (4,000, 8,000), (8,000, 16,000), (16,000, 32,000): the
 //!   central density's excursions follow the halo core's particle noise and fall with N.
 
-use crate::suite::{climb, folder, initial_conditions_of, Measured};
+use crate::suite::{climb, folder, Measured};
 use crate::{Context, Error, Finished, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
 use crate::{Runner, ValidateOptions};
 use glam::DVec3;
@@ -207,13 +207,14 @@ pub struct HaloRun {
 
 /// The scene with `gas` gas and `halo` halo particles to `end`, measured after every step.
 pub fn run(runner: &dyn Runner, gas: usize, halo: usize, end: f64) -> Result<HaloRun, Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::GasInPlummerHalo(setup) = &mut ic {
-        setup.gas_particles = gas;
-        setup.halo_particles = halo;
-    }
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::GasInPlummerHalo(setup) = ic {
+            setup.gas_particles = gas;
+            setup.halo_particles = halo;
+        }
+    };
     let mut raw: Vec<(f64, Vec<f64>, f64)> = Vec::new();
-    let request = RunRequest::new(SCENE, "gas_in_live_halo/scene.json").with_initial_conditions(ic).until(end);
+    let request = RunRequest::new(SCENE, "gas_in_live_halo/scene.json").with_edited_initial_conditions(edit).until(end);
     let run = runner.run(request, &mut |p, t| {
         let (radii, density) = measure(p);
         raw.push((t, radii, density));

@@ -6,7 +6,7 @@
 //! * Measure: [`gresho_l1`], mean |v_φ − v_φ,exact| over r < 0.5 at t = 1.
 //! * Ladder: spacings 0.04, 0.028, 0.02 (`scene.json`).
 
-use crate::suite::{climb, dots, folder, initial_conditions_of, sampled, spacing_label, Measured};
+use crate::suite::{climb, dots, folder, sampled, spacing_label, Measured};
 use crate::{Context, Error, Finished, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
 use crate::{Runner, ValidateOptions};
 use glam::DVec3;
@@ -136,13 +136,14 @@ pub fn gresho_l1(p: &Particles) -> f64 {
 
 /// The vortex at spacing `spacing`, to t = 1.
 pub fn run(runner: &dyn Runner, spacing: f64) -> Result<Finished, Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::GreshoVortex(vortex) = &mut ic {
-        vortex.spacing = spacing;
-        // Wendland C4 / 200 support is 3.63 spacings: the periodic depth must exceed two.
-        vortex.depth = 8.0 * spacing;
-    }
-    runner.run(RunRequest::new(SCENE, "gresho/scene.json").with_initial_conditions(ic), &mut |_, _| {})
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::GreshoVortex(vortex) = ic {
+            vortex.spacing = spacing;
+            // Wendland C4 / 200 support is 3.63 spacings: the periodic depth must exceed two.
+            vortex.depth = 8.0 * spacing;
+        }
+    };
+    runner.run(RunRequest::new(SCENE, "gresho/scene.json").with_edited_initial_conditions(edit), &mut |_, _| {})
 }
 
 /// Gresho–Chan vortex at t = 1: the stationary v_φ(r).

@@ -10,7 +10,7 @@
 //! * Ladder: spacings 1/32, 1/48, 1/64 (`scene.json`), to t = 1.5.
 
 use crate::gresho::{default_depth, validate_slab};
-use crate::suite::{climb, folder, initial_conditions_of, Measured};
+use crate::suite::{climb, folder, Measured};
 use crate::{Context, Error, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
 use crate::{Runner, ValidateOptions};
 use glam::DVec3;
@@ -147,14 +147,15 @@ pub struct KelvinHelmholtzRun {
 
 /// The shear layer at spacing `spacing` to t = 1.5.
 pub fn run(runner: &dyn Runner, spacing: f64) -> Result<KelvinHelmholtzRun, Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::KelvinHelmholtz(layer) = &mut ic {
-        layer.spacing = spacing;
-        // The light layer's support (4.6 spacings for C4 / 200) below half the depth.
-        layer.depth = 10.0 * spacing;
-    }
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::KelvinHelmholtz(layer) = ic {
+            layer.spacing = spacing;
+            // The light layer's support (4.6 spacings for C4 / 200) below half the depth.
+            layer.depth = 10.0 * spacing;
+        }
+    };
     let mut amplitude = Vec::new();
-    let request = RunRequest::new(SCENE, "kelvin_helmholtz/scene.json").with_initial_conditions(ic).until(1.5);
+    let request = RunRequest::new(SCENE, "kelvin_helmholtz/scene.json").with_edited_initial_conditions(edit).until(1.5);
     let run = runner.run(request, &mut |p, t| amplitude.push((t, kh_mode_amplitude(p))))?;
     let fit: Vec<(f64, f64)> = amplitude
         .iter()

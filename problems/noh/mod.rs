@@ -6,7 +6,7 @@
 //!   and L1(ρ) over r < 0.5, at t = 0.6.
 //! * Ladder: spacings 0.1, 0.05, 0.035 (`scene.json`).
 
-use crate::suite::{climb, dots, folder, gas_columns, initial_conditions_of, sampled, spacing_label, Measured};
+use crate::suite::{climb, dots, folder, gas_columns, sampled, spacing_label, Measured};
 use crate::{Context, Error, Finished, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
 use crate::{Runner, ValidateOptions};
 use glam::DVec3;
@@ -114,11 +114,12 @@ pub fn noh_measurement(p: &Particles, t: f64) -> NohMeasurement {
 
 /// The implosion at spacing `spacing`, to t = 0.6.
 pub fn run(runner: &dyn Runner, spacing: f64) -> Result<(Finished, NohMeasurement), Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::NohImplosion(noh) = &mut ic {
-        noh.spacing = spacing;
-    }
-    let run = runner.run(RunRequest::new(SCENE, "noh/scene.json").with_initial_conditions(ic), &mut |_, _| {})?;
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::NohImplosion(noh) = ic {
+            noh.spacing = spacing;
+        }
+    };
+    let run = runner.run(RunRequest::new(SCENE, "noh/scene.json").with_edited_initial_conditions(edit), &mut |_, _| {})?;
     let m = noh_measurement(&run.particles, run.time);
     Ok((run, m))
 }

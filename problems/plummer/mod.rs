@@ -8,7 +8,7 @@
 //!   trend over the run.
 //! * Ladder: N = 4,096, 16,384, 65,536 (`scene.json`), N-body units, to 10 t_cross.
 
-use crate::suite::{climb, count_label, count_scale, folder, initial_conditions_of, Measured};
+use crate::suite::{climb, count_label, count_scale, folder, Measured};
 use crate::{Context, Error, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
 use crate::{Runner, ValidateOptions};
 use schemars::JsonSchema;
@@ -92,12 +92,13 @@ pub struct PlummerRun {
 
 /// The sphere with `n` particles over 10 crossing times.
 pub fn run(runner: &dyn Runner, n: usize) -> Result<PlummerRun, Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::Plummer(plummer) = &mut ic {
-        plummer.particles = n;
-    }
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::Plummer(plummer) = ic {
+            plummer.particles = n;
+        }
+    };
     let mut radii = Vec::new();
-    let request = RunRequest::new(SCENE, "plummer/scene.json").with_initial_conditions(ic);
+    let request = RunRequest::new(SCENE, "plummer/scene.json").with_edited_initial_conditions(edit);
     let run = runner.run(request, &mut |p, t| radii.push((t, lagrangian_radii(p, &PLUMMER_FRACTIONS))))?;
     let mut max_drift = [0.0f64; 3];
     for (_, r) in &radii {

@@ -6,7 +6,7 @@
 //! * Measure: [`polytrope_l1`], L1(ρ)/ρ_c over r < 0.9 R after 5 time units.
 //! * Ladder: N = 2,000, 5,000, 10,000 (`scene.json`).
 
-use crate::suite::{climb, count_label, count_scale, dots, folder, gas_columns, initial_conditions_of, sampled};
+use crate::suite::{climb, count_label, count_scale, dots, folder, gas_columns, sampled};
 use crate::suite::Measured;
 use crate::{Context, Error, Finished, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
 use crate::{Runner, ValidateOptions};
@@ -104,11 +104,12 @@ pub fn polytrope_l1(p: &Particles) -> f64 {
 
 /// The polytrope with about `n` particles, to t = 5.
 pub fn run(runner: &dyn Runner, n: usize) -> Result<Finished, Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::PolytropeN1(polytrope) = &mut ic {
-        polytrope.particles = n;
-    }
-    runner.run(RunRequest::new(SCENE, "polytrope/scene.json").with_initial_conditions(ic), &mut |_, _| {})
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::PolytropeN1(polytrope) = ic {
+            polytrope.particles = n;
+        }
+    };
+    runner.run(RunRequest::new(SCENE, "polytrope/scene.json").with_edited_initial_conditions(edit), &mut |_, _| {})
 }
 
 /// n = 1 polytrope after 5 time units: the Lane–Emden density profile stays.

@@ -11,7 +11,7 @@
 pub mod similarity;
 
 use crate::sod::L1Errors;
-use crate::suite::{climb, dots, folder, gas_columns, initial_conditions_of, sampled, Measured};
+use crate::suite::{climb, dots, folder, gas_columns, sampled, Measured};
 use crate::{Context, Error, Finished, InitialConditionsSpec, InitialConditionsType, ProblemResult, RunRequest};
 use crate::{Runner, ValidateOptions};
 use glam::DVec3;
@@ -245,11 +245,12 @@ pub fn sedov_measurement_in(p: &Particles, t: f64, sedov: &Sedov, energy: f64, d
 
 /// The 3D blast at spacing `spacing` to t = 0.05.
 pub fn run(runner: &dyn Runner, spacing: f64) -> Result<(Finished, SedovMeasurement), Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::SedovBlast(blast) = &mut ic {
-        blast.spacing = spacing;
-    }
-    let run = runner.run(RunRequest::new(SCENE, "sedov/scene.json").with_initial_conditions(ic), &mut |_, _| {})?;
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::SedovBlast(blast) = ic {
+            blast.spacing = spacing;
+        }
+    };
+    let run = runner.run(RunRequest::new(SCENE, "sedov/scene.json").with_edited_initial_conditions(edit), &mut |_, _| {})?;
     let m = sedov_measurement(&run.particles, run.time, 5.0 / 3.0, 1.0, 1.0);
     Ok((run, m))
 }

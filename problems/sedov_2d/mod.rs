@@ -4,7 +4,7 @@
 
 use crate::sedov::similarity::Sedov;
 use crate::sedov::{panels, sedov_absolute_pressure_l1, sedov_measurement_in, SedovMeasurement};
-use crate::suite::{climb, initial_conditions_of, Measured};
+use crate::suite::{climb, Measured};
 use crate::{Error, Finished, InitialConditionsSpec, ProblemResult, RunRequest, Runner, ValidateOptions};
 
 /// The scene (`problems/sedov_2d/scene.json`).
@@ -22,11 +22,12 @@ pub struct Sedov2dRun {
 
 /// The 2D blast with `rows` × `rows` particles, to t = 0.5.
 pub fn run(runner: &dyn Runner, rows: usize) -> Result<Sedov2dRun, Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::SedovBlast(blast) = &mut ic {
-        blast.spacing = 2.0 / rows as f64;
-    }
-    let run = runner.run(RunRequest::new(SCENE, "sedov_2d/scene.json").with_initial_conditions(ic), &mut |_, _| {})?;
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::SedovBlast(blast) = ic {
+            blast.spacing = 2.0 / rows as f64;
+        }
+    };
+    let run = runner.run(RunRequest::new(SCENE, "sedov_2d/scene.json").with_edited_initial_conditions(edit), &mut |_, _| {})?;
     let sedov = Sedov::with_dimensions(5.0 / 3.0, 2);
     let measurement = sedov_measurement_in(&run.particles, run.time, &sedov, 1.0, 1.0);
     let gandalf_pressure_l1 = sedov_absolute_pressure_l1(&run.particles, run.time, &sedov, 1.0, 1.0, 0.4, 1.0);

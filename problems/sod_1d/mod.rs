@@ -4,7 +4,6 @@
 //! 0.0025.
 
 use crate::sod::{climb_tube, sod_errors, L1Errors};
-use crate::suite::initial_conditions_of;
 use crate::{Error, Finished, InitialConditionsSpec, ProblemResult, RunRequest, Runner, ValidateOptions};
 
 /// The scene (`problems/sod_1d/scene.json`).
@@ -13,11 +12,12 @@ pub const SCENE: &str = include_str!("scene.json");
 /// The 1D tube at dense-side spacing `spacing`: L1 errors at t = 0.2 over the same particles
 /// as [`crate::sod::run`].
 pub fn run(runner: &dyn Runner, spacing: f64) -> Result<(Finished, L1Errors), Error> {
-    let mut ic = initial_conditions_of(SCENE);
-    if let InitialConditionsSpec::SodTube(tube) = &mut ic {
-        tube.spacing = spacing;
-    }
-    let run = runner.run(RunRequest::new(SCENE, "sod_1d/scene.json").with_initial_conditions(ic), &mut |_, _| {})?;
+    let edit = |ic: &mut InitialConditionsSpec| {
+        if let InitialConditionsSpec::SodTube(tube) = ic {
+            tube.spacing = spacing;
+        }
+    };
+    let run = runner.run(RunRequest::new(SCENE, "sod_1d/scene.json").with_edited_initial_conditions(edit), &mut |_, _| {})?;
     let e = sod_errors(&run.particles, run.time, 1.4);
     Ok((run, e))
 }

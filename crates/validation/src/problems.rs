@@ -82,14 +82,6 @@ impl<F: Fn(&mut Scene)> Runner for DriverRunner<F> {
             &mut |sim| observe(&sim.particles, sim.time),
         )
         .map_err(boxed)?;
-        let gamma = sim.gamma();
-        Ok(Finished {
-            time: sim.time,
-            steps: sim.step,
-            gamma,
-            scene_name: sim.scene.name.clone(),
-            diagnostics: sim.diagnostics,
-            particles: sim.particles,
-        })
+        Ok(Finished { time: sim.time, steps: sim.step, diagnostics: sim.diagnostics, particles: sim.particles })
     }
 }
