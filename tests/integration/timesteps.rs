@@ -115,7 +115,7 @@ fn plummer(mode: TimestepMode) -> Simulation {
             *particles = 2000;
         }
         s.gravity.as_mut().unwrap().softening = 0.05;
-        s.integrator.max_step = 0.16;
+        s.integrator.max_step = 0.32;
         s.integrator.timesteps = mode;
         s.output.diagnostics_interval = 0.0;
     })
@@ -124,14 +124,15 @@ fn plummer(mode: TimestepMode) -> Simulation {
 
 #[test]
 fn a_plummer_sphere_on_individual_steps_keeps_its_energy_over_ten_crossing_times() {
-    // Four bins are occupied (0.16 in the outskirts down to 0.02 near the half-mass radius,
-    // where |a| peaks). A leapfrog whose steps change with the particle's own acceleration is
-    // no longer symplectic: choosing each step from the acceleration at its start makes the
-    // error grow slowly (measured 7.6e-4 after five crossing times, 1.4e-3 after ten; the
-    // global step, the minimum over all particles, gives 5.5e-4 with no growth; with fixed
-    // per-particle steps the hierarchical scheme's error lies between the two global steps',
-    // as it should). The bar, 3e-3, is twice the measured ten-crossing value: it fails if the
-    // drift doubles.
+    // Four bins are occupied (below 0.32 in the outskirts, shortest near the half-mass radius,
+    // where |a| peaks; with the per-particle walks, whose forces were less accurate, a largest
+    // step of 0.16 gave four, now three). A leapfrog whose steps change with the particle's own
+    // acceleration is no longer symplectic: choosing each step from the acceleration at its
+    // start makes the error grow slowly (measured 1.04e-3 after ten crossing times; 1.4e-3 with
+    // the per-particle walks and a largest step of 0.16; the global step, the minimum over all
+    // particles, gives 5.5e-4 with no growth; with fixed per-particle steps the hierarchical
+    // scheme's error lies between the two global steps', as it should). The bar, 3e-3, is
+    // about three times the measured value: it fails if the drift triples.
     let sim = plummer(TimestepMode::Individual);
     let (energy, _) = conservation(&sim);
     let occupied = sim.timestep_bins.iter().map(|(_, c)| c.iter().filter(|&&n| n > 0).count()).max().unwrap_or(0);

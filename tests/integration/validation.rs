@@ -135,8 +135,11 @@ fn plummer_lagrangian_radii_show_no_secular_drift_over_ten_crossing_times() {
     // sphere's own two-body relaxation (t_rh ≈ 0.138 N r_h^{3/2} / ln(0.11 N) ≈ 72 crossing
     // times at this N): at N = 4,096 it gives r90 +3.4 to +4.7 % (θ = 0.5 or 0.8, Δt 0.01 or
     // 0.02), at 16,384 +1.3 % (seed 1) and −0.1 % (seed 2). Measured here (seed 1): −0.1 %,
-    // +0.2 %, +1.3 %. Bar: 2 % on all three (issue), tightened to 1 % for r10 and r50, which
-    // beat it by a wide margin (seed 2 gives −0.8 % and −0.5 % there).
+    // +0.2 %, +1.3 % with per-particle walks; −0.5 %, +0.5 %, +1.9 % with the group walks,
+    // whose more accurate forces change the realisation of the relaxation (the r90 trend moves
+    // by about 1 % between realisations, as the two seeds show). Bar: 2 % on all three (issue),
+    // tightened to 1 % for r10 and r50, which beat it by a wide margin (seed 2 gives −0.8 % and
+    // −0.5 % there).
     let run = plummer::run(&runner(), 16_384).unwrap();
     eprintln!("plummer N = 16384: max dev {:?}, trend {:?}", run.max_drift, run.trend);
     assert!(run.trend[0].abs() < 0.01 && run.trend[1].abs() < 0.01, "trends {:?}", run.trend);
@@ -151,9 +154,9 @@ fn gas_in_a_live_halo_stays_in_equilibrium_for_five_crossing_times() {
     // particles, softening 0.05 a. Equilibrium is the truth: the halo's Lagrangian radii and
     // the gas's central density must stay at their initial values over five crossing times
     // (t = 31.3). Bars (issue: 5 %, aim 2 %): the halo radii's maximum deviation 5 % (measured
-    // 3.8 / 1.8 / 3.1 % for r10 / r50 / r90; it includes the sample's Poisson noise and the
+    // 4.1 / 1.7 / 3.2 % for r10 / r50 / r90; it includes the sample's Poisson noise and the
     // wandering of the halo core about its centre of mass) and their least-squares trends 2 %
-    // (measured −0.1 / +0.3 / +1.6 %); the central gas density's trend 5 % (measured −4.1 %).
+    // (measured −0.1 / +0.4 / +1.5 %); the central gas density's trend 5 % (measured −4.0 %).
     // The density's instantaneous value follows the halo core's particle noise: dips of up to
     // 9 % coincide with the r10 excursions. They are not viscous heating (the Cullen–Dehnen
     // switch gives the same), not the gas's start (u set from the SPH density instead of the
@@ -163,7 +166,7 @@ fn gas_in_a_live_halo_stays_in_equilibrium_for_five_crossing_times() {
     // 7.6 % (8k + 8k), 5.8 % (8k + 16k), 3.8 % (16k + 32k, with the halo radii within 1.8 %,
     // the density trend 0.3 % and energy to 6.3e-5: `treesph validate --only gas_in_live_halo`,
     // validation/gas_in_live_halo/results.md). The issue's 5 % on it is met there, at four
-    // times this test's cost; here it is a regression guard 20 % above the measured 9.2 %. Total energy to 1e-3 (issue; measured 1.9e-4).
+    // times this test's cost; here it is a regression guard 20 % above the measured 9.2 %. Total energy to 1e-3 (issue; measured 1.5e-4).
     let run = gas_in_live_halo::run(&runner(), 4000, 8000, gas_in_live_halo::END_TIME).unwrap();
     let drift = run.energy_error;
     // The gas holds 10 % of the Plummer mass M(<0.5 a) = 0.5³/1.25^{3/2} = 0.0894 M.

@@ -1,4 +1,4 @@
-//! Tree and gravity benchmarks: `cargo bench -p treesph-gravity` (tree build and neighbour search
+//! Tree and gravity benchmarks: `cargo bench -p treesph-gravity --features bench` (tree build and neighbour search
 //! of treesph-octree, and Barnes–Hut gravity). Throughput is reported as particles
 //! (elements) per second. Positions are uniform in a unit sphere with a 1/r² density cusp
 //! mixed in (half the particles), a clustered distribution in the spirit of collapse problems.

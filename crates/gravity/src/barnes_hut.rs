@@ -1,7 +1,8 @@
 //! Barnes–Hut tree gravity (Barnes & Hut 1986) with monopole or quadrupole nodes, the
 //! geometric and the GADGET relative opening criteria, and GADGET-2 spline softening.
 
-use crate::softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
+use crate::interactions::{evaluate, NodeList, ParticleList, SimdLevel};
+use crate::softening::SPLINE_SOFTENING_FACTOR;
 use glam::DVec3;
 use rayon::prelude::*;
 use schemars::JsonSchema;
@@ -100,9 +101,16 @@ fn one() -> f64 {
     1.0
 }
 fn default_leaf_size() -> usize {
-    // Per-particle walks favour small leaves: on the Evrard scene leaf 4 spends 40 % less time
-    // in gravity than leaf 16 and 15 % less than 8 (measured, same accuracy).
+    // Small leaves keep the lists short: with group walks of 32 on the Evrard scene to t = 0.8,
+    // gravity takes 2.05 / 2.63 / 3.50 s with leaves of 4 / 8 / 16 (measured, same accuracy).
     4
+}
+fn default_group_size() -> usize {
+    // Measured with the vectorised lists (AVX-512, 2 threads, release): gravity time on the
+    // Evrard scene to t = 0.8 is 2.34 / 2.05 / 2.19 s for groups of 16 / 32 / 64 (4.43 s with
+    // the earlier per-particle walks), on a 16k Plummer sphere over one crossing time
+    // 7.81 / 4.58 / 4.15 / 4.15 s for 8 / 32 / 64 / 128 (8.61 s per particle).
+    32
 }
 fn default_eta() -> f64 {
     0.025
@@ -130,6 +138,10 @@ pub struct GravityParams {
     /// Tree leaf size (Barnes–Hut only).
     #[serde(default = "default_leaf_size")]
     pub leaf_size: usize,
+    /// Targets per shared tree walk: the walk is made once for each group of at most this many
+    /// nearby particles (a tree node), and its interaction lists serve them all.
+    #[serde(default = "default_group_size")]
+    pub group_size: usize,
     /// η in the gravity timestep `dt = sqrt(2 η ε / |a|)` (GADGET's `ErrTolIntAccuracy`).
     #[serde(default = "default_eta")]
     pub timestep_eta: f64,
@@ -144,6 +156,7 @@ impl Default for GravityParams {
             opening: Opening::default(),
             order: MultipoleOrder::Quadrupole,
             leaf_size: default_leaf_size(),
+            group_size: default_group_size(),
             timestep_eta: default_eta(),
         }
     }
@@ -165,6 +178,9 @@ impl GravityParams {
         }
         if self.leaf_size == 0 {
             return Err(FieldError::new("leaf_size", "must be at least 1"));
+        }
+        if self.group_size == 0 {
+            return Err(FieldError::new("group_size", "must be at least 1"));
         }
         positive("timestep_eta", self.timestep_eta)?;
         if self.solver == SolverKind::Direct && self.opening != Opening::default() {
@@ -201,63 +217,86 @@ pub trait TreeGravity {
     ) -> u64;
 }
 
-/// One target's tree walk: returns acceleration and potential (without G) and the number of
-/// interactions. `slot` is the target's own slot (excluded from the sum).
-#[inline]
-fn gravity_walk(tree: &Octree, slot: usize, params: &GravityParams, previous_acceleration: f64) -> (DVec3, f64, u64) {
-    let positions = tree.slot_positions();
-    let masses = tree.slot_masses();
-    let nodes = tree.nodes();
-    let all_moments = tree.moments();
-    {
-        let point = positions[slot];
+/// Group walks (Barnes 1990; GADGET-4 and SWIFT walk the tree once per group of targets): the
+/// tree is cut into groups, the largest nodes holding at most `group_size` particles (or
+/// leaves). One walk per group collects the particles and multipole nodes that every target of
+/// the group may use, in structure-of-arrays lists, which each target then sums
+/// ([`crate::interactions::evaluate`], vectorised).
+///
+/// A node is accepted for the group only if the opening criterion holds for every point of the
+/// group's tight bounding box: the distance to the node's centre of mass is taken from the
+/// nearest point of the box, the "target inside the node" test from the box, and the relative
+/// criterion's `|a_old|` is the smallest of the group's particles (SWIFT's choice for its
+/// cell-based criterion). Each target's force is thus at least as accurate as its own walk
+/// would give. The lists depend on the group, not on which of its particles are targets, so a
+/// partial evaluation is bit-identical to the full one.
+struct GroupWalk<'a> {
+    tree: &'a Octree,
+    params: &'a GravityParams,
+    level: SimdLevel,
+}
+
+/// Per-thread scratch lists of a group walk (reused, so the walks allocate nothing once warm).
+#[derive(Default)]
+struct Scratch {
+    particles: ParticleList,
+    nodes: NodeList,
+}
+
+impl GroupWalk<'_> {
+    /// Builds group `group`'s lists; returns the index in the particle list at which the
+    /// group's own particles start.
+    fn collect(&self, group: usize, min_previous_acceleration: f64, scratch: &mut Scratch) -> usize {
+        let tree = self.tree;
+        let params = self.params;
+        let nodes = tree.nodes();
+        let all_moments = tree.moments();
+        let positions = tree.slot_positions();
+        let masses = tree.slot_masses();
         let support = SPLINE_SOFTENING_FACTOR * params.softening;
         let support2 = support * support;
         let quadrupole = params.order == MultipoleOrder::Quadrupole;
-        // Either θ² (geometric) or α|a_old|/G with the θ_max guard (relative) decides
-        // acceptance.
         let (theta2, relative_bound) = match params.opening {
             Opening::Geometric { theta } => (theta * theta, None),
             Opening::Relative { alpha, fallback_theta, theta_max } => {
-                if previous_acceleration > 0.0 {
-                    (theta_max * theta_max, Some(alpha * previous_acceleration / params.gravitational_constant))
+                if min_previous_acceleration > 0.0 {
+                    (theta_max * theta_max, Some(alpha * min_previous_acceleration / params.gravitational_constant))
                 } else {
                     (fallback_theta * fallback_theta, None)
                 }
             }
         };
-        let mut acc = DVec3::ZERO;
-        let mut pot = 0.0;
-        let mut interactions = 0u64;
+        let own = &nodes[group];
+        let (box_centre, box_half) = (own.box_centre, own.box_half);
+        scratch.particles.clear();
+        scratch.nodes.clear();
+        let mut own_start = 0;
         let mut n = 0;
         let end = nodes.len();
         while n < end {
             let node = &nodes[n];
-            if node.leaf {
+            if n == group {
+                own_start = scratch.particles.len();
+            }
+            if node.leaf || n == group {
                 for s in node.first as usize..(node.first + node.count) as usize {
-                    if s == slot {
-                        continue;
-                    }
-                    let dx = point - positions[s];
-                    let r2 = dx.length_squared();
-                    if r2 == 0.0 && support == 0.0 {
-                        // Coincident points without softening: the pair force is undefined;
-                        // it is taken as zero (documented; softening removes the case).
-                        continue;
-                    }
-                    let (g, phi) = softened_interaction(masses[s], r2, support);
-                    acc -= g * dx;
-                    pot += phi;
+                    scratch.particles.push(positions[s], masses[s]);
                 }
-                interactions += node.count as u64;
                 n = node.next as usize;
                 continue;
             }
+            if n < group && group < node.next as usize {
+                // An ancestor of the group: it holds the targets, so it is opened.
+                n += 1;
+                continue;
+            }
             let moments = &all_moments[n];
-            let dx = point - moments.centre_of_mass;
-            let r2 = dx.length_squared();
+            // Nearest point of the group's box to the centre of mass.
+            let gap = ((moments.centre_of_mass - box_centre).abs() - box_half).max(DVec3::ZERO);
+            let r2 = gap.length_squared();
             let side = moments.cube_side;
-            let inside = (point - moments.cube_centre).abs().max_element() < 0.6 * side;
+            // GADGET-2's guard: open if any target may lie within 1.2× the node's cube.
+            let inside = ((box_centre - moments.cube_centre).abs() - box_half).max_element() < 0.6 * side;
             let accept = !inside
                 && r2 > support2
                 && side * side < theta2 * r2
@@ -267,33 +306,36 @@ fn gravity_walk(tree: &Octree, slot: usize, params: &GravityParams, previous_acc
                     Some(bound) if quadrupole => moments.mass * side * side * side <= bound * r2 * r2 * r2.sqrt(),
                     Some(bound) => moments.mass * side * side <= bound * r2 * r2,
                 };
-            if !accept {
+            if accept {
+                scratch.nodes.push(moments.centre_of_mass, moments.mass, &moments.quadrupole);
+                n = node.next as usize;
+            } else {
                 n += 1;
-                continue;
             }
-            let inv_r2 = 1.0 / r2;
-            let inv_r = inv_r2.sqrt();
-            let inv_r3 = inv_r * inv_r2;
-            acc -= moments.mass * inv_r3 * dx;
-            pot -= moments.mass * inv_r;
-            if quadrupole {
-                // φ_Q = −(xᵀQx)/(2r⁵);  a_Q = Qx/r⁵ − (5/2)(xᵀQx) x/r⁷  (Springel et al. 2001, eq. 3; the Taylor expansion of −GM/|x|).
-                let q = &moments.quadrupole;
-                let qx = DVec3::new(
-                    q[0] * dx.x + q[3] * dx.y + q[4] * dx.z,
-                    q[3] * dx.x + q[1] * dx.y + q[5] * dx.z,
-                    q[4] * dx.x + q[5] * dx.y + q[2] * dx.z,
-                );
-                let xqx = dx.dot(qx);
-                let inv_r5 = inv_r3 * inv_r2;
-                acc += inv_r5 * qx - 2.5 * xqx * inv_r5 * inv_r2 * dx;
-                pot -= 0.5 * xqx * inv_r5;
-            }
-            interactions += 1;
-            n = node.next as usize;
         }
-        (acc, pot, interactions)
+        own_start
     }
+}
+
+/// One target's acceleration and potential (without G) and its interaction count.
+type TargetResult = (DVec3, f64, u64);
+
+/// The groups of a tree: the largest nodes with at most `group_size` particles, and leaves, in
+/// slot order (they partition the slots).
+fn groups(tree: &Octree, group_size: usize) -> Vec<u32> {
+    let nodes = tree.nodes();
+    let mut groups = Vec::new();
+    let mut n = 0;
+    while n < nodes.len() {
+        let node = &nodes[n];
+        if node.leaf || node.count as usize <= group_size {
+            groups.push(n as u32);
+            n = node.next as usize;
+        } else {
+            n += 1;
+        }
+    }
+    groups
 }
 
 impl TreeGravity for Octree {
@@ -310,39 +352,73 @@ impl TreeGravity for Octree {
         assert_eq!(potential.len(), self.len());
         let g = params.gravitational_constant;
         let order = self.order();
-        let walk = |s: usize| {
-            let a_old = previous_acceleration.map_or(0.0, |a| a[order[s] as usize].length());
-            gravity_walk(self, s, params, a_old)
-        };
-        let mut total = 0;
-        match targets {
-            Targets::All => {
-                let results: Vec<(DVec3, f64, u64)> =
-                    (0..self.len()).into_par_iter().with_min_len(16).map(walk).collect();
-                for (s, (a, p, c)) in results.into_iter().enumerate() {
-                    let i = order[s] as usize;
-                    acceleration[i] += g * a;
-                    potential[i] += g * p;
-                    total += c;
-                }
-            }
+        let nodes = self.nodes();
+        // Which slots are targets.
+        let is_target: Option<Vec<bool>> = match targets {
+            Targets::All => None,
             Targets::Only(list) => {
-                // The targets' slots, walked in slot (Morton) order for locality; each result
-                // is the same walk the full evaluation makes, so it is bit-identical to it.
                 let mut slot_of = vec![0u32; self.len()];
                 for (s, &i) in order.iter().enumerate() {
                     slot_of[i as usize] = s as u32;
                 }
-                let mut slots: Vec<u32> = list.iter().map(|&i| slot_of[i as usize]).collect();
-                slots.sort_unstable();
-                let results: Vec<(DVec3, f64, u64)> =
-                    slots.par_iter().with_min_len(16).map(|&s| walk(s as usize)).collect();
-                for (&s, (a, p, c)) in slots.iter().zip(results) {
-                    let i = order[s as usize] as usize;
-                    acceleration[i] += g * a;
-                    potential[i] += g * p;
-                    total += c;
+                let mut mark = vec![false; self.len()];
+                for &i in list {
+                    mark[slot_of[i as usize] as usize] = true;
                 }
+                Some(mark)
+            }
+        };
+        let targeted = |s: usize| is_target.as_ref().is_none_or(|m| m[s]);
+        let walk = GroupWalk { tree: self, params, level: SimdLevel::detected() };
+        let support = SPLINE_SOFTENING_FACTOR * params.softening;
+        let quadrupole = params.order == MultipoleOrder::Quadrupole;
+        // Results in slot order, one contiguous range per group.
+        let mut results: Vec<TargetResult> = vec![(DVec3::ZERO, 0.0, 0u64); self.len()];
+        let mut ranges: Vec<(u32, &mut [TargetResult])> = Vec::new();
+        let mut rest = results.as_mut_slice();
+        for group in groups(self, params.group_size) {
+            let count = nodes[group as usize].count as usize;
+            let (mine, tail) = rest.split_at_mut(count);
+            ranges.push((group, mine));
+            rest = tail;
+        }
+        ranges.into_par_iter().for_each_init(Scratch::default, |scratch, (group, out)| {
+            let node = &nodes[group as usize];
+            let first = node.first as usize;
+            let slots = first..first + node.count as usize;
+            if !slots.clone().any(targeted) {
+                return;
+            }
+            let a_old = slots
+                .clone()
+                .map(|s| previous_acceleration.map_or(0.0, |a| a[order[s] as usize].length()))
+                .fold(f64::INFINITY, f64::min);
+            let own_start = walk.collect(group as usize, a_old, scratch);
+            let interactions = (scratch.particles.len() - 1 + scratch.nodes.len()) as u64;
+            for (k, s) in slots.enumerate() {
+                if !targeted(s) {
+                    continue;
+                }
+                let point = self.slot_positions()[s];
+                let (a, p) = evaluate(
+                    walk.level,
+                    point,
+                    Some(own_start + k),
+                    support,
+                    &scratch.particles,
+                    &scratch.nodes,
+                    quadrupole,
+                );
+                out[k] = (a, p, interactions);
+            }
+        });
+        let mut total = 0;
+        for (s, &(a, p, c)) in results.iter().enumerate() {
+            if targeted(s) {
+                let i = order[s] as usize;
+                acceleration[i] += g * a;
+                potential[i] += g * p;
+                total += c;
             }
         }
         total

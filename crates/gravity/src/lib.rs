@@ -5,7 +5,9 @@
 //! as the exact reference, GADGET-2 spline softening, and fixed external potentials. Every
 //! solver implements [`treesph_core::GravitySolver`]: it adds accelerations and potentials at
 //! a set of target particles with all particles as sources, and limits their timesteps by
-//! GADGET's `√(2 η ε / |a|)`.
+//! GADGET's `√(2 η ε / |a|)`. Tree walks are shared by groups of nearby targets and their
+//! interaction lists summed by vectorised loops with runtime instruction-set dispatch
+//! ([`interactions`]).
 //!
 //! It must not know about hydrodynamics, integrators or scenes; a user's own gravity solver
 //! depends on treesph-core alone and replaces this crate without touching any other.
@@ -20,6 +22,7 @@
 mod barnes_hut;
 mod direct;
 mod external;
+pub mod interactions;
 mod softening;
 
 pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, SolverKind, TreeGravity};

@@ -1,0 +1,485 @@
+//! Interaction lists and their vectorised evaluation.
+//!
+//! A group walk ([`crate::TreeGravity`]) collects, for a group of nearby targets, the source
+//! particles they see one by one and the nodes they see as multipoles, in structure-of-arrays
+//! lists. Each target then sums over both lists in tight loops without branches on the data.
+//!
+//! ## Vectorisation and determinism
+//! The loops run in chunks of [`LANES`] entries with one accumulator per lane (the sums are not
+//! reassociated by the compiler, so the lanes are spelled out), and the lanes are added in a
+//! fixed order at the end. The same source is compiled three times: for AVX-512, for AVX2 and
+//! for the x86-64 baseline (SSE2), and the widest instruction set the CPU has is chosen once at
+//! start-up ([`SimdLevel::detected`]), so one binary runs on any x86-64 machine. Every path does
+//! the same IEEE operations in the same order (no fused multiply-adds, whose rounding differs),
+//! so all paths give bit-identical results, on any machine and thread count. The plain
+//! sequential loop ([`SimdLevel::Reference`]) is the reference the tests compare with; it differs
+//! from the others only in the order of the sums.
+//!
+//! `TREESPH_SIMD=reference|baseline|avx2|avx512` in the environment forces a path (for
+//! benchmarks); a path the CPU lacks falls back to the widest it has.
+
+use crate::softening::softened_interaction;
+use glam::DVec3;
+use std::sync::OnceLock;
+
+/// Entries per chunk of the evaluation loops (eight f64 fill one AVX-512 register).
+pub const LANES: usize = 8;
+
+/// Source particles seen one by one: positions, masses and their slots in the tree.
+#[derive(Debug, Default, Clone)]
+pub struct ParticleList {
+    pub(crate) x: Vec<f64>,
+    pub(crate) y: Vec<f64>,
+    pub(crate) z: Vec<f64>,
+    pub(crate) mass: Vec<f64>,
+}
+
+impl ParticleList {
+    pub(crate) fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.mass.clear();
+    }
+
+    pub(crate) fn push(&mut self, position: DVec3, mass: f64) {
+        self.x.push(position.x);
+        self.y.push(position.y);
+        self.z.push(position.z);
+        self.mass.push(mass);
+    }
+
+    /// Number of entries.
+    pub fn len(&self) -> usize {
+        self.mass.len()
+    }
+
+    /// Whether the list is empty.
+    pub fn is_empty(&self) -> bool {
+        self.mass.is_empty()
+    }
+}
+
+/// Nodes seen as multipoles: centre of mass, mass and traceless quadrupole (xx, yy, zz, xy,
+/// xz, yz; zero for monopole walks).
+#[derive(Debug, Default, Clone)]
+pub struct NodeList {
+    pub(crate) x: Vec<f64>,
+    pub(crate) y: Vec<f64>,
+    pub(crate) z: Vec<f64>,
+    pub(crate) mass: Vec<f64>,
+    pub(crate) quadrupole: [Vec<f64>; 6],
+}
+
+impl NodeList {
+    pub(crate) fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.mass.clear();
+        self.quadrupole.iter_mut().for_each(Vec::clear);
+    }
+
+    pub(crate) fn push(&mut self, centre_of_mass: DVec3, mass: f64, quadrupole: &[f64; 6]) {
+        self.x.push(centre_of_mass.x);
+        self.y.push(centre_of_mass.y);
+        self.z.push(centre_of_mass.z);
+        self.mass.push(mass);
+        for (list, &q) in self.quadrupole.iter_mut().zip(quadrupole) {
+            list.push(q);
+        }
+    }
+
+    /// Number of entries.
+    pub fn len(&self) -> usize {
+        self.mass.len()
+    }
+
+    /// Whether the list is empty.
+    pub fn is_empty(&self) -> bool {
+        self.mass.is_empty()
+    }
+}
+
+/// Which compiled path evaluates the lists.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimdLevel {
+    /// Plain sequential loops: the reference.
+    Reference,
+    /// Lane-structured loops for the x86-64 baseline (SSE2; any other architecture).
+    Baseline,
+    /// The same loops compiled for AVX2.
+    Avx2,
+    /// The same loops compiled for AVX-512F.
+    Avx512,
+}
+
+impl SimdLevel {
+    /// The widest path this CPU supports, or the one `TREESPH_SIMD` names (if supported).
+    pub fn detected() -> Self {
+        static LEVEL: OnceLock<SimdLevel> = OnceLock::new();
+        *LEVEL.get_or_init(|| {
+            let widest = Self::available().last().copied().unwrap_or(SimdLevel::Baseline);
+            match std::env::var("TREESPH_SIMD").ok().as_deref() {
+                Some("reference") => SimdLevel::Reference,
+                Some("baseline") => SimdLevel::Baseline,
+                Some("avx2") if Self::available().contains(&SimdLevel::Avx2) => SimdLevel::Avx2,
+                _ => widest,
+            }
+        })
+    }
+
+    /// Every path this CPU can run, narrowest first.
+    pub fn available() -> Vec<Self> {
+        #[allow(unused_mut)]
+        let mut levels = vec![SimdLevel::Reference, SimdLevel::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                levels.push(SimdLevel::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                levels.push(SimdLevel::Avx512);
+            }
+        }
+        levels
+    }
+}
+
+/// One target's sums over both lists: acceleration and potential without the factor G.
+///
+/// `skip` is the index in `particles` of the target itself (excluded), `support` the spline
+/// softening support `2.8 ε` (zero: Newtonian, and coincident sources are skipped, as the
+/// pair force is undefined there). Nodes are never softened: a node is accepted only beyond the
+/// softening support of every target of the group.
+#[inline]
+pub fn evaluate(
+    level: SimdLevel,
+    point: DVec3,
+    skip: Option<usize>,
+    support: f64,
+    particles: &ParticleList,
+    nodes: &NodeList,
+    quadrupole: bool,
+) -> (DVec3, f64) {
+    let skip = skip.unwrap_or(usize::MAX);
+    match level {
+        SimdLevel::Reference => reference(point, skip, support, particles, nodes, quadrupole),
+        SimdLevel::Baseline => lanes(point, skip, support, particles, nodes, quadrupole),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `SimdLevel::Avx2` is only chosen (by `detected` or by a caller iterating
+        // `available`) when the CPU reports AVX2.
+        SimdLevel::Avx2 => unsafe { lanes_avx2(point, skip, support, particles, nodes, quadrupole) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above, for AVX-512F.
+        SimdLevel::Avx512 => unsafe { lanes_avx512(point, skip, support, particles, nodes, quadrupole) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => lanes(point, skip, support, particles, nodes, quadrupole),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn lanes_avx2(p: DVec3, skip: usize, h: f64, s: &ParticleList, n: &NodeList, q: bool) -> (DVec3, f64) {
+    lanes(p, skip, h, s, n, q)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn lanes_avx512(p: DVec3, skip: usize, h: f64, s: &ParticleList, n: &NodeList, q: bool) -> (DVec3, f64) {
+    lanes(p, skip, h, s, n, q)
+}
+
+/// The reference: each entry in turn, with the scalar softened interaction.
+fn reference(point: DVec3, skip: usize, support: f64, s: &ParticleList, n: &NodeList, quad: bool) -> (DVec3, f64) {
+    let mut acc = DVec3::ZERO;
+    let mut pot = 0.0;
+    for k in 0..s.len() {
+        let dx = point - DVec3::new(s.x[k], s.y[k], s.z[k]);
+        let r2 = dx.length_squared();
+        if k == skip || (r2 == 0.0 && support == 0.0) {
+            continue;
+        }
+        let (g, phi) = softened_interaction(s.mass[k], r2, support);
+        acc -= g * dx;
+        pot += phi;
+    }
+    let mut node_acc = DVec3::ZERO;
+    let mut node_pot = 0.0;
+    for k in 0..n.len() {
+        let dx = point - DVec3::new(n.x[k], n.y[k], n.z[k]);
+        let q = [
+            n.quadrupole[0][k],
+            n.quadrupole[1][k],
+            n.quadrupole[2][k],
+            n.quadrupole[3][k],
+            n.quadrupole[4][k],
+            n.quadrupole[5][k],
+        ];
+        let (a, phi) = multipole(dx.x, dx.y, dx.z, n.mass[k], &q, quad);
+        node_acc += a;
+        node_pot += phi;
+    }
+    (acc + node_acc, pot + node_pot)
+}
+
+/// Monopole plus (optionally) quadrupole field of one node at separation `dx` from its centre of
+/// mass, without G: `φ = −M/r − (xᵀQx)/(2r⁵)`, `a = −M x/r³ + Qx/r⁵ − (5/2)(xᵀQx) x/r⁷`
+/// (Springel, Yoshida & White 2001, eq. 3; the Taylor expansion of −GM/|x|).
+#[inline(always)]
+fn multipole(dx: f64, dy: f64, dz: f64, mass: f64, q: &[f64; 6], quad: bool) -> (DVec3, f64) {
+    let r2 = dx * dx + dy * dy + dz * dz;
+    let inv_r = 1.0 / r2.sqrt();
+    let inv_r2 = inv_r * inv_r;
+    let inv_r3 = inv_r * inv_r2;
+    let mut ax = -mass * inv_r3 * dx;
+    let mut ay = -mass * inv_r3 * dy;
+    let mut az = -mass * inv_r3 * dz;
+    let mut phi = -mass * inv_r;
+    if quad {
+        let qx = q[0] * dx + q[3] * dy + q[4] * dz;
+        let qy = q[3] * dx + q[1] * dy + q[5] * dz;
+        let qz = q[4] * dx + q[5] * dy + q[2] * dz;
+        let xqx = dx * qx + dy * qy + dz * qz;
+        let inv_r5 = inv_r3 * inv_r2;
+        let radial = 2.5 * xqx * inv_r5 * inv_r2;
+        ax += inv_r5 * qx - radial * dx;
+        ay += inv_r5 * qy - radial * dy;
+        az += inv_r5 * qz - radial * dz;
+        phi -= 0.5 * xqx * inv_r5;
+    }
+    (DVec3::new(ax, ay, az), phi)
+}
+
+/// The GADGET-2 spline-softened pair interaction without branches on the data (both branches
+/// computed and selected), for lanes that may lie inside the support: `(g, φ)` as
+/// [`softened_interaction`], from `r² < h²`, `r = √r²`, `1/r`.
+#[inline(always)]
+fn softened_lane(m: f64, r: f64, inv_r: f64, h: f64, inv_h: f64) -> (f64, f64) {
+    let inv_h3 = inv_h * inv_h * inv_h;
+    let u = r * inv_h;
+    let u2 = u * u;
+    // 1/u = h/r and 1/u³ from the 1/r already computed (no further division).
+    let inv_u = h * inv_r;
+    let inv_u3 = inv_u * inv_u * inv_u;
+    let g_inner = m * inv_h3 * (32.0 / 3.0 + u2 * (32.0 * u - 38.4));
+    let phi_inner = m * inv_h * (-2.8 + u2 * (16.0 / 3.0 + u2 * (6.4 * u - 9.6)));
+    let g_outer = m * inv_h3 * (64.0 / 3.0 - 48.0 * u + 38.4 * u2 - 32.0 / 3.0 * u2 * u - inv_u3 / 15.0);
+    let phi_outer = m * inv_h * (-3.2 + inv_u / 15.0 + u2 * (32.0 / 3.0 + u * (-16.0 + u * (9.6 - 32.0 / 15.0 * u))));
+    let inner = u < 0.5;
+    (if inner { g_inner } else { g_outer }, if inner { phi_inner } else { phi_outer })
+}
+
+/// One source particle's contribution `(a_x, a_y, a_z, φ)` at separation `(dx, dy, dz)`;
+/// `softened` evaluates the spline where `r² < h²` and zeroes excluded entries.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pair(dx: f64, dy: f64, dz: f64, m: f64, h: f64, inv_h: f64, softened: bool, excluded: bool) -> [f64; 4] {
+    let r2 = dx * dx + dy * dy + dz * dz;
+    let r = r2.sqrt();
+    let inv_r = 1.0 / r;
+    let mut g = m * inv_r * inv_r * inv_r;
+    let mut phi = -m * inv_r;
+    if softened {
+        let (gs, phis) = softened_lane(m, r, inv_r, h, inv_h);
+        let inside = r2 < h * h;
+        g = if inside { gs } else { g };
+        phi = if inside { phis } else { phi };
+        let excluded = excluded || (r2 == 0.0 && h == 0.0);
+        g = if excluded { 0.0 } else { g };
+        phi = if excluded { 0.0 } else { phi };
+    }
+    [-g * dx, -g * dy, -g * dz, phi]
+}
+
+/// Sums of one chunk of [`LANES`] source particles into the lane accumulators.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn particle_chunk(
+    point: DVec3,
+    x: &[f64; LANES],
+    y: &[f64; LANES],
+    z: &[f64; LANES],
+    m: &[f64; LANES],
+    h: f64,
+    inv_h: f64,
+    skip_lane: usize,
+    acc: &mut [[f64; LANES]; 4],
+) {
+    let mut dx = [0.0; LANES];
+    let mut dy = [0.0; LANES];
+    let mut dz = [0.0; LANES];
+    let mut near = skip_lane < LANES;
+    for l in 0..LANES {
+        dx[l] = point.x - x[l];
+        dy[l] = point.y - y[l];
+        dz[l] = point.z - z[l];
+        let r2 = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
+        near |= (r2 < h * h) | (r2 == 0.0);
+    }
+    // The spline only where a lane is inside the support, is the target itself or coincides.
+    if near {
+        for l in 0..LANES {
+            let t = pair(dx[l], dy[l], dz[l], m[l], h, inv_h, true, l == skip_lane);
+            for (a, v) in acc.iter_mut().zip(t) {
+                a[l] += v;
+            }
+        }
+    } else {
+        for l in 0..LANES {
+            let t = pair(dx[l], dy[l], dz[l], m[l], h, inv_h, false, false);
+            for (a, v) in acc.iter_mut().zip(t) {
+                a[l] += v;
+            }
+        }
+    }
+}
+
+/// Sums of one chunk of [`LANES`] nodes into the lane accumulators.
+#[inline(always)]
+fn node_chunk(point: DVec3, n: &NodeList, base: usize, quad: bool, acc: &mut [[f64; LANES]; 4]) {
+    let x: &[f64; LANES] = n.x[base..base + LANES].try_into().unwrap();
+    let y: &[f64; LANES] = n.y[base..base + LANES].try_into().unwrap();
+    let z: &[f64; LANES] = n.z[base..base + LANES].try_into().unwrap();
+    let m: &[f64; LANES] = n.mass[base..base + LANES].try_into().unwrap();
+    let q: [&[f64; LANES]; 6] = std::array::from_fn(|c| n.quadrupole[c][base..base + LANES].try_into().unwrap());
+    for l in 0..LANES {
+        let quadrupole = [q[0][l], q[1][l], q[2][l], q[3][l], q[4][l], q[5][l]];
+        let (a, phi) = multipole(point.x - x[l], point.y - y[l], point.z - z[l], m[l], &quadrupole, quad);
+        acc[0][l] += a.x;
+        acc[1][l] += a.y;
+        acc[2][l] += a.z;
+        acc[3][l] += phi;
+    }
+}
+
+/// Lane-structured sums (module documentation); compiled once per instruction set.
+#[inline(always)]
+fn lanes(point: DVec3, skip: usize, h: f64, s: &ParticleList, n: &NodeList, quad: bool) -> (DVec3, f64) {
+    let inv_h = if h > 0.0 { 1.0 / h } else { 0.0 };
+    let mut particle_acc = [[0.0f64; LANES]; 4];
+    let len = s.len();
+    let full = len - len % LANES;
+    let mut base = 0;
+    while base < full {
+        let x: &[f64; LANES] = s.x[base..base + LANES].try_into().unwrap();
+        let y: &[f64; LANES] = s.y[base..base + LANES].try_into().unwrap();
+        let z: &[f64; LANES] = s.z[base..base + LANES].try_into().unwrap();
+        let m: &[f64; LANES] = s.mass[base..base + LANES].try_into().unwrap();
+        let skip_lane = skip.wrapping_sub(base);
+        particle_chunk(point, x, y, z, m, h, inv_h, skip_lane, &mut particle_acc);
+        base += LANES;
+    }
+    if full < len {
+        // The tail as one chunk whose missing lanes sit at the target with no mass: r² = 0
+        // sends the chunk through the spline path, which gives them exactly zero (or excludes
+        // them as coincident without softening).
+        let fill = |v: &[f64], pad: f64| -> [f64; LANES] {
+            let mut out = [pad; LANES];
+            out[..len - full].copy_from_slice(&v[full..len]);
+            out
+        };
+        let (x, y, z, m) = (fill(&s.x, point.x), fill(&s.y, point.y), fill(&s.z, point.z), fill(&s.mass, 0.0));
+        particle_chunk(point, &x, &y, &z, &m, h, inv_h, skip.wrapping_sub(full), &mut particle_acc);
+    }
+    let mut node_acc = [[0.0f64; LANES]; 4];
+    let len = n.len();
+    let full = len - len % LANES;
+    let mut base = 0;
+    while base < full {
+        node_chunk(point, n, base, quad, &mut node_acc);
+        base += LANES;
+    }
+    for (l, k) in (full..len).enumerate() {
+        let quadrupole = std::array::from_fn(|c| n.quadrupole[c][k]);
+        let (a, phi) = multipole(point.x - n.x[k], point.y - n.y[k], point.z - n.z[k], n.mass[k], &quadrupole, quad);
+        node_acc[0][l] += a.x;
+        node_acc[1][l] += a.y;
+        node_acc[2][l] += a.z;
+        node_acc[3][l] += phi;
+    }
+    let sum = |v: &[f64; LANES]| v.iter().fold(0.0, |t, &x| t + x);
+    let particles = DVec3::new(sum(&particle_acc[0]), sum(&particle_acc[1]), sum(&particle_acc[2]));
+    let nodes = DVec3::new(sum(&node_acc[0]), sum(&node_acc[1]), sum(&node_acc[2]));
+    (particles + nodes, sum(&particle_acc[3]) + sum(&node_acc[3]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    fn lists(seed: u64, n_particles: usize, n_nodes: usize) -> (ParticleList, NodeList) {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut particles = ParticleList::default();
+        for _ in 0..n_particles {
+            let x = DVec3::new(rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05));
+            particles.push(x, rng.gen_range(0.5..1.5));
+        }
+        let mut nodes = NodeList::default();
+        for _ in 0..n_nodes {
+            let x = DVec3::new(rng.gen_range(0.5..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0));
+            let q = [0.0; 6].map(|_: f64| rng.gen_range(-0.1..0.1));
+            nodes.push(x, rng.gen_range(1.0..10.0), &q);
+        }
+        (particles, nodes)
+    }
+
+    #[test]
+    fn every_simd_path_agrees_with_the_reference_to_round_off_and_with_each_other_exactly() {
+        // Lists of every length around the chunk size, with sources inside and outside the
+        // softening support, the target itself among them and a coincident source. The
+        // vectorised paths sum lane by lane, so they differ from the sequential reference by
+        // the reassociation of at most ~100 terms of one sign pattern: a relative difference of
+        // a few 1e-16 times the condition of the sum. 1e-13 of the sum of magnitudes bounds it
+        // with margin and would catch any wrong term (each is ≳ 1e-3 of that sum here).
+        let levels = SimdLevel::available();
+        assert!(levels.contains(&SimdLevel::Baseline));
+        for (seed, n_particles, n_nodes) in [(1, 0, 0), (2, 1, 3), (3, 7, 8), (4, 8, 9), (5, 17, 31), (6, 64, 100)] {
+            let (mut particles, nodes) = lists(seed, n_particles, n_nodes);
+            let point = if n_particles > 0 {
+                DVec3::new(particles.x[0], particles.y[0], particles.z[0])
+            } else {
+                DVec3::new(0.01, 0.0, 0.0)
+            };
+            if n_particles > 2 {
+                // A source coincident with the target (not the target itself).
+                particles.x[2] = point.x;
+                particles.y[2] = point.y;
+                particles.z[2] = point.z;
+            }
+            for support in [0.0, 0.028, 0.2] {
+                for quad in [false, true] {
+                    let skip = (n_particles > 0).then_some(0);
+                    let (a_ref, p_ref) = evaluate(SimdLevel::Reference, point, skip, support, &particles, &nodes, quad);
+                    assert!(a_ref.is_finite() && p_ref.is_finite());
+                    let scale = {
+                        let mut magnitude = 0.0;
+                        for k in 0..particles.len() {
+                            let r = (point - DVec3::new(particles.x[k], particles.y[k], particles.z[k])).length();
+                            if r > 0.0 {
+                                magnitude += particles.mass[k] / r.max(support / 2.8).powi(2);
+                            }
+                        }
+                        for k in 0..nodes.len() {
+                            let r = (point - DVec3::new(nodes.x[k], nodes.y[k], nodes.z[k])).length();
+                            magnitude += nodes.mass[k] / (r * r);
+                        }
+                        magnitude.max(1e-300)
+                    };
+                    let mut first: Option<(DVec3, f64)> = None;
+                    for &level in &levels[1..] {
+                        let (a, p) = evaluate(level, point, skip, support, &particles, &nodes, quad);
+                        let da = (a - a_ref).length() / scale;
+                        assert!(da < 1e-13, "{level:?}, n = {n_particles}/{n_nodes}, support {support}: {da:e}");
+                        assert!((p - p_ref).abs() <= 1e-13 * p_ref.abs().max(1e-300), "{level:?}: {p} vs {p_ref}");
+                        match first {
+                            None => first = Some((a, p)),
+                            Some(f) => assert_eq!(f, (a, p), "{level:?} differs from the baseline path"),
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
