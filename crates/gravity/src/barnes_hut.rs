@@ -320,24 +320,6 @@ impl GroupWalk<'_> {
 /// One target's acceleration and potential (without G) and its interaction count.
 type TargetResult = (DVec3, f64, u64);
 
-/// The groups of a tree: the largest nodes with at most `group_size` particles, and leaves, in
-/// slot order (they partition the slots).
-fn groups(tree: &Octree, group_size: usize) -> Vec<u32> {
-    let nodes = tree.nodes();
-    let mut groups = Vec::new();
-    let mut n = 0;
-    while n < nodes.len() {
-        let node = &nodes[n];
-        if node.leaf || node.count as usize <= group_size {
-            groups.push(n as u32);
-            n = node.next as usize;
-        } else {
-            n += 1;
-        }
-    }
-    groups
-}
-
 impl TreeGravity for Octree {
     fn add_gravity(
         &self,
@@ -376,7 +358,7 @@ impl TreeGravity for Octree {
         let mut results: Vec<TargetResult> = vec![(DVec3::ZERO, 0.0, 0u64); self.len()];
         let mut ranges: Vec<(u32, &mut [TargetResult])> = Vec::new();
         let mut rest = results.as_mut_slice();
-        for group in groups(self, params.group_size) {
+        for group in self.groups(params.group_size) {
             let count = nodes[group as usize].count as usize;
             let (mine, tail) = rest.split_at_mut(count);
             ranges.push((group, mine));

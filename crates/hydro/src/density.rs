@@ -33,7 +33,7 @@ impl Default for DensityParams {
     }
 }
 
-/// One neighbour in the cache: index, separation `r_i − r_j`, `|r_ij|²`, mass.
+/// One neighbour in the cache: index, separation `r_i − r_j`, `|r_ij|²`, `|r_ij|`, mass.
 #[derive(Debug, Clone, Copy)]
 pub struct CachedNeighbour {
     /// Caller's index of the neighbour.
@@ -42,6 +42,8 @@ pub struct CachedNeighbour {
     pub separation: DVec3,
     /// `|r_ij|²`.
     pub distance2: f64,
+    /// `|r_ij|` (taken once here, not in every iteration of the solve).
+    pub distance: f64,
     /// `m_j`.
     pub mass: f64,
 }
@@ -70,26 +72,39 @@ const CACHE_MARGIN: f64 = 1.1;
 fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f64], cache: &mut Vec<CachedNeighbour>) {
     cache.clear();
     tree.for_each_within(domain, point, radius, |j, dx, r2| {
-        cache.push(CachedNeighbour { index: j as u32, separation: dx, distance2: r2, mass: masses[j] });
+        cache.push(CachedNeighbour {
+            index: j as u32,
+            separation: dx,
+            distance2: r2,
+            distance: r2.sqrt(),
+            mass: masses[j],
+        });
     });
 }
 
-/// `(ρ, ∂ρ/∂h, count)` over the cached neighbours at smoothing length `h`.
+/// `(ρ, ∂ρ/∂h, count)` over the cached neighbours at smoothing length `h`:
+/// `ρ = C h^{−d} Σ m_j w(q_j)` and `∂ρ/∂h = −C h^{−(d+1)} Σ m_j [d w(q_j) + q_j w'(q_j)]`
+/// (Springel & Hernquist 2002, eq. 8), with the kernel's constant factors taken out of the sum
+/// so that the loop over neighbours has no division.
 #[inline]
 fn sums<K: Kernel>(kernel: &K, cache: &[CachedNeighbour], h: f64) -> (f64, f64, u32) {
     let h2 = h * h;
-    let mut rho = 0.0;
-    let mut drho = 0.0;
+    let inv_h = 1.0 / h;
+    let d = kernel.dimensions() as f64;
+    let mut shape_sum = 0.0;
+    let mut derivative_sum = 0.0;
     let mut count = 0;
     for nb in cache {
         if nb.distance2 < h2 {
-            let r = nb.distance2.sqrt();
-            rho += nb.mass * kernel.value(r, h);
-            drho += nb.mass * kernel.derivative_wrt_h(r, h);
+            let q = nb.distance * inv_h;
+            let w = kernel.shape(q);
+            shape_sum += nb.mass * w;
+            derivative_sum += nb.mass * (d * w + q * kernel.shape_derivative(q));
             count += 1;
         }
     }
-    (rho, drho, count)
+    let scale = kernel.normalisation() * kernel.inverse_volume_scale(inv_h);
+    (scale * shape_sum, -scale * inv_h * derivative_sum, count)
 }
 
 /// Solves `h_i` and `ρ_i` for the particle at `point` with mass `mass`, starting from

@@ -244,14 +244,21 @@ pub trait PairForce: Copy + Send + Sync + 'static {
         j: &ForceInput,
         dx: DVec3,
         r: f64,
+        inv_r: f64,
     ) -> (DVec3, f64, f64);
 }
 
 /// `w_ij = v_ij · r̂_ij` and the viscosity of the pair.
 #[inline(always)]
-fn approach<'a>(viscosity: &Viscosity, i: &'a ForceInput, j: &'a ForceInput, dx: DVec3, r: f64) -> (DVec3, f64, f64) {
+fn approach<'a>(
+    viscosity: &Viscosity,
+    i: &'a ForceInput,
+    j: &'a ForceInput,
+    dx: DVec3,
+    inv_r: f64,
+) -> (DVec3, f64, f64) {
     let v_ij = i.velocity - j.velocity;
-    let w = v_ij.dot(dx) / r;
+    let w = v_ij.dot(dx) * inv_r;
     let multiplier = 0.5 * (i.viscosity_multiplier + j.viscosity_multiplier);
     let (pi_ij, v_sig) = viscosity.pair(w, i.sound_speed, j.sound_speed, i.density, j.density, multiplier);
     (v_ij, pi_ij, v_sig)
@@ -277,10 +284,11 @@ impl PairForce for GradH {
         j: &ForceInput,
         dx: DVec3,
         r: f64,
+        inv_r: f64,
     ) -> (DVec3, f64, f64) {
-        let g_i = kernel.gradient_factor(r, i.smoothing_length);
-        let g_j = kernel.gradient_factor(r, j.smoothing_length);
-        let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, r);
+        let g_i = kernel.gradient_factor_inv(r, inv_r, i.inv_smoothing_length);
+        let g_j = kernel.gradient_factor_inv(r, inv_r, j.inv_smoothing_length);
+        let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, inv_r);
         let g_mean = 0.5 * (g_i + g_j);
         let vdx = v_ij.dot(dx);
         let acc = -j.mass * (i.pressure_term * g_i + j.pressure_term * g_j + pi_ij * g_mean) * dx;
@@ -291,7 +299,7 @@ impl PairForce for GradH {
             j.pressure,
             i.density,
             j.density,
-            v_ij.dot(dx) / r,
+            v_ij.dot(dx) * inv_r,
         );
         let du = j.mass * ((i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx + conduction * g_mean * r);
         (acc, du, v_sig)
@@ -317,10 +325,11 @@ impl PairForce for Classic {
         j: &ForceInput,
         dx: DVec3,
         r: f64,
+        inv_r: f64,
     ) -> (DVec3, f64, f64) {
         let h_ij = 0.5 * (i.smoothing_length + j.smoothing_length);
-        let g = kernel.gradient_factor(r, h_ij);
-        let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, r);
+        let g = kernel.gradient_factor_inv(r, inv_r, 1.0 / h_ij);
+        let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, inv_r);
         let acc = -j.mass * (i.pressure_term + j.pressure_term + pi_ij) * g * dx;
         let conduction = viscosity.conduction_factor(
             i.internal_energy,
@@ -329,7 +338,7 @@ impl PairForce for Classic {
             j.pressure,
             i.density,
             j.density,
-            v_ij.dot(dx) / r,
+            v_ij.dot(dx) * inv_r,
         );
         let du = j.mass * ((i.pressure_term + 0.5 * pi_ij) * v_ij.dot(dx) + conduction * g * r);
         (acc, du, v_sig)
@@ -418,8 +427,9 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                     let mut div = 0.0;
                     let mut curl = DVec3::ZERO;
                     let h2 = h * h;
+                    let inv_h = 1.0 / h;
                     for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
-                        let grad = kernel.gradient_factor(nb.distance2.sqrt(), h) * nb.separation;
+                        let grad = kernel.gradient_factor_inv(nb.distance, 1.0 / nb.distance, inv_h) * nb.separation;
                         let v_ij = input.velocities[i] - input.velocities[nb.index as usize];
                         div -= nb.mass * v_ij.dot(grad);
                         curl += nb.mass * v_ij.cross(grad);
@@ -568,7 +578,10 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                         return;
                     }
                     let other = &inputs[j];
-                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r2.sqrt());
+                    // One square root and one division per pair; the kernel gradients take the
+                    // reciprocals of r and of both smoothing lengths.
+                    let r = r2.sqrt();
+                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
                     acc += a;
                     du += d;
                     v_sig_max = v_sig_max.max(v_sig);

@@ -171,12 +171,12 @@ impl Viscosity {
         if self.conduction == 0.0 {
             return 0.0;
         }
-        let rho_mean = 0.5 * (rho_i + rho_j);
+        let inv_rho_mean = 2.0 / (rho_i + rho_j);
         let v_u = match self.conduction_signal {
-            ConductionSignal::Pressure => ((p_i - p_j).abs() / rho_mean).sqrt(),
+            ConductionSignal::Pressure => ((p_i - p_j).abs() * inv_rho_mean).sqrt(),
             ConductionSignal::Velocity => w.abs(),
         };
-        self.conduction * v_u * (u_i - u_j) / rho_mean
+        self.conduction * v_u * (u_i - u_j) * inv_rho_mean
     }
 
     /// The particle's α for this evaluation. `previous_alpha` and `previous_divergence` are the

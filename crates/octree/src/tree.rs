@@ -168,6 +168,23 @@ impl Octree {
         self.config.multipoles
     }
 
+    /// Groups of nearby particles for shared walks: the largest nodes holding at most
+    /// `max_count` particles, and leaves, in slot order (their slot ranges partition the slots).
+    pub fn groups(&self, max_count: usize) -> Vec<u32> {
+        let mut groups = Vec::new();
+        let mut n = 0;
+        while n < self.nodes.len() {
+            let node = &self.nodes[n];
+            if node.leaf || node.count as usize <= max_count {
+                groups.push(n as u32);
+                n = node.next as usize;
+            } else {
+                n += 1;
+            }
+        }
+        groups
+    }
+
     /// `order()[slot]` is the caller's index of the particle stored in `slot`.
     pub fn order(&self) -> &[u32] {
         &self.order
