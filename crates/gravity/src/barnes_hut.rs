@@ -227,8 +227,8 @@ pub trait TreeGravity {
 /// group's tight bounding box: the distance to the node's centre of mass is taken from the
 /// nearest point of the box, the "target inside the node" test from the box, and the relative
 /// criterion's `|a_old|` is the smallest of the group's particles (SWIFT's choice for its
-/// cell-based criterion). Each target's force is thus at least as accurate as its own walk
-/// would give. The lists depend on the group, not on which of its particles are targets, so a
+/// cell-based criterion). Every node a target uses thus passes that target's own criterion
+/// (the group opens more nodes than each target's walk would). The lists depend on the group, not on which of its particles are targets, so a
 /// partial evaluation is bit-identical to the full one.
 struct GroupWalk<'a> {
     tree: &'a Octree,
