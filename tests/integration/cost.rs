@@ -61,3 +61,25 @@ fn quick_study_writes_csv_plots_and_report() {
     assert_eq!(csv.lines().count(), points.len() + 1);
     std::fs::remove_dir_all(&out_dir).ok();
 }
+
+#[test]
+fn integration_runs_past_the_ppm_time_are_measured_against_the_ppm_core() {
+    // Every integration run that reaches t = 0.8 also gives its core density's median
+    // |log10 ρ/ρ_PPM| (0.02 < r < 0.08) against the Steinmetz & Müller (1993) solution. On the
+    // 1,472-particle lattice the core is resolved by a few dozen particles, so the deviation is
+    // large but bounded: the `treesph validate` ladder measures 0.49 dex at N = 1472 (0.29 at
+    // 10⁴; validation/evrard/results.md), this run 0.54 (printed; the gadget_1472 lattice with
+    // tight gravity at Courant 0.1).
+    // Bars: above 0.01 (an unresolved core cannot match to 2 %: a zero means the metric
+    // compared the profile with itself) and below 1 (an order of magnitude off means the
+    // profile was taken at the wrong time or radius).
+    use treesph::cost::integration_study;
+    let points = integration_study(0.8, &[0.1], &[]).unwrap();
+    let ppm: Vec<_> = points.iter().filter(|p| p.study == "integration_ppm").collect();
+    let energy = points.iter().filter(|p| p.study == "integration").count();
+    assert_eq!(ppm.len(), energy, "one PPM point per run: {points:?}");
+    for p in &ppm {
+        eprintln!("{} Courant {}: core dex(rho) = {:.3}, {} updates", p.series, p.parameter, p.error, p.interactions);
+        assert!(p.error > 0.01 && p.error < 1.0, "{p:?}");
+    }
+}

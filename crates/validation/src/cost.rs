@@ -30,7 +30,7 @@ use treesph_problems::sod::SodTube;
 /// One measured configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Point {
-    /// `gravity`, `hydro`, `sod`, `integration` or `resolution`.
+    /// `gravity`, `hydro`, `sod`, `integration`, `integration_ppm` or `resolution`.
     pub study: &'static str,
     /// Series within the study (`quadrupole`, `wendland_c2`, `courant`, ...).
     pub series: String,
@@ -219,6 +219,9 @@ pub fn sod_study(spacing: f64, multiples: &[f64]) -> Result<Vec<Point>> {
     Ok(points)
 }
 
+/// Time of the 1D PPM reference profile (Steinmetz & Müller 1993).
+const PPM_TIME: f64 = 0.8;
+
 fn gadget_1472() -> Scene {
     Scene::from_json(include_str!("../../../problems/evrard/scene_gadget_1472.json"), "evrard/scene_gadget_1472.json")
         .expect("embedded scene")
@@ -227,7 +230,8 @@ fn gadget_1472() -> Scene {
 /// Integration: Courant factor and gravity η on the 1472-particle Evrard sphere to `end`, with
 /// a global step (`courant`, `gravity_eta`) and with individual steps, limiter on
 /// (`individual_courant`) and off (`individual_no_limiter`). Each point's `interactions` is its
-/// particle-update count, the exact measure of what individual steps save.
+/// particle-update count, the exact measure of what individual steps save. Runs to `end ≥ 0.8`
+/// also give an `integration_ppm` point: the median |log10 ρ/ρ_PPM| in the core at t = 0.8.
 pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec<Point>> {
     let mut points = Vec::new();
     let mut run = |series: &str, parameter: f64, tweak: &dyn Fn(&mut Scene)| -> Result<()> {
@@ -243,8 +247,33 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
         tweak(&mut scene);
         let start = Instant::now();
         let mut sim = Simulation::from_scene(scene)?;
+        // Runs that pass t = 0.8 are also measured against the 1D PPM solution there (the
+        // core, 0.02 < r < 0.08, where the time integration matters most).
+        let profile = if end >= PPM_TIME {
+            sim.advance_to(PPM_TIME, &mut |_| {})?;
+            let profiles = treesph_analysis::profiles::radial_profiles(&sim.particles, 5.0 / 3.0, 40);
+            let reference = treesph_problems::evrard::ppm_reference(5.0 / 3.0);
+            Some(treesph_analysis::profiles::deviation_from_reference(&profiles, &reference, 0.02, 0.08))
+        } else {
+            None
+        };
         sim.advance_to(end, &mut |_| {})?;
         let seconds = start.elapsed().as_secs_f64();
+        let updates = sim.work.get(treesph_core::Counter::ParticleUpdates);
+        if let Some(core) = profile {
+            points.push(Point {
+                study: "integration_ppm",
+                series: series.into(),
+                parameter,
+                metric: "core dex(rho) vs PPM, t = 0.8",
+                error: core.density_log_ratio,
+                error_p50: f64::NAN,
+                error_max: f64::NAN,
+                seconds,
+                particles: sim.particles.len(),
+                interactions: updates,
+            });
+        }
         points.push(Point {
             study: "integration",
             series: series.into(),
@@ -255,7 +284,7 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
             error_max: f64::NAN,
             seconds,
             particles: sim.particles.len(),
-            interactions: sim.work.get(treesph_core::Counter::ParticleUpdates),
+            interactions: updates,
         });
         Ok(())
     };
@@ -382,7 +411,7 @@ const COLOURS: [RGBColor; 6] = [
 /// One Pareto plot per study: log₁₀ error against log₁₀ seconds, a line per series.
 pub fn pareto_plots(points: &[Point], out_dir: &Path) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
-    for study in ["gravity", "hydro", "sod", "integration", "resolution"] {
+    for study in ["gravity", "hydro", "sod", "integration", "integration_ppm", "resolution"] {
         let mine: Vec<&Point> = points.iter().filter(|p| p.study == study).collect();
         if mine.is_empty() {
             continue;
@@ -424,7 +453,7 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
         std::thread::available_parallelism().map_or(1, |n| n.get()),
         total_seconds
     ));
-    for study in ["gravity", "hydro", "sod", "integration", "resolution"] {
+    for study in ["gravity", "hydro", "sod", "integration", "integration_ppm", "resolution"] {
         let mine: Vec<&Point> = points.iter().filter(|p| p.study == study).collect();
         if mine.is_empty() {
             continue;
