@@ -228,8 +228,9 @@ pub trait TreeGravity {
 /// nearest point of the box, the "target inside the node" test from the box, and the relative
 /// criterion's `|a_old|` is the smallest of the group's particles (SWIFT's choice for its
 /// cell-based criterion). Every node a target uses thus passes that target's own criterion
-/// (the group opens more nodes than each target's walk would). The lists depend on the group, not on which of its particles are targets, so a
-/// partial evaluation is bit-identical to the full one.
+/// (the group opens more nodes than each target's walk would). The lists depend on the group,
+/// not on which of its particles are targets, so a partial evaluation is bit-identical to the
+/// full one.
 struct GroupWalk<'a> {
     tree: &'a Octree,
     params: &'a GravityParams,

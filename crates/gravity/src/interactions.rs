@@ -25,7 +25,8 @@ use std::sync::OnceLock;
 /// Entries per chunk of the evaluation loops (eight f64 fill one AVX-512 register).
 pub const LANES: usize = 8;
 
-/// Source particles seen one by one: positions, masses and their slots in the tree.
+/// Point masses in structure-of-arrays form: positions and masses (the sources seen one by
+/// one, and the monopole part of [`NodeList`]).
 #[derive(Debug, Default, Clone)]
 pub struct ParticleList {
     pub(crate) x: Vec<f64>,
@@ -60,31 +61,22 @@ impl ParticleList {
     }
 }
 
-/// Nodes seen as multipoles: centre of mass, mass and traceless quadrupole (xx, yy, zz, xy,
-/// xz, yz; zero for monopole walks).
+/// Nodes seen as multipoles: centres of mass with masses, and traceless quadrupoles (xx, yy,
+/// zz, xy, xz, yz; ignored by monopole walks).
 #[derive(Debug, Default, Clone)]
 pub struct NodeList {
-    pub(crate) x: Vec<f64>,
-    pub(crate) y: Vec<f64>,
-    pub(crate) z: Vec<f64>,
-    pub(crate) mass: Vec<f64>,
+    pub(crate) monopoles: ParticleList,
     pub(crate) quadrupole: [Vec<f64>; 6],
 }
 
 impl NodeList {
     pub(crate) fn clear(&mut self) {
-        self.x.clear();
-        self.y.clear();
-        self.z.clear();
-        self.mass.clear();
+        self.monopoles.clear();
         self.quadrupole.iter_mut().for_each(Vec::clear);
     }
 
     pub(crate) fn push(&mut self, centre_of_mass: DVec3, mass: f64, quadrupole: &[f64; 6]) {
-        self.x.push(centre_of_mass.x);
-        self.y.push(centre_of_mass.y);
-        self.z.push(centre_of_mass.z);
-        self.mass.push(mass);
+        self.monopoles.push(centre_of_mass, mass);
         for (list, &q) in self.quadrupole.iter_mut().zip(quadrupole) {
             list.push(q);
         }
@@ -92,12 +84,12 @@ impl NodeList {
 
     /// Number of entries.
     pub fn len(&self) -> usize {
-        self.mass.len()
+        self.monopoles.len()
     }
 
     /// Whether the list is empty.
     pub fn is_empty(&self) -> bool {
-        self.mass.is_empty()
+        self.monopoles.is_empty()
     }
 }
 
@@ -207,7 +199,8 @@ fn reference(point: DVec3, skip: usize, support: f64, s: &ParticleList, n: &Node
     let mut node_acc = DVec3::ZERO;
     let mut node_pot = 0.0;
     for k in 0..n.len() {
-        let dx = point - DVec3::new(n.x[k], n.y[k], n.z[k]);
+        let c = &n.monopoles;
+        let dx = point - DVec3::new(c.x[k], c.y[k], c.z[k]);
         let q = [
             n.quadrupole[0][k],
             n.quadrupole[1][k],
@@ -216,7 +209,7 @@ fn reference(point: DVec3, skip: usize, support: f64, s: &ParticleList, n: &Node
             n.quadrupole[4][k],
             n.quadrupole[5][k],
         ];
-        let (a, phi) = multipole(dx.x, dx.y, dx.z, n.mass[k], &q, quad);
+        let (a, phi) = multipole(dx.x, dx.y, dx.z, c.mass[k], &q, quad);
         node_acc += a;
         node_pot += phi;
     }
@@ -338,10 +331,11 @@ fn particle_chunk(
 /// Sums of one chunk of [`LANES`] nodes into the lane accumulators.
 #[inline(always)]
 fn node_chunk(point: DVec3, n: &NodeList, base: usize, quad: bool, acc: &mut [[f64; LANES]; 4]) {
-    let x: &[f64; LANES] = n.x[base..base + LANES].try_into().unwrap();
-    let y: &[f64; LANES] = n.y[base..base + LANES].try_into().unwrap();
-    let z: &[f64; LANES] = n.z[base..base + LANES].try_into().unwrap();
-    let m: &[f64; LANES] = n.mass[base..base + LANES].try_into().unwrap();
+    let c = &n.monopoles;
+    let x: &[f64; LANES] = c.x[base..base + LANES].try_into().unwrap();
+    let y: &[f64; LANES] = c.y[base..base + LANES].try_into().unwrap();
+    let z: &[f64; LANES] = c.z[base..base + LANES].try_into().unwrap();
+    let m: &[f64; LANES] = c.mass[base..base + LANES].try_into().unwrap();
     let q: [&[f64; LANES]; 6] = std::array::from_fn(|c| n.quadrupole[c][base..base + LANES].try_into().unwrap());
     for l in 0..LANES {
         let quadrupole = [q[0][l], q[1][l], q[2][l], q[3][l], q[4][l], q[5][l]];
@@ -392,7 +386,8 @@ fn lanes(point: DVec3, skip: usize, h: f64, s: &ParticleList, n: &NodeList, quad
     }
     for (l, k) in (full..len).enumerate() {
         let quadrupole = std::array::from_fn(|c| n.quadrupole[c][k]);
-        let (a, phi) = multipole(point.x - n.x[k], point.y - n.y[k], point.z - n.z[k], n.mass[k], &quadrupole, quad);
+        let c = &n.monopoles;
+        let (a, phi) = multipole(point.x - c.x[k], point.y - c.y[k], point.z - c.z[k], c.mass[k], &quadrupole, quad);
         node_acc[0][l] += a.x;
         node_acc[1][l] += a.y;
         node_acc[2][l] += a.z;
@@ -462,8 +457,9 @@ mod tests {
                             }
                         }
                         for k in 0..nodes.len() {
-                            let r = (point - DVec3::new(nodes.x[k], nodes.y[k], nodes.z[k])).length();
-                            magnitude += nodes.mass[k] / (r * r);
+                            let c = &nodes.monopoles;
+                            let r = (point - DVec3::new(c.x[k], c.y[k], c.z[k])).length();
+                            magnitude += c.mass[k] / (r * r);
                         }
                         magnitude.max(1e-300)
                     };
