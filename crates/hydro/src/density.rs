@@ -71,7 +71,9 @@ const CACHE_MARGIN: f64 = 1.1;
 
 fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f64], cache: &mut Vec<CachedNeighbour>) {
     cache.clear();
-    tree.for_each_within(domain, point, radius, |j, dx, r2| {
+    // Branch-free compaction: every candidate is written, and the length then stays advanced
+    // only for those inside the radius (the entries are `Copy`, so `truncate` drops nothing).
+    tree.for_each_candidate_within(domain, point, radius, |j, dx, r2, inside| {
         cache.push(CachedNeighbour {
             index: j as u32,
             separation: dx,
@@ -79,6 +81,7 @@ fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f
             distance: r2.sqrt(),
             mass: masses[j],
         });
+        cache.truncate(cache.len() - usize::from(!inside));
     });
 }
 

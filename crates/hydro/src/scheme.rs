@@ -536,6 +536,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             pairs += d.neighbour_count as u64;
         }
         work.add_time(Module::Density, start.elapsed());
+
         work.count(Counter::NeighbourSearches, walks);
         work.count(Counter::HydroPairs, pairs);
 
@@ -564,32 +565,42 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         let results: Vec<ForceOutput> = (0..targets.len(n))
             .into_par_iter()
             .with_min_len(32)
-            .map(|k| {
-                let i = targets.get(k);
-                let me = &inputs[i];
-                let mut acc = DVec3::ZERO;
-                let mut du = 0.0;
-                // A particle alone still has its own signal velocity 2c for the Courant step.
-                let mut v_sig_max = 2.0 * me.sound_speed;
-                let mut steps = (f64::INFINITY, 0.0f64);
-                let mut count = 0u64;
-                tree.for_each_symmetric(domain, input.positions[i], me.smoothing_length, |j, dx, r2| {
-                    if j == i || r2 == 0.0 {
-                        return;
+            .map_init(
+                || Vec::<(u32, DVec3, f64)>::with_capacity(256),
+                |neighbours, k| {
+                    let i = targets.get(k);
+                    let me = &inputs[i];
+                    // The neighbours first, kept without a branch (as the density gather does),
+                    // then the pair sums over them in the walk's order.
+                    neighbours.clear();
+                    tree.for_each_symmetric_candidate(
+                        domain,
+                        input.positions[i],
+                        me.smoothing_length,
+                        |j, dx, r2, inside| {
+                            neighbours.push((j as u32, dx, r2));
+                            neighbours.truncate(neighbours.len() - usize::from(!inside || r2 == 0.0));
+                        },
+                    );
+                    let mut acc = DVec3::ZERO;
+                    let mut du = 0.0;
+                    // A particle alone still has its own signal velocity 2c for the Courant step.
+                    let mut v_sig_max = 2.0 * me.sound_speed;
+                    let mut steps = (f64::INFINITY, 0.0f64);
+                    for &(j, dx, r2) in neighbours.iter() {
+                        let other = &inputs[j as usize];
+                        // One square root and one division per pair; the kernel gradients take the
+                        // reciprocals of r and of both smoothing lengths.
+                        let r = r2.sqrt();
+                        let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
+                        acc += a;
+                        du += d;
+                        v_sig_max = v_sig_max.max(v_sig);
+                        steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
                     }
-                    let other = &inputs[j];
-                    // One square root and one division per pair; the kernel gradients take the
-                    // reciprocals of r and of both smoothing lengths.
-                    let r = r2.sqrt();
-                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
-                    acc += a;
-                    du += d;
-                    v_sig_max = v_sig_max.max(v_sig);
-                    steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
-                    count += 1;
-                });
-                (acc, du, v_sig_max, steps, count)
-            })
+                    (acc, du, v_sig_max, steps, neighbours.len() as u64)
+                },
+            )
             .collect();
         let evolve = eos.evolves_internal_energy();
         for (k, (a, du, v_sig, steps, count)) in results.into_iter().enumerate() {

@@ -32,7 +32,28 @@ pub enum NeighbourMode {
 impl Octree {
     /// Calls `f(j, r_i − r_j, |r_ij|²)` for every particle `j` with `|r_ij| < radius`.
     #[inline]
-    pub fn for_each_within(&self, domain: &Domain, point: DVec3, radius: f64, f: impl FnMut(usize, DVec3, f64)) {
+    pub fn for_each_within(&self, domain: &Domain, point: DVec3, radius: f64, mut f: impl FnMut(usize, DVec3, f64)) {
+        self.for_each_candidate_within(domain, point, radius, |j, dx, r2, inside| {
+            if inside {
+                f(j, dx, r2)
+            }
+        })
+    }
+
+    /// Calls `f(j, r_i − r_j, |r_ij|², inside)` for every particle of every leaf whose box comes
+    /// within `radius` of `point`, with `inside = |r_ij| < radius`: the particles of
+    /// [`Octree::for_each_within`] in the same order, interleaved with rejected candidates, for
+    /// callers that keep the accepted ones without a branch (about half the candidates fail in
+    /// no predictable pattern, and a mispredicted branch costs more than the few operations a
+    /// rejected candidate takes).
+    #[inline]
+    pub fn for_each_candidate_within(
+        &self,
+        domain: &Domain,
+        point: DVec3,
+        radius: f64,
+        f: impl FnMut(usize, DVec3, f64, bool),
+    ) {
         // Open space skips the minimum-image arithmetic entirely (one branch per query).
         if domain.is_periodic() {
             self.walk(point, |a, b| domain.separation(a, b), |_| radius, |_, r2| r2 < radius * radius, f)
@@ -50,7 +71,24 @@ impl Octree {
         domain: &Domain,
         point: DVec3,
         smoothing_length: f64,
-        f: impl FnMut(usize, DVec3, f64),
+        mut f: impl FnMut(usize, DVec3, f64),
+    ) {
+        self.for_each_symmetric_candidate(domain, point, smoothing_length, |j, dx, r2, inside| {
+            if inside {
+                f(j, dx, r2)
+            }
+        })
+    }
+
+    /// [`Octree::for_each_symmetric`] with the rejected candidates of the visited leaves
+    /// included and flagged, as [`Octree::for_each_candidate_within`] does for gathers.
+    #[inline]
+    pub fn for_each_symmetric_candidate(
+        &self,
+        domain: &Domain,
+        point: DVec3,
+        smoothing_length: f64,
+        f: impl FnMut(usize, DVec3, f64, bool),
     ) {
         assert_eq!(
             self.smoothing_lengths.len(),
@@ -61,7 +99,8 @@ impl Octree {
         let hmax = &self.max_smoothing_length;
         let hs = &self.smoothing_lengths;
         let reach = |n: usize| smoothing_length.max(hmax[n]);
-        let accept = |s: usize, r2: f64| r2 < hi2 || r2 < hs[s] * hs[s];
+        // `|` rather than `||`: both sides are cheap, and a short circuit would be a branch.
+        let accept = |s: usize, r2: f64| (r2 < hi2) | (r2 < hs[s] * hs[s]);
         if domain.is_periodic() {
             self.walk(point, |a, b| domain.separation(a, b), reach, accept, f)
         } else {
@@ -70,7 +109,7 @@ impl Octree {
     }
 
     /// The one neighbour walk: prunes node `n` when its box is at least `reach(n)` away, and
-    /// calls `f` for each particle (slot `s`) with `accept(s, r²)`.
+    /// calls `f` for each particle (slot `s`) of the leaves it reaches, with `accept(s, r²)`.
     #[inline(always)]
     fn walk(
         &self,
@@ -78,7 +117,7 @@ impl Octree {
         separation: impl Fn(DVec3, DVec3) -> DVec3,
         reach: impl Fn(usize) -> f64,
         accept: impl Fn(usize, f64) -> bool,
-        mut f: impl FnMut(usize, DVec3, f64),
+        mut f: impl FnMut(usize, DVec3, f64, bool),
     ) {
         let mut n = 0;
         let end = self.nodes.len();
@@ -94,9 +133,7 @@ impl Octree {
                 for s in node.first as usize..(node.first + node.count) as usize {
                     let dx = separation(point, self.positions[s]);
                     let r2 = dx.length_squared();
-                    if accept(s, r2) {
-                        f(self.order[s] as usize, dx, r2);
-                    }
+                    f(self.order[s] as usize, dx, r2, accept(s, r2));
                 }
                 n = node.next as usize;
             } else {
