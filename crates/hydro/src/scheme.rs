@@ -603,6 +603,8 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             )
             .collect();
         let evolve = eos.evolves_internal_energy();
+        // The force loop's pairs alone (the density loop's were counted above).
+        let mut pairs = 0u64;
         for (k, (a, du, v_sig, steps, count)) in results.into_iter().enumerate() {
             let i = targets.get(k);
             gas.acceleration[i] = a;

@@ -66,6 +66,35 @@ fn random_gas(n: usize, seed: u64) -> Setup {
     }
 }
 
+/// The work table's pair count is what the two loops do, counted against all pairs: the density
+/// loop's neighbours inside `h_i` (self included) plus the force loop's `j ≠ i` inside
+/// `max(h_i, h_j)`. Exact integers, so the bar is equality (the table once counted the density
+/// loop's pairs twice: 53,308 here).
+#[test]
+fn the_pair_counter_counts_each_loops_pairs_once() {
+    let mut s = random_gas(300, 11);
+    let mut scheme = make_scheme(SphParams::for_kernel(KernelKind::CubicSpline));
+    let input = HydroInput {
+        positions: &s.positions,
+        velocities: &s.velocities,
+        masses: &s.masses,
+        domain: &s.domain,
+        timesteps: &[],
+    };
+    let mut work = WorkLog::new();
+    scheme.compute(input, &mut s.gas, Targets::All, &mut work).unwrap();
+    let h = &s.gas.smoothing_length;
+    let n = s.positions.len();
+    let mut expected = 0u64;
+    for i in 0..n {
+        for j in 0..n {
+            let r = s.domain.separation(s.positions[i], s.positions[j]).length();
+            expected += u64::from(r < h[i]) + u64::from(j != i && r < h[i].max(h[j]));
+        }
+    }
+    assert_eq!(work.get(treesph_core::Counter::HydroPairs), expected);
+}
+
 #[test]
 fn density_of_a_uniform_lattice_equals_the_lattice_density() {
     // SPH density on a cubic lattice differs from the continuum value by the kernel's
