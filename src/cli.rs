@@ -60,6 +60,9 @@ pub fn run_simulation(mut sim: Simulation, out_dir: &Path) -> Result<RunSummary>
     bar.finish();
     let summary = summary?;
     eprintln!("{}", sim.work.report());
+    if let Some(report) = crate::core::SourceTerms::summary(&sim.sources) {
+        eprintln!("{report}");
+    }
     println!(
         "finished: {} steps, {} particles, {} particle-updates, {:.1} s wall ({:.3e} particle-updates/s); max |ΔE/E0| = {:.3e}",
         summary.steps,

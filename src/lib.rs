@@ -6,7 +6,7 @@
 //! which crate owns what (ARCHITECTURE.md has the crate graph):
 //!
 //! * [`core`]: particles and kinds, the swap and hook traits, work accounting;
-//! * [`kernels`], [`octree`], [`gravity`], [`hydro`], [`integrators`]: the physics;
+//! * [`kernels`], [`octree`], [`gravity`], [`hydro`], [`integrators`], [`sinks`]: the physics;
 //! * [`problems`]: one folder per test problem (set-up, truth, measure, ladder, scene);
 //! * [`ics`], [`io`] (with [`snapshot`]), [`analysis`], [`plots`]: around the physics;
 //! * [`scene`], [`simulation`], [`physics`], [`error`]: the driver;
@@ -32,5 +32,6 @@ pub use treesph_kernels as kernels;
 pub use treesph_octree as octree;
 pub use treesph_plots as plots;
 pub use treesph_problems as problems;
+pub use treesph_sinks as sinks;
 pub use treesph_validation::problems as validation;
 pub use treesph_validation::{cost, suite as validate};

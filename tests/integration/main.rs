@@ -9,5 +9,6 @@ mod io;
 mod neighbours;
 mod restarts;
 mod scenes;
+mod sinks;
 mod timesteps;
 mod validation;

@@ -98,7 +98,11 @@ fn checkpoints_of_another_format_or_truncated_are_refused_clearly() {
     let mut newer = good.clone();
     newer[8] = 99;
     let e = refused(&newer);
-    assert!(e.contains("format version 99") && e.contains("reads version 1"), "{e}");
+    assert!(
+        e.contains("format version 99")
+            && e.contains(&format!("reads version {}", treesph::checkpoint::FORMAT_VERSION)),
+        "{e}"
+    );
     let e = refused(b"not a checkpoint at all");
     assert!(e.contains("not a treesph checkpoint"), "{e}");
     let e = refused(&good[..good.len() / 2]);

@@ -182,6 +182,12 @@ impl SinkFields {
         permute(&mut self.accreted_mass, order);
         permute(&mut self.spin, order);
     }
+
+    fn retain(&mut self, keep: &[bool]) {
+        retain_by(&mut self.accretion_radius, keep);
+        retain_by(&mut self.accreted_mass, keep);
+        retain_by(&mut self.spin, keep);
+    }
 }
 
 impl GasFields {
@@ -238,6 +244,25 @@ impl GasFields {
         permute(&mut self.acceleration, order);
         permute(&mut self.neighbour_count, order);
     }
+
+    fn retain(&mut self, keep: &[bool]) {
+        retain_by(&mut self.internal_energy, keep);
+        retain_by(&mut self.internal_energy_rate, keep);
+        retain_by(&mut self.density, keep);
+        retain_by(&mut self.smoothing_length, keep);
+        retain_by(&mut self.pressure, keep);
+        retain_by(&mut self.sound_speed, keep);
+        retain_by(&mut self.grad_h_factor, keep);
+        retain_by(&mut self.velocity_divergence, keep);
+        retain_by(&mut self.velocity_curl, keep);
+        retain_by(&mut self.balsara, keep);
+        retain_by(&mut self.viscosity_alpha, keep);
+        retain_by(&mut self.evaluation_interval, keep);
+        retain_by(&mut self.max_signal_velocity, keep);
+        retain_by(&mut self.neighbour_timesteps, keep);
+        retain_by(&mut self.acceleration, keep);
+        retain_by(&mut self.neighbour_count, keep);
+    }
 }
 
 impl GravityFields {
@@ -251,6 +276,12 @@ impl GravityFields {
         permute(&mut self.potential, order);
         permute(&mut self.external_potential, order);
     }
+
+    fn retain(&mut self, keep: &[bool]) {
+        retain_by(&mut self.acceleration, keep);
+        retain_by(&mut self.potential, keep);
+        retain_by(&mut self.external_potential, keep);
+    }
 }
 
 /// `v[k] ← v[order[k]]`.
@@ -258,6 +289,16 @@ fn permute<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
     debug_assert_eq!(v.len(), order.len());
     let permuted: Vec<T> = order.iter().map(|&k| v[k as usize]).collect();
     *v = permuted;
+}
+
+/// Keeps the entries `k` with `keep[k]`, in their order.
+fn retain_by<T>(v: &mut Vec<T>, keep: &[bool]) {
+    debug_assert_eq!(v.len(), keep.len());
+    let mut k = 0;
+    v.retain(|_| {
+        k += 1;
+        keep[k - 1]
+    });
 }
 
 impl Particles {
@@ -370,6 +411,75 @@ impl Particles {
         }
     }
 
+    /// Removes the particles `i` with `!keep[i]` (one flag per particle), keeping the order of
+    /// the others and every kind block and kind field consistent. Used when gas is accreted or
+    /// turned into sinks; the caller's force and timestep state no longer matches afterwards
+    /// (the run loop re-evaluates forces when a source term reports a change).
+    pub fn retain(&mut self, keep: &[bool]) {
+        assert_eq!(keep.len(), self.len(), "one flag per particle");
+        // The blocks as they stand, before any count changes.
+        let ranges = Kind::ALL.map(|kind| self.range(kind));
+        for (kind, r) in Kind::ALL.into_iter().zip(ranges) {
+            let kept = keep[r.clone()].iter().filter(|&&k| k).count();
+            if let (Kind::Gas, Some(g)) = (kind, &mut self.gas) {
+                g.retain(&keep[r.clone()]);
+            }
+            if let (Kind::Sink, Some(s)) = (kind, &mut self.sinks) {
+                s.retain(&keep[r.clone()]);
+            }
+            self.counts[kind.index()] = kept;
+        }
+        retain_by(&mut self.ids, keep);
+        retain_by(&mut self.positions, keep);
+        retain_by(&mut self.velocities, keep);
+        retain_by(&mut self.masses, keep);
+        retain_by(&mut self.accelerations, keep);
+        if !self.timesteps.is_empty() {
+            retain_by(&mut self.timesteps, keep);
+        }
+        if let Some(g) = &mut self.gravity {
+            g.retain(keep);
+        }
+    }
+
+    /// Appends a sink (the sink block is last, so the layout is kept) with identifier `id`,
+    /// nothing accreted yet, and returns its global index. Its acceleration and gravity fields
+    /// are zero and its time step unset until the next force evaluation.
+    pub fn push_sink(
+        &mut self,
+        id: u64,
+        position: DVec3,
+        velocity: DVec3,
+        mass: f64,
+        accretion_radius: f64,
+        spin: DVec3,
+    ) -> usize {
+        self.ids.push(id);
+        self.positions.push(position);
+        self.velocities.push(velocity);
+        self.masses.push(mass);
+        self.accelerations.push(DVec3::ZERO);
+        if !self.timesteps.is_empty() {
+            self.timesteps.push(f64::INFINITY);
+        }
+        if let Some(g) = &mut self.gravity {
+            g.acceleration.push(DVec3::ZERO);
+            g.potential.push(0.0);
+            g.external_potential.push(0.0);
+        }
+        let sinks = self.sinks.get_or_insert_with(|| SinkFields::new(Vec::new()));
+        sinks.accretion_radius.push(accretion_radius);
+        sinks.accreted_mass.push(0.0);
+        sinks.spin.push(spin);
+        self.counts[Kind::Sink.index()] += 1;
+        self.len() - 1
+    }
+
+    /// An identifier no particle has yet (one more than the largest).
+    pub fn unused_id(&self) -> u64 {
+        self.ids.iter().max().map_or(0, |m| m + 1)
+    }
+
     /// Checks the fields every solver relies on: finite positions and velocities, positive
     /// finite masses, and (for gas) finite non-negative internal energy and positive finite
     /// smoothing lengths, and kind fields sized to their blocks. Returns the first offending
@@ -454,6 +564,38 @@ mod tests {
         let gas = p.gas.as_ref().unwrap();
         assert_eq!(gas.internal_energy, vec![30.0, 10.0, 20.0]);
         assert_eq!(gas.smoothing_length, vec![0.3, 0.1, 0.2]);
+    }
+
+    #[test]
+    fn retain_and_push_sink_keep_blocks_and_fields_together() {
+        // Three gas, one collisionless; remove the middle gas particle, then add a sink.
+        let n = 4;
+        let mut p = Particles::with_kinds(
+            (0..n).map(|i| DVec3::splat(i as f64)).collect(),
+            vec![DVec3::ZERO; n],
+            (1..=n).map(|m| m as f64).collect(),
+            [3, 1, 0],
+        );
+        p.gas = Some(GasFields::new(vec![10.0, 20.0, 30.0], vec![0.1, 0.2, 0.3]));
+        p.gravity = Some(GravityFields::new(n));
+        p.retain(&[true, false, true, true]);
+        assert_eq!(p.counts(), [2, 1, 0]);
+        assert_eq!(p.ids, vec![0, 2, 3]);
+        assert_eq!(p.masses, vec![1.0, 3.0, 4.0]);
+        assert_eq!(p.gas.as_ref().unwrap().internal_energy, vec![10.0, 30.0]);
+        assert_eq!(p.gravity.as_ref().unwrap().potential.len(), 3);
+        let id = p.unused_id();
+        assert_eq!(id, 4);
+        let k = p.push_sink(id, DVec3::ONE, DVec3::X, 2.0, 0.5, DVec3::Z);
+        assert_eq!((k, p.counts()), (3, [2, 1, 1]));
+        assert_eq!(p.kind_of(3), Kind::Sink);
+        assert_eq!(p.sinks.as_ref().unwrap().spin, vec![DVec3::Z]);
+        p.validate().unwrap();
+        // Removing the collisionless particle keeps the sink's fields with the sink.
+        p.retain(&[true, true, false, true]);
+        assert_eq!(p.counts(), [2, 0, 1]);
+        assert_eq!(p.ids, vec![0, 2, 4]);
+        p.validate().unwrap();
     }
 
     #[test]

@@ -252,7 +252,8 @@ pub trait ForceModel {
 ///    force evaluation;
 /// 3. [`SourceTerms::after_step`] once the step is complete and every particle is
 ///    synchronised: the place to create, remove or merge particles. If it reports a change,
-///    the driver re-sorts the particles and re-evaluates the forces before the next step.
+///    the driver re-sorts the particles and re-evaluates the forces before the next step;
+/// 4. [`SourceTerms::summary`] once at the end of the run, for its report.
 pub trait SourceTerms: Send {
     /// Short name for reports.
     fn name(&self) -> &str {
@@ -277,6 +278,11 @@ pub trait SourceTerms: Send {
     /// particle set changed.
     fn after_step(&mut self, _particles: &mut Particles, _time: f64, _work: &mut WorkLog) -> Result<bool, CoreError> {
         Ok(false)
+    }
+
+    /// A report for the end of the run (what the source did, what it refused), if any.
+    fn summary(&self) -> Option<String> {
+        None
     }
 }
 
@@ -314,6 +320,11 @@ impl SourceTerms for Vec<Box<dyn SourceTerms>> {
             changed |= s.after_step(particles, time, work)?;
         }
         Ok(changed)
+    }
+
+    fn summary(&self) -> Option<String> {
+        let parts: Vec<String> = self.iter().filter_map(|s| s.summary()).collect();
+        (!parts.is_empty()).then(|| parts.join("\n"))
     }
 }
 

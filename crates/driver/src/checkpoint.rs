@@ -16,6 +16,7 @@
 
 use crate::error::{Error, Result};
 use crate::scene::Scene;
+use crate::simulation::SinkRow;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use treesph_analysis::diagnostics::Diagnostics;
@@ -24,7 +25,7 @@ use treesph_core::{Particles, WorkLog};
 /// First bytes of every checkpoint.
 pub const MAGIC: &[u8; 8] = b"TSPHCKPT";
 /// Version of the layout below the magic; bumped whenever the state's fields change.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// The checkpoint's file name in a run directory.
 pub const FILE_NAME: &str = "checkpoint.treesph";
 
@@ -41,6 +42,8 @@ pub struct State {
     pub diagnostics: Vec<Diagnostics>,
     /// Time-step histogram so far (individual steps).
     pub timestep_bins: Vec<(f64, Vec<u64>)>,
+    /// Rows of `sinks.csv` so far.
+    pub sink_history: Vec<SinkRow>,
     /// Work log (times and counters).
     pub work: WorkLog,
     /// Whether the gravity fields hold the previous evaluation's acceleration.
@@ -64,6 +67,8 @@ pub struct StateRef<'a> {
     pub diagnostics: &'a [Diagnostics],
     /// Time-step histogram so far.
     pub timestep_bins: &'a [(f64, Vec<u64>)],
+    /// Rows of `sinks.csv` so far.
+    pub sink_history: &'a [SinkRow],
     /// Work log.
     pub work: &'a WorkLog,
     /// Whether the gravity fields hold a previous acceleration.

@@ -41,6 +41,10 @@ pub struct Scene {
     /// A fixed external potential (alone or on top of self-gravity).
     #[serde(default)]
     pub external_potential: Option<ExternalPotential>,
+    /// Sink particles: creation from collapsing gas and accretion (needs gravity and hydro);
+    /// absent = none form (sinks in the initial conditions then only feel and exert gravity).
+    #[serde(default)]
+    pub sinks: Option<treesph_sinks::SinkParams>,
     /// The integrator's step bounds (the physical criteria belong to the hydro and gravity
     /// blocks).
     #[serde(default)]
@@ -218,6 +222,16 @@ impl Scene {
         }
         if let Some(h) = &self.hydro {
             block("hydro", h.validate())?;
+        }
+        if let Some(sinks) = &self.sinks {
+            block("sinks", sinks.validate())?;
+            if self.gravity.is_none() {
+                return Err(Error::field(
+                    "sinks",
+                    "sink particles need self-gravity (their creation tests and accretion measure binding energies): \
+                     add a gravity block",
+                ));
+            }
         }
         if self.gravity.is_none() && self.hydro.is_none() && self.external_potential.is_none() {
             return Err(Error::field(

@@ -49,6 +49,8 @@ pub struct Simulation {
     /// With individual steps: after each macro step, its end time and how many particles took
     /// each step `max_step / 2^k` (index k).
     pub timestep_bins: Vec<(f64, Vec<u64>)>,
+    /// At each diagnostics time with sinks present, one row per sink (`sinks.csv`).
+    pub sink_history: Vec<SinkRow>,
     /// Set to ask the run to stop at the next step boundary, after writing its checkpoint
     /// (the `treesph` binary sets it on SIGINT and SIGTERM).
     pub stop: Arc<AtomicBool>,
@@ -175,13 +177,14 @@ pub fn particles_from(ic: InitialConditions, scene: &Scene, work: &mut WorkLog) 
         // The self-gravity step √(2ηε/|a|) needs a length: gas has its smoothing length, but
         // a collisionless or sink particle in Newtonian gravity has none, and its step would
         // be left to max_step alone.
-        if gravity.softening == 0.0 && counts[1] + counts[2] > 0 {
+        // Sinks take their own step from the sinks block when there is one.
+        let unstepped = counts[1] + if scene.sinks.is_some() { 0 } else { counts[2] };
+        if gravity.softening == 0.0 && unstepped > 0 {
             return Err(Error::field(
                 "gravity.softening",
                 format!(
-                    "0 leaves the {} collisionless and sink particles without a gravity time step \
-                     (dt = sqrt(2 eta softening / |a|)): give a softening > 0",
-                    counts[1] + counts[2]
+                    "0 leaves the {unstepped} collisionless and sink particles without a gravity time step \
+                     (dt = sqrt(2 eta softening / |a|)): give a softening > 0 (or a sinks block, which steps sinks)"
                 ),
             ));
         }
@@ -268,11 +271,25 @@ impl Simulation {
         }
         let hydro = scene.hydro.map(make_scheme);
         let criteria = scene.integrator;
+        let mut sources: Vec<Box<dyn SourceTerms>> = Vec::new();
+        if let (Some(params), Some(gravity)) = (scene.sinks, scene.gravity) {
+            let evolves_u = scene.hydro.is_some_and(|h| h.eos.evolves_internal_energy());
+            let physics = treesph_sinks::SinkPhysics {
+                gravitational_constant: gravity.gravitational_constant,
+                softening: gravity.softening,
+                thermal: if evolves_u {
+                    treesph_sinks::ThermalEnergy::Specific
+                } else {
+                    treesph_sinks::ThermalEnergy::FromPressure
+                },
+            };
+            sources.push(Box::new(treesph_sinks::SinkParticles::new(params, physics)));
+        }
         Self {
             scene,
             particles,
             physics: Physics::new(gravity, hydro),
-            sources: Vec::new(),
+            sources,
             integrator: Leapfrog::new(),
             individual: (criteria.timesteps == TimestepMode::Individual)
                 .then(|| HierarchicalLeapfrog::new(criteria.limiter)),
@@ -282,6 +299,7 @@ impl Simulation {
             work,
             diagnostics: Vec::new(),
             timestep_bins: Vec::new(),
+            sink_history: Vec::new(),
             stop: Arc::new(AtomicBool::new(false)),
             macro_step_start: Vec::new(),
             started: false,
@@ -304,6 +322,7 @@ impl Simulation {
             particles: &self.particles,
             diagnostics: &self.diagnostics,
             timestep_bins: &self.timestep_bins,
+            sink_history: &self.sink_history,
             work: &self.work,
             has_previous_gravity: self.physics.has_previous_gravity(),
             wall_seconds: self.wall_start.elapsed().as_secs_f64(),
@@ -324,6 +343,7 @@ impl Simulation {
         sim.step = state.step;
         sim.diagnostics = state.diagnostics;
         sim.timestep_bins = state.timestep_bins;
+        sim.sink_history = state.sink_history;
         sim.physics.set_previous_gravity(state.has_previous_gravity);
         sim.wall_start = Instant::now()
             .checked_sub(std::time::Duration::from_secs_f64(state.wall_seconds.max(0.0)))
@@ -377,6 +397,20 @@ impl Simulation {
             d.total = d.kinetic + d.thermal + d.potential;
         }
         self.diagnostics.push(d);
+        if let Some(sinks) = &self.particles.sinks {
+            let p = &self.particles;
+            for (k, i) in p.range(Kind::Sink).enumerate() {
+                self.sink_history.push(SinkRow {
+                    time: self.time,
+                    id: p.ids[i],
+                    mass: p.masses[i],
+                    position: p.positions[i],
+                    velocity: p.velocities[i],
+                    spin: sinks.spin[k],
+                    accreted_mass: sinks.accreted_mass[k],
+                });
+            }
+        }
     }
 
     /// Counts the particles per step `max_step / 2^k` (steps of a shortened last macro step
@@ -650,6 +684,11 @@ impl Simulation {
             write_atomically(&path, timestep_bins_csv(self.criteria.max_step, &self.timestep_bins).as_bytes())?;
             files.push(path);
         }
+        if !self.sink_history.is_empty() {
+            let path = out_dir.join("sinks.csv");
+            write_atomically(&path, sinks_csv(&self.sink_history).as_bytes())?;
+            files.push(path);
+        }
         if let Some(p) = &profiles {
             let path = out_dir.join("profiles.csv");
             write_atomically(&path, p.to_csv().as_bytes())?;
@@ -678,6 +717,44 @@ impl Simulation {
     pub fn gamma(&self) -> f64 {
         scene_gamma(&self.scene)
     }
+}
+
+/// One sink at one diagnostics time (a row of `sinks.csv`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SinkRow {
+    /// Time.
+    pub time: f64,
+    /// Particle identifier.
+    pub id: u64,
+    /// Mass.
+    pub mass: f64,
+    /// Position.
+    pub position: DVec3,
+    /// Velocity.
+    pub velocity: DVec3,
+    /// Spin angular momentum.
+    pub spin: DVec3,
+    /// Mass accreted since creation.
+    pub accreted_mass: f64,
+}
+
+/// `sinks.csv`: time, id, mass, position, velocity, spin, accreted mass.
+fn sinks_csv(rows: &[SinkRow]) -> String {
+    let mut out = String::from("time,id,mass,x,y,z,vx,vy,vz,spin_x,spin_y,spin_z,accreted_mass\n");
+    for r in rows {
+        let v = |a: DVec3| format!("{:.9e},{:.9e},{:.9e}", a.x, a.y, a.z);
+        out.push_str(&format!(
+            "{:.9e},{},{:.9e},{},{},{},{:.9e}\n",
+            r.time,
+            r.id,
+            r.mass,
+            v(r.position),
+            v(r.velocity),
+            v(r.spin),
+            r.accreted_mass
+        ));
+    }
+    out
 }
 
 /// `timestep_bins.csv`: time, then particles per step `max_step / 2^k` for k = 0, 1, ...

@@ -1,0 +1,255 @@
+//! # treesph-sinks
+//!
+//! Owns sink particles (Bate, Bonnell & Price 1995, "BBP95"): point masses that replace gas
+//! which has collapsed beyond what the simulation resolves, and that go on accreting the gas
+//! falling into them. It runs as a [`SourceTerms`] after each step (at synchronised times, so
+//! every particle is active there): first accretion onto the existing sinks, then at most one
+//! new sink from the densest gas. It also limits the sinks' own time steps.
+//!
+//! It reads the particle store only (gas density, smoothing length, `∇·v`, internal energy or
+//! pressure; the gravitational potential per unit mass; positions, velocities, masses) and must
+//! not know about the hydro scheme, the tree, or the integrator. Gravity between sinks and gas
+//! is the gravity solver's (sinks are a particle kind it acts on); this crate only takes the
+//! softening from it, to measure a clump's binding energy with the forces the clump feels.
+//!
+//! ## Conventions
+//! `h` is the kernel **support radius** here as everywhere in treesph. Phantom and BBP95 write
+//! `h` for half of it (the cubic spline's support is `2h` there), so Phantom's "within `2h`" is
+//! "within `h`" here and its `h ≤ h_acc / 2` is `h ≤ h_acc` here.
+//!
+//! ## Creation (BBP95 §2.2, in the order Phantom's `ptmass_create` applies the tests)
+//! The candidate is the densest gas particle above `density_threshold` that lies farther than
+//! `exclusion_radius` from every sink. Its clump is the gas within its `h` (itself included);
+//! positions and velocities are taken relative to the candidate. It becomes a sink only if
+//! 1. `∇·v ≤ 0` at the candidate ([`Refusal::Expanding`]);
+//! 2. `h ≤ h_acc` ([`Refusal::WideKernel`]);
+//! 3. every clump member is active ([`Refusal::InactiveNeighbours`]);
+//! 4. `α = E_th / |E_pot| ≤ ½` ([`Refusal::Hot`]);
+//! 5. `α + β ≤ 1`, `β = E_rot / |E_pot|` ([`Refusal::Rotating`]);
+//! 6. the candidate's potential is the lowest of the clump ([`Refusal::NotPotentialMinimum`]);
+//! 7. `E_kin + E_th + E_pot < 0` ([`Refusal::Unbound`]).
+//!
+//! `E_kin = ½ Σ m |Δv|²`; `E_rot = |(E_x, E_y, E_z)|` with `E_x = ½ Σ m (Δy Δv_z − Δz Δv_y)² /
+//! (Δy² + Δz²)` and cyclically (the rotational energy about each axis through the candidate);
+//! `E_th = Σ m u` when the equation of state evolves `u`, else `Σ m · 1.5 P/ρ` (Phantom's
+//! choice for isothermal and barotropic gas); `E_pot` is the clump's own pairwise energy with
+//! the gravity solver's softening. The whole clump is absorbed into the new sink.
+//!
+//! ## Accretion (BBP95 §2.3)
+//! A gas particle inside `f_acc · h_acc` of a sink is accreted unconditionally; between
+//! `f_acc · h_acc` and `h_acc` only if it is bound to the sink (`½|Δv|² − G M / r < 0`), more
+//! bound to it than to any sink before it, and its specific angular momentum about the sink is
+//! below `√(G M h_acc)` (it would not orbit outside `h_acc`). The sink takes the accreted mass,
+//! moves to the centre of mass, takes the momentum, and keeps the angular momentum the gas had
+//! about the new centre of mass as spin, so that mass, momentum and angular momentum are
+//! conserved to round-off ([`SinkState::absorb`]).
+
+mod accretion;
+mod creation;
+#[cfg(test)]
+mod tests;
+
+pub use accretion::{accretion_targets, SinkState};
+pub use creation::{candidate, examine, Clump, ClumpEnergies, Refusal, SinkPhysics, ThermalEnergy};
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use treesph_core::{non_negative, positive, CoreError, FieldError, Kind, Particles, SourceTerms, WorkLog};
+
+fn default_inner_fraction() -> f64 {
+    // Phantom's default f_acc.
+    0.8
+}
+fn default_timestep_factor() -> f64 {
+    // Phantom's sink step with the leapfrog: C_force × dtfacphi = 0.25 × 0.05.
+    0.0125
+}
+fn yes() -> bool {
+    true
+}
+
+/// Parameters of sink particles (the scene's `sinks` block).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SinkParams {
+    /// Density above which gas may become a sink, ρ_crit (code units; Phantom's default is
+    /// 10⁻¹⁰ g cm⁻³).
+    pub density_threshold: f64,
+    /// Accretion radius h_acc of new sinks (code length units).
+    pub accretion_radius: f64,
+    /// No sink forms within this distance of an existing one, r_crit (default: 2 h_acc, the
+    /// smallest value Phantom accepts without a warning).
+    #[serde(default)]
+    pub exclusion_radius: Option<f64>,
+    /// Gas inside `inner_fraction × h_acc` is accreted without tests, f_acc (default 0.8).
+    #[serde(default = "default_inner_fraction")]
+    pub inner_fraction: f64,
+    /// A sink's step is at most `timestep_factor × √|φ| / |a|` (default 0.0125, Phantom's).
+    #[serde(default = "default_timestep_factor")]
+    pub timestep_factor: f64,
+    /// Whether new sinks form (false: only sinks of the initial conditions accrete).
+    #[serde(default = "yes")]
+    pub create: bool,
+}
+
+impl SinkParams {
+    /// r_crit, with its default.
+    pub fn exclusion_radius(&self) -> f64 {
+        self.exclusion_radius.unwrap_or(2.0 * self.accretion_radius)
+    }
+
+    /// Range checks; the error names the field.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        positive("density_threshold", self.density_threshold)?;
+        positive("accretion_radius", self.accretion_radius)?;
+        if let Some(r) = self.exclusion_radius {
+            non_negative("exclusion_radius", r)?;
+        }
+        positive("timestep_factor", self.timestep_factor)?;
+        if !(self.inner_fraction > 0.0 && self.inner_fraction <= 1.0) {
+            return Err(FieldError::new("inner_fraction", format!("must lie in (0, 1], got {}", self.inner_fraction)));
+        }
+        Ok(())
+    }
+}
+
+/// One sink event, for `sinks.csv` and the end-of-run report.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SinkEvent {
+    /// Time of the event.
+    pub time: f64,
+    /// Identifier of the sink.
+    pub id: u64,
+    /// Gas particles it absorbed.
+    pub absorbed: usize,
+    /// Whether it was created (else it accreted).
+    pub created: bool,
+}
+
+/// Sink creation and accretion as a source term.
+#[derive(Debug, Clone)]
+pub struct SinkParticles {
+    /// Parameters.
+    pub params: SinkParams,
+    /// What the energies are measured with.
+    pub physics: SinkPhysics,
+    /// Refusals per creation test, in [`Refusal::ALL`] order.
+    pub refusals: [u64; Refusal::ALL.len()],
+    /// Candidates closer than r_crit to a sink (not a refusal: they are never examined).
+    pub excluded: u64,
+    /// Creations and accretions, in order.
+    pub events: Vec<SinkEvent>,
+}
+
+impl SinkParticles {
+    /// Sinks with parameters `params`, energies measured with `physics`.
+    pub fn new(params: SinkParams, physics: SinkPhysics) -> Self {
+        Self { params, physics, refusals: [0; Refusal::ALL.len()], excluded: 0, events: Vec::new() }
+    }
+
+    /// The refusal counts as a table (one line per test), for the end of a run.
+    pub fn refusal_table(&self) -> String {
+        let mut table = String::from("sink creation test             refusals\n");
+        for (r, n) in Refusal::ALL.iter().zip(self.refusals) {
+            table.push_str(&format!("{:<30} {n:>8}\n", r.describe()));
+        }
+        table.push_str(&format!("{:<30} {:>8}\n", "(within r_crit of a sink)", self.excluded));
+        table
+    }
+
+    /// Accretes gas onto the existing sinks; returns how many gas particles were accreted.
+    pub fn accrete(&mut self, particles: &mut Particles, time: f64) -> usize {
+        if particles.count(Kind::Sink) == 0 || particles.count(Kind::Gas) == 0 {
+            return 0;
+        }
+        let targets = accretion_targets(particles, self.params.inner_fraction, self.physics.gravitational_constant);
+        let sinks = particles.range(Kind::Sink);
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); sinks.len()];
+        for (i, t) in targets.iter().enumerate() {
+            if let Some(k) = t {
+                members[*k].push(i);
+            }
+        }
+        let mut keep = vec![true; particles.len()];
+        let mut accreted = 0;
+        for (k, list) in members.iter().enumerate().filter(|(_, l)| !l.is_empty()) {
+            let s = sinks.start + k;
+            let state = SinkState::of(particles, s).absorb(particles, list);
+            state.store(particles, s);
+            for &i in list {
+                keep[i] = false;
+            }
+            accreted += list.len();
+            self.events.push(SinkEvent { time, id: particles.ids[s], absorbed: list.len(), created: false });
+        }
+        if accreted > 0 {
+            particles.retain(&keep);
+        }
+        accreted
+    }
+
+    /// Examines the candidate (if any) and turns its clump into a sink if it passes every test.
+    /// `active` flags the particles active now (`None`: all of them). Returns whether a sink
+    /// formed.
+    pub fn create(&mut self, particles: &mut Particles, time: f64, active: Option<&[bool]>) -> bool {
+        if !self.params.create || particles.count(Kind::Gas) == 0 || particles.gravity.is_none() {
+            return false;
+        }
+        let Some(c) = candidate(particles, &self.params, &mut self.excluded) else { return false };
+        let clump = match examine(particles, c, &self.params, &self.physics, active) {
+            Ok(clump) => clump,
+            Err(refusal) => {
+                self.refusals[refusal as usize] += 1;
+                return false;
+            }
+        };
+        let state = SinkState::at(particles.positions[c]).absorb(particles, &clump.members);
+        let id = particles.unused_id();
+        let mut keep = vec![true; particles.len()];
+        for &i in &clump.members {
+            keep[i] = false;
+        }
+        particles.retain(&keep);
+        particles.push_sink(id, state.position, state.velocity, state.mass, self.params.accretion_radius, state.spin);
+        self.events.push(SinkEvent { time, id, absorbed: clump.members.len(), created: true });
+        true
+    }
+}
+
+impl SourceTerms for SinkParticles {
+    fn name(&self) -> &str {
+        "sink particles"
+    }
+
+    fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
+        // dt ≤ C √|φ| / |a| for each sink (Phantom's `dtsinksink`): a fraction of the time in
+        // which the acceleration changes the velocity by the local escape speed's order.
+        let Some(gravity) = &particles.gravity else { return };
+        for i in particles.range(Kind::Sink) {
+            let a = particles.accelerations[i].length();
+            let phi = gravity.potential[i].abs();
+            if a > 0.0 && phi > 0.0 {
+                limits[i] = limits[i].min(self.params.timestep_factor * phi.sqrt() / a);
+            }
+        }
+    }
+
+    fn after_step(&mut self, particles: &mut Particles, time: f64, _work: &mut WorkLog) -> Result<bool, CoreError> {
+        let accreted = self.accrete(particles, time);
+        // At the end of a (macro) step every particle is synchronised, hence active.
+        let created = self.create(particles, time, None);
+        if accreted > 0 || created {
+            particles.validate()?;
+        }
+        Ok(accreted > 0 || created)
+    }
+
+    fn summary(&self) -> Option<String> {
+        let created = self.events.iter().filter(|e| e.created).count();
+        let accreted: usize = self.events.iter().filter(|e| !e.created).map(|e| e.absorbed).sum();
+        Some(format!(
+            "sinks: {created} created, {accreted} gas particles accreted after creation\n{}",
+            self.refusal_table()
+        ))
+    }
+}

@@ -1,0 +1,295 @@
+//! Unit tests: Phantom's accretion and creation tests as truths (conservation to round-off),
+//! and one refusal per creation test.
+
+use crate::*;
+use glam::DVec3;
+use treesph_core::{Domain, GasFields, GravityFields, HydroInput, Kind, Particles, Targets, WorkLog};
+use treesph_hydro::{make_scheme, SphParams};
+use treesph_kernels::KernelKind;
+
+/// Mass, momentum and angular momentum about the origin of everything, sink spins included.
+fn totals(p: &Particles) -> (f64, DVec3, DVec3) {
+    let mut mass = 0.0;
+    let mut momentum = DVec3::ZERO;
+    let mut angular = DVec3::ZERO;
+    for i in 0..p.len() {
+        mass += p.masses[i];
+        momentum += p.masses[i] * p.velocities[i];
+        angular += p.masses[i] * p.positions[i].cross(p.velocities[i]);
+    }
+    if let Some(s) = &p.sinks {
+        angular += s.spin.iter().copied().sum::<DVec3>();
+    }
+    (mass, momentum, angular)
+}
+
+/// The scale of the angular momentum sum, `Σ m |r × v|`, for relative round-off bounds.
+fn angular_scale(p: &Particles) -> f64 {
+    (0..p.len()).map(|i| p.masses[i] * p.positions[i].cross(p.velocities[i]).length()).sum()
+}
+
+fn params(accretion_radius: f64) -> SinkParams {
+    SinkParams {
+        density_threshold: 1.0,
+        accretion_radius,
+        exclusion_radius: None,
+        inner_fraction: 0.8,
+        timestep_factor: 0.0125,
+        create: true,
+    }
+}
+
+const NEWTONIAN: SinkPhysics =
+    SinkPhysics { gravitational_constant: 1.0, softening: 0.0, thermal: ThermalEnergy::Specific };
+
+/// Phantom's `test_accretion` case 1: a sink of mass 10 at (1, 1, 1) moving at −40 in each
+/// component swallows two gas particles of mass 5 at (5, 5, 5) with velocities (40, 40, −10)
+/// and (120, 120, −30) (f_acc = 1): the sink ends at (3, 3, 3) with velocity (20, 20, −30).
+#[test]
+fn accretion_takes_the_centre_of_mass_and_momentum_of_what_it_swallows() {
+    let mut p = Particles::with_kinds(
+        vec![DVec3::splat(5.0), DVec3::splat(5.0), DVec3::ONE],
+        vec![DVec3::new(40.0, 40.0, -10.0), DVec3::new(120.0, 120.0, -30.0), DVec3::splat(-40.0)],
+        vec![5.0, 5.0, 10.0],
+        [2, 0, 1],
+    );
+    p.gas = Some(GasFields::new(vec![0.0; 2], vec![0.1; 2]));
+    p.sinks = Some(treesph_core::SinkFields::new(vec![20.0]));
+    let before = totals(&p);
+    let mut sinks = SinkParticles::new(SinkParams { inner_fraction: 1.0, ..params(20.0) }, NEWTONIAN);
+    assert_eq!(sinks.accrete(&mut p, 0.0), 2);
+    assert_eq!(p.counts(), [0, 0, 1]);
+    // 10·1 + 5·5 + 5·5 = 60 over 20, exactly representable: bar is exact equality.
+    assert_eq!(p.positions[0], DVec3::splat(3.0));
+    assert_eq!(p.velocities[0], DVec3::new(20.0, 20.0, -30.0));
+    assert_eq!(p.masses[0], 20.0);
+    assert_eq!(p.sinks.as_ref().unwrap().accreted_mass[0], 10.0);
+    let after = totals(&p);
+    assert_eq!(after.0, before.0);
+    assert!((after.1 - before.1).length() <= 1e-15 * 1200.0, "momentum {:?} -> {:?}", before.1, after.1);
+    // Phantom's bar for angular momentum: 1e-14 relative.
+    assert!((after.2 - before.2).length() <= 1e-14 * 4000.0, "angular momentum {:?} -> {:?}", before.2, after.2);
+}
+
+/// A sink in a random cloud (Phantom's cases 2 and 3 eat part of a disc): mass, momentum and
+/// angular momentum (orbital plus spin) are conserved to round-off (1e-14 of Σ m|r × v|, the
+/// bar Phantom sets), and each particle in the outer shell is accreted only if bound with low
+/// enough angular momentum.
+#[test]
+fn partial_accretion_conserves_angular_momentum_to_round_off() {
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+    let mut rng = StdRng::seed_from_u64(3);
+    let n = 1000;
+    let h_acc = 0.3;
+    let sink_position = DVec3::new(0.2, -0.1, 0.05);
+    let sink_velocity = DVec3::new(0.1, 0.3, -0.2);
+    let mut positions: Vec<DVec3> = (0..n)
+        .map(|_| {
+            sink_position + DVec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0))
+        })
+        .collect();
+    let mut velocities: Vec<DVec3> = (0..n)
+        .map(|_| {
+            sink_velocity + DVec3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0))
+        })
+        .collect();
+    let mut masses: Vec<f64> = (0..n).map(|_| rng.gen_range(0.5..1.5) * 1e-3).collect();
+    positions.push(sink_position);
+    velocities.push(sink_velocity);
+    masses.push(1.0);
+    let mut p = Particles::with_kinds(positions, velocities, masses, [n, 0, 1]);
+    p.gas = Some(GasFields::new(vec![0.0; n], vec![0.05; n]));
+    p.sinks = Some(treesph_core::SinkFields::new(vec![h_acc]));
+    p.sinks.as_mut().unwrap().spin[0] = DVec3::new(1e-3, -2e-3, 5e-4);
+    // The expected verdict for each gas particle, from the criteria written out directly.
+    let expected: Vec<bool> = (0..n)
+        .map(|j| {
+            let d = p.positions[j] - sink_position;
+            let u = p.velocities[j] - sink_velocity;
+            let r = d.length();
+            r < 0.8 * h_acc || (r < h_acc && 0.5 * u.length_squared() < 1.0 / r && d.cross(u).length_squared() < h_acc)
+        })
+        .collect();
+    let accreted = expected.iter().filter(|&&a| a).count();
+    let conditional = (0..n)
+        .filter(|&j| {
+            let r = (p.positions[j] - sink_position).length();
+            r >= 0.8 * h_acc && r < h_acc
+        })
+        .count();
+    let refused_in_shell = conditional
+        - expected
+            .iter()
+            .enumerate()
+            .filter(|(j, &a)| a && (p.positions[*j] - sink_position).length() >= 0.8 * h_acc)
+            .count();
+    // The cloud must exercise both outcomes in the outer shell, or the test proves nothing.
+    assert!(refused_in_shell > 0 && conditional > refused_in_shell, "shell: {conditional}, refused {refused_in_shell}");
+    let targets = accretion_targets(&p, 0.8, 1.0);
+    assert_eq!(targets.iter().map(|t| t.is_some()).collect::<Vec<_>>(), expected);
+    let before = totals(&p);
+    let scale = angular_scale(&p);
+    let momentum_scale: f64 = (0..p.len()).map(|i| p.masses[i] * p.velocities[i].length()).sum();
+    let mut sinks = SinkParticles::new(params(h_acc), NEWTONIAN);
+    assert_eq!(sinks.accrete(&mut p, 0.0), accreted);
+    assert_eq!(p.count(Kind::Gas), n - accreted);
+    let after = totals(&p);
+    assert!((after.0 - before.0).abs() <= 1e-15 * before.0);
+    assert!((after.1 - before.1).length() <= 2e-15 * momentum_scale, "momentum {:?} -> {:?}", before.1, after.1);
+    assert!((after.2 - before.2).length() <= 1e-14 * scale, "angular momentum {:?} -> {:?}", before.2, after.2);
+}
+
+/// A gas sphere for the creation tests: a cubic lattice of spacing 0.05 inside radius 0.2
+/// (Phantom's `test_createsink` set-up, mass 1, G = 1), squeezed radially (r → 0.2 (r/0.2)^1.5)
+/// so that the central particle is the densest, moving with `velocity(r)` and with specific
+/// internal energy `u`. Density, h and ∇·v come from the SPH density loop; the potential from a
+/// direct sum (ε = 0).
+fn sphere(velocity: impl Fn(DVec3) -> DVec3, u: f64) -> Particles {
+    let spacing = 0.05;
+    let radius = 0.2;
+    let mut positions = Vec::new();
+    for i in -4..=4 {
+        for j in -4..=4 {
+            for k in -4..=4 {
+                let x = DVec3::new(i as f64, j as f64, k as f64) * spacing;
+                if x.length() <= radius + 1e-12 {
+                    positions.push(x * (x.length() / radius).sqrt());
+                }
+            }
+        }
+    }
+    let n = positions.len();
+    let velocities: Vec<DVec3> = positions.iter().map(|&x| velocity(x)).collect();
+    let masses = vec![1.0 / n as f64; n];
+    let mut p = Particles::with_kinds(positions, velocities, masses, [n, 0, 0]);
+    let mut gas = GasFields::new(vec![u; n], vec![0.1; n]);
+    let mut scheme = make_scheme(SphParams::for_kernel(KernelKind::CubicSpline));
+    let input = HydroInput {
+        positions: &p.positions,
+        velocities: &p.velocities,
+        masses: &p.masses,
+        domain: &Domain::open(),
+        timesteps: &[],
+    };
+    scheme.compute(input, &mut gas, Targets::All, &mut WorkLog::new()).unwrap();
+    p.gas = Some(gas);
+    let mut gravity = GravityFields::new(n);
+    for i in 0..n {
+        gravity.potential[i] =
+            (0..n).filter(|&j| j != i).map(|j| -p.masses[j] / (p.positions[i] - p.positions[j]).length()).sum();
+    }
+    p.gravity = Some(gravity);
+    p
+}
+
+/// The collapsing, slowly rotating sphere every creation test starts from: infall at 0.1 r and
+/// rotation Ω = 0.2 about z (so the conservation checks below are not of zeros).
+fn collapsing(x: DVec3) -> DVec3 {
+    -0.1 * x + DVec3::new(0.0, 0.0, 0.2).cross(x)
+}
+
+fn centre(p: &Particles) -> usize {
+    (0..p.len()).min_by(|&a, &b| p.positions[a].length().total_cmp(&p.positions[b].length())).unwrap()
+}
+
+/// Phantom's `test_createsink`: exactly one sink forms, at the densest particle, and mass,
+/// momentum and angular momentum are conserved by the creation to round-off (Phantom's bar for
+/// angular momentum is 1e-10; ours is 1e-14 of Σ m|r × v|, what the update's arithmetic gives).
+#[test]
+fn one_sink_forms_in_a_collapsing_sphere_and_conserves_what_it_absorbs() {
+    let mut p = sphere(collapsing, 0.0);
+    let n = p.len();
+    let densest = (0..n)
+        .max_by(|&a, &b| p.gas.as_ref().unwrap().density[a].total_cmp(&p.gas.as_ref().unwrap().density[b]))
+        .unwrap();
+    assert_eq!(densest, centre(&p), "the squeezed lattice has its densest particle at the centre");
+    let h = p.gas.as_ref().unwrap().smoothing_length[densest];
+    let within = (0..n).filter(|&j| (p.positions[j] - p.positions[densest]).length() < h).count();
+    let before = totals(&p);
+    let scale = angular_scale(&p);
+    let momentum_scale: f64 = (0..n).map(|i| p.masses[i] * p.velocities[i].length()).sum();
+    let mut sinks = SinkParticles::new(params(0.15), NEWTONIAN);
+    assert!(h <= 0.15, "h = {h}");
+    assert!(sinks.create(&mut p, 0.0, None), "refusals: {:?}", sinks.refusals);
+    assert_eq!(p.count(Kind::Sink), 1);
+    assert_eq!(p.count(Kind::Gas), n - within);
+    // A second call finds the next densest particle within r_crit = 0.3 of the sink: no second sink.
+    assert!(!sinks.create(&mut p, 0.0, None));
+    assert_eq!(p.count(Kind::Sink), 1);
+    assert!(sinks.excluded > 0);
+    let after = totals(&p);
+    assert!((after.0 - before.0).abs() <= 1e-15, "mass {} -> {}", before.0, after.0);
+    assert!((after.1 - before.1).length() <= 1e-15 * momentum_scale, "momentum {:?} -> {:?}", before.1, after.1);
+    assert!((after.2 - before.2).length() <= 1e-14 * scale, "angular momentum {:?} -> {:?}", before.2, after.2);
+    // The spin holds the absorbed gas's angular momentum about its centre of mass: the
+    // rotation about z, so the spin points along +z.
+    let spin = p.sinks.as_ref().unwrap().spin[0];
+    assert!(spin.z > 0.0 && spin.x.abs() < 1e-12 * spin.z && spin.y.abs() < 1e-12 * spin.z, "spin {spin:?}");
+}
+
+fn refusal(p: &Particles, candidate: usize, params: &SinkParams, active: Option<&[bool]>) -> Option<Refusal> {
+    examine(p, candidate, params, &NEWTONIAN, active).err()
+}
+
+#[test]
+fn an_expanding_clump_is_refused() {
+    let p = sphere(|x| 0.1 * x, 0.0);
+    assert_eq!(refusal(&p, centre(&p), &params(0.15), None), Some(Refusal::Expanding));
+}
+
+#[test]
+fn a_clump_wider_than_the_accretion_radius_is_refused() {
+    let p = sphere(collapsing, 0.0);
+    assert_eq!(refusal(&p, centre(&p), &params(0.15), None), None, "the reference clump passes");
+    assert_eq!(refusal(&p, centre(&p), &params(0.05), None), Some(Refusal::WideKernel));
+}
+
+#[test]
+fn a_clump_with_an_inactive_neighbour_is_refused() {
+    let p = sphere(collapsing, 0.0);
+    let c = centre(&p);
+    let mut active = vec![true; p.len()];
+    let neighbour = (0..p.len()).find(|&j| j != c && (p.positions[j] - p.positions[c]).length() < 0.05).unwrap();
+    active[neighbour] = false;
+    assert_eq!(refusal(&p, c, &params(0.15), Some(&active)), Some(Refusal::InactiveNeighbours));
+}
+
+#[test]
+fn a_hot_clump_is_refused() {
+    // u = 5 puts E_th far above |E_pot| of the clump (see the energies printed on failure).
+    let p = sphere(collapsing, 5.0);
+    assert_eq!(refusal(&p, centre(&p), &params(0.15), None), Some(Refusal::Hot));
+}
+
+#[test]
+fn a_rotationally_supported_clump_is_refused() {
+    let p = sphere(|x| -0.1 * x + DVec3::new(0.0, 0.0, 60.0).cross(x), 0.0);
+    assert_eq!(refusal(&p, centre(&p), &params(0.15), None), Some(Refusal::Rotating));
+}
+
+#[test]
+fn a_candidate_off_the_potential_minimum_is_refused() {
+    let p = sphere(collapsing, 0.0);
+    let c = centre(&p);
+    let off = (0..p.len())
+        .filter(|&j| j != c)
+        .min_by(|&a, &b| p.positions[a].length().total_cmp(&p.positions[b].length()))
+        .unwrap();
+    assert_eq!(refusal(&p, off, &params(0.15), None), Some(Refusal::NotPotentialMinimum));
+}
+
+#[test]
+fn an_unbound_clump_is_refused() {
+    // Fast infall: converging (∇·v < 0), no rotation, cold, but E_kin > |E_pot|.
+    let p = sphere(|x| -60.0 * x, 0.0);
+    assert_eq!(refusal(&p, centre(&p), &params(0.15), None), Some(Refusal::Unbound));
+}
+
+#[test]
+fn sink_parameters_are_checked_by_field() {
+    let bad = SinkParams { inner_fraction: 1.5, ..params(0.1) };
+    assert_eq!(bad.validate().unwrap_err().field, "inner_fraction");
+    let bad = SinkParams { accretion_radius: -1.0, ..params(0.1) };
+    assert_eq!(bad.validate().unwrap_err().field, "accretion_radius");
+    assert_eq!(params(0.1).exclusion_radius(), 0.2);
+}
