@@ -64,3 +64,53 @@ fn a_sink_binary_keeps_its_energy_over_a_hundred_orbits() {
     let x = sim.particles.positions[sim.particles.range(Kind::Sink)].to_vec();
     assert!(x.iter().all(|p| (p.length() - 0.5).abs() < 1e-6), "radii {:?}", x);
 }
+
+/// Sinks forming in the run loop: a cold isothermal uniform sphere (M = R = G = 1, 2,176
+/// particles, c_s = 0.02) collapses in nearly free fall (t_ff = 1.11); above 20 (84× the initial
+/// density) the densest gas becomes a sink that then accretes the infall. (With an ideal gas
+/// the bounce heats the centre before it reaches the threshold, and every candidate is refused
+/// as too hot: α > ½.) Mass must be conserved to 10⁻¹² (round-off
+/// over thousands of accretion events: each adds masses once), the sinks' records must be
+/// consistent (what `sinks.csv` lists adds up to the mass that left the gas), and the Jeans
+/// monitor must run. The refusal counts are printed.
+#[test]
+fn sinks_form_and_accrete_in_a_collapsing_cold_sphere_conserving_mass() {
+    let scene = Scene::from_json(
+        r#"{
+        "name": "sink_collapse",
+        "initial_conditions": { "type": "uniform_sphere", "particles": 2000, "mass": 1.0, "radius": 1.0,
+                                "internal_energy": 0.0, "lattice": "cubic" },
+        "gravity": { "opening": { "criterion": "relative", "alpha": 0.0025, "theta": 0.5 }, "softening": 0.01 },
+        "hydro": { "neighbours": 64, "eos": { "type": "isothermal", "sound_speed": 0.02 }, "courant": 0.15 },
+        "sinks": { "density_threshold": 20.0, "accretion_radius": 0.1 },
+        "integrator": { "max_step": 0.005 },
+        "end_time": 1.15,
+        "output": { "diagnostics_interval": 0.01, "plots": false }
+    }"#,
+        "sink_collapse.json",
+    )
+    .unwrap();
+    let mut sim = Simulation::from_scene(scene).unwrap();
+    sim.start().unwrap();
+    let mass0 = sim.particles.total_mass();
+    sim.advance_to(1.15, &mut |_| {}).unwrap();
+    let p = &sim.particles;
+    let sinks = p.count(Kind::Sink);
+    let sink_mass: f64 = p.masses[p.range(Kind::Sink)].iter().sum();
+    let gas_mass: f64 = p.masses[p.range(Kind::Gas)].iter().sum();
+    eprintln!(
+        "sink collapse: {sinks} sinks holding {sink_mass:.4} of the mass, {} gas particles left; {}",
+        p.count(Kind::Gas),
+        treesph::core::SourceTerms::summary(&sim.sources).unwrap_or_default()
+    );
+    assert!(sinks >= 1, "no sink formed");
+    assert!(sink_mass > 0.5, "the sinks hold only {sink_mass} of the collapsed sphere");
+    assert!(((gas_mass + sink_mass) / mass0 - 1.0).abs() < 1e-12, "mass {mass0} -> {}", gas_mass + sink_mass);
+    // Every sink's mass is what it formed with plus what it accreted, and the last sinks.csv
+    // rows are the final sinks.
+    let last_time = sim.sink_history.last().unwrap().time;
+    let last_rows: Vec<_> = sim.sink_history.iter().filter(|r| r.time == last_time).collect();
+    assert_eq!(last_rows.len(), sinks);
+    assert!((last_rows.iter().map(|r| r.mass).sum::<f64>() - sink_mass).abs() < 1e-12);
+    assert!(!sim.jeans_history.is_empty(), "the Jeans monitor runs in self-gravitating gas");
+}

@@ -20,6 +20,7 @@ use crate::simulation::SinkRow;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use treesph_analysis::diagnostics::Diagnostics;
+use treesph_analysis::measures::JeansResolution;
 use treesph_core::{Particles, WorkLog};
 
 /// First bytes of every checkpoint.
@@ -44,6 +45,8 @@ pub struct State {
     pub timestep_bins: Vec<(f64, Vec<u64>)>,
     /// Rows of `sinks.csv` so far.
     pub sink_history: Vec<SinkRow>,
+    /// Rows of `jeans.csv` so far.
+    pub jeans_history: Vec<(f64, JeansResolution)>,
     /// Work log (times and counters).
     pub work: WorkLog,
     /// Whether the gravity fields hold the previous evaluation's acceleration.
@@ -69,6 +72,8 @@ pub struct StateRef<'a> {
     pub timestep_bins: &'a [(f64, Vec<u64>)],
     /// Rows of `sinks.csv` so far.
     pub sink_history: &'a [SinkRow],
+    /// Rows of `jeans.csv` so far.
+    pub jeans_history: &'a [(f64, JeansResolution)],
     /// Work log.
     pub work: &'a WorkLog,
     /// Whether the gravity fields hold a previous acceleration.

@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 use treesph_analysis::diagnostics::{csv, Diagnostics};
+use treesph_analysis::measures::{jeans_resolution, JeansResolution};
 use treesph_core::{
     Counter, ForceModel, GasFields, GravitySolver, Kind, Module, Particles, SourceTerms, Targets, WorkLog,
 };
@@ -51,6 +52,9 @@ pub struct Simulation {
     pub timestep_bins: Vec<(f64, Vec<u64>)>,
     /// At each diagnostics time with sinks present, one row per sink (`sinks.csv`).
     pub sink_history: Vec<SinkRow>,
+    /// At each diagnostics time of a self-gravitating gas scene, how well the Jeans mass is
+    /// resolved (`jeans.csv`).
+    pub jeans_history: Vec<(f64, JeansResolution)>,
     /// Set to ask the run to stop at the next step boundary, after writing its checkpoint
     /// (the `treesph` binary sets it on SIGINT and SIGTERM).
     pub stop: Arc<AtomicBool>,
@@ -300,6 +304,7 @@ impl Simulation {
             diagnostics: Vec::new(),
             timestep_bins: Vec::new(),
             sink_history: Vec::new(),
+            jeans_history: Vec::new(),
             stop: Arc::new(AtomicBool::new(false)),
             macro_step_start: Vec::new(),
             started: false,
@@ -323,6 +328,7 @@ impl Simulation {
             diagnostics: &self.diagnostics,
             timestep_bins: &self.timestep_bins,
             sink_history: &self.sink_history,
+            jeans_history: &self.jeans_history,
             work: &self.work,
             has_previous_gravity: self.physics.has_previous_gravity(),
             wall_seconds: self.wall_start.elapsed().as_secs_f64(),
@@ -344,6 +350,7 @@ impl Simulation {
         sim.diagnostics = state.diagnostics;
         sim.timestep_bins = state.timestep_bins;
         sim.sink_history = state.sink_history;
+        sim.jeans_history = state.jeans_history;
         sim.physics.set_previous_gravity(state.has_previous_gravity);
         sim.wall_start = Instant::now()
             .checked_sub(std::time::Duration::from_secs_f64(state.wall_seconds.max(0.0)))
@@ -397,6 +404,20 @@ impl Simulation {
             d.total = d.kinetic + d.thermal + d.potential;
         }
         self.diagnostics.push(d);
+        if let (Some(gravity), Some(hydro)) = (&self.scene.gravity, &self.scene.hydro) {
+            let neighbours = hydro.neighbour_number();
+            if let Some(j) = jeans_resolution(&self.particles, gravity.gravitational_constant, neighbours) {
+                if j.min_ratio < 1.0 && self.jeans_history.last().is_none_or(|(_, last)| last.min_ratio >= 1.0) {
+                    // Once per crossing below 1: from here on fragmentation is not resolved
+                    // (Bate & Burkert 1997), which sinks or a stiffer EOS are there to prevent.
+                    eprintln!(
+                        "warning: t = {:.6}: the Jeans mass is unresolved at {} gas particles (smallest M_J / (2 N_ngb m) = {:.3} at gas particle {})",
+                        self.time, j.unresolved, j.min_ratio, j.particle
+                    );
+                }
+                self.jeans_history.push((self.time, j));
+            }
+        }
         if let Some(sinks) = &self.particles.sinks {
             let p = &self.particles;
             for (k, i) in p.range(Kind::Sink).enumerate() {
@@ -682,6 +703,15 @@ impl Simulation {
         if !self.timestep_bins.is_empty() {
             let path = out_dir.join("timestep_bins.csv");
             write_atomically(&path, timestep_bins_csv(self.criteria.max_step, &self.timestep_bins).as_bytes())?;
+            files.push(path);
+        }
+        if !self.jeans_history.is_empty() {
+            let path = out_dir.join("jeans.csv");
+            let mut text = String::from("time,min_jeans_mass_over_resolution,gas_particle,unresolved_particles\n");
+            for (t, j) in &self.jeans_history {
+                text.push_str(&format!("{t:.9e},{:.6e},{},{}\n", j.min_ratio, j.particle, j.unresolved));
+            }
+            write_atomically(&path, text.as_bytes())?;
             files.push(path);
         }
         if !self.sink_history.is_empty() {
