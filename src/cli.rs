@@ -58,9 +58,15 @@ pub fn run_simulation(mut sim: Simulation, out_dir: &Path) -> Result<RunSummary>
     };
     let summary = sim.run(out_dir, &mut progress);
     bar.finish();
-    let summary = summary?;
+    // What the source terms did (sink refusals, say) is reported however the run ended.
+    let sources = crate::core::SourceTerms::summary(&sim.sources);
+    let summary = summary.inspect_err(|_| {
+        if let Some(report) = &sources {
+            eprintln!("{report}");
+        }
+    })?;
     eprintln!("{}", sim.work.report());
-    if let Some(report) = crate::core::SourceTerms::summary(&sim.sources) {
+    if let Some(report) = sources {
         eprintln!("{report}");
     }
     println!(

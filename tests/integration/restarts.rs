@@ -52,6 +52,8 @@ fn check_bit_identical_restart(mode: TimestepMode, name: &str) {
     assert!(e.to_string().contains("treesph resume"), "{e}");
     let stopped_at = first.time;
     assert!((0.15..0.3).contains(&stopped_at), "stopped at {stopped_at}");
+    // A stopped run keeps its histories (self-gravitating gas: the Jeans monitor's).
+    assert!(parts.join("jeans.csv").exists(), "{name}: the stopped run did not write jeans.csv");
     let mut resumed = Simulation::resume(&parts.join(treesph::checkpoint::FILE_NAME)).unwrap();
     assert_eq!(resumed.time, stopped_at);
     resumed.run(&parts, &mut |_| {}).unwrap();
@@ -62,7 +64,7 @@ fn check_bit_identical_restart(mode: TimestepMode, name: &str) {
     // gravity fields, in the same (Morton) order.
     assert!(resumed.particles == uninterrupted.particles, "{name}: particle state differs after the restart");
     assert_eq!(energy_without_wall_time(&parts), energy_without_wall_time(&whole), "{name}: energy.csv differs");
-    for snapshot in ["snapshot_t0.100.hdf5", "snapshot_t0.300.hdf5"] {
+    for snapshot in ["snapshot_t0.100.hdf5", "snapshot_t0.300.hdf5", "jeans.csv"] {
         assert_eq!(
             std::fs::read(parts.join(snapshot)).unwrap(),
             std::fs::read(whole.join(snapshot)).unwrap(),

@@ -636,6 +636,7 @@ impl Simulation {
                     // energy.csv is brought up to date.
                     self.write_checkpoint(&checkpoint_path)?;
                     write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
+                    self.write_histories(out_dir)?;
                     return Err(Error::Interrupted { time, step, checkpoint: Some(checkpoint_path) });
                 }
                 Err(Error::Physics {
@@ -657,6 +658,7 @@ impl Simulation {
                     }
                     let checkpoint = checkpoint_path.exists().then_some(checkpoint_path);
                     write_atomically(&energy_path, csv(&self.diagnostics).as_bytes())?;
+                    self.write_histories(out_dir)?;
                     return Err(Error::BelowMinimumStep { time, step, source, snapshot, checkpoint });
                 }
                 other => other?,
@@ -705,20 +707,7 @@ impl Simulation {
             write_atomically(&path, timestep_bins_csv(self.criteria.max_step, &self.timestep_bins).as_bytes())?;
             files.push(path);
         }
-        if !self.jeans_history.is_empty() {
-            let path = out_dir.join("jeans.csv");
-            let mut text = String::from("time,min_jeans_mass_over_resolution,gas_particle,unresolved_particles\n");
-            for (t, j) in &self.jeans_history {
-                text.push_str(&format!("{t:.9e},{:.6e},{},{}\n", j.min_ratio, j.particle, j.unresolved));
-            }
-            write_atomically(&path, text.as_bytes())?;
-            files.push(path);
-        }
-        if !self.sink_history.is_empty() {
-            let path = out_dir.join("sinks.csv");
-            write_atomically(&path, sinks_csv(&self.sink_history).as_bytes())?;
-            files.push(path);
-        }
+        files.extend(self.write_histories(out_dir)?);
         if let Some(p) = &profiles {
             let path = out_dir.join("profiles.csv");
             write_atomically(&path, p.to_csv().as_bytes())?;
@@ -741,6 +730,27 @@ impl Simulation {
             max_energy_error: max_energy_error(&self.diagnostics),
             profiles,
         })
+    }
+
+    /// Writes `jeans.csv` and `sinks.csv` (those the run has rows for), atomically; at the
+    /// end of a run and also when it stops early, so an interrupted run keeps them.
+    fn write_histories(&self, out_dir: &Path) -> Result<Vec<PathBuf>> {
+        let mut files = Vec::new();
+        if !self.jeans_history.is_empty() {
+            let path = out_dir.join("jeans.csv");
+            let mut text = String::from("time,min_jeans_mass_over_resolution,gas_particle,unresolved_particles\n");
+            for (t, j) in &self.jeans_history {
+                text.push_str(&format!("{t:.9e},{:.6e},{},{}\n", j.min_ratio, j.particle, j.unresolved));
+            }
+            write_atomically(&path, text.as_bytes())?;
+            files.push(path);
+        }
+        if !self.sink_history.is_empty() {
+            let path = out_dir.join("sinks.csv");
+            write_atomically(&path, sinks_csv(&self.sink_history).as_bytes())?;
+            files.push(path);
+        }
+        Ok(files)
     }
 
     /// γ of an ideal-gas scene (5/3 otherwise, used only for entropy plots).
