@@ -41,7 +41,7 @@ pub struct Scene {
     /// A fixed external potential (alone or on top of self-gravity).
     #[serde(default)]
     pub external_potential: Option<ExternalPotential>,
-    /// Sink particles: creation from collapsing gas and accretion (needs gravity and hydro);
+    /// Sink particles: creation from collapsing gas and accretion, and the sinks' own steps (needs gravity);
     /// absent = none form (sinks in the initial conditions then only feel and exert gravity).
     #[serde(default)]
     pub sinks: Option<treesph_sinks::SinkParams>,
