@@ -16,7 +16,8 @@ struct Setup {
 }
 
 impl Setup {
-    fn run(&mut self, kind: SchemeKind, params: SphParams) {
+    /// One evaluation with a fresh scheme; returns its work log.
+    fn run(&mut self, kind: SchemeKind, params: SphParams) -> WorkLog {
         let mut scheme = make_scheme(SphParams { scheme: kind, ..params });
         let input = HydroInput {
             positions: &self.positions,
@@ -25,7 +26,9 @@ impl Setup {
             domain: &self.domain,
             timesteps: &[],
         };
-        scheme.compute(input, &mut self.gas, Targets::All, &mut WorkLog::new()).unwrap();
+        let mut work = WorkLog::new();
+        scheme.compute(input, &mut self.gas, Targets::All, &mut work).unwrap();
+        work
     }
 }
 
@@ -73,16 +76,7 @@ fn random_gas(n: usize, seed: u64) -> Setup {
 #[test]
 fn the_pair_counter_counts_each_loops_pairs_once() {
     let mut s = random_gas(300, 11);
-    let mut scheme = make_scheme(SphParams::for_kernel(KernelKind::CubicSpline));
-    let input = HydroInput {
-        positions: &s.positions,
-        velocities: &s.velocities,
-        masses: &s.masses,
-        domain: &s.domain,
-        timesteps: &[],
-    };
-    let mut work = WorkLog::new();
-    scheme.compute(input, &mut s.gas, Targets::All, &mut work).unwrap();
+    let work = s.run(SchemeKind::GradH, SphParams::for_kernel(KernelKind::CubicSpline));
     let h = &s.gas.smoothing_length;
     let n = s.positions.len();
     let mut expected = 0u64;

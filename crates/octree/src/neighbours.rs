@@ -54,12 +54,7 @@ impl Octree {
         radius: f64,
         f: impl FnMut(usize, DVec3, f64, bool),
     ) {
-        // Open space skips the minimum-image arithmetic entirely (one branch per query).
-        if domain.is_periodic() {
-            self.walk(point, |a, b| domain.separation(a, b), |_| radius, |_, r2| r2 < radius * radius, f)
-        } else {
-            self.walk(point, |a, b| a - b, |_| radius, |_, r2| r2 < radius * radius, f)
-        }
+        self.walk_in(domain, point, |_| radius, |_, r2| r2 < radius * radius, f)
     }
 
     /// Calls `f(j, r_i − r_j, |r_ij|²)` for every `j` with `|r_ij| < max(h_i, h_j)`, where
@@ -101,6 +96,20 @@ impl Octree {
         let reach = |n: usize| smoothing_length.max(hmax[n]);
         // `|` rather than `||`: both sides are cheap, and a short circuit would be a branch.
         let accept = |s: usize, r2: f64| (r2 < hi2) | (r2 < hs[s] * hs[s]);
+        self.walk_in(domain, point, reach, accept, f)
+    }
+
+    /// [`Octree::walk`] with the separation of `domain`: open space skips the minimum-image
+    /// arithmetic entirely (one branch per query).
+    #[inline(always)]
+    fn walk_in(
+        &self,
+        domain: &Domain,
+        point: DVec3,
+        reach: impl Fn(usize) -> f64,
+        accept: impl Fn(usize, f64) -> bool,
+        f: impl FnMut(usize, DVec3, f64, bool),
+    ) {
         if domain.is_periodic() {
             self.walk(point, |a, b| domain.separation(a, b), reach, accept, f)
         } else {

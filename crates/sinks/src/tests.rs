@@ -111,20 +111,14 @@ fn partial_accretion_conserves_angular_momentum_to_round_off() {
         })
         .collect();
     let accreted = expected.iter().filter(|&&a| a).count();
-    let conditional = (0..n)
-        .filter(|&j| {
-            let r = (p.positions[j] - sink_position).length();
-            r >= 0.8 * h_acc && r < h_acc
-        })
-        .count();
-    let refused_in_shell = conditional
-        - expected
-            .iter()
-            .enumerate()
-            .filter(|(j, &a)| a && (p.positions[*j] - sink_position).length() >= 0.8 * h_acc)
-            .count();
+    let in_shell = |j: usize| {
+        let r = (p.positions[j] - sink_position).length();
+        r >= 0.8 * h_acc && r < h_acc
+    };
+    let shell = (0..n).filter(|&j| in_shell(j)).count();
+    let shell_accreted = (0..n).filter(|&j| in_shell(j) && expected[j]).count();
     // The cloud must exercise both outcomes in the outer shell, or the test proves nothing.
-    assert!(refused_in_shell > 0 && conditional > refused_in_shell, "shell: {conditional}, refused {refused_in_shell}");
+    assert!(shell_accreted > 0 && shell_accreted < shell, "shell: {shell}, accreted {shell_accreted}");
     let targets = accretion_targets(&p, 0.8, 1.0);
     assert_eq!(targets.iter().map(|t| t.is_some()).collect::<Vec<_>>(), expected);
     let before = totals(&p);
