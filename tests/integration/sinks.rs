@@ -114,3 +114,89 @@ fn sinks_form_and_accrete_in_a_collapsing_cold_sphere_conserving_mass() {
     assert!((last_rows.iter().map(|r| r.mass).sum::<f64>() - sink_mass).abs() < 1e-12);
     assert!(!sim.jeans_history.is_empty(), "the Jeans monitor runs in self-gravitating gas");
 }
+
+/// A sink of mass 1 (accretion radius 0.15) in a slowly rotating (Ω = 0.3) cold ideal-gas shell
+/// of mass 0.1 (0.3 < r < 1, 1,176 lattice particles), which falls onto it; to t = 0.6 about a
+/// third is accreted. Energy leaves the particles with every accretion event (the swallowed
+/// gas's heat, its motion relative to the sink and its binding to the sink), and
+/// `removed_energy` must account for it: E alone changes by a third of E₀, E + removed must
+/// stay within 5×10⁻⁴ of E₀, the leapfrog's error for gas falling at the sink-gas step
+/// `0.0125 √(r³/GM)` (measured 6.6×10⁻⁵; with that criterion switched off, 1.9×10⁻³, so the
+/// bar also guards the criterion). Angular momentum,
+/// counting the sink's spin, is conserved to the tree's accuracy on the gas's self-gravity
+/// (bar 10⁻⁴, measured 1.9×10⁻⁶; the sink's forces are pairwise and exact).
+#[test]
+fn accretion_energy_is_accounted_for_and_angular_momentum_moves_into_spin() {
+    let scene = Scene::from_json(
+        r#"{
+        "name": "sink_in_shell",
+        "initial_conditions": { "type": "uniform_sphere", "particles": 2000, "mass": 0.1, "radius": 1.0,
+                                "internal_energy": 0.01, "lattice": "cubic" },
+        "gravity": { "opening": { "criterion": "relative", "alpha": 0.0025, "theta": 0.5 }, "softening": 0.02 },
+        "hydro": { "neighbours": 50, "eos": { "type": "ideal_gas", "gamma": 1.6666666666666667 }, "courant": 0.15 },
+        "sinks": { "density_threshold": 1e30, "accretion_radius": 0.15, "create": false },
+        "integrator": { "max_step": 0.005 },
+        "end_time": 0.6,
+        "output": { "diagnostics_interval": 0.01, "plots": false }
+    }"#,
+        "sink_in_shell.json",
+    )
+    .unwrap();
+    let spacing = 0.15;
+    let mut positions = Vec::new();
+    for i in -7..=7 {
+        for j in -7..=7 {
+            for k in -7..=7 {
+                let x = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * spacing;
+                if (0.3..1.0).contains(&x.length()) {
+                    positions.push(x);
+                }
+            }
+        }
+    }
+    let gas = positions.len();
+    let omega = 0.3;
+    let mut velocities: Vec<DVec3> = positions.iter().map(|x| DVec3::Z.cross(*x) * omega).collect();
+    let mut masses = vec![0.1 / gas as f64; gas];
+    positions.push(DVec3::ZERO);
+    velocities.push(DVec3::ZERO);
+    masses.push(1.0);
+    let ic = InitialConditions {
+        positions,
+        velocities,
+        masses,
+        internal_energy: Some(vec![0.01; gas]),
+        sink_accretion_radius: vec![0.15],
+        domain: Domain::open(),
+    };
+    let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
+    sim.start().unwrap();
+    let mass0 = sim.particles.total_mass();
+    sim.advance_to(0.6, &mut |_| {}).unwrap();
+    let rows = &sim.diagnostics;
+    let (e0, l0) = (rows[0].total, rows[0].angular_momentum);
+    let first_accretion = rows.iter().position(|d| d.removed_energy != 0.0).expect("nothing was accreted");
+    let error = |f: &dyn Fn(&treesph::diagnostics::Diagnostics) -> f64, rows: &[treesph::diagnostics::Diagnostics]| {
+        rows.iter().map(|d| ((f(d) - e0) / e0).abs()).fold(0.0, f64::max)
+    };
+    let before_accretion = error(&|d| d.total, &rows[..first_accretion]);
+    let with_removed = error(&|d| d.conserved(), rows);
+    let without_removed = error(&|d| d.total, rows);
+    let last = rows.last().unwrap();
+    let angular = (last.angular_momentum - l0).length() / l0.length();
+    let p = &sim.particles;
+    let sink_mass = p.masses[p.range(Kind::Sink)][0];
+    eprintln!(
+        "sink in shell: {} of {gas} gas particles accreted (sink mass {sink_mass:.4}); max |dE/E0| before the first \
+         accretion {before_accretion:.3e}, with the removed energy {with_removed:.3e}, without it {without_removed:.3e}; \
+         removed {:.4e} of E0 = {e0:.4e}; |dL/L| {angular:.3e}; spin {:?}",
+        gas - p.count(Kind::Gas),
+        last.removed_energy,
+        p.sinks.as_ref().unwrap().spin[0]
+    );
+    assert!(((p.total_mass() - mass0) / mass0).abs() < 1e-12, "mass {mass0} -> {}", p.total_mass());
+    assert!(p.count(Kind::Gas) < gas * 4 / 5, "too little accretion to test anything");
+    assert!(with_removed < 5e-4, "E + removed drifts by {with_removed:.3e}");
+    assert!(without_removed > 10.0 * with_removed, "the removed energy is too small to be tested");
+    assert!(angular < 1e-4, "|dL/L| = {angular:.3e}");
+}

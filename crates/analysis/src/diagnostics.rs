@@ -25,16 +25,22 @@ pub struct Diagnostics {
     pub potential: f64,
     /// E = K + U + W.
     pub total: f64,
+    /// Energy taken out of the particles so far by source terms that change the particle set
+    /// (sink creation and accretion: the kinetic energy of the swallowed gas's motion relative
+    /// to the sink, its thermal energy and the binding energy it had within the sink's radius).
+    /// `total + removed_energy` is what stays conserved.
+    pub removed_energy: f64,
     /// Σ m v.
     pub momentum: DVec3,
-    /// Σ m x × v.
+    /// Σ m x × v, plus the sinks' spins (the angular momentum accreted gas had about them).
     pub angular_momentum: DVec3,
     /// Wall time since the start of the run, seconds.
     pub wall_time: f64,
 }
 
 /// Column header of `energy.csv`.
-pub const CSV_HEADER: &str = "time,step,dt,updates,kinetic,thermal,potential,total,px,py,pz,lx,ly,lz,wall_seconds";
+pub const CSV_HEADER: &str =
+    "time,step,dt,updates,kinetic,thermal,potential,total,removed_energy,px,py,pz,lx,ly,lz,wall_seconds";
 
 impl Diagnostics {
     /// Measures the particles (velocities and potentials must be synchronised, as after a
@@ -47,6 +53,9 @@ impl Diagnostics {
             d.kinetic += 0.5 * m * v.length_squared();
             d.momentum += m * v;
             d.angular_momentum += m * particles.positions[i].cross(v);
+        }
+        if let Some(sinks) = &particles.sinks {
+            d.angular_momentum += sinks.spin.iter().sum::<DVec3>();
         }
         if let Some(gas) = &particles.gas {
             d.thermal = gas.internal_energy.iter().zip(&particles.masses).map(|(u, m)| u * m).sum();
@@ -64,10 +73,16 @@ impl Diagnostics {
         d
     }
 
+    /// The energy that is conserved: `total + removed_energy` (the total itself when no source
+    /// term changed the particle set).
+    pub fn conserved(&self) -> f64 {
+        self.total + self.removed_energy
+    }
+
     /// The row as CSV (matching [`CSV_HEADER`]).
     pub fn csv_row(&self) -> String {
         format!(
-            "{:.9e},{},{:.6e},{},{:.12e},{:.12e},{:.12e},{:.12e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3}",
+            "{:.9e},{},{:.6e},{},{:.12e},{:.12e},{:.12e},{:.12e},{:.12e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3}",
             self.time,
             self.step,
             self.dt,
@@ -76,6 +91,7 @@ impl Diagnostics {
             self.thermal,
             self.potential,
             self.total,
+            self.removed_energy,
             self.momentum.x,
             self.momentum.y,
             self.momentum.z,

@@ -26,7 +26,7 @@ use treesph_core::{Particles, WorkLog};
 /// First bytes of every checkpoint.
 pub const MAGIC: &[u8; 8] = b"TSPHCKPT";
 /// Version of the layout below the magic; bumped whenever the state's fields change.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 /// The checkpoint's file name in a run directory.
 pub const FILE_NAME: &str = "checkpoint.treesph";
 
@@ -53,6 +53,8 @@ pub struct State {
     pub has_previous_gravity: bool,
     /// Wall time of the run so far, seconds (the `wall_seconds` column continues from it).
     pub wall_seconds: f64,
+    /// Energy removed so far by source terms that changed the particle set.
+    pub removed_energy: f64,
 }
 
 /// [`State`] by reference, for encoding without copying the particles (serde writes a
@@ -80,6 +82,8 @@ pub struct StateRef<'a> {
     pub has_previous_gravity: bool,
     /// Wall time so far, seconds.
     pub wall_seconds: f64,
+    /// Energy removed so far by source terms that changed the particle set.
+    pub removed_energy: f64,
 }
 
 /// Encodes a checkpoint into `out` (cleared first; its allocation is reused). It decodes as a

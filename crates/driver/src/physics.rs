@@ -2,6 +2,7 @@
 
 use glam::DVec3;
 use treesph_core::{CoreError, ForceModel, GravitySolver, HydroInput, HydroScheme, Kind, Particles, Targets, WorkLog};
+use treesph_gravity::SinkGravity;
 
 /// The solvers of one scene. Empty `gravity` and `None` hydro mean those physics are off and
 /// cost nothing.
@@ -10,15 +11,35 @@ pub struct Physics {
     pub gravity: Vec<Box<dyn GravitySolver>>,
     /// SPH scheme (acts on the gas block).
     pub hydro: Option<Box<dyn HydroScheme>>,
+    /// Sinks' gravity by direct summation (a scene with a sinks block): the self-gravity
+    /// solvers then see the gas and collisionless particles only, and this sums every pair
+    /// with a sink in it. `None`: sinks are sources and targets of the self-gravity solvers
+    /// like any other particle.
+    pub sink_gravity: Option<SinkGravity>,
     previous_gravity: Vec<DVec3>,
     has_previous: bool,
     gas_targets: Vec<u32>,
+    tree_targets: Vec<u32>,
 }
 
 impl Physics {
     /// Composes the given solvers.
     pub fn new(gravity: Vec<Box<dyn GravitySolver>>, hydro: Option<Box<dyn HydroScheme>>) -> Self {
-        Self { gravity, hydro, previous_gravity: Vec::new(), has_previous: false, gas_targets: Vec::new() }
+        Self {
+            gravity,
+            hydro,
+            sink_gravity: None,
+            previous_gravity: Vec::new(),
+            has_previous: false,
+            gas_targets: Vec::new(),
+            tree_targets: Vec::new(),
+        }
+    }
+
+    /// The same, with the sinks' gravity summed directly by `sink_gravity`.
+    pub fn with_sink_gravity(mut self, sink_gravity: Option<SinkGravity>) -> Self {
+        self.sink_gravity = sink_gravity;
+        self
     }
 
     /// Forgets the previous gravitational accelerations (after particles are replaced).
@@ -39,14 +60,14 @@ impl Physics {
     }
 }
 
-/// The targets that are gas particles, as indices into the gas block: the gas block starts at
-/// index 0, so they are the targets below its end (`buffer` holds the list).
-fn gas_only<'a>(targets: Targets<'_>, gas_end: usize, buffer: &'a mut Vec<u32>) -> Targets<'a> {
+/// The targets below index `end`, as targets of the particles `0..end` (the gas block, or
+/// everything before the sinks): `Targets::All` stays all of them (`buffer` holds the list).
+fn below<'a>(targets: Targets<'_>, end: usize, buffer: &'a mut Vec<u32>) -> Targets<'a> {
     match targets {
         Targets::All => Targets::All,
         Targets::Only(list) => {
             buffer.clear();
-            buffer.extend(list.iter().copied().filter(|&i| (i as usize) < gas_end));
+            buffer.extend(list.iter().copied().filter(|&i| (i as usize) < end));
             Targets::Only(buffer)
         }
     }
@@ -74,6 +95,7 @@ impl ForceModel for Physics {
         work.count(treesph_core::Counter::ParticleUpdates, targets.len(n) as u64);
         for_each_target(targets, n, |i| particles.accelerations[i] = DVec3::ZERO);
         if !self.gravity.is_empty() {
+            let split = if self.sink_gravity.is_some() { particles.range(Kind::Sink).start } else { n };
             let g = particles.gravity.get_or_insert_with(|| treesph_core::GravityFields::new(n));
             // A relative opening criterion needs the previous acceleration, which the first
             // evaluation lacks: as GADGET-4 does, that evaluation is made twice, first with the
@@ -92,14 +114,27 @@ impl ForceModel for Physics {
                     g.acceleration[i] = DVec3::ZERO;
                     g.potential[i] = 0.0;
                 });
-                let previous =
-                    if self.has_previous || pass > 0 { Some(self.previous_gravity.as_slice()) } else { None };
-                for solver in self.gravity.iter_mut().filter(|s| !s.is_external()) {
+                // With direct sink gravity the tree solvers see the particles before the sink
+                // block only (`split`), and the sinks' pairs are summed below.
+                let tree_targets = below(targets, split, &mut self.tree_targets);
+                let previous = if self.has_previous || pass > 0 { Some(&self.previous_gravity[..split]) } else { None };
+                for solver in self.gravity.iter_mut().filter(|s| !s.is_external() && split > 0) {
                     solver.accumulate(
+                        &particles.positions[..split],
+                        &particles.masses[..split],
+                        tree_targets,
+                        previous,
+                        &mut g.acceleration[..split],
+                        &mut g.potential[..split],
+                        work,
+                    )?;
+                }
+                if let Some(sinks) = &self.sink_gravity {
+                    sinks.accumulate(
                         &particles.positions,
                         &particles.masses,
+                        split,
                         targets,
-                        previous,
                         &mut g.acceleration,
                         &mut g.potential,
                         work,
@@ -126,7 +161,7 @@ impl ForceModel for Physics {
             let gas = particles.gas.as_mut().ok_or_else(|| {
                 CoreError::InvalidInput("a hydro scheme is on but the particles carry no gas fields".into())
             })?;
-            let gas_targets = gas_only(targets, block.end, &mut self.gas_targets);
+            let gas_targets = below(targets, block.end, &mut self.gas_targets);
             let input = HydroInput {
                 positions: &particles.positions[block.clone()],
                 velocities: &particles.velocities[block.clone()],
@@ -147,6 +182,10 @@ impl ForceModel for Physics {
         }
         for solver in &self.gravity {
             solver.limit_timesteps(particles, limits);
+        }
+        if let Some(sinks) = &self.sink_gravity {
+            let first_sink = particles.range(Kind::Sink).start;
+            sinks.limit_timesteps(&particles.positions, &particles.masses, first_sink, limits);
         }
     }
 
@@ -176,7 +215,7 @@ impl ForceModel for Physics {
             return;
         };
         let block = particles.range(Kind::Gas);
-        let gas_active = gas_only(active, block.end, &mut self.gas_targets);
+        let gas_active = below(active, block.end, &mut self.gas_targets);
         let input = HydroInput {
             positions: &particles.positions[block.clone()],
             velocities: &particles.velocities[block.clone()],

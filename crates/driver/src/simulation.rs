@@ -62,6 +62,9 @@ pub struct Simulation {
     /// macro step, which a failure inside the macro step (a step below `min_step`) writes out,
     /// since the state it leaves is not whole.
     macro_step_start: Vec<u8>,
+    /// Energy removed so far by source terms that changed the particle set (the
+    /// `removed_energy` column of `energy.csv`).
+    removed_energy: f64,
     started: bool,
     wall_start: Instant,
 }
@@ -276,6 +279,12 @@ impl Simulation {
         let hydro = scene.hydro.map(make_scheme);
         let criteria = scene.integrator;
         let mut sources: Vec<Box<dyn SourceTerms>> = Vec::new();
+        let sink_gravity = scene.sinks.zip(scene.gravity).map(|(sinks, gravity)| treesph_gravity::SinkGravity {
+            gravitational_constant: gravity.gravitational_constant,
+            softening_other: sinks.softening_gas.unwrap_or(gravity.softening),
+            softening_sinks: sinks.softening_sinks,
+            timestep_factor: sinks.timestep_factor,
+        });
         if let (Some(params), Some(gravity)) = (scene.sinks, scene.gravity) {
             let evolves_u = scene.hydro.is_some_and(|h| h.eos.evolves_internal_energy());
             let physics = treesph_sinks::SinkPhysics {
@@ -292,7 +301,7 @@ impl Simulation {
         Self {
             scene,
             particles,
-            physics: Physics::new(gravity, hydro),
+            physics: Physics::new(gravity, hydro).with_sink_gravity(sink_gravity),
             sources,
             integrator: Leapfrog::new(),
             individual: (criteria.timesteps == TimestepMode::Individual)
@@ -307,6 +316,7 @@ impl Simulation {
             jeans_history: Vec::new(),
             stop: Arc::new(AtomicBool::new(false)),
             macro_step_start: Vec::new(),
+            removed_energy: 0.0,
             started: false,
             wall_start: Instant::now(),
         }
@@ -332,6 +342,7 @@ impl Simulation {
             work: &self.work,
             has_previous_gravity: self.physics.has_previous_gravity(),
             wall_seconds: self.wall_start.elapsed().as_secs_f64(),
+            removed_energy: self.removed_energy,
         };
         crate::checkpoint::encode_into(&self.scene, &state, buffer)
     }
@@ -351,6 +362,7 @@ impl Simulation {
         sim.timestep_bins = state.timestep_bins;
         sim.sink_history = state.sink_history;
         sim.jeans_history = state.jeans_history;
+        sim.removed_energy = state.removed_energy;
         sim.physics.set_previous_gravity(state.has_previous_gravity);
         sim.wall_start = Instant::now()
             .checked_sub(std::time::Duration::from_secs_f64(state.wall_seconds.max(0.0)))
@@ -394,15 +406,22 @@ impl Simulation {
         Ok(())
     }
 
-    fn record_diagnostics(&mut self, dt: f64) {
+    /// The diagnostics of the current state (velocities and potentials synchronised).
+    fn measure(&self, dt: f64) -> Diagnostics {
         let mut d =
             Diagnostics::measure(&self.particles, self.time, self.step, dt, self.wall_start.elapsed().as_secs_f64());
         d.updates = self.work.get(Counter::ParticleUpdates);
+        d.removed_energy = self.removed_energy;
         if let Some(thermal) = self.physics.thermal_energy(&self.particles) {
             // Isothermal or barotropic gas: its energy is the compression energy Σ m ∫P/ρ²dρ.
             d.thermal = thermal;
             d.total = d.kinetic + d.thermal + d.potential;
         }
+        d
+    }
+
+    fn record_diagnostics(&mut self, dt: f64) {
+        let d = self.measure(dt);
         self.diagnostics.push(d);
         if let (Some(gravity), Some(hydro)) = (&self.scene.gravity, &self.scene.hydro) {
             let neighbours = hydro.neighbour_number();
@@ -526,6 +545,9 @@ impl Simulation {
         if self.individual.is_some() {
             self.record_timestep_bins();
         }
+        // The energy before the source terms act, for the bookkeeping of what they remove
+        // (an O(N) sum, made only when there are source terms).
+        let before = if self.sources.is_empty() { 0.0 } else { self.measure(shortest).total };
         let changed = self
             .sources
             .after_step(&mut self.particles, self.time, &mut self.work)
@@ -539,6 +561,9 @@ impl Simulation {
             self.physics
                 .evaluate(&mut self.particles, Targets::All, &mut self.work)
                 .map_err(|e| self.physics_error(e))?;
+            // What the change took out of K + U + W (accreted gas's relative motion, heat and
+            // binding within the sink) is kept, so that E + removed stays checkable.
+            self.removed_energy += before - self.measure(shortest).total;
         }
         let last = self.diagnostics.last().map_or(f64::NEG_INFINITY, |d| d.time);
         if interval == 0.0 || self.time >= last + interval * (1.0 - 1e-9) || self.time >= self.scene.end_time {
@@ -815,13 +840,14 @@ fn timestep_bins_csv(max_step: f64, rows: &[(f64, Vec<u64>)]) -> String {
     s
 }
 
-/// Largest |E − E₀| / |E₀| over a run's diagnostics.
+/// Largest |E − E₀| / |E₀| over a run's diagnostics, E counting the energy that sinks
+/// removed ([`Diagnostics::conserved`]).
 pub fn max_energy_error(rows: &[Diagnostics]) -> f64 {
     let Some(first) = rows.first() else {
         return 0.0;
     };
-    let e0 = first.total.abs().max(f64::MIN_POSITIVE);
-    rows.iter().map(|d| (d.total - first.total).abs() / e0).fold(0.0, f64::max)
+    let e0 = first.conserved().abs().max(f64::MIN_POSITIVE);
+    rows.iter().map(|d| (d.conserved() - first.conserved()).abs() / e0).fold(0.0, f64::max)
 }
 
 /// Re-evaluates the forces at the current state, e.g. after a caller edited particle fields

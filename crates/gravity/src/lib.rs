@@ -2,7 +2,8 @@
 //!
 //! Owns gravity: Barnes–Hut multipole walks over the [`treesph_octree::Octree`] (monopole or
 //! quadrupole nodes; the geometric and GADGET's relative opening criteria), direct summation
-//! as the exact reference, GADGET-2 spline softening, and fixed external potentials. Every
+//! as the exact reference, GADGET-2 spline softening, sink particles' gravity by direct
+//! summation ([`SinkGravity`]), and fixed external potentials. Every
 //! solver implements [`treesph_core::GravitySolver`]: it adds accelerations and potentials at
 //! a set of target particles with all particles as sources, and limits their timesteps by
 //! GADGET's `√(2 η ε / |a|)`. Tree walks are shared by groups of nearby targets and their
@@ -23,9 +24,11 @@ mod barnes_hut;
 mod direct;
 mod external;
 pub mod interactions;
+mod point_masses;
 mod softening;
 
 pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, SolverKind, TreeGravity};
 pub use direct::DirectSummation;
 pub use external::{ExternalField, ExternalPotential};
+pub use point_masses::SinkGravity;
 pub use softening::{limit_self_gravity_timesteps, softened_interaction, SPLINE_SOFTENING_FACTOR};

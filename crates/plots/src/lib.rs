@@ -186,7 +186,7 @@ pub fn timestep_bins_plot(out_dir: &Path, name: &str, max_step: f64, rows: &[(f6
 pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<Vec<PathBuf>> {
     let series = |f: fn(&Diagnostics) -> f64| rows.iter().map(|d| (d.time, f(d))).collect::<Vec<_>>();
     let title = format!("{name}: energies");
-    let energies = Curves {
+    let mut energies = Curves {
         title: &title,
         x_label: "time",
         y_label: "energy",
@@ -198,9 +198,15 @@ pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<
         ],
         log_y: false,
     };
+    if rows.iter().any(|d| d.removed_energy != 0.0) {
+        // Sinks took energy out with the gas they swallowed: the conserved sum is drawn too.
+        let points = series(|d| d.conserved());
+        energies.series.push(Series { name: "total + removed by sinks", colour: RGBColor(120, 120, 120), points });
+    }
     let a = line_chart(&out_dir.join("energy.png"), (900, 600), &energies)?;
-    let e0 = rows.first().map_or(1.0, |d| d.total.abs().max(f64::MIN_POSITIVE));
-    let e_first = rows.first().map_or(0.0, |d| d.total);
+    // E counts the energy sinks removed, which is what stays conserved.
+    let e0 = rows.first().map_or(1.0, |d| d.conserved().abs().max(f64::MIN_POSITIVE));
+    let e_first = rows.first().map_or(0.0, |d| d.conserved());
     let title = format!("{name}: relative total-energy error");
     let error = Curves {
         title: &title,
@@ -209,7 +215,7 @@ pub fn energy_plots(out_dir: &Path, name: &str, rows: &[Diagnostics]) -> Result<
         series: vec![Series {
             name: "|ΔE/E0|",
             colour: BLACK,
-            points: rows.iter().skip(1).map(|d| (d.time, (d.total - e_first).abs() / e0)).collect(),
+            points: rows.iter().skip(1).map(|d| (d.time, (d.conserved() - e_first).abs() / e0)).collect(),
         }],
         log_y: true,
     };

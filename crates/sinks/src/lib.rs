@@ -9,8 +9,10 @@
 //! It reads the particle store only (gas density, smoothing length, `∇·v`, internal energy or
 //! pressure; the gravitational potential per unit mass; positions, velocities, masses) and must
 //! not know about the hydro scheme, the tree, or the integrator. Gravity between sinks and gas
-//! is the gravity solver's (sinks are a particle kind it acts on); this crate only takes the
-//! softening from it, to measure a clump's binding energy with the forces the clump feels.
+//! is the gravity crate's (`treesph_gravity::SinkGravity`, direct summation with the
+//! softenings of this crate's [`SinkParams`], composed by the driver); this crate only takes
+//! the softening function from it, to measure a clump's binding energy with the forces the
+//! clump feels.
 //!
 //! ## Conventions
 //! `h` is the kernel **support radius** here as everywhere in treesph. Phantom and BBP95 write
@@ -84,12 +86,23 @@ pub struct SinkParams {
     /// Gas inside `inner_fraction × h_acc` is accreted without tests, f_acc (default 0.8).
     #[serde(default = "default_inner_fraction")]
     pub inner_fraction: f64,
-    /// A sink's step is at most `timestep_factor × √|φ| / |a|` (default 0.0125, Phantom's).
+    /// A sink's step is at most `timestep_factor × √|φ| / |a|`, and so is a gas or
+    /// collisionless particle's with the potential and acceleration due to the sinks alone
+    /// (default 0.0125, Phantom's `C_force × dtfacphi`).
     #[serde(default = "default_timestep_factor")]
     pub timestep_factor: f64,
     /// Whether new sinks form (false: only sinks of the initial conditions accrete).
     #[serde(default = "yes")]
     pub create: bool,
+    /// Plummer-equivalent softening of the gravity between a sink and a gas or collisionless
+    /// particle (default: the gravity block's softening, so that gas feels a new sink as it
+    /// felt the clump the sink replaced; Phantom's default is 0, with accretion checked every
+    /// substep, where treesph checks it once per step of `max_step`).
+    #[serde(default)]
+    pub softening_gas: Option<f64>,
+    /// Plummer-equivalent softening between two sinks (default 0, Newtonian, as in Phantom).
+    #[serde(default)]
+    pub softening_sinks: f64,
 }
 
 impl SinkParams {
@@ -106,6 +119,10 @@ impl SinkParams {
             non_negative("exclusion_radius", r)?;
         }
         positive("timestep_factor", self.timestep_factor)?;
+        if let Some(e) = self.softening_gas {
+            non_negative("softening_gas", e)?;
+        }
+        non_negative("softening_sinks", self.softening_sinks)?;
         if !(self.inner_fraction > 0.0 && self.inner_fraction <= 1.0) {
             return Err(FieldError::new("inner_fraction", format!("must lie in (0, 1], got {}", self.inner_fraction)));
         }

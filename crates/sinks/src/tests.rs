@@ -36,6 +36,8 @@ fn params(accretion_radius: f64) -> SinkParams {
         inner_fraction: 0.8,
         timestep_factor: 0.0125,
         create: true,
+        softening_gas: None,
+        softening_sinks: 0.0,
     }
 }
 
