@@ -109,6 +109,9 @@ pub struct ColumnDensitySpec {
     /// Image size in pixels.
     #[serde(default = "default_pixels")]
     pub pixels: usize,
+    /// A free-fall time (code units), to give each image's time as t / t_ff too.
+    #[serde(default)]
+    pub free_fall_time: Option<f64>,
 }
 
 fn default_checkpoint_minutes() -> f64 {
@@ -261,6 +264,9 @@ impl Scene {
         }
         if let Some(c) = &o.column_density {
             positive("output.column_density.extent", c.extent)?;
+            if let Some(t) = c.free_fall_time {
+                positive("output.column_density.free_fall_time", t)?;
+            }
             if !(16..=4096).contains(&c.pixels) {
                 return Err(Error::field(
                     "output.column_density.pixels",

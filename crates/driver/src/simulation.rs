@@ -696,11 +696,8 @@ impl Simulation {
             }
             if let Some(c) = self.scene.output.column_density.clone() {
                 if c.times.iter().any(|&s| (s - t).abs() <= 1e-12 * t.max(1.0)) {
-                    let kind = self.scene.hydro.map_or(KernelKind::CubicSpline, |h| h.kernel);
-                    let grid = treesph_analysis::projection::column_density(&self.particles, kind, c.extent, c.pixels);
                     let path = out_dir.join(format!("column_density_t{t:.3}.png"));
-                    let title = format!("{}: column density at t = {t}", self.scene.name);
-                    files.push(treesph_plots::column_density_image(&path, &title, &grid, c.pixels, c.extent)?);
+                    files.push(column_density_figure(&self.particles, &self.scene, &c, t, &path)?);
                 }
             }
             if self.scene.output.profile_time.is_some_and(|p| (p - t).abs() <= 1e-12 * t.max(1.0)) {
@@ -838,6 +835,48 @@ fn timestep_bins_csv(max_step: f64, rows: &[(f64, Vec<u64>)]) -> String {
         s.push('\n');
     }
     s
+}
+
+/// One astronomical unit in cm (IAU 2012).
+const AU_CGS: f64 = 1.495_978_707e13;
+
+/// Draws the column density of `particles`' gas (projected along z) at time `time` as `spec`
+/// asks, into `path`: axes in AU and Σ in g cm⁻² when the scene declares `output.units`, the
+/// time also as t / t_ff when `spec` gives t_ff, and the sinks marked. The run loop calls it at
+/// `spec.times`; `examples/column_density.rs` calls it on a snapshot.
+pub fn column_density_figure(
+    particles: &Particles,
+    scene: &Scene,
+    spec: &crate::scene::ColumnDensitySpec,
+    time: f64,
+    path: &Path,
+) -> Result<PathBuf> {
+    let kind = scene.hydro.map_or(KernelKind::CubicSpline, |h| h.kernel);
+    let grid = treesph_analysis::projection::column_density(particles, kind, spec.extent, spec.pixels);
+    let (length_unit, surface_density_unit) = match scene.output.units {
+        Some(u) => ((u.length_cgs / AU_CGS, "AU"), (u.mass_cgs / (u.length_cgs * u.length_cgs), "g cm⁻²")),
+        None => ((1.0, "code length"), (1.0, "code units")),
+    };
+    let sinks = particles.range(Kind::Sink);
+    let markers: Vec<(f64, f64)> = particles.positions[sinks.clone()].iter().map(|x| (x.x, x.y)).collect();
+    let mut title = format!("{}: t = {time:.4}", scene.name);
+    if let Some(t_ff) = spec.free_fall_time {
+        title.push_str(&format!(" = {:.3} t_ff", time / t_ff));
+    }
+    if !sinks.is_empty() {
+        let mass: f64 = particles.masses[sinks.clone()].iter().sum();
+        title.push_str(&format!("; {} sinks, {:.3} of the mass", sinks.len(), mass / particles.total_mass()));
+    }
+    let image = treesph_plots::ColumnImage {
+        title,
+        grid: &grid,
+        pixels: spec.pixels,
+        extent: spec.extent,
+        length_unit,
+        surface_density_unit,
+        markers: &markers,
+    };
+    Ok(treesph_plots::column_density_image(path, &image)?)
 }
 
 /// Largest |E − E₀| / |E₀| over a run's diagnostics, E counting the energy that sinks

@@ -296,30 +296,134 @@ pub fn profile_plot(
     Ok(path)
 }
 
-/// Writes a column-density image (log₁₀ Σ, viridis colours, with a title) as PNG.
-pub fn column_density_image(path: &Path, title: &str, grid: &[f64], pixels: usize, extent: f64) -> Result<PathBuf> {
-    register_embedded_font();
-    let margin_top = 40u32;
-    let root = BitMapBackend::new(path, (pixels as u32, pixels as u32 + margin_top)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
-    let positive = grid.iter().copied().filter(|v| *v > 0.0);
-    let max = positive.clone().fold(f64::MIN, f64::max);
-    let min = (max * 1e-4).max(positive.fold(f64::MAX, f64::min));
-    let (lmin, lmax) = (min.log10(), max.log10());
-    for iy in 0..pixels {
-        for ix in 0..pixels {
-            let v = grid[iy * pixels + ix];
-            let t = if v > 0.0 { ((v.log10() - lmin) / (lmax - lmin)).clamp(0.0, 1.0) } else { 0.0 };
-            let colour = ViridisRGB::get_color(t);
-            // Image row 0 is the top: y = +extent.
-            root.draw_pixel((ix as i32, (margin_top as usize + pixels - 1 - iy) as i32), &colour)
-                .map_err(|e| plot_error(path, e))?;
-        }
-    }
-    let caption = format!("{title}; ±{extent}; log Σ in [{lmin:.1}, {lmax:.1}]");
-    root.draw(&Text::new(caption, (10, 10), ("sans-serif", 18))).map_err(|e| plot_error(path, e))?;
+/// A column-density map to draw: Σ on a square grid centred on the origin, in code units,
+/// with the units to show it in and the points to mark (sinks).
+pub struct ColumnImage<'a> {
+    /// Title above the map.
+    pub title: String,
+    /// Σ per pixel, row-major, row 0 at y = −extent (code units).
+    pub grid: &'a [f64],
+    /// Pixels per side.
+    pub pixels: usize,
+    /// Half-width of the square (code units).
+    pub extent: f64,
+    /// Axis length per code length unit, and its name (`(1.0, "code length")`, or AU per unit).
+    pub length_unit: (f64, &'a str),
+    /// Σ per code surface-density unit, and its name (`(1.0, "code units")` or g cm⁻²).
+    pub surface_density_unit: (f64, &'a str),
+    /// Points to mark, (x, y) in code units: the sinks.
+    pub markers: &'a [(f64, f64)],
+}
+
+/// Writes a column-density image as PNG: log₁₀ Σ in viridis colours over four decades below
+/// the peak, axes in the image's length unit, a colour bar in its surface-density unit, and the
+/// markers as white rings.
+pub fn column_density_image(path: &Path, image: &ColumnImage<'_>) -> Result<PathBuf> {
+    let root = BitMapBackend::new(path, column_image_size(image.pixels)).into_drawing_area();
+    draw_column_density(&root, image).map_err(|e| plot_error(path, e))?;
     root.present().map_err(|e| plot_error(path, e))?;
     Ok(path.to_path_buf())
+}
+
+/// Margins of a column-density image: left axis, bottom axis, title, gap, colour bar.
+const COLUMN_MARGINS: (u32, u32, u32, u32, u32) = (90, 55, 45, 25, 110);
+
+/// Size of a column-density image of `pixels` per side.
+fn column_image_size(pixels: usize) -> (u32, u32) {
+    let (left, bottom, top, gap, bar) = COLUMN_MARGINS;
+    (left + pixels as u32 + gap + bar, top + pixels as u32 + bottom)
+}
+
+fn draw_column_density<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    image: &ColumnImage<'_>,
+) -> std::result::Result<(), String> {
+    register_embedded_font();
+    let fail = |e: &dyn std::fmt::Display| e.to_string();
+    let pixels = image.pixels;
+    let (left, bottom, top, gap, _) = COLUMN_MARGINS;
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    let (map_area, bar_area) = root.split_horizontally(left + pixels as u32 + gap);
+    let scale = image.surface_density_unit.0;
+    let positive = image.grid.iter().copied().filter(|v| *v > 0.0);
+    let max = positive.clone().fold(f64::MIN, f64::max);
+    let min = (max * 1e-4).max(positive.fold(f64::MAX, f64::min));
+    let (lmin, lmax) = if max > 0.0 {
+        let (lo, hi) = ((min * scale).log10(), (max * scale).log10());
+        (lo, if hi > lo { hi } else { lo + 1.0 })
+    } else {
+        (0.0, 1.0)
+    };
+    let colour_of = |log_sigma: f64| ViridisRGB::get_color(((log_sigma - lmin) / (lmax - lmin)).clamp(0.0, 1.0));
+    let half = image.extent * image.length_unit.0;
+    // Tick labels with as many decimals as the axis range needs (0 for AU-sized ranges).
+    let decimals = if half >= 100.0 {
+        0
+    } else if half >= 1.0 {
+        2
+    } else {
+        3
+    };
+    let axis_label = |v: &f64| format!("{v:.decimals$}");
+    root.draw(&Text::new(image.title.as_str(), (10, 12), ("sans-serif", 16))).map_err(|e| fail(&e))?;
+    let mut chart = ChartBuilder::on(&map_area)
+        .margin_top(top)
+        .margin_right(gap)
+        .x_label_area_size(bottom)
+        .y_label_area_size(left)
+        .build_cartesian_2d(-half..half, -half..half)
+        .map_err(|e| fail(&e))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_labels(5)
+        .y_labels(5)
+        .x_label_formatter(&axis_label)
+        .y_label_formatter(&axis_label)
+        .x_desc(format!("x [{}]", image.length_unit.1))
+        .y_desc(format!("y [{}]", image.length_unit.1))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| fail(&e))?;
+    let cell = 2.0 * half / pixels as f64;
+    let cells = (0..pixels * pixels).map(|k| {
+        let (ix, iy) = (k % pixels, k / pixels);
+        let v = image.grid[k];
+        let colour = if v > 0.0 { colour_of((v * scale).log10()) } else { colour_of(lmin) };
+        let (x, y) = (-half + ix as f64 * cell, -half + iy as f64 * cell);
+        Rectangle::new([(x, y), (x + cell, y + cell)], colour.filled())
+    });
+    chart.draw_series(cells).map_err(|e| fail(&e))?;
+    let rings = image
+        .markers
+        .iter()
+        .map(|&(x, y)| Circle::new((x * image.length_unit.0, y * image.length_unit.0), 6, WHITE.stroke_width(2)));
+    chart.draw_series(rings).map_err(|e| fail(&e))?;
+    let mut colour_bar = ChartBuilder::on(&bar_area)
+        .margin_top(top)
+        .margin_right(5)
+        .x_label_area_size(bottom)
+        .right_y_label_area_size(75)
+        .build_cartesian_2d(0.0..1.0, lmin..lmax)
+        .map_err(|e| fail(&e))?;
+    colour_bar
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_labels(8)
+        .y_label_formatter(&|v| format!("{v:.1}"))
+        .y_desc(format!("log10 Σ [{}]", image.surface_density_unit.1))
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| fail(&e))?;
+    let steps = 256;
+    let bands = (0..steps).map(|k| {
+        let (a, b) =
+            (lmin + (lmax - lmin) * k as f64 / steps as f64, lmin + (lmax - lmin) * (k + 1) as f64 / steps as f64);
+        Rectangle::new([(0.0, a), (1.0, b)], colour_of(0.5 * (a + b)).filled())
+    });
+    colour_bar.draw_series(bands).map_err(|e| fail(&e))?;
+    Ok(())
 }
 
 /// One panel of a [`comparison_panels`] figure: simulated values against the truth.
@@ -396,4 +500,49 @@ pub fn comparison_panels(path: &Path, panels: &[Panel<'_>]) -> Result<PathBuf> {
     drop(areas);
     drop(root);
     Ok(path.to_path_buf())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_column_image_shows_the_colour_scale_and_rings_the_markers() {
+        // Σ = 1 on the left half and 10⁴ on the right, one marker at (0.5, 0.5) of a ±1 map
+        // drawn in "AU" = 2 code units. The ring must be white where the map is not, and the
+        // two halves must take the colour bar's bottom and top colours (four decades).
+        let pixels = 64;
+        let grid: Vec<f64> = (0..pixels * pixels).map(|k| if k % pixels < pixels / 2 { 1.0 } else { 1e4 }).collect();
+        let image = ColumnImage {
+            title: "test".into(),
+            grid: &grid,
+            pixels,
+            extent: 1.0,
+            length_unit: (2.0, "AU"),
+            surface_density_unit: (1.0, "code units"),
+            markers: &[(0.5, 0.5)],
+        };
+        let (w, h) = column_image_size(pixels);
+        let mut buffer = vec![0u8; (w * h * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
+            draw_column_density(&root, &image).unwrap();
+            root.present().unwrap();
+        }
+        let at = |x: u32, y: u32| {
+            let k = ((y * w + x) * 3) as usize;
+            (buffer[k], buffer[k + 1], buffer[k + 2])
+        };
+        let (left, _, top, _, _) = COLUMN_MARGINS;
+        // The map occupies [left, left + pixels) × [top, top + pixels); x = 0.5 code is 3/4
+        // across, y = 0.5 is 1/4 down; the ring's radius is 6 pixels.
+        let (cx, cy) = (left + 3 * pixels as u32 / 4, top + pixels as u32 / 4);
+        let rgb = |c: RGBColor| (c.0, c.1, c.2);
+        let ring = (0..=2).any(|d| at(cx + 6 - d, cy) == (255, 255, 255) || at(cx + 6 + d, cy) == (255, 255, 255));
+        assert!(ring, "no white ring around the marker");
+        let low = rgb(ViridisRGB::get_color(0.0));
+        let high = rgb(ViridisRGB::get_color(1.0));
+        assert_eq!(at(left + 4, top + pixels as u32 / 2), low);
+        assert_eq!(at(left + pixels as u32 - 4, top + pixels as u32 / 2), high);
+    }
 }
