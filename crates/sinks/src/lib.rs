@@ -45,6 +45,12 @@
 //! moves to the centre of mass, takes the momentum, and keeps the angular momentum the gas had
 //! about the new centre of mass as spin, so that mass, momentum and angular momentum are
 //! conserved to round-off ([`SinkState::absorb`]).
+//!
+//! ## Merging (optional, Phantom's `r_merge_uncond` and `r_merge_cond`)
+//! Before accretion, sinks closer than `merge_radius`, or closer than `merge_radius_bound` and
+//! bound to each other, merge (closest pair first) into the heavier one, with the same
+//! conservation; the energy a merger or an accretion takes out of the particles is the
+//! driver's `removed_energy`.
 
 mod accretion;
 mod creation;
@@ -54,6 +60,7 @@ mod tests;
 pub use accretion::{accretion_targets, SinkState};
 pub use creation::{candidate, examine, Clump, ClumpEnergies, Refusal, SinkPhysics, ThermalEnergy};
 
+use glam::DVec3;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use treesph_core::{non_negative, positive, CoreError, FieldError, Kind, Particles, SourceTerms, WorkLog};
@@ -103,6 +110,14 @@ pub struct SinkParams {
     /// Plummer-equivalent softening between two sinks (default 0, Newtonian, as in Phantom).
     #[serde(default)]
     pub softening_sinks: f64,
+    /// Two sinks closer than this merge whatever their motion (Phantom's `r_merge_uncond`;
+    /// default 0, never).
+    #[serde(default)]
+    pub merge_radius: f64,
+    /// Two sinks closer than this merge if they are bound to each other (Phantom's
+    /// `r_merge_cond`; default 0, never).
+    #[serde(default)]
+    pub merge_radius_bound: f64,
 }
 
 impl SinkParams {
@@ -123,6 +138,8 @@ impl SinkParams {
             non_negative("softening_gas", e)?;
         }
         non_negative("softening_sinks", self.softening_sinks)?;
+        non_negative("merge_radius", self.merge_radius)?;
+        non_negative("merge_radius_bound", self.merge_radius_bound)?;
         if !(self.inner_fraction > 0.0 && self.inner_fraction <= 1.0) {
             return Err(FieldError::new("inner_fraction", format!("must lie in (0, 1], got {}", self.inner_fraction)));
         }
@@ -130,17 +147,28 @@ impl SinkParams {
     }
 }
 
-/// One sink event, for `sinks.csv` and the end-of-run report.
+/// What happened to a sink.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    /// It formed from a clump of gas.
+    Created,
+    /// It accreted gas.
+    Accreted,
+    /// It absorbed another sink (of this identifier).
+    Merged(u64),
+}
+
+/// One sink event, for the end-of-run report.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SinkEvent {
     /// Time of the event.
     pub time: f64,
     /// Identifier of the sink.
     pub id: u64,
-    /// Gas particles it absorbed.
+    /// Gas particles it absorbed (0 for a merger).
     pub absorbed: usize,
-    /// Whether it was created (else it accreted).
-    pub created: bool,
+    /// What happened.
+    pub kind: EventKind,
 }
 
 /// Sink creation and accretion as a source term.
@@ -174,6 +202,62 @@ impl SinkParticles {
         table
     }
 
+    /// Merges sinks closer than `merge_radius`, or than `merge_radius_bound` and bound to each
+    /// other (`½ μ |Δv|² − G m₁ m₂ / r < 0`), closest pair first, until no pair qualifies: the
+    /// heavier sink (the first in block order on a tie) absorbs the other's mass, momentum and
+    /// spin, and their orbital angular momentum about the new centre of mass goes into the spin,
+    /// so mass, momentum and angular momentum are conserved to round-off; the merged sink keeps
+    /// the larger accretion radius. Returns how many sinks merged away.
+    pub fn merge(&mut self, particles: &mut Particles, time: f64) -> usize {
+        let reach = self.params.merge_radius.max(self.params.merge_radius_bound);
+        let g = self.physics.gravitational_constant;
+        let mut merged = 0;
+        while reach > 0.0 && particles.count(Kind::Sink) > 1 {
+            let sinks = particles.range(Kind::Sink);
+            let mut closest: Option<(f64, usize, usize)> = None;
+            for a in sinks.clone() {
+                for b in a + 1..sinks.end {
+                    let d = particles.domain.separation(particles.positions[b], particles.positions[a]);
+                    let r = d.length();
+                    let (ma, mb) = (particles.masses[a], particles.masses[b]);
+                    let u = particles.velocities[b] - particles.velocities[a];
+                    let bound = 0.5 * ma * mb / (ma + mb) * u.length_squared() - g * ma * mb / r < 0.0;
+                    let qualifies = r < self.params.merge_radius || (r < self.params.merge_radius_bound && bound);
+                    if qualifies && closest.is_none_or(|(best, _, _)| r < best) {
+                        closest = Some((r, a, b));
+                    }
+                }
+            }
+            let Some((_, a, b)) = closest else { break };
+            let (keeper, gone) = if particles.masses[b] > particles.masses[a] { (b, a) } else { (a, b) };
+            let offset = sinks.start;
+            let (gone_spin, gone_radius) = particles
+                .sinks
+                .as_ref()
+                .map_or((DVec3::ZERO, 0.0), |s| (s.spin[gone - offset], s.accretion_radius[gone - offset]));
+            let mut state = SinkState::of(particles, keeper).absorb(particles, &[gone]);
+            state.spin += gone_spin;
+            state.store(particles, keeper);
+            if let Some(s) = &mut particles.sinks {
+                let k = keeper - offset;
+                s.accretion_radius[k] = s.accretion_radius[k].max(gone_radius);
+            }
+            let gone_id = particles.ids[gone];
+            let mut keep = vec![true; particles.len()];
+            keep[gone] = false;
+            particles.retain(&keep);
+            let keeper = if gone < keeper { keeper - 1 } else { keeper };
+            self.events.push(SinkEvent {
+                time,
+                id: particles.ids[keeper],
+                absorbed: 0,
+                kind: EventKind::Merged(gone_id),
+            });
+            merged += 1;
+        }
+        merged
+    }
+
     /// Accretes gas onto the existing sinks; returns how many gas particles were accreted.
     pub fn accrete(&mut self, particles: &mut Particles, time: f64) -> usize {
         if particles.count(Kind::Sink) == 0 || particles.count(Kind::Gas) == 0 {
@@ -197,7 +281,7 @@ impl SinkParticles {
                 keep[i] = false;
             }
             accreted += list.len();
-            self.events.push(SinkEvent { time, id: particles.ids[s], absorbed: list.len(), created: false });
+            self.events.push(SinkEvent { time, id: particles.ids[s], absorbed: list.len(), kind: EventKind::Accreted });
         }
         if accreted > 0 {
             particles.retain(&keep);
@@ -228,7 +312,7 @@ impl SinkParticles {
         }
         particles.retain(&keep);
         particles.push_sink(id, state.position, state.velocity, state.mass, self.params.accretion_radius, state.spin);
-        self.events.push(SinkEvent { time, id, absorbed: clump.members.len(), created: true });
+        self.events.push(SinkEvent { time, id, absorbed: clump.members.len(), kind: EventKind::Created });
         true
     }
 }
@@ -252,20 +336,23 @@ impl SourceTerms for SinkParticles {
     }
 
     fn after_step(&mut self, particles: &mut Particles, time: f64, _work: &mut WorkLog) -> Result<bool, CoreError> {
+        let merged = self.merge(particles, time);
         let accreted = self.accrete(particles, time);
         // At the end of a (macro) step every particle is synchronised, hence active.
         let created = self.create(particles, time, None);
-        if accreted > 0 || created {
+        let changed = merged > 0 || accreted > 0 || created;
+        if changed {
             particles.validate()?;
         }
-        Ok(accreted > 0 || created)
+        Ok(changed)
     }
 
     fn summary(&self) -> Option<String> {
-        let created = self.events.iter().filter(|e| e.created).count();
-        let accreted: usize = self.events.iter().filter(|e| !e.created).map(|e| e.absorbed).sum();
+        let created = self.events.iter().filter(|e| e.kind == EventKind::Created).count();
+        let accreted: usize = self.events.iter().filter(|e| e.kind == EventKind::Accreted).map(|e| e.absorbed).sum();
+        let merged = self.events.iter().filter(|e| matches!(e.kind, EventKind::Merged(_))).count();
         Some(format!(
-            "sinks: {created} created, {accreted} gas particles accreted after creation\n{}",
+            "sinks: {created} created, {accreted} gas particles accreted after creation, {merged} mergers\n{}",
             self.refusal_table()
         ))
     }

@@ -38,6 +38,8 @@ fn params(accretion_radius: f64) -> SinkParams {
         create: true,
         softening_gas: None,
         softening_sinks: 0.0,
+        merge_radius: 0.0,
+        merge_radius_bound: 0.0,
     }
 }
 
@@ -288,4 +290,54 @@ fn sink_parameters_are_checked_by_field() {
     let bad = SinkParams { accretion_radius: -1.0, ..params(0.1) };
     assert_eq!(bad.validate().unwrap_err().field, "accretion_radius");
     assert_eq!(params(0.1).exclusion_radius(), 0.2);
+}
+
+/// Three sinks: a bound pair 0.01 apart (masses 1 and 2, relative speed 1, spins set), and a
+/// third sink 0.05 from the pair, flying past at speed 30 (unbound to either and to the merged
+/// pair: ½ μ u² ≥ 270 against G m m′ / r ≤ 95). With `merge_radius_bound` = 0.1 only the bound pair merges, into the heavier
+/// sink; with `merge_radius` = 0.1 as well, everything merges. Mass, momentum and angular
+/// momentum (orbital plus spins) are conserved to round-off (1e-14 relative, as for accretion),
+/// the merged sink keeps the larger accretion radius, and the events name what merged.
+#[test]
+fn sinks_merge_when_close_and_bound_conserving_mass_momentum_and_angular_momentum() {
+    let make = || {
+        let mut p = Particles::with_kinds(
+            vec![DVec3::new(0.3, 0.1, 0.0), DVec3::new(0.31, 0.1, 0.0), DVec3::new(0.33, 0.14, 0.0)],
+            vec![DVec3::new(0.0, 0.5, 0.1), DVec3::new(0.0, -0.5, 0.0), DVec3::new(-30.0, 0.0, 0.0)],
+            vec![1.0, 2.0, 1.5],
+            [0, 0, 3],
+        );
+        let mut fields = treesph_core::SinkFields::new(vec![0.02, 0.01, 0.01]);
+        fields.spin = vec![DVec3::new(0.0, 0.0, 1e-3), DVec3::new(1e-4, 0.0, 0.0), DVec3::ZERO];
+        p.sinks = Some(fields);
+        p
+    };
+    let check = |before: (f64, DVec3, DVec3), p: &Particles| {
+        let after = totals(p);
+        assert!((after.0 - before.0).abs() <= 1e-15 * before.0);
+        assert!((after.1 - before.1).length() <= 1e-14 * 50.0, "momentum {:?} -> {:?}", before.1, after.1);
+        assert!((after.2 - before.2).length() <= 1e-14 * 20.0, "angular momentum {:?} -> {:?}", before.2, after.2);
+    };
+    let mut p = make();
+    let before = totals(&p);
+    let bound_only = SinkParams { merge_radius_bound: 0.1, ..params(0.01) };
+    let mut sinks = SinkParticles::new(bound_only, NEWTONIAN);
+    assert_eq!(sinks.merge(&mut p, 1.0), 1);
+    assert_eq!(p.counts(), [0, 0, 2]);
+    check(before, &p);
+    // The heavier sink (id 1) absorbed the lighter (id 0), at their centre of mass, with the
+    // larger radius.
+    let k = p.ids.iter().position(|&id| id == 1).unwrap();
+    assert_eq!(sinks.events[0].kind, EventKind::Merged(0));
+    assert_eq!(p.masses[k], 3.0);
+    assert!((p.positions[k] - DVec3::new((0.3 + 2.0 * 0.31) / 3.0, 0.1, 0.0)).length() < 1e-15);
+    assert_eq!(p.sinks.as_ref().unwrap().accretion_radius[k], 0.02);
+    let mut p = make();
+    let mut sinks = SinkParticles::new(SinkParams { merge_radius: 0.1, ..bound_only }, NEWTONIAN);
+    assert_eq!(sinks.merge(&mut p, 1.0), 2);
+    assert_eq!(p.counts(), [0, 0, 1]);
+    check(before, &p);
+    // Off by default.
+    let mut p = make();
+    assert_eq!(SinkParticles::new(params(0.01), NEWTONIAN).merge(&mut p, 1.0), 0);
 }
