@@ -133,17 +133,44 @@ pub fn examine(
     if h > params.accretion_radius {
         return Err(Refusal::WideKernel);
     }
+    let clump = measure_clump(particles, c, physics);
+    if let Some(active) = active {
+        if clump.members.iter().any(|&j| !active[j]) {
+            return Err(Refusal::InactiveNeighbours);
+        }
+    }
+    let (e, members) = (clump.energies, &clump.members);
+    let alpha = e.thermal / e.potential.abs();
+    let beta = e.rotational / e.potential.abs();
+    if alpha.is_nan() || alpha > 0.5 {
+        return Err(Refusal::Hot);
+    }
+    if beta.is_nan() || alpha + beta > 1.0 {
+        return Err(Refusal::Rotating);
+    }
+    if let Some(&phi_c) = potential.get(c) {
+        if members.iter().any(|&j| potential[j] < phi_c) {
+            return Err(Refusal::NotPotentialMinimum);
+        }
+    }
+    if e.kinetic + e.thermal + e.potential >= 0.0 {
+        return Err(Refusal::Unbound);
+    }
+    Ok(clump)
+}
+
+/// The clump of gas particle `c` (the gas within its `h`, itself included) and its energies
+/// relative to `c`, as the creation tests measure them (whatever their outcome): for
+/// diagnostics of refused candidates.
+pub fn measure_clump(particles: &Particles, c: usize, physics: &SinkPhysics) -> Clump {
+    let gas = particles.gas.as_ref().expect("a candidate is a gas particle");
+    let h = gas.smoothing_length[c];
     let domain = &particles.domain;
     let centre = particles.positions[c];
     let members: Vec<usize> = particles
         .range(Kind::Gas)
         .filter(|&j| domain.separation(particles.positions[j], centre).length_squared() < h * h)
         .collect();
-    if let Some(active) = active {
-        if members.iter().any(|&j| !active[j]) {
-            return Err(Refusal::InactiveNeighbours);
-        }
-    }
     let v_c = particles.velocities[c];
     let mut e = ClumpEnergies::default();
     let mut rotation = DVec3::ZERO;
@@ -175,21 +202,5 @@ pub fn examine(
             e.potential += physics.gravitational_constant * particles.masses[j] * phi;
         }
     }
-    let alpha = e.thermal / e.potential.abs();
-    let beta = e.rotational / e.potential.abs();
-    if alpha.is_nan() || alpha > 0.5 {
-        return Err(Refusal::Hot);
-    }
-    if beta.is_nan() || alpha + beta > 1.0 {
-        return Err(Refusal::Rotating);
-    }
-    if let Some(&phi_c) = potential.get(c) {
-        if members.iter().any(|&j| potential[j] < phi_c) {
-            return Err(Refusal::NotPotentialMinimum);
-        }
-    }
-    if e.kinetic + e.thermal + e.potential >= 0.0 {
-        return Err(Refusal::Unbound);
-    }
-    Ok(Clump { members, energies: e })
+    Clump { members, energies: e }
 }

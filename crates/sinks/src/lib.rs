@@ -31,6 +31,9 @@
 //! 6. the candidate's potential is the lowest of the clump ([`Refusal::NotPotentialMinimum`]);
 //! 7. `E_kin + E_th + E_pot < 0` ([`Refusal::Unbound`]).
 //!
+//! With `unconditional_factor > 0` (Phantom's `f_crit_override`), a candidate denser than that
+//! factor times the threshold skips the tests 1–7.
+//!
 //! `E_kin = ½ Σ m |Δv|²`; `E_rot = |(E_x, E_y, E_z)|` with `E_x = ½ Σ m (Δy Δv_z − Δz Δv_y)² /
 //! (Δy² + Δz²)` and cyclically (the rotational energy about each axis through the candidate);
 //! `E_th = Σ m u` when the equation of state evolves `u`, else `Σ m · 1.5 P/ρ` (Phantom's
@@ -58,7 +61,7 @@ mod creation;
 mod tests;
 
 pub use accretion::{accretion_targets, SinkState};
-pub use creation::{candidate, examine, Clump, ClumpEnergies, Refusal, SinkPhysics, ThermalEnergy};
+pub use creation::{candidate, examine, measure_clump, Clump, ClumpEnergies, Refusal, SinkPhysics, ThermalEnergy};
 
 use glam::DVec3;
 use schemars::JsonSchema;
@@ -101,6 +104,12 @@ pub struct SinkParams {
     /// Whether new sinks form (false: only sinks of the initial conditions accrete).
     #[serde(default = "yes")]
     pub create: bool,
+    /// A candidate denser than this factor times `density_threshold` becomes a sink without
+    /// the energy tests (Phantom's `f_crit_override`; default 0, never). For pressure-supported
+    /// cores whose clump within `h` is far below a Jeans mass, so that α = E_th/|E_pot| ≫ ½
+    /// however bound the core is on larger scales.
+    #[serde(default)]
+    pub unconditional_factor: f64,
     /// Plummer-equivalent softening of the gravity between a sink and a gas or collisionless
     /// particle (default: the gravity block's softening, so that gas feels a new sink as it
     /// felt the clump the sink replaced; Phantom's default is 0, with accretion checked every
@@ -139,6 +148,7 @@ impl SinkParams {
         }
         non_negative("softening_sinks", self.softening_sinks)?;
         non_negative("merge_radius", self.merge_radius)?;
+        non_negative("unconditional_factor", self.unconditional_factor)?;
         non_negative("merge_radius_bound", self.merge_radius_bound)?;
         if !(self.inner_fraction > 0.0 && self.inner_fraction <= 1.0) {
             return Err(FieldError::new("inner_fraction", format!("must lie in (0, 1], got {}", self.inner_fraction)));
@@ -182,6 +192,9 @@ pub struct SinkParticles {
     pub refusals: [u64; Refusal::ALL.len()],
     /// Candidates closer than r_crit to a sink (not a refusal: they are never examined).
     pub excluded: u64,
+    /// Sinks created without the energy tests (denser than `unconditional_factor ×
+    /// density_threshold`).
+    pub forced: u64,
     /// Creations and accretions, in order.
     pub events: Vec<SinkEvent>,
 }
@@ -189,7 +202,7 @@ pub struct SinkParticles {
 impl SinkParticles {
     /// Sinks with parameters `params`, energies measured with `physics`.
     pub fn new(params: SinkParams, physics: SinkPhysics) -> Self {
-        Self { params, physics, refusals: [0; Refusal::ALL.len()], excluded: 0, events: Vec::new() }
+        Self { params, physics, refusals: [0; Refusal::ALL.len()], excluded: 0, forced: 0, events: Vec::new() }
     }
 
     /// The refusal counts as a table (one line per test), for the end of a run.
@@ -199,6 +212,9 @@ impl SinkParticles {
             table.push_str(&format!("{:<30} {n:>8}\n", r.describe()));
         }
         table.push_str(&format!("{:<30} {:>8}\n", "(within r_crit of a sink)", self.excluded));
+        if self.params.unconditional_factor > 0.0 {
+            table.push_str(&format!("{:<30} {:>8}\n", "(created without the tests)", self.forced));
+        }
         table
     }
 
@@ -297,11 +313,21 @@ impl SinkParticles {
             return false;
         }
         let Some(c) = candidate(particles, &self.params, &mut self.excluded) else { return false };
-        let clump = match examine(particles, c, &self.params, &self.physics, active) {
-            Ok(clump) => clump,
-            Err(refusal) => {
-                self.refusals[refusal as usize] += 1;
-                return false;
+        let forced = self.params.unconditional_factor > 0.0
+            && particles
+                .gas
+                .as_ref()
+                .is_some_and(|g| g.density[c] > self.params.unconditional_factor * self.params.density_threshold);
+        let clump = if forced {
+            self.forced += 1;
+            measure_clump(particles, c, &self.physics)
+        } else {
+            match examine(particles, c, &self.params, &self.physics, active) {
+                Ok(clump) => clump,
+                Err(refusal) => {
+                    self.refusals[refusal as usize] += 1;
+                    return false;
+                }
             }
         };
         let state = SinkState::at(particles.positions[c]).absorb(particles, &clump.members);

@@ -40,6 +40,7 @@ fn params(accretion_radius: f64) -> SinkParams {
         softening_sinks: 0.0,
         merge_radius: 0.0,
         merge_radius_bound: 0.0,
+        unconditional_factor: 0.0,
     }
 }
 
@@ -257,6 +258,22 @@ fn a_hot_clump_is_refused() {
     // u = 5 puts E_th far above |E_pot| of the clump (see the energies printed on failure).
     let p = sphere(collapsing, 5.0);
     assert_eq!(refusal(&p, centre(&p), &params(0.15), None), Some(Refusal::Hot));
+}
+
+/// Phantom's `f_crit_override`: the hot clump above becomes a sink when its density exceeds
+/// `unconditional_factor × density_threshold`, and is refused as hot when it does not.
+#[test]
+fn a_hot_clump_denser_than_the_unconditional_density_becomes_a_sink() {
+    let density = {
+        let p = sphere(collapsing, 5.0);
+        p.gas.as_ref().unwrap().density[centre(&p)]
+    };
+    for (factor, forms) in [(0.9 * density, true), (1.1 * density, false)] {
+        let mut p = sphere(collapsing, 5.0);
+        let mut sinks = SinkParticles::new(SinkParams { unconditional_factor: factor, ..params(0.15) }, NEWTONIAN);
+        assert_eq!(sinks.create(&mut p, 0.0, None), forms, "factor {factor}, density {density}");
+        assert_eq!((sinks.forced, sinks.refusals[Refusal::Hot as usize]), if forms { (1, 0) } else { (0, 1) });
+    }
 }
 
 #[test]
