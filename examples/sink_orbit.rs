@@ -24,7 +24,11 @@ fn parse(text: &str) -> Result<BTreeMap<u64, Vec<Row>>, String> {
     // Keyed by the time's bit pattern (times are positive, so the order is the time order).
     let mut by_time: BTreeMap<u64, Vec<Row>> = BTreeMap::new();
     for (k, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<f64> = line.split(',').map(|s| s.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|e| format!("line {}: {e}", k + 1))?;
+        let f: Vec<f64> = line
+            .split(',')
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("line {}: {e}", k + 1))?;
         if f.len() < 9 {
             return Err(format!("line {}: {} columns, expected 13", k + 1, f.len()));
         }
@@ -53,7 +57,10 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    println!("{:>8} {:>5} {:>9} {:>9} {:>10} {:>10} {:>10} {:>7} {:>9}", "time", "sinks", "m1", "m2", "separation", "energy", "a", "e", "period");
+    println!(
+        "{:>8} {:>5} {:>9} {:>9} {:>10} {:>10} {:>10} {:>7} {:>9}",
+        "time", "sinks", "m1", "m2", "separation", "energy", "a", "e", "period"
+    );
     let mut separations: Vec<(f64, f64)> = Vec::new();
     for (bits, rows) in &by_time {
         let time = f64::from_bits(*bits);

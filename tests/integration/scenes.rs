@@ -78,6 +78,30 @@ fn every_scene_file_parses_and_runs() {
     }
 }
 
+/// The committed runs' scenes under `validation/` (too large to run here) must stay readable by
+/// the current scene format, so that each run can be repeated with the command its README gives.
+#[test]
+fn every_validation_scene_still_parses() {
+    fn walk(dir: &std::path::Path, files: &mut Vec<std::path::PathBuf>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                walk(&path, files);
+            } else if path.extension().is_some_and(|e| e == "json") {
+                files.push(path);
+            }
+        }
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    walk(&root.join("validation"), &mut files);
+    assert!(files.len() >= 15, "validation scenes: {files:?}");
+    for path in files {
+        let scene = Scene::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        scene.validate().unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    }
+}
+
 #[test]
 fn gravity_only_scene_allocates_no_gas_and_searches_no_neighbours() {
     let sim = run(shrink(scene_file("plummer"), 0.05));
