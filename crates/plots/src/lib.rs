@@ -364,7 +364,8 @@ fn draw_column_density<DB: DrawingBackend>(
     } else {
         3
     };
-    let axis_label = |v: &f64| format!("{v:.decimals$}");
+    // A tick at zero may arrive as −1e−17: shown as 0, not −0.000.
+    let axis_label = |v: &f64| format!("{:.decimals$}", if v.abs() < 1e-9 * half { 0.0 } else { *v });
     root.draw(&Text::new(image.title.as_str(), (10, 12), ("sans-serif", 16))).map_err(|e| fail(&e))?;
     let mut chart = ChartBuilder::on(&map_area)
         .margin_top(top)
