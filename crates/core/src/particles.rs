@@ -91,6 +91,10 @@ pub struct Particles {
     pub domain: Domain,
     /// Particles per kind, in [`Kind::ALL`] order.
     counts: [usize; 3],
+    /// The largest identifier any particle has had, plus one: new identifiers start here, so
+    /// that an identifier that left with a removed particle (accreted gas, a merged sink) is
+    /// never given again.
+    next_id: u64,
 }
 
 /// Gravity outputs per particle.
@@ -328,6 +332,7 @@ impl Particles {
             gas: None,
             sinks: None,
             domain: Domain::open(),
+            next_id: n as u64,
             counts,
         }
     }
@@ -417,6 +422,8 @@ impl Particles {
     /// (the run loop re-evaluates forces when a source term reports a change).
     pub fn retain(&mut self, keep: &[bool]) {
         assert_eq!(keep.len(), self.len(), "one flag per particle");
+        // The removed particles' identifiers are not to be given again.
+        self.next_id = self.unused_id();
         // The blocks as they stand, before any count changes.
         let ranges = Kind::ALL.map(|kind| self.range(kind));
         for (kind, r) in Kind::ALL.into_iter().zip(ranges) {
@@ -454,6 +461,7 @@ impl Particles {
         accretion_radius: f64,
         spin: DVec3,
     ) -> usize {
+        self.next_id = self.next_id.max(id + 1);
         self.ids.push(id);
         self.positions.push(position);
         self.velocities.push(velocity);
@@ -475,9 +483,10 @@ impl Particles {
         self.len() - 1
     }
 
-    /// An identifier no particle has yet (one more than the largest).
+    /// An identifier no particle has had (one more than the largest ever present, removed
+    /// particles included; identifiers assigned from outside count from when they are seen).
     pub fn unused_id(&self) -> u64 {
-        self.ids.iter().max().map_or(0, |m| m + 1)
+        self.ids.iter().max().map_or(0, |m| m + 1).max(self.next_id)
     }
 
     /// Checks the fields every solver relies on: finite positions and velocities, positive
@@ -596,6 +605,10 @@ mod tests {
         assert_eq!(p.counts(), [2, 0, 1]);
         assert_eq!(p.ids, vec![0, 2, 4]);
         p.validate().unwrap();
+        // Removing the sink, the particle with the largest identifier, does not free its
+        // identifier: the next one is 5, not 4 again.
+        p.retain(&[true, true, false]);
+        assert_eq!(p.unused_id(), 5);
     }
 
     #[test]
