@@ -200,3 +200,61 @@ fn accretion_energy_is_accounted_for_and_angular_momentum_moves_into_spin() {
     assert!(without_removed > 10.0 * with_removed, "the removed energy is too small to be tested");
     assert!(angular < 1e-4, "|dL/L| = {angular:.3e}");
 }
+
+/// Sinks share one time step: with individual steps, a sink stepping on a shorter bin than its
+/// partner would kick itself with the pair force more often than the partner feels it back,
+/// and the pair's momentum would drift. A binary of unequal masses (1 and 0.01, G = 1, no
+/// softening) on an orbit of eccentricity 0.9 over 10 orbits, individual steps: momentum stays
+/// zero to round-off (bar 1e-12 of the sinks' Σ m|v|; measured 6.6e-14, and 0.13 with each
+/// sink on its own bin), and the energy error stays bounded (bar 1e-3: the power-of-two step
+/// changes between apocentre and pericentre make the leapfrog not quite symplectic here;
+/// measured 4.7e-4, and 3.0e-3 with each sink on its own bin).
+#[test]
+fn sinks_share_one_step_so_an_unequal_eccentric_binary_keeps_its_momentum() {
+    let (m1, m2, a, e): (f64, f64, f64, f64) = (1.0, 0.01, 1.0, 0.9);
+    let total = m1 + m2;
+    let period = 2.0 * std::f64::consts::PI * (a * a * a / total).sqrt();
+    let scene = Scene::from_json(
+        &format!(
+            r#"{{
+            "name": "eccentric_sink_binary",
+            "initial_conditions": {{ "type": "plummer", "particles": 2, "scale_radius": 1.0, "seed": 1 }},
+            "gravity": {{ "solver": "direct", "softening": 0.0 }},
+            "sinks": {{ "density_threshold": 1e30, "accretion_radius": 0.01, "create": false }},
+            "integrator": {{ "max_step": 0.5, "timesteps": "individual" }},
+            "end_time": {},
+            "output": {{ "diagnostics_interval": 0.0, "plots": false }}
+        }}"#,
+            10.0 * period
+        ),
+        "eccentric_sink_binary.json",
+    )
+    .unwrap();
+    // At apocentre r = a(1 + e), relative speed sqrt(G M (1 − e) / (a (1 + e))); centre of mass
+    // at rest at the origin.
+    let r = a * (1.0 + e);
+    let v = (total * (1.0 - e) / (a * (1.0 + e))).sqrt();
+    let ic = InitialConditions {
+        positions: vec![DVec3::new(-r * m2 / total, 0.0, 0.0), DVec3::new(r * m1 / total, 0.0, 0.0)],
+        velocities: vec![DVec3::new(0.0, -v * m2 / total, 0.0), DVec3::new(0.0, v * m1 / total, 0.0)],
+        masses: vec![m1, m2],
+        internal_energy: None,
+        sink_accretion_radius: vec![0.01, 0.01],
+        domain: Domain::open(),
+    };
+    let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
+    sim.start().unwrap();
+    sim.advance_to(10.0 * period, &mut |_| {}).unwrap();
+    let p = &sim.particles;
+    let scale: f64 = (0..2).map(|i| p.masses[i] * p.velocities[i].length()).sum();
+    let momentum = (0..2).map(|i| p.masses[i] * p.velocities[i]).sum::<DVec3>().length();
+    let e0 = sim.diagnostics[0].total;
+    let max_error = sim.diagnostics.iter().map(|d| ((d.total - e0) / e0).abs()).fold(0.0, f64::max);
+    eprintln!(
+        "eccentric sink binary: {} steps, |P| / Σ m|v| = {:.3e}, max |dE/E| = {max_error:.3e}",
+        sim.step,
+        momentum / scale
+    );
+    assert!(momentum < 1e-12 * scale, "|P| = {momentum:.3e} of {scale:.3e}");
+    assert!(max_error < 1e-3, "max |dE/E| = {max_error:.3e}");
+}

@@ -352,13 +352,20 @@ impl SourceTerms for SinkParticles {
         // dt ≤ C √|φ| / |a| for each sink (Phantom's `dtsinksink`): a fraction of the time in
         // which the acceleration changes the velocity by the local escape speed's order.
         let Some(gravity) = &particles.gravity else { return };
-        for i in particles.range(Kind::Sink) {
+        let sinks = particles.range(Kind::Sink);
+        for i in sinks.clone() {
             let a = particles.accelerations[i].length();
             let phi = gravity.potential[i].abs();
             if a > 0.0 && phi > 0.0 {
                 limits[i] = limits[i].min(self.params.timestep_factor * phi.sqrt() / a);
             }
         }
+        // Every sink takes the shortest sink step (Phantom integrates its sinks together): with
+        // individual steps a sink on a shorter bin than its partner would feel their pair force
+        // more often than the partner, and the pair's momentum would drift by far more than
+        // round-off (13 % of Σ m|v| over 10 orbits of an eccentric binary of mass ratio 100).
+        let shortest = limits[sinks.clone()].iter().copied().fold(f64::INFINITY, f64::min);
+        limits[sinks].iter_mut().for_each(|dt| *dt = shortest);
     }
 
     fn after_step(&mut self, particles: &mut Particles, time: f64, _work: &mut WorkLog) -> Result<bool, CoreError> {
