@@ -54,28 +54,8 @@ impl SinkGravity {
         let other_support = SPLINE_SOFTENING_FACTOR * self.softening_other;
         let sink_support = SPLINE_SOFTENING_FACTOR * self.softening_sinks;
         let g = self.gravitational_constant;
-        // One target's sum over the sources `range` with one softening support. A coincident
-        // pair without softening has no defined force: it is an error, not an infinity.
-        let sum = |i: usize, range: std::ops::Range<usize>, support: f64| -> Result<(DVec3, f64), CoreError> {
-            let xi = positions[i];
-            let (mut acc, mut pot) = (DVec3::ZERO, 0.0);
-            for j in range {
-                if j == i {
-                    continue;
-                }
-                let dx = xi - positions[j];
-                let r2 = dx.length_squared();
-                if r2 == 0.0 && support == 0.0 {
-                    return Err(CoreError::InvalidInput(format!(
-                        "particles {i} and {j} coincide and their sink gravity has no softening"
-                    )));
-                }
-                let (gf, phi) = softened_interaction(masses[j], r2, support);
-                acc -= gf * dx;
-                pot += phi;
-            }
-            Ok((acc, pot))
-        };
+        let sum =
+            |i: usize, range: std::ops::Range<usize>, support: f64| sum_over(positions, masses, i, range, support);
         let count = targets.len(n);
         let results: Vec<(DVec3, f64)> = work.time(Module::Gravity, |_| {
             (0..count)
@@ -118,22 +98,44 @@ impl SinkGravity {
         let support = SPLINE_SOFTENING_FACTOR * self.softening_other;
         let g = self.gravitational_constant;
         limits[..first_sink].par_iter_mut().with_min_len(256).enumerate().for_each(|(i, dt)| {
-            let (mut acc, mut pot) = (DVec3::ZERO, 0.0);
-            for j in sinks.clone() {
-                let dx = positions[i] - positions[j];
-                let r2 = dx.length_squared();
-                if r2 > 0.0 || support > 0.0 {
-                    let (gf, phi) = softened_interaction(masses[j], r2, support);
-                    acc -= gf * dx;
-                    pot += phi;
-                }
-            }
+            // A coincident unsoftened pair has no step to give (and fails the force evaluation).
+            let Ok((acc, pot)) = sum_over(positions, masses, i, sinks.clone(), support) else { return };
             let a = g * acc.length();
             if a > 0.0 {
                 *dt = dt.min(self.timestep_factor * (g * pot).abs().sqrt() / a);
             }
         });
     }
+}
+
+/// Particle `i`'s acceleration and potential (without G) due to the sources `range`, with one
+/// softening support. A coincident pair without softening has no defined force: it is an
+/// error, not an infinity.
+fn sum_over(
+    positions: &[DVec3],
+    masses: &[f64],
+    i: usize,
+    range: std::ops::Range<usize>,
+    support: f64,
+) -> Result<(DVec3, f64), CoreError> {
+    let xi = positions[i];
+    let (mut acc, mut pot) = (DVec3::ZERO, 0.0);
+    for j in range {
+        if j == i {
+            continue;
+        }
+        let dx = xi - positions[j];
+        let r2 = dx.length_squared();
+        if r2 == 0.0 && support == 0.0 {
+            return Err(CoreError::InvalidInput(format!(
+                "particles {i} and {j} coincide and their sink gravity has no softening"
+            )));
+        }
+        let (gf, phi) = softened_interaction(masses[j], r2, support);
+        acc -= gf * dx;
+        pot += phi;
+    }
+    Ok((acc, pot))
 }
 
 #[cfg(test)]
