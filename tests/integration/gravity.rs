@@ -236,3 +236,52 @@ fn an_external_field_does_not_loosen_the_relative_criterion() {
     assert_eq!(with, without, "the field changed the self-gravity walk");
     assert!(e_with.p99 <= 4e-3, "self-gravity p99 {:.2e} above the relative criterion's bar", e_with.p99);
 }
+
+#[test]
+fn a_refit_tree_gives_forces_as_accurate_as_a_new_build() {
+    // Between rebuilds (individual steps) the gravity tree keeps its structure and is refit to
+    // the drifted particles (`Octree::refit`): its moments are exact for the new positions and
+    // each node's cube grows to hold its particles, so the opening criteria stay conservative.
+    // Here the Evrard sphere's particles move by a homologous infall of 20 % of their radius
+    // plus a random displacement of up to 0.02 per axis (half the mean spacing near the
+    // centre), far more than a tree sees between rebuilds; the refit tree's forces must stay
+    // within the bars of the tree-accuracy tests above and within 1.5× a fresh build's error
+    // at the same positions (measured: see the printed percentiles).
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+    let ic = evrard_random(10_000, 9);
+    let mut rng = StdRng::seed_from_u64(4);
+    let moved: Vec<DVec3> = ic
+        .positions
+        .iter()
+        .map(|p| 0.8 * *p + DVec3::new(rng.gen(), rng.gen(), rng.gen()) * 0.04 - DVec3::splat(0.02))
+        .collect();
+    let config = TreeConfig { leaf_size: GravityParams::default().leaf_size, multipoles: true };
+    let mut refit = Octree::build(&ic.positions, Some(&ic.masses), config).unwrap();
+    assert!(refit.refit(&moved, Some(&ic.masses)).unwrap());
+    let fresh = Octree::build(&moved, Some(&ic.masses), config).unwrap();
+    assert_ne!(
+        refit.order(),
+        fresh.order(),
+        "the refit tree must differ from a new build for the test to mean anything"
+    );
+    let (exact, _) = DirectSummation::new(1.0, 0.01).evaluate(&moved, &ic.masses);
+    let errors = |tree: &Octree, params: &GravityParams, previous: Option<&[DVec3]>| {
+        let mut acc = vec![DVec3::ZERO; moved.len()];
+        let mut pot = vec![0.0; moved.len()];
+        tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
+        relative_force_errors(&acc, &exact)
+    };
+    let geometric = geometric(0.5, MultipoleOrder::Quadrupole, 0.01);
+    let relative = GravityParams {
+        opening: Opening::relative(0.005, 0.5),
+        order: MultipoleOrder::Quadrupole,
+        softening: 0.01,
+        ..Default::default()
+    };
+    for (label, params, previous) in [("θ = 0.5", &geometric, None), ("α = 0.005", &relative, Some(&exact[..]))] {
+        let (r, f) = (errors(&refit, params, previous), errors(&fresh, params, previous));
+        eprintln!("{label}: refit p50 {:.2e} p99 {:.2e}; new build p50 {:.2e} p99 {:.2e}", r.p50, r.p99, f.p50, f.p99);
+        assert!(r.p50 < 1e-3 && r.p99 < 4e-3, "{label}: refit tree errors {r:?}");
+        assert!(r.p99 <= 1.5 * f.p99, "{label}: refit p99 {:.2e} against a new build's {:.2e}", r.p99, f.p99);
+    }
+}

@@ -21,6 +21,11 @@ fn conservation(sim: &Simulation) -> (f64, f64) {
 /// the step of Phantom's C_cour = 0.1 (its h is half the support, and its signal speed at rest
 /// is c where ours is 2c), as in the global-step test.
 fn sedov_with(mode: TimestepMode, limiter: bool) -> Simulation {
+    sedov_with_rebuilds(mode, limiter, treesph::integrators::TimestepCriteria::default().tree_rebuild_fraction)
+}
+
+/// The same, with a given `integrator.tree_rebuild_fraction`.
+fn sedov_with_rebuilds(mode: TimestepMode, limiter: bool, tree_rebuild_fraction: f64) -> Simulation {
     v::run_scene(sedov::SCENE, "sedov/scene.json", |s| {
         s.initial_conditions = InitialConditionsSpec::SedovBlast(sedov::SedovBlast {
             spacing: 1.0 / 16.0,
@@ -33,6 +38,7 @@ fn sedov_with(mode: TimestepMode, limiter: bool) -> Simulation {
         s.integrator.timesteps = mode;
         s.integrator.max_step = if mode == TimestepMode::Individual { 0.1 } else { 0.01 };
         s.integrator.limiter = limiter;
+        s.integrator.tree_rebuild_fraction = tree_rebuild_fraction;
         s.end_time = 0.1;
         s.output.snapshot_times.clear();
     })
@@ -79,6 +85,39 @@ fn sedov_with_individual_steps_conserves_energy_like_global_steps_only_with_the_
 }
 
 #[test]
+fn a_neighbour_tree_refit_between_rebuilds_gives_the_physics_of_rebuilding_at_every_sync_point() {
+    // A refit tree holds exactly the particles' new boxes (`Octree::refit`), so every density
+    // and force sum sees the same neighbours as on a new tree, summed in another order: the
+    // Sedov run above (hydro only), with the neighbour tree kept until a quarter of the
+    // particles were updated, must give the energy of rebuilding at every sync point to
+    // round-off amplified over the run (measured: 2.2e-16 of E₀ at most, with 129 builds and 68
+    // refits against 197 builds). A wrong box (a lost neighbour) changes the blast's energy by
+    // far more than the bar, 1e-12 of E₀ at every row.
+    let rebuilt = sedov_with_rebuilds(TimestepMode::Individual, true, 0.0);
+    let kept = sedov_with_rebuilds(TimestepMode::Individual, true, 0.25);
+    use treesph::core::Counter::{TreeBuilds, TreeRefits};
+    let (builds, refits) = (kept.work.get(TreeBuilds), kept.work.get(TreeRefits));
+    assert_eq!(rebuilt.work.get(TreeRefits), 0);
+    assert!(3 * refits > builds, "the test needs refits to mean anything: {builds} builds, {refits} refits");
+    let e0 = rebuilt.diagnostics[0].total.abs();
+    assert_eq!(rebuilt.diagnostics.len(), kept.diagnostics.len());
+    let largest = rebuilt
+        .diagnostics
+        .iter()
+        .zip(&kept.diagnostics)
+        .map(|(a, b)| {
+            assert_eq!((a.time, a.updates), (b.time, b.updates), "the two runs must step alike");
+            (a.total - b.total).abs() / e0
+        })
+        .fold(0.0, f64::max);
+    eprintln!(
+        "{builds} builds and {refits} refits against {} builds: largest |ΔE|/E₀ between the runs {largest:.1e}",
+        rebuilt.work.get(TreeBuilds)
+    );
+    assert!(largest <= 1e-12, "kept trees change the energy by {largest:.1e} of E₀");
+}
+
+#[test]
 fn individual_steps_do_not_depend_on_the_thread_count() {
     // Active sets are built in particle order, wake-ups are applied in index order, and every
     // parallel loop is gather-only: 1 and 2 threads must agree bit for bit.
@@ -94,6 +133,8 @@ fn individual_steps_do_not_depend_on_the_thread_count() {
                 });
                 s.integrator.max_step = 0.01;
                 s.integrator.timesteps = TimestepMode::Individual;
+                // Trees kept and refit between rebuilds, so that refits are covered too.
+                s.integrator.tree_rebuild_fraction = 0.25;
                 s.end_time = 0.02;
                 s.output.snapshot_times.clear();
             })

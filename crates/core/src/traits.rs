@@ -117,6 +117,17 @@ pub trait GravitySolver: Send {
     fn is_external(&self) -> bool {
         false
     }
+
+    /// Lets a solver that builds a tree keep it between calls and refit it to the moved
+    /// particles until more than `fraction` of them have been targets since its build (0, the
+    /// default before this is called: build at every call). Solvers without a tree ignore it.
+    fn set_tree_rebuild_fraction(&mut self, _fraction: f64) {}
+
+    /// The particle indices changed meaning since the last call (the particles were reordered,
+    /// or some were added or removed): anything kept per particle index, such as a tree kept
+    /// between calls, must be dropped. The driver's force composition calls this whenever the
+    /// particle identifiers' order changes.
+    fn particles_rearranged(&mut self) {}
 }
 
 /// What a hydro scheme reads besides the gas fields: the gas block's common fields.
@@ -197,6 +208,17 @@ pub trait HydroScheme: Send {
     fn evolves_internal_energy(&self) -> bool {
         true
     }
+
+    /// Lets a solver that builds a tree keep it between calls and refit it to the moved
+    /// particles until more than `fraction` of them have been targets since its build (0, the
+    /// default before this is called: build at every call). Solvers without a tree ignore it.
+    fn set_tree_rebuild_fraction(&mut self, _fraction: f64) {}
+
+    /// The particle indices changed meaning since the last call (the particles were reordered,
+    /// or some were added or removed): anything kept per particle index, such as a tree kept
+    /// between calls, must be dropped. The driver's force composition calls this whenever the
+    /// particle identifiers' order changes.
+    fn particles_rearranged(&mut self) {}
 }
 
 /// Everything that produces forces for the integrator: the driver composes gravity and hydro

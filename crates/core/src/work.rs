@@ -3,7 +3,8 @@ use std::time::{Duration, Instant};
 /// The modules whose wall time the driver reports at the end of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Module {
-    /// Building spatial trees (Morton sort, nodes, and multipoles when asked for).
+    /// Building spatial trees (Morton sort, nodes, and multipoles when asked for), and
+    /// refitting kept trees to moved particles between builds.
     TreeBuild,
     /// Neighbour searches not fused into the density or force loops.
     NeighbourSearch,
@@ -51,6 +52,8 @@ impl Module {
 pub enum Counter {
     /// Trees built (any purpose).
     TreeBuilds,
+    /// Kept trees refit to moved particles instead of being built again (individual steps).
+    TreeRefits,
     /// Tree nodes whose mass moments (monopole/quadrupole) were computed.
     MultipoleNodes,
     /// Per-particle neighbour searches (one per particle per walk).
@@ -75,8 +78,9 @@ pub enum Counter {
 
 impl Counter {
     /// Every counter, in report order.
-    pub const ALL: [Counter; 10] = [
+    pub const ALL: [Counter; 11] = [
         Counter::TreeBuilds,
+        Counter::TreeRefits,
         Counter::MultipoleNodes,
         Counter::NeighbourSearches,
         Counter::HydroPairs,
@@ -92,6 +96,7 @@ impl Counter {
     pub fn name(self) -> &'static str {
         match self {
             Counter::TreeBuilds => "tree builds",
+            Counter::TreeRefits => "tree refits",
             Counter::MultipoleNodes => "multipole nodes",
             Counter::NeighbourSearches => "neighbour searches",
             Counter::HydroPairs => "hydro pair interactions",

@@ -20,6 +20,9 @@ pub struct Physics {
     has_previous: bool,
     gas_targets: Vec<u32>,
     tree_targets: Vec<u32>,
+    /// The particle identifiers in index order at the last call: when they differ the
+    /// particles were reordered, added or removed, and the solvers drop their kept trees.
+    layout_ids: Vec<u64>,
 }
 
 impl Physics {
@@ -33,6 +36,43 @@ impl Physics {
             has_previous: false,
             gas_targets: Vec::new(),
             tree_targets: Vec::new(),
+            layout_ids: Vec::new(),
+        }
+    }
+
+    /// Lets every solver keep its tree between evaluations and refit it until more than
+    /// `fraction` of its particles have been targets since the build (the integrator block's
+    /// `tree_rebuild_fraction`; 0 builds at every evaluation).
+    pub fn set_tree_rebuild_fraction(&mut self, fraction: f64) {
+        for solver in &mut self.gravity {
+            solver.set_tree_rebuild_fraction(fraction);
+        }
+        if let Some(hydro) = &mut self.hydro {
+            hydro.set_tree_rebuild_fraction(fraction);
+        }
+    }
+
+    /// Makes every solver drop what it keeps per particle index (its kept tree). The driver
+    /// calls it at each reorder, whether or not the order changed, so that the state between
+    /// steps, which a checkpoint records, never includes a kept tree: a resumed run then
+    /// evaluates what the uninterrupted one does, bit for bit.
+    pub fn particles_rearranged(&mut self) {
+        self.layout_ids.clear();
+        for solver in &mut self.gravity {
+            solver.particles_rearranged();
+        }
+        if let Some(hydro) = &mut self.hydro {
+            hydro.particles_rearranged();
+        }
+    }
+
+    /// Tells the solvers when particle indices changed meaning since the last call, even
+    /// without the driver saying so (an O(N) comparison of identifiers, which are unique: any
+    /// reorder, addition or removal shows).
+    fn note_layout(&mut self, particles: &Particles) {
+        if self.layout_ids != particles.ids {
+            self.particles_rearranged();
+            self.layout_ids.clone_from(&particles.ids);
         }
     }
 
@@ -90,6 +130,7 @@ impl ForceModel for Physics {
         // A cheap O(N) check each evaluation: a NaN is reported at the step it appears, naming
         // the particle, instead of spreading silently.
         particles.validate()?;
+        self.note_layout(particles);
         let n = particles.len();
         targets.validate(n)?;
         work.count(treesph_core::Counter::ParticleUpdates, targets.len(n) as u64);
@@ -211,6 +252,7 @@ impl ForceModel for Physics {
         steps: &mut [f64],
         requests: &mut Vec<(u32, f64)>,
     ) {
+        self.note_layout(particles);
         let (Some(hydro), Some(gas)) = (&mut self.hydro, &particles.gas) else {
             return;
         };

@@ -298,10 +298,12 @@ impl Simulation {
             };
             sources.push(Box::new(treesph_sinks::SinkParticles::new(params, physics)));
         }
+        let mut physics = Physics::new(gravity, hydro).with_sink_gravity(sink_gravity);
+        physics.set_tree_rebuild_fraction(criteria.tree_rebuild_fraction);
         Self {
             scene,
             particles,
-            physics: Physics::new(gravity, hydro).with_sink_gravity(sink_gravity),
+            physics,
             sources,
             integrator: Leapfrog::new(),
             individual: (criteria.timesteps == TimestepMode::Individual)
@@ -386,6 +388,7 @@ impl Simulation {
             order.extend(morton_order(&self.particles.positions[block]).into_iter().map(|k| k + offset));
         }
         self.particles.reorder(&order);
+        self.physics.particles_rearranged();
         self.work.add_time(Module::Integration, start.elapsed());
     }
 

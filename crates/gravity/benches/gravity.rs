@@ -40,6 +40,22 @@ fn bench_build(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("neighbour_only", n), &n, |b, _| {
             b.iter(|| Octree::build(&pos, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap())
         });
+        // A refit (individual steps between rebuilds): the same trees moved to positions
+        // drifted by a small homologous contraction, boxes and moments recomputed, no sort.
+        let moved: Vec<DVec3> = pos.iter().map(|p| 0.999 * *p).collect();
+        for (name, config, m) in [
+            ("refit_with_multipoles", TreeConfig { leaf_size: 4, multipoles: true }, Some(&masses[..])),
+            ("refit_neighbour_only", TreeConfig { leaf_size: 8, multipoles: false }, None),
+        ] {
+            let mut tree = Octree::build(&pos, m, config).unwrap();
+            let mut flip = false;
+            group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| {
+                    flip = !flip;
+                    tree.refit(if flip { &moved } else { &pos }, m).unwrap()
+                })
+            });
+        }
     }
     group.finish();
 }

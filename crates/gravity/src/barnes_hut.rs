@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use treesph_core::{
     non_negative, positive, CoreError, Counter, FieldError, GravitySolver, Module, Particles, Targets, WorkLog,
 };
-use treesph_octree::{Octree, TreeConfig};
+use treesph_octree::{Octree, ReusedTree, TreeConfig, TreeUpdate};
 
 /// Multipole order of node interactions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
@@ -408,18 +408,22 @@ impl TreeGravity for Octree {
     }
 }
 
-/// Barnes–Hut self-gravity as a [`GravitySolver`]: builds a tree with multipoles on every
-/// call (charged to [`Module::TreeBuild`]) and walks it (charged to [`Module::Gravity`]).
+/// Barnes–Hut self-gravity as a [`GravitySolver`]: builds a tree with multipoles (charged to
+/// [`Module::TreeBuild`]) and walks it (charged to [`Module::Gravity`]). By default the tree
+/// is built at every call; with [`GravitySolver::set_tree_rebuild_fraction`] it is kept and
+/// refit between builds ([`ReusedTree`]), which gives the same forces to the tree's accuracy
+/// (the refit moments are exact; only which nodes the walks open changes).
 #[derive(Debug, Clone)]
 pub struct BarnesHut {
     /// Parameters.
     pub params: GravityParams,
+    tree: ReusedTree,
 }
 
 impl BarnesHut {
     /// A solver with the given parameters (validated on each call).
     pub fn new(params: GravityParams) -> Self {
-        Self { params }
+        Self { params, tree: ReusedTree::new(0.0) }
     }
 }
 
@@ -440,15 +444,26 @@ impl GravitySolver for BarnesHut {
     ) -> Result<(), CoreError> {
         self.params.validate().map_err(|e| CoreError::from(e.within("gravity")))?;
         let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: true };
-        let tree = work.time(Module::TreeBuild, |_| Octree::build(positions, Some(masses), config))?;
-        work.count(Counter::TreeBuilds, 1);
+        let target_count = targets.len(positions.len());
+        let (tree, update) =
+            work.time(Module::TreeBuild, |_| self.tree.acquire(positions, Some(masses), config, target_count))?;
+        work.count(if update == TreeUpdate::Built { Counter::TreeBuilds } else { Counter::TreeRefits }, 1);
         work.count(Counter::MultipoleNodes, tree.node_count() as u64);
         let params = self.params;
         let interactions = work.time(Module::Gravity, |_| {
             tree.add_gravity(&params, targets, previous_acceleration, acceleration, potential)
         });
         work.count(Counter::GravityInteractions, interactions);
+        self.tree.keep(tree);
         Ok(())
+    }
+
+    fn set_tree_rebuild_fraction(&mut self, fraction: f64) {
+        self.tree = ReusedTree::new(fraction);
+    }
+
+    fn particles_rearranged(&mut self) {
+        self.tree.forget();
     }
 
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {

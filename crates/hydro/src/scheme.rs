@@ -10,7 +10,7 @@ use treesph_core::{
     positive, CoreError, Counter, Domain, FieldError, GasFields, HydroInput, HydroScheme, Module, Targets, WorkLog,
 };
 use treesph_kernels::{with_kernel, InDimensions, Kernel, KernelKind};
-use treesph_octree::{Octree, TreeConfig};
+use treesph_octree::{Octree, ReusedTree, TreeConfig, TreeUpdate};
 
 /// Which SPH scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
@@ -353,15 +353,16 @@ pub struct Sph<K: Kernel, F: PairForce> {
     kernel: K,
     _formula: F,
     force_inputs: Vec<ForceInput>,
-    /// The neighbour tree of the last `compute` (with its smoothing lengths), reused by the
-    /// timestep limiter at the same sync point.
-    neighbour_tree: Option<Octree>,
+    /// The neighbour tree of the last `compute` (with its smoothing lengths): reused by the
+    /// timestep limiter at the same sync point, and refit at the next `compute` until the
+    /// rebuild fraction is reached ([`HydroScheme::set_tree_rebuild_fraction`]).
+    tree: ReusedTree,
 }
 
 impl<K: Kernel, F: PairForce + Default> Sph<K, F> {
     /// A solver with kernel `kernel` (whose kind must match `params.kernel`).
     pub fn new(kernel: K, params: SphParams) -> Self {
-        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new(), neighbour_tree: None }
+        Self { params, kernel, _formula: F::default(), force_inputs: Vec::new(), tree: ReusedTree::new(0.0) }
     }
 }
 
@@ -470,6 +471,14 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         self.params.eos.evolves_internal_energy()
     }
 
+    fn set_tree_rebuild_fraction(&mut self, fraction: f64) {
+        self.tree = ReusedTree::new(fraction);
+    }
+
+    fn particles_rearranged(&mut self) {
+        self.tree.forget();
+    }
+
     fn limit_timesteps(&self, gas: &GasFields, accelerations: &[DVec3], limits: &mut [f64]) {
         let criteria = self.params.timestep();
         for (i, (dt, a)) in limits.iter_mut().zip(accelerations).take(gas.len()).enumerate() {
@@ -500,8 +509,10 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             return Ok(());
         }
         let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: false };
-        let mut tree = work.time(Module::TreeBuild, |_| Octree::build(input.positions, None, config))?;
-        work.count(Counter::TreeBuilds, 1);
+        let target_count = targets.len(n);
+        let (mut tree, update) =
+            work.time(Module::TreeBuild, |_| self.tree.acquire(input.positions, None, config, target_count))?;
+        work.count(if update == TreeUpdate::Built { Counter::TreeBuilds } else { Counter::TreeRefits }, 1);
 
         // Density loop.
         let start = std::time::Instant::now();
@@ -616,7 +627,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         work.add_time(Module::HydroForces, start.elapsed());
         work.count(Counter::NeighbourSearches, targets.len(n) as u64);
         work.count(Counter::HydroPairs, pairs);
-        self.neighbour_tree = Some(tree);
+        self.tree.keep(tree);
         if let Some(k) = (0..targets.len(n)).position(|k| !gas.acceleration[targets.get(k)].is_finite()) {
             return Err(CoreError::NonFinite { field: "hydro acceleration", particle: targets.get(k) });
         }
@@ -679,7 +690,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         }
         // The last force loop's tree serves if the particles have not moved or been reordered
         // since (the limiter runs at the sync point of that force loop); otherwise rebuild.
-        let current = self.neighbour_tree.as_ref().is_some_and(|tree| {
+        let current = self.tree.get().is_some_and(|tree| {
             tree.len() == n
                 && tree.order().iter().zip(tree.slot_positions()).all(|(&k, x)| input.positions[k as usize] == *x)
         });
@@ -689,9 +700,9 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
                 return;
             };
             tree.set_smoothing_lengths(&gas.smoothing_length);
-            self.neighbour_tree = Some(tree);
+            self.tree.replace(tree);
         }
-        let Some(tree) = self.neighbour_tree.as_ref() else {
+        let Some(tree) = self.tree.get() else {
             return;
         };
         let before: &[f64] = steps;

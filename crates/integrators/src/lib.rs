@@ -77,6 +77,22 @@ pub struct TimestepCriteria {
     /// Switch it off only to see what it prevents.
     #[serde(default = "yes")]
     pub limiter: bool,
+    /// Trees (gravity's and the neighbour tree) are kept between force evaluations and refit
+    /// to the drifted particles, and rebuilt once the particles updated since the last build
+    /// exceed this fraction of all (GADGET-4's `TreeDomainUpdateFrequency`, SWIFT's
+    /// `tree_rebuild_fraction`). It acts with individual steps, where most sync points update
+    /// few particles; a global step updates all at once and rebuilds every step. 0 rebuilds at
+    /// every evaluation.
+    #[serde(default = "default_tree_rebuild_fraction")]
+    pub tree_rebuild_fraction: f64,
+}
+
+fn default_tree_rebuild_fraction() -> f64 {
+    // Measured on a Boss–Bodenheimer segment with two sinks (validation/timesteps/README.md):
+    // tree time 25–30 s rebuilding at every sync point, 11.6 s at 0.01 (GADGET-4's and
+    // SWIFT's default), 6.9–9.6 s at 0.05, with the same force work; a refit costs about a
+    // third of a build, so fractions past 0.05 gain little.
+    0.05
 }
 
 fn yes() -> bool {
@@ -97,6 +113,7 @@ impl Default for TimestepCriteria {
             min_step: default_min_step(),
             timesteps: TimestepMode::Global,
             limiter: true,
+            tree_rebuild_fraction: default_tree_rebuild_fraction(),
         }
     }
 }
@@ -108,6 +125,12 @@ impl TimestepCriteria {
         positive("min_step", self.min_step)?;
         if self.min_step > self.max_step {
             return Err(FieldError::new("min_step", "must not exceed max_step"));
+        }
+        if !(0.0..=1.0).contains(&self.tree_rebuild_fraction) {
+            return Err(FieldError::new(
+                "tree_rebuild_fraction",
+                format!("must lie in [0, 1] (a fraction of the particles), got {}", self.tree_rebuild_fraction),
+            ));
         }
         Ok(())
     }

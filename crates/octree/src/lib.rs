@@ -19,6 +19,10 @@
 //!   `next`.
 //! * **Multipoles only when asked for.** A tree built for neighbour search alone computes no
 //!   masses, centres of mass or quadrupoles (a hydro-only scene pays nothing for gravity).
+//! * **Refit between rebuilds.** [`Octree::refit`] moves a built tree's particles and
+//!   recomputes boxes and moments without sorting; [`ReusedTree`] rebuilds only once the
+//!   particles updated since the build exceed a fraction of all (the individual-timestep
+//!   rule of GADGET-4 and SWIFT).
 //! * **Gather-only parallelism.** Every query or force evaluation for particle `i` writes only
 //!   `i`'s result; rayon splits the particles, so no locks or atomics on the hot path.
 //!
@@ -29,8 +33,10 @@
 
 mod morton;
 mod neighbours;
+mod reuse;
 mod tree;
 
 pub use morton::{morton_key, morton_order};
 pub use neighbours::NeighbourMode;
+pub use reuse::{ReusedTree, TreeUpdate};
 pub use tree::{Moments, Node, Octree, TreeConfig};

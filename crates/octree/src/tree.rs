@@ -39,6 +39,8 @@ pub struct Node {
     pub next: u32,
     /// Leaf flag; an internal node's first child is the next node in the array.
     pub leaf: bool,
+    /// Depth below the root (0): the node's cube has edge `root edge / 2^level`.
+    pub level: u8,
 }
 
 /// Mass moments and cube geometry of one node (only with [`TreeConfig::multipoles`]).
@@ -72,6 +74,8 @@ pub struct Octree {
     /// Smoothing lengths in slot order (empty until set).
     pub(crate) smoothing_lengths: Vec<f64>,
     pub(crate) config: TreeConfig,
+    /// Half the edge of the root's cube (a node's cube edge is `2 root_half / 2^level`).
+    pub(crate) root_half: f64,
 }
 
 /// Subtrees with more particles than this are built on a separate rayon task.
@@ -91,25 +95,7 @@ impl Octree {
                 positions.len()
             )));
         }
-        if let Some(bad) = positions.par_iter().position_first(|p| !p.is_finite()) {
-            return Err(CoreError::NonFinite { field: "position", particle: bad });
-        }
-        let masses = if config.multipoles {
-            let m = masses.ok_or_else(|| CoreError::InvalidInput("a tree with multipoles needs masses".into()))?;
-            if m.len() != positions.len() {
-                return Err(CoreError::InvalidInput(format!("{} masses for {} positions", m.len(), positions.len())));
-            }
-            if let Some(bad) = m.par_iter().position_first(|m| !(m.is_finite() && *m > 0.0)) {
-                return Err(if m[bad].is_finite() {
-                    CoreError::NotPositive { field: "mass", particle: bad, value: m[bad] }
-                } else {
-                    CoreError::NonFinite { field: "mass", particle: bad }
-                });
-            }
-            Some(m)
-        } else {
-            None
-        };
+        let masses = checked_inputs(positions, masses, config)?;
 
         let n = positions.len();
         let (corner, size) = bounding_cube(positions);
@@ -134,6 +120,7 @@ impl Octree {
             masses: sorted_masses,
             smoothing_lengths: Vec::new(),
             config,
+            root_half: 0.5 * size,
         };
         if n > 0 {
             let builder = Builder { keys: &keys, positions: &tree.positions, masses: &tree.masses, config };
@@ -237,6 +224,151 @@ impl Octree {
         }
         self.max_smoothing_length = hmax;
     }
+
+    /// Moves the tree's particles to `positions` (the caller's order, the same particles as
+    /// at the build) and recomputes every node's tight box and, with multipoles, its mass
+    /// moments from the new positions and `masses`, keeping the node structure and the slot
+    /// order: O(N) without the Morton sort. Between rebuilds this is how GADGET-4 (`drift_node`)
+    /// and SWIFT (`cell_drift`) keep trees usable when only a few particles were active.
+    ///
+    /// Boxes and moments are exact for the new positions, so neighbour queries and multipole
+    /// forces stay correct; only the partition ages (boxes overlap more, walks visit more).
+    /// A node's cube (`Moments::cube_centre`, `cube_side`, used by the opening criteria) keeps
+    /// its centre and grows to hold the node's box, so the criteria stay conservative.
+    /// Smoothing lengths must be set again before symmetric queries.
+    ///
+    /// Returns `false` when the partition has aged past use: some leaf's particles spread
+    /// over more than four times its cube's edge (a particle crossed a periodic boundary, or
+    /// moved far). The tree is still correct then, but a rebuild is due.
+    pub fn refit(&mut self, positions: &[DVec3], masses: Option<&[f64]>) -> Result<bool, CoreError> {
+        if positions.len() != self.len() {
+            return Err(CoreError::InvalidInput(format!(
+                "a tree over {} particles cannot be refit to {} positions",
+                self.len(),
+                positions.len()
+            )));
+        }
+        let masses = checked_inputs(positions, masses, self.config)?;
+        let order = &self.order;
+        self.positions.par_iter_mut().zip(order.par_iter()).for_each(|(p, &i)| *p = positions[i as usize]);
+        if let Some(m) = masses {
+            self.masses.par_iter_mut().zip(order.par_iter()).for_each(|(slot, &i)| *slot = m[i as usize]);
+        }
+        self.smoothing_lengths.clear();
+        self.max_smoothing_length.clear();
+        if self.nodes.is_empty() {
+            return Ok(true);
+        }
+        // Subtrees of at most `PARALLEL_BUILD_THRESHOLD` particles are refit on separate rayon
+        // tasks, each by one reverse sweep over its contiguous node range (children follow
+        // their parent, so a reverse sweep sees every child first); their ancestors follow.
+        let mut cube_halves = [self.root_half; BITS_PER_AXIS as usize + 1];
+        for level in 1..cube_halves.len() {
+            cube_halves[level] = 0.5 * cube_halves[level - 1];
+        }
+        let refit = Refit { positions: &self.positions, masses: &self.masses, cube_halves };
+        let (mut subtrees, mut ancestors) = (Vec::new(), Vec::new());
+        let mut n = 0;
+        while n < self.nodes.len() {
+            let node = &self.nodes[n];
+            if node.leaf || node.count as usize <= PARALLEL_BUILD_THRESHOLD {
+                subtrees.push(n..node.next as usize);
+                n = node.next as usize;
+            } else {
+                ancestors.push(n);
+                n += 1;
+            }
+        }
+        let multipoles = self.config.multipoles;
+        let mut pieces = Vec::with_capacity(subtrees.len());
+        let (mut nodes, mut moments): (&mut [Node], &mut [Moments]) = (&mut self.nodes, &mut self.moments);
+        let mut offset = 0;
+        for range in &subtrees {
+            let (_, rest) = std::mem::take(&mut nodes).split_at_mut(range.start - offset);
+            let (piece, rest) = rest.split_at_mut(range.len());
+            nodes = rest;
+            let (mpiece, mrest) = if multipoles {
+                let (_, m) = std::mem::take(&mut moments).split_at_mut(range.start - offset);
+                m.split_at_mut(range.len())
+            } else {
+                (&mut [][..], &mut [][..])
+            };
+            moments = mrest;
+            offset = range.end;
+            pieces.push((piece, mpiece, range.start));
+        }
+        let fits = pieces
+            .into_par_iter()
+            .map(|(nodes, moments, base)| {
+                (0..nodes.len()).rev().fold(true, |fits, k| refit.node(nodes, moments, base, k) & fits)
+            })
+            .reduce(|| true, |a, b| a & b);
+        for &n in ancestors.iter().rev() {
+            refit.node(&mut self.nodes, &mut self.moments, 0, n);
+        }
+        Ok(fits)
+    }
+}
+
+/// What [`Octree::refit`] reads while it rewrites the nodes.
+struct Refit<'a> {
+    positions: &'a [DVec3],
+    masses: &'a [f64],
+    /// Half the cube edge per level.
+    cube_halves: [f64; BITS_PER_AXIS as usize + 1],
+}
+
+impl Refit<'_> {
+    /// Refits node `k` of `nodes` (global index `base + k`; `moments` alike, or empty without
+    /// multipoles) from its particles (a leaf) or its already refit children. Returns whether
+    /// a leaf's particles still fit four times its cube's edge (true for internal nodes).
+    fn node(&self, nodes: &mut [Node], moments: &mut [Moments], base: usize, k: usize) -> bool {
+        let node = nodes[k];
+        let cube_half = self.cube_halves[node.level as usize];
+        let range = node.first as usize..(node.first + node.count) as usize;
+        let (centre, half) = if node.leaf {
+            points_box(&self.positions[range.clone()])
+        } else {
+            union_box(ChildIter { nodes, base, next: k + 1, end: node.next as usize - base }.map(|c| &nodes[c]))
+        };
+        if !moments.is_empty() {
+            let combined = if node.leaf {
+                leaf_moments(&self.positions[range.clone()], &self.masses[range])
+            } else {
+                combine_moments(
+                    ChildIter { nodes, base, next: k + 1, end: node.next as usize - base }.map(|c| moments[c]),
+                )
+            };
+            // The cube keeps its centre and grows to hold the node's box.
+            let built = moments[k];
+            let reach = ((centre - built.cube_centre).abs() + half).max_element();
+            moments[k] = Moments { cube_centre: built.cube_centre, cube_side: 2.0 * cube_half.max(reach), ..combined };
+        }
+        nodes[k].box_centre = centre;
+        nodes[k].box_half = half;
+        !node.leaf || half.max_element() <= 4.0 * cube_half
+    }
+}
+
+/// The local indices of a node's children in a slice of the node array that starts at global
+/// index `base`: from its first child `next` to `end`, the end of its subtree.
+#[derive(Clone)]
+struct ChildIter<'a> {
+    nodes: &'a [Node],
+    base: usize,
+    next: usize,
+    end: usize,
+}
+
+impl Iterator for ChildIter<'_> {
+    type Item = usize;
+    fn next(&mut self) -> Option<usize> {
+        (self.next < self.end).then(|| {
+            let child = self.next;
+            self.next = self.nodes[child].next as usize - self.base;
+            child
+        })
+    }
 }
 
 struct Builder<'a> {
@@ -271,6 +403,7 @@ impl Builder<'_> {
             count: count as u32,
             next: index as u32 + 1,
             leaf,
+            level: level as u8,
         };
         let geometry = |mut m: Moments| {
             m.cube_centre = centre;
@@ -278,16 +411,10 @@ impl Builder<'_> {
             m
         };
         if leaf {
-            let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-            for p in &self.positions[first..end] {
-                lo = lo.min(*p);
-                hi = hi.max(*p);
-            }
-            node.box_centre = 0.5 * (lo + hi);
-            node.box_half = 0.5 * (hi - lo);
+            (node.box_centre, node.box_half) = points_box(&self.positions[first..end]);
             nodes.push(node);
             if self.config.multipoles {
-                moments.push(geometry(self.leaf_moments(first, end)));
+                moments.push(geometry(leaf_moments(&self.positions[first..end], &self.masses[first..end])));
             }
             return;
         }
@@ -350,33 +477,83 @@ impl Builder<'_> {
         let child_roots = &child_roots[..child_count];
         let mut root = nodes[index];
         root.next = nodes.len() as u32;
-        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-        for &c in child_roots {
-            lo = lo.min(nodes[c].box_centre - nodes[c].box_half);
-            hi = hi.max(nodes[c].box_centre + nodes[c].box_half);
-        }
-        root.box_centre = 0.5 * (lo + hi);
-        root.box_half = 0.5 * (hi - lo);
+        (root.box_centre, root.box_half) = union_box(child_roots.iter().map(|&c| &nodes[c]));
         nodes[index] = root;
         if self.config.multipoles {
             moments[index] = geometry(combine_moments(child_roots.iter().map(|&c| moments[c])));
         }
     }
+}
 
-    fn leaf_moments(&self, first: usize, end: usize) -> Moments {
-        let mut mass = 0.0;
-        let mut weighted = DVec3::ZERO;
-        for s in first..end {
-            mass += self.masses[s];
-            weighted += self.masses[s] * self.positions[s];
-        }
-        let com = weighted / mass;
-        let mut q = [0.0; 6];
-        for s in first..end {
-            add_point_quadrupole(&mut q, self.masses[s], self.positions[s] - com);
-        }
-        Moments { mass, centre_of_mass: com, quadrupole: q, ..Default::default() }
+/// Checks what a build or refit is given; returns the masses when the tree has multipoles.
+/// Errors name the first particle with a non-finite coordinate or a non-positive mass.
+fn checked_inputs<'a>(
+    positions: &[DVec3],
+    masses: Option<&'a [f64]>,
+    config: TreeConfig,
+) -> Result<Option<&'a [f64]>, CoreError> {
+    if let Some(bad) = first_failing(positions, |p| p.is_finite()) {
+        return Err(CoreError::NonFinite { field: "position", particle: bad });
     }
+    if !config.multipoles {
+        return Ok(None);
+    }
+    let m = masses.ok_or_else(|| CoreError::InvalidInput("a tree with multipoles needs masses".into()))?;
+    if m.len() != positions.len() {
+        return Err(CoreError::InvalidInput(format!("{} masses for {} positions", m.len(), positions.len())));
+    }
+    if let Some(bad) = first_failing(m, |m| m.is_finite() && *m > 0.0) {
+        return Err(if m[bad].is_finite() {
+            CoreError::NotPositive { field: "mass", particle: bad, value: m[bad] }
+        } else {
+            CoreError::NonFinite { field: "mass", particle: bad }
+        });
+    }
+    Ok(Some(m))
+}
+
+/// The first index whose item fails `ok`. Chunks are scanned in parallel with plain loops:
+/// rayon's per-item `position_first` cost as much as the rest of a refit.
+fn first_failing<T: Sync>(items: &[T], ok: impl Fn(&T) -> bool + Sync) -> Option<usize> {
+    const CHUNK: usize = 8192;
+    let chunk = items.par_chunks(CHUNK).position_first(|c| !c.iter().fold(true, |all, x| all & ok(x)))?;
+    Some(chunk * CHUNK + items[chunk * CHUNK..].iter().position(|x| !ok(x))?)
+}
+
+/// Tight bounding box (centre, half extents) of a non-empty set of points.
+fn points_box(points: &[DVec3]) -> (DVec3, DVec3) {
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for p in points {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    (0.5 * (lo + hi), 0.5 * (hi - lo))
+}
+
+/// Tight bounding box of a union of nodes' boxes.
+fn union_box<'a>(children: impl Iterator<Item = &'a Node>) -> (DVec3, DVec3) {
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for c in children {
+        lo = lo.min(c.box_centre - c.box_half);
+        hi = hi.max(c.box_centre + c.box_half);
+    }
+    (0.5 * (lo + hi), 0.5 * (hi - lo))
+}
+
+/// Mass, centre of mass and quadrupole of a leaf's particles.
+fn leaf_moments(positions: &[DVec3], masses: &[f64]) -> Moments {
+    let mut mass = 0.0;
+    let mut weighted = DVec3::ZERO;
+    for (p, m) in positions.iter().zip(masses) {
+        mass += m;
+        weighted += *m * *p;
+    }
+    let com = weighted / mass;
+    let mut q = [0.0; 6];
+    for (p, m) in positions.iter().zip(masses) {
+        add_point_quadrupole(&mut q, *m, *p - com);
+    }
+    Moments { mass, centre_of_mass: com, quadrupole: q, ..Default::default() }
 }
 
 /// Adds `m (3 d dᵀ − d² I)` to a packed quadrupole.
@@ -393,15 +570,23 @@ fn add_point_quadrupole(q: &mut [f64; 6], m: f64, d: DVec3) {
 
 /// Moments of a union of nodes: masses add, and each child's quadrupole is shifted to the new
 /// centre of mass by the parallel-axis term `m_c (3 d dᵀ − d² I)`, `d = com_c − com`.
-fn combine_moments(children: impl Iterator<Item = Moments> + Clone) -> Moments {
-    let mass: f64 = children.clone().map(|c| c.mass).sum();
-    let com = children.clone().map(|c| c.mass * c.centre_of_mass).sum::<DVec3>() / mass;
-    let mut q = [0.0; 6];
+fn combine_moments(children: impl Iterator<Item = Moments>) -> Moments {
+    // One pass to gather the (at most eight) children, then two over the local copies.
+    let mut local = [(0.0, DVec3::ZERO, [0.0; 6]); 8];
+    let mut count = 0;
     for c in children {
-        for (qk, ck) in q.iter_mut().zip(c.quadrupole) {
+        local[count] = (c.mass, c.centre_of_mass, c.quadrupole);
+        count += 1;
+    }
+    let local = &local[..count];
+    let mass: f64 = local.iter().map(|c| c.0).sum();
+    let com = local.iter().map(|c| c.0 * c.1).sum::<DVec3>() / mass;
+    let mut q = [0.0; 6];
+    for (m, c, child_q) in local {
+        for (qk, ck) in q.iter_mut().zip(child_q) {
             *qk += ck;
         }
-        add_point_quadrupole(&mut q, c.mass, c.centre_of_mass - com);
+        add_point_quadrupole(&mut q, *m, *c - com);
     }
     Moments { mass, centre_of_mass: com, quadrupole: q, ..Default::default() }
 }
@@ -476,6 +661,126 @@ mod tests {
         let err = Octree::build(&lattice(2), Some(&[1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]), TreeConfig::default())
             .unwrap_err();
         assert!(matches!(err, CoreError::NotPositive { field: "mass", particle: 2, .. }));
+    }
+
+    /// Moments of slots `range` summed directly (the truth a refit node must equal).
+    fn direct_moments(tree: &Octree, range: std::ops::Range<usize>) -> (f64, DVec3, [f64; 6]) {
+        let mass: f64 = tree.masses[range.clone()].iter().sum();
+        let com = range.clone().map(|s| tree.masses[s] * tree.positions[s]).sum::<DVec3>() / mass;
+        let mut q = [0.0; 6];
+        for s in range {
+            add_point_quadrupole(&mut q, tree.masses[s], tree.positions[s] - com);
+        }
+        (mass, com, q)
+    }
+
+    /// Random points in a unit cube with random masses, and the same points moved by up to
+    /// `step` along each axis.
+    fn cloud_and_moved(n: usize, step: f64, seed: u64) -> (Vec<DVec3>, Vec<f64>, Vec<DVec3>) {
+        use rand::{rngs::StdRng, Rng, SeedableRng};
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut point = |scale: f64| DVec3::new(rng.gen(), rng.gen(), rng.gen()) * scale;
+        let positions: Vec<DVec3> = (0..n).map(|_| point(1.0)).collect();
+        let moved = positions.iter().map(|p| *p + (point(2.0) - DVec3::ONE) * step).collect();
+        let masses = (0..n).map(|i| 0.5 + (i % 7) as f64 * 0.1).collect();
+        (positions, masses, moved)
+    }
+
+    #[test]
+    fn a_refit_tree_has_the_boxes_and_moments_of_its_particles_new_positions() {
+        // 20,000 points (large enough for the parallel branches) moved by up to 0.01 per
+        // axis, a quarter of the mean spacing 0.037 and up to the edge of the smallest leaves'
+        // cubes: many particles leave their cubes.
+        let (positions, masses, moved) = cloud_and_moved(20_000, 0.01, 7);
+        let config = TreeConfig { leaf_size: 4, multipoles: true };
+        let mut tree = Octree::build(&positions, Some(&masses), config).unwrap();
+        let built = tree.clone();
+        assert!(tree.refit(&moved, Some(&masses)).unwrap(), "a small drift keeps the partition usable");
+        assert_eq!(tree.order, built.order);
+        for (n, node) in tree.nodes.iter().enumerate() {
+            let built_node = built.nodes[n];
+            assert_eq!(
+                (node.first, node.count, node.next, node.leaf),
+                (built_node.first, built_node.count, built_node.next, built_node.leaf)
+            );
+            let range = node.first as usize..(node.first + node.count) as usize;
+            for s in range.clone() {
+                assert_eq!(tree.positions[s], moved[tree.order[s] as usize]);
+            }
+            // The box is the tight box of the new positions (exact for a leaf; an internal
+            // node's, from its children's centres and half extents, to round-off in coordinates
+            // of order 1).
+            let (centre, half) = points_box(&tree.positions[range.clone()]);
+            if node.leaf {
+                assert_eq!((node.box_centre, node.box_half), (centre, half), "leaf {n}");
+            }
+            let off = (node.box_centre - centre).abs().max(DVec3::splat(0.0)) + (node.box_half - half).abs();
+            assert!(off.max_element() < 1e-15, "node {n}: box off by {off}");
+            let (mass, com, q) = direct_moments(&tree, range);
+            let m = tree.moments[n];
+            // Sums of up to 20,000 terms in another order: a relative 1e-12 is round-off.
+            assert!((m.mass - mass).abs() <= 1e-12 * mass, "node {n} mass");
+            assert!((m.centre_of_mass - com).length() <= 1e-12, "node {n} centre of mass");
+            let scale = q.iter().map(|x| x.abs()).fold(mass * 1e-12, f64::max);
+            for (k, (refit, direct)) in m.quadrupole.iter().zip(q).enumerate() {
+                assert!((refit - direct).abs() <= 1e-11 * scale, "node {n} Q[{k}]: {refit} vs {direct}");
+            }
+            // The cube keeps its centre and holds the box.
+            assert_eq!(m.cube_centre, built.moments[n].cube_centre);
+            let reach = ((node.box_centre - m.cube_centre).abs() + node.box_half).max_element();
+            assert!(
+                reach <= 0.5 * m.cube_side * (1.0 + 1e-15),
+                "node {n}: box reaches {reach}, cube half {}",
+                0.5 * m.cube_side
+            );
+        }
+    }
+
+    #[test]
+    fn neighbour_queries_on_a_refit_tree_equal_all_pairs() {
+        let (positions, _, moved) = cloud_and_moved(3_000, 0.05, 11);
+        let mut tree = Octree::build(&positions, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+        assert!(tree.refit(&moved, None).unwrap());
+        let domain = treesph_core::Domain::open();
+        let radii: Vec<f64> = (0..moved.len()).map(|i| 0.1 + 0.05 * ((i % 5) as f64 / 4.0)).collect();
+        let symmetric = tree.neighbour_lists(&domain, &radii, crate::NeighbourMode::Symmetric);
+        let gather = tree.neighbour_lists(&domain, &radii, crate::NeighbourMode::Gather);
+        let mut pairs = 0;
+        for i in 0..moved.len() {
+            let all_pairs = |symmetric: bool| -> Vec<u32> {
+                (0..moved.len() as u32)
+                    .filter(|&j| {
+                        let r = (moved[i] - moved[j as usize]).length();
+                        r < if symmetric { radii[i].max(radii[j as usize]) } else { radii[i] }
+                    })
+                    .collect()
+            };
+            assert_eq!(gather[i], all_pairs(false), "gather list of {i}");
+            assert_eq!(symmetric[i], all_pairs(true), "symmetric list of {i}");
+            pairs += symmetric[i].len();
+        }
+        assert!(pairs > 20 * moved.len(), "the test must have neighbours to find: {pairs}");
+    }
+
+    #[test]
+    fn a_refit_says_when_the_partition_has_aged_and_checks_its_input() {
+        let (positions, masses, mut moved) = cloud_and_moved(2_000, 0.0, 3);
+        let config = TreeConfig { leaf_size: 4, multipoles: true };
+        let mut tree = Octree::build(&positions, Some(&masses), config).unwrap();
+        assert!(tree.refit(&moved, Some(&masses)).unwrap(), "unmoved particles fit");
+        // One particle across the cube (a periodic wrap does this): still correct, but aged.
+        moved[100].x += 0.9 * if moved[100].x > 0.5 { -1.0 } else { 1.0 };
+        assert!(!tree.refit(&moved, Some(&masses)).unwrap());
+        let root = tree.moments[0];
+        let (mass, com, _) = direct_moments(&tree, 0..moved.len());
+        assert!((root.mass - mass).abs() < 1e-12 * mass && (root.centre_of_mass - com).length() < 1e-12);
+        assert!(tree.refit(&moved[1..], Some(&masses[1..])).is_err(), "another particle count");
+        moved[5].z = f64::NAN;
+        assert_eq!(
+            tree.refit(&moved, Some(&masses)).unwrap_err(),
+            CoreError::NonFinite { field: "position", particle: 5 }
+        );
+        assert!(tree.refit(&positions, None).is_err(), "a tree with multipoles needs masses");
     }
 
     #[test]

@@ -229,10 +229,13 @@ fn gadget_1472() -> Scene {
 
 /// Integration: Courant factor and gravity η on the 1472-particle Evrard sphere to `end`, with
 /// a global step (`courant`, `gravity_eta`) and with individual steps, limiter on
-/// (`individual_courant`) and off (`individual_no_limiter`). Each point's `interactions` is its
-/// particle-update count, the exact measure of what individual steps save. Runs to `end ≥ 0.8`
-/// also give an `integration_ppm` point: the median |log10 ρ/ρ_PPM| in the core at t = 0.8.
-pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec<Point>> {
+/// (`individual_courant`) and off (`individual_no_limiter`), and with individual steps at
+/// Courant 0.15 against the tree rebuild fraction (`individual_rebuild_fraction`: trees kept and
+/// refit until that fraction of the particles was updated; 0 rebuilds at every sync point).
+/// Each point's `interactions` is its particle-update count, the exact measure of what
+/// individual steps save. Runs to `end ≥ 0.8` also give an `integration_ppm` point: the median
+/// |log10 ρ/ρ_PPM| in the core at t = 0.8.
+pub fn integration_study(end: f64, courants: &[f64], etas: &[f64], rebuild_fractions: &[f64]) -> Result<Vec<Point>> {
     let mut points = Vec::new();
     let mut run = |series: &str, parameter: f64, tweak: &dyn Fn(&mut Scene)| -> Result<()> {
         let mut scene = gadget_1472();
@@ -299,6 +302,13 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64]) -> Result<Vec
                 s.integrator.limiter = limiter;
             })?;
         }
+    }
+    for &fraction in rebuild_fractions {
+        run("individual_rebuild_fraction", fraction, &|s: &mut Scene| {
+            s.hydro.as_mut().expect("Evrard has hydro").courant = 0.15;
+            s.integrator.timesteps = treesph_integrators::TimestepMode::Individual;
+            s.integrator.tree_rebuild_fraction = fraction;
+        })?;
     }
     for &eta in etas {
         run("gravity_eta", eta, &|s: &mut Scene| s.gravity.as_mut().expect("Evrard has gravity").timestep_eta = eta)?;
@@ -549,9 +559,12 @@ pub fn run(options: &CostOptions, progress: &mut dyn FnMut(&str)) -> Result<Vec<
     progress("sod");
     points.extend(sod_study(if q { 0.04 } else { 0.02 }, if q { &[1.0] } else { &[0.75, 1.0, 1.5] })?);
     progress("integration");
-    let (end, courants, etas): (f64, &[f64], &[f64]) =
-        if q { (0.5, &[0.1, 0.3], &[0.025]) } else { (3.0, &[0.05, 0.1, 0.15, 0.2, 0.3], &[0.01, 0.025, 0.05, 0.1]) };
-    points.extend(integration_study(end, courants, etas)?);
+    let (end, courants, etas, fractions): (f64, &[f64], &[f64], &[f64]) = if q {
+        (0.5, &[0.1, 0.3], &[0.025], &[0.0, 0.05])
+    } else {
+        (3.0, &[0.05, 0.1, 0.15, 0.2, 0.3], &[0.01, 0.025, 0.05, 0.1], &[0.0, 0.01, 0.05, 0.2])
+    };
+    points.extend(integration_study(end, courants, etas, fractions)?);
     progress("resolution");
     let (evrard, gravity, steps): (&[usize], &[usize], u64) = if q {
         (&[1000, 4000], &[2000, 8000], 2)
