@@ -60,6 +60,10 @@ pub enum Counter {
     NeighbourSearches,
     /// Hydro pair interactions evaluated (density and force loops).
     HydroPairs,
+    /// Of [`Counter::HydroPairs`], those of the force loop (the rest are the density loop's
+    /// neighbours, counted once per solve however many passes the smoothing-length iteration
+    /// makes over them).
+    HydroForcePairs,
     /// Gravity interactions (particle–particle plus particle–node).
     GravityInteractions,
     /// External-potential evaluations.
@@ -78,12 +82,13 @@ pub enum Counter {
 
 impl Counter {
     /// Every counter, in report order.
-    pub const ALL: [Counter; 11] = [
+    pub const ALL: [Counter; 12] = [
         Counter::TreeBuilds,
         Counter::TreeRefits,
         Counter::MultipoleNodes,
         Counter::NeighbourSearches,
         Counter::HydroPairs,
+        Counter::HydroForcePairs,
         Counter::GravityInteractions,
         Counter::ExternalPotentialEvaluations,
         Counter::GasAllocations,
@@ -100,6 +105,7 @@ impl Counter {
             Counter::MultipoleNodes => "multipole nodes",
             Counter::NeighbourSearches => "neighbour searches",
             Counter::HydroPairs => "hydro pair interactions",
+            Counter::HydroForcePairs => "  of which force-loop pairs",
             Counter::GravityInteractions => "gravity interactions",
             Counter::ExternalPotentialEvaluations => "external potential evaluations",
             Counter::GasAllocations => "gas field allocations",

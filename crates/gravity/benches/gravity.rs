@@ -100,6 +100,57 @@ fn bench_neighbours(c: &mut Criterion) {
                     .sum::<u64>()
             })
         });
+        // The same queries in the tree's (Morton) slot order, the order in which the SPH loops
+        // see them (the driver keeps particles Morton-sorted): consecutive queries then walk the
+        // same nodes and leaves, which stay in cache.
+        let slot_radii: Vec<f64> = tree.order().iter().map(|&i| radii[i as usize]).collect();
+        group.bench_with_input(BenchmarkId::new("gather_50_morton_order", n), &n, |b, _| {
+            use rayon::prelude::*;
+            b.iter(|| {
+                tree.slot_positions()
+                    .par_iter()
+                    .zip(slot_radii.par_iter())
+                    .map(|(p, h)| {
+                        let mut count = 0u32;
+                        tree.for_each_within(&domain, *p, *h, |_, _, r2| count += (r2 >= 0.0) as u32);
+                        count as u64
+                    })
+                    .sum::<u64>()
+            })
+        });
+    }
+    group.finish();
+}
+
+/// The interaction sums alone, on lists that stay in cache (one target against 4,096 entries):
+/// the hot loop's cost per entry without the walk, for the README's table of hot loops.
+fn bench_interaction_lists(c: &mut Criterion) {
+    use treesph_gravity::interactions::{evaluate, NodeList, ParticleList, SimdLevel};
+    let mut group = c.benchmark_group("interaction_lists");
+    group.sample_size(20).measurement_time(Duration::from_secs(3));
+    let n = 4096;
+    let mut rng = StdRng::seed_from_u64(5);
+    let mut particles = ParticleList::default();
+    let mut nodes = NodeList::default();
+    for _ in 0..n {
+        let p = DVec3::new(rng.gen_range(1.0..2.0), rng.gen_range(1.0..2.0), rng.gen_range(1.0..2.0));
+        particles.push(p, 1.0 / n as f64);
+        let q: [f64; 6] = std::array::from_fn(|_| rng.gen_range(-1e-6..1e-6));
+        nodes.push(p, 1.0 / n as f64, &q);
+    }
+    let empty_particles = ParticleList::default();
+    let empty_nodes = NodeList::default();
+    group.throughput(Throughput::Elements(n as u64));
+    let point = DVec3::ZERO;
+    for level in [SimdLevel::Reference, SimdLevel::detected()] {
+        // Sources outside the softening support (the common case; the spline only runs in
+        // chunks with a lane inside it).
+        group.bench_function(BenchmarkId::new(format!("particles_{level:?}"), n), |b| {
+            b.iter(|| evaluate(level, point, None, 1e-3, &particles, &empty_nodes, true))
+        });
+        group.bench_function(BenchmarkId::new(format!("quadrupole_nodes_{level:?}"), n), |b| {
+            b.iter(|| evaluate(level, point, None, 1e-3, &empty_particles, &nodes, true))
+        });
     }
     group.finish();
 }
@@ -129,5 +180,5 @@ fn bench_gravity(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_build, bench_neighbours, bench_gravity);
+criterion_group!(benches, bench_build, bench_neighbours, bench_interaction_lists, bench_gravity);
 criterion_main!(benches);

@@ -36,14 +36,16 @@ pub struct ParticleList {
 }
 
 impl ParticleList {
-    pub(crate) fn clear(&mut self) {
+    /// Empties the list (keeping its capacity).
+    pub fn clear(&mut self) {
         self.x.clear();
         self.y.clear();
         self.z.clear();
         self.mass.clear();
     }
 
-    pub(crate) fn push(&mut self, position: DVec3, mass: f64) {
+    /// Appends a point mass.
+    pub fn push(&mut self, position: DVec3, mass: f64) {
         self.x.push(position.x);
         self.y.push(position.y);
         self.z.push(position.z);
@@ -70,12 +72,14 @@ pub struct NodeList {
 }
 
 impl NodeList {
-    pub(crate) fn clear(&mut self) {
+    /// Empties the list (keeping its capacity).
+    pub fn clear(&mut self) {
         self.monopoles.clear();
         self.quadrupole.iter_mut().for_each(Vec::clear);
     }
 
-    pub(crate) fn push(&mut self, centre_of_mass: DVec3, mass: f64, quadrupole: &[f64; 6]) {
+    /// Appends a node: its centre of mass, mass and traceless quadrupole (xx, yy, zz, xy, xz, yz).
+    pub fn push(&mut self, centre_of_mass: DVec3, mass: f64, quadrupole: &[f64; 6]) {
         self.monopoles.push(centre_of_mass, mass);
         for (list, &q) in self.quadrupole.iter_mut().zip(quadrupole) {
             list.push(q);

@@ -627,6 +627,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         work.add_time(Module::HydroForces, start.elapsed());
         work.count(Counter::NeighbourSearches, targets.len(n) as u64);
         work.count(Counter::HydroPairs, pairs);
+        work.count(Counter::HydroForcePairs, pairs);
         self.tree.keep(tree);
         if let Some(k) = (0..targets.len(n)).position(|k| !gas.acceleration[targets.get(k)].is_finite()) {
             return Err(CoreError::NonFinite { field: "hydro acceleration", particle: targets.get(k) });
