@@ -267,25 +267,22 @@ fn softened_lane(m: f64, r: f64, inv_r: f64, h: f64, inv_h: f64) -> (f64, f64) {
     (if inner { g_inner } else { g_outer }, if inner { phi_inner } else { phi_outer })
 }
 
-/// One source particle's contribution `(a_x, a_y, a_z, φ)` at separation `(dx, dy, dz)`;
-/// `softened` evaluates the spline where `r² < h²` and zeroes excluded entries.
+/// One source particle's contribution `(a_x, a_y, a_z, φ)` at separation `(dx, dy, dz)` in a
+/// chunk with a lane inside the softening support: the spline where `r² < h²`, Newtonian
+/// elsewhere, zero for excluded entries (the target itself, coincident without softening).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn pair(dx: f64, dy: f64, dz: f64, m: f64, h: f64, inv_h: f64, softened: bool, excluded: bool) -> [f64; 4] {
+fn softened_pair(dx: f64, dy: f64, dz: f64, m: f64, h: f64, inv_h: f64, excluded: bool) -> [f64; 4] {
     let r2 = dx * dx + dy * dy + dz * dz;
     let r = r2.sqrt();
     let inv_r = 1.0 / r;
-    let mut g = m * inv_r * inv_r * inv_r;
-    let mut phi = -m * inv_r;
-    if softened {
-        let (gs, phis) = softened_lane(m, r, inv_r, h, inv_h);
-        let inside = r2 < h * h;
-        g = if inside { gs } else { g };
-        phi = if inside { phis } else { phi };
-        let excluded = excluded || (r2 == 0.0 && h == 0.0);
-        g = if excluded { 0.0 } else { g };
-        phi = if excluded { 0.0 } else { phi };
-    }
+    let (gs, phis) = softened_lane(m, r, inv_r, h, inv_h);
+    let inside = r2 < h * h;
+    let mut g = if inside { gs } else { m * inv_r * inv_r * inv_r };
+    let mut phi = if inside { phis } else { -m * inv_r };
+    let excluded = excluded || (r2 == 0.0 && h == 0.0);
+    g = if excluded { 0.0 } else { g };
+    phi = if excluded { 0.0 } else { phi };
     [-g * dx, -g * dy, -g * dz, phi]
 }
 
@@ -306,28 +303,36 @@ fn particle_chunk(
     let mut dx = [0.0; LANES];
     let mut dy = [0.0; LANES];
     let mut dz = [0.0; LANES];
-    let mut near = skip_lane < LANES;
+    let mut r2 = [0.0; LANES];
     for l in 0..LANES {
         dx[l] = point.x - x[l];
         dy[l] = point.y - y[l];
         dz[l] = point.z - z[l];
-        let r2 = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
-        near |= (r2 < h * h) | (r2 == 0.0);
+        r2[l] = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
     }
+    // The nearest lane decides: a min reduction stays in vector registers, where a running
+    // `or` of per-lane comparisons went through scalar flags.
+    let nearest = r2.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+    let near = skip_lane < LANES || nearest < h * h || nearest == 0.0;
     // The spline only where a lane is inside the support, is the target itself or coincides.
     if near {
         for l in 0..LANES {
-            let t = pair(dx[l], dy[l], dz[l], m[l], h, inv_h, true, l == skip_lane);
+            let t = softened_pair(dx[l], dy[l], dz[l], m[l], h, inv_h, l == skip_lane);
             for (a, v) in acc.iter_mut().zip(t) {
                 a[l] += v;
             }
         }
     } else {
+        // Newtonian lanes, written out per component: through `pair`'s per-lane array the
+        // compiler transposed lanes one by one and the loop ran half scalar (13 cycles per
+        // entry on Zen 3). The same operations in the same order, so the same bits.
         for l in 0..LANES {
-            let t = pair(dx[l], dy[l], dz[l], m[l], h, inv_h, false, false);
-            for (a, v) in acc.iter_mut().zip(t) {
-                a[l] += v;
-            }
+            let inv_r = 1.0 / r2[l].sqrt();
+            let g = m[l] * inv_r * inv_r * inv_r;
+            acc[0][l] -= g * dx[l];
+            acc[1][l] -= g * dy[l];
+            acc[2][l] -= g * dz[l];
+            acc[3][l] -= m[l] * inv_r;
         }
     }
 }
