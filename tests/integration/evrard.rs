@@ -113,3 +113,44 @@ fn results_do_not_depend_on_the_thread_count() {
     };
     assert_eq!(run(1), run(2));
 }
+
+#[test]
+fn the_avx2_and_baseline_builds_of_the_hot_loops_give_the_same_bits() {
+    // The density, force and gravity-walk loops are compiled for the x86-64 baseline and for
+    // AVX2 and chosen at start-up (`treesph_core::cpu`; the gravity list sums likewise); with no
+    // fused multiply-adds both do the same operations in the same order. The binary run twice
+    // on the 1,472-particle Evrard sphere, once forced to the baseline (`TREESPH_SIMD=baseline`),
+    // must write the same energy.csv but for its wall-time column. (On a CPU without AVX2 both
+    // runs take the baseline, and the test says so.)
+    let dir = std::env::temp_dir().join(format!("treesph-simd-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut scene =
+        Scene::from_json(include_str!("../../problems/evrard/scene_gadget_1472.json"), "evrard/scene_gadget_1472.json")
+            .unwrap();
+    scene.end_time = 0.1;
+    scene.output.plots = false;
+    scene.output.snapshot_times.clear();
+    scene.output.profile_time = None;
+    let scene_path = dir.join("scene.json");
+    std::fs::write(&scene_path, serde_json::to_string(&scene).unwrap()).unwrap();
+    let run = |name: &str, simd: Option<&str>| {
+        let out = dir.join(name);
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_treesph"));
+        command.args(["run", scene_path.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        command.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+        match simd {
+            Some(level) => command.env("TREESPH_SIMD", level),
+            None => command.env_remove("TREESPH_SIMD"),
+        };
+        assert!(command.status().unwrap().success(), "{name} run failed");
+        let text = std::fs::read_to_string(out.join("energy.csv")).unwrap();
+        // Every column but the last (wall seconds).
+        text.lines().map(|l| l.rsplit_once(',').map_or(l, |(physics, _)| physics).to_string()).collect::<Vec<_>>()
+    };
+    let widest = run("widest", None);
+    let baseline = run("baseline", Some("baseline"));
+    eprintln!("AVX2 path taken by the first run: {}", treesph::core::cpu::avx2());
+    assert!(widest.len() > 10, "the run must take steps for the comparison to mean anything");
+    assert_eq!(widest, baseline);
+    std::fs::remove_dir_all(&dir).ok();
+}

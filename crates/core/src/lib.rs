@@ -25,6 +25,7 @@
 //! It must not know about kernels, trees, EOS or scenes, and depends on glam alone.
 #![warn(missing_docs)]
 
+pub mod cpu;
 mod domain;
 mod error;
 mod particles;

@@ -247,6 +247,7 @@ struct Scratch {
 impl GroupWalk<'_> {
     /// Builds group `group`'s lists; returns the index in the particle list at which the
     /// group's own particles start.
+    #[inline(always)]
     fn collect(&self, group: usize, min_previous_acceleration: f64, scratch: &mut Scratch) -> usize {
         let tree = self.tree;
         let params = self.params;
@@ -376,7 +377,8 @@ impl TreeGravity for Octree {
                 .clone()
                 .map(|s| previous_acceleration.map_or(0.0, |a| a[order[s] as usize].length()))
                 .fold(f64::INFINITY, f64::min);
-            let own_start = walk.collect(group as usize, a_old, scratch);
+            // The walk compiled for AVX2 where the CPU has it (same bits: `treesph_core::cpu`).
+            let own_start = treesph_core::cpu::widest(|| walk.collect(group as usize, a_old, scratch));
             let interactions = (scratch.particles.len() - 1 + scratch.nodes.len()) as u64;
             for (k, s) in slots.enumerate() {
                 if !targeted(s) {

@@ -69,6 +69,7 @@ pub struct DensitySolution {
 /// step once the integrator predicts h, at a 33 % larger volume than h itself.
 const CACHE_MARGIN: f64 = 1.1;
 
+#[inline(always)]
 fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f64], cache: &mut Vec<CachedNeighbour>) {
     cache.clear();
     // Branch-free compaction: every candidate is written, and the length then stays advanced
@@ -89,7 +90,7 @@ fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f
 /// `ρ = C h^{−d} Σ m_j w(q_j)` and `∂ρ/∂h = −C h^{−(d+1)} Σ m_j [d w(q_j) + q_j w'(q_j)]`
 /// (Springel & Hernquist 2002, eq. 8), with the kernel's constant factors taken out of the sum
 /// so that the loop over neighbours has no division.
-#[inline]
+#[inline(always)]
 fn sums<K: Kernel>(kernel: &K, cache: &[CachedNeighbour], h: f64) -> (f64, f64, u32) {
     let h2 = h * h;
     let inv_h = 1.0 / h;
@@ -114,6 +115,7 @@ fn sums<K: Kernel>(kernel: &K, cache: &[CachedNeighbour], h: f64) -> (f64, f64, 
 /// `initial_h`. On return `cache` holds every neighbour within the final `h` (and possibly a
 /// few beyond), for the caller's velocity-derivative sums.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 pub fn solve<K: Kernel>(
     kernel: &K,
     params: &DensityParams,

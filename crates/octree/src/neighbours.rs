@@ -31,7 +31,7 @@ pub enum NeighbourMode {
 
 impl Octree {
     /// Calls `f(j, r_i − r_j, |r_ij|²)` for every particle `j` with `|r_ij| < radius`.
-    #[inline]
+    #[inline(always)]
     pub fn for_each_within(&self, domain: &Domain, point: DVec3, radius: f64, mut f: impl FnMut(usize, DVec3, f64)) {
         self.for_each_candidate_within(domain, point, radius, |j, dx, r2, inside| {
             if inside {
@@ -46,7 +46,7 @@ impl Octree {
     /// callers that keep the accepted ones without a branch (about half the candidates fail in
     /// no predictable pattern, and a mispredicted branch costs more than the few operations a
     /// rejected candidate takes).
-    #[inline]
+    #[inline(always)]
     pub fn for_each_candidate_within(
         &self,
         domain: &Domain,
@@ -60,7 +60,7 @@ impl Octree {
     /// Calls `f(j, r_i − r_j, |r_ij|²)` for every `j` with `|r_ij| < max(h_i, h_j)`, where
     /// `h_i = smoothing_length` is the querying particle's and `h_j` were given to
     /// [`Octree::set_smoothing_lengths`].
-    #[inline]
+    #[inline(always)]
     pub fn for_each_symmetric(
         &self,
         domain: &Domain,
@@ -77,7 +77,7 @@ impl Octree {
 
     /// [`Octree::for_each_symmetric`] with the rejected candidates of the visited leaves
     /// included and flagged, as [`Octree::for_each_candidate_within`] does for gathers.
-    #[inline]
+    #[inline(always)]
     pub fn for_each_symmetric_candidate(
         &self,
         domain: &Domain,
