@@ -87,37 +87,28 @@ fn bench_neighbours(c: &mut Criterion) {
         }
         eprintln!("N = {n}: mean neighbour count {:.1}", total as f64 / (n as f64 / (n / 1000).max(1) as f64));
         group.throughput(Throughput::Elements(n as u64));
-        group.bench_with_input(BenchmarkId::new("gather_50", n), &n, |b, _| {
-            use rayon::prelude::*;
-            b.iter(|| {
-                pos.par_iter()
-                    .zip(radii.par_iter())
-                    .map(|(p, h)| {
-                        let mut count = 0u32;
-                        tree.for_each_within(&domain, *p, *h, |_, _, r2| count += (r2 >= 0.0) as u32);
-                        count as u64
-                    })
-                    .sum::<u64>()
-            })
-        });
-        // The same queries in the tree's (Morton) slot order, the order in which the SPH loops
-        // see them (the driver keeps particles Morton-sorted): consecutive queries then walk the
-        // same nodes and leaves, which stay in cache.
+        // The same queries in input (random) order and in the tree's (Morton) slot order, the
+        // order in which the SPH loops see them (the driver keeps particles Morton-sorted):
+        // consecutive queries then walk the same nodes and leaves, which stay in cache.
         let slot_radii: Vec<f64> = tree.order().iter().map(|&i| radii[i as usize]).collect();
-        group.bench_with_input(BenchmarkId::new("gather_50_morton_order", n), &n, |b, _| {
-            use rayon::prelude::*;
-            b.iter(|| {
-                tree.slot_positions()
-                    .par_iter()
-                    .zip(slot_radii.par_iter())
-                    .map(|(p, h)| {
-                        let mut count = 0u32;
-                        tree.for_each_within(&domain, *p, *h, |_, _, r2| count += (r2 >= 0.0) as u32);
-                        count as u64
-                    })
-                    .sum::<u64>()
-            })
-        });
+        for (name, points, radii) in
+            [("gather_50", &pos[..], &radii[..]), ("gather_50_morton_order", tree.slot_positions(), &slot_radii[..])]
+        {
+            group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                use rayon::prelude::*;
+                b.iter(|| {
+                    points
+                        .par_iter()
+                        .zip(radii.par_iter())
+                        .map(|(p, h)| {
+                            let mut count = 0u32;
+                            tree.for_each_within(&domain, *p, *h, |_, _, r2| count += (r2 >= 0.0) as u32);
+                            count as u64
+                        })
+                        .sum::<u64>()
+                })
+            });
+        }
     }
     group.finish();
 }

@@ -43,11 +43,6 @@ impl ReusedTree {
         Self { tree: None, updates_since_build: 0, rebuild_fraction }
     }
 
-    /// The rebuild fraction in force.
-    pub fn rebuild_fraction(&self) -> f64 {
-        self.rebuild_fraction
-    }
-
     /// Drops the kept tree: the next call builds. Needed whenever the caller's particle
     /// indices change meaning (a reorder, particles added or removed), since the tree maps its
     /// slots to caller indices.
