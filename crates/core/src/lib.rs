@@ -21,12 +21,16 @@
 //!   computations, neighbour searches, pair interactions). Tests use it to prove that a scene
 //!   does only the work it calls for; the driver prints it at the end of every run.
 //! * [`Domain`]: open space or a box periodic along chosen axes (minimum-image convention).
+//! * [`comm`]: the [`comm::Communicator`] through which the ranks of a distributed run
+//!   exchange data (one all-to-all, with gathers and reductions built on it), and an in-process
+//!   implementation on threads for tests.
 //! * [`cpu`]: the run-time choice between a hot loop's baseline and AVX2 builds, shared by the
 //!   solver crates so that one binary uses what the CPU offers and gives the same bits.
 //!
 //! It must not know about kernels, trees, EOS or scenes, and depends on glam alone.
 #![warn(missing_docs)]
 
+pub mod comm;
 pub mod cpu;
 mod domain;
 mod error;

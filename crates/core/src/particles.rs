@@ -249,6 +249,25 @@ impl GasFields {
         permute(&mut self.neighbour_count, order);
     }
 
+    fn append(&mut self, other: GasFields) {
+        self.internal_energy.extend(other.internal_energy);
+        self.internal_energy_rate.extend(other.internal_energy_rate);
+        self.density.extend(other.density);
+        self.smoothing_length.extend(other.smoothing_length);
+        self.pressure.extend(other.pressure);
+        self.sound_speed.extend(other.sound_speed);
+        self.grad_h_factor.extend(other.grad_h_factor);
+        self.velocity_divergence.extend(other.velocity_divergence);
+        self.velocity_curl.extend(other.velocity_curl);
+        self.balsara.extend(other.balsara);
+        self.viscosity_alpha.extend(other.viscosity_alpha);
+        self.evaluation_interval.extend(other.evaluation_interval);
+        self.max_signal_velocity.extend(other.max_signal_velocity);
+        self.neighbour_timesteps.extend(other.neighbour_timesteps);
+        self.acceleration.extend(other.acceleration);
+        self.neighbour_count.extend(other.neighbour_count);
+    }
+
     fn retain(&mut self, keep: &[bool]) {
         retain_by(&mut self.internal_energy, keep);
         retain_by(&mut self.internal_energy_rate, keep);
@@ -293,6 +312,17 @@ fn permute<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
     debug_assert_eq!(v.len(), order.len());
     let permuted: Vec<T> = order.iter().map(|&k| v[k as usize]).collect();
     *v = permuted;
+}
+
+/// `mine` becomes, kind block by kind block, its own block followed by `theirs`.
+fn splice_blocks<T>(mine: &mut Vec<T>, theirs: Vec<T>, mine_counts: [usize; 3], their_counts: [usize; 3]) {
+    let mut spliced = Vec::with_capacity(mine.len() + theirs.len());
+    let (mut a, mut b) = (std::mem::take(mine).into_iter(), theirs.into_iter());
+    for k in 0..3 {
+        spliced.extend(a.by_ref().take(mine_counts[k]));
+        spliced.extend(b.by_ref().take(their_counts[k]));
+    }
+    *mine = spliced;
 }
 
 /// Keeps the entries `k` with `keep[k]`, in their order.
@@ -449,6 +479,63 @@ impl Particles {
         }
     }
 
+    /// The particles `i` with `selected[i]` (one flag per particle), in their order, as a store
+    /// of their own with every field: what one rank sends another when particles change owner.
+    /// It copies the store once per call (fine for the few destinations of an exchange).
+    pub fn select(&self, selected: &[bool]) -> Particles {
+        let mut part = self.clone();
+        part.retain(selected);
+        part
+    }
+
+    /// Appends `other`'s particles to this store, each at the end of its kind block (the
+    /// layout is kept: gas, then collisionless, then sinks), with every field: how a rank takes
+    /// in particles it receives. Both stores must carry the same optional fields (gravity, gas,
+    /// sinks where they have sinks, per-particle time steps) and the same domain.
+    pub fn append(&mut self, other: Particles) {
+        assert_eq!(self.domain, other.domain, "appended particles live in the same domain");
+        assert_eq!(self.gravity.is_some(), other.gravity.is_some(), "both stores have gravity fields or neither");
+        let (mine, theirs) = (self.counts, other.counts);
+        // Per-particle steps are either absent (a global step) or one per particle; an empty
+        // store has none either way.
+        let steps = |p: &Particles| if p.is_empty() { None } else { Some(!p.timesteps.is_empty()) };
+        if let (Some(a), Some(b)) = (steps(self), steps(&other)) {
+            assert_eq!(a, b, "both stores have time steps or neither");
+        }
+        self.next_id = self.unused_id().max(other.unused_id());
+        splice_blocks(&mut self.ids, other.ids, mine, theirs);
+        splice_blocks(&mut self.positions, other.positions, mine, theirs);
+        splice_blocks(&mut self.velocities, other.velocities, mine, theirs);
+        splice_blocks(&mut self.masses, other.masses, mine, theirs);
+        splice_blocks(&mut self.accelerations, other.accelerations, mine, theirs);
+        if !self.timesteps.is_empty() || !other.timesteps.is_empty() {
+            splice_blocks(&mut self.timesteps, other.timesteps, mine, theirs);
+        }
+        if let (Some(g), Some(o)) = (&mut self.gravity, other.gravity) {
+            splice_blocks(&mut g.acceleration, o.acceleration, mine, theirs);
+            splice_blocks(&mut g.potential, o.potential, mine, theirs);
+            splice_blocks(&mut g.external_potential, o.external_potential, mine, theirs);
+        }
+        match (&mut self.gas, other.gas) {
+            (Some(g), Some(o)) => g.append(o),
+            (None, Some(o)) if mine[0] == 0 => self.gas = Some(o),
+            (_, None) if theirs[0] == 0 => {}
+            _ => panic!("both stores have gas fields or neither"),
+        }
+        match (&mut self.sinks, other.sinks) {
+            (Some(s), Some(o)) => {
+                s.accretion_radius.extend(o.accretion_radius);
+                s.accreted_mass.extend(o.accreted_mass);
+                s.spin.extend(o.spin);
+            }
+            (None, Some(o)) => self.sinks = Some(o),
+            (_, None) => {}
+        }
+        for k in 0..3 {
+            self.counts[k] += theirs[k];
+        }
+    }
+
     /// Appends a sink (the sink block is last, so the layout is kept) with identifier `id`,
     /// nothing accreted yet, and returns its global index. Its acceleration and gravity fields
     /// are zero and its time step unset until the next force evaluation.
@@ -556,6 +643,57 @@ impl Particles {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two gas, one collisionless and two sink particles with every optional field, each
+    /// field's value distinct per particle.
+    fn mixed_store() -> Particles {
+        let n = 5;
+        let p = |i: usize| DVec3::new(i as f64, 2.0 * i as f64, -(i as f64));
+        let mut particles = Particles::with_kinds(
+            (0..n).map(p).collect(),
+            (0..n).map(|i| p(i) * 0.5).collect(),
+            (0..n).map(|i| 1.0 + i as f64).collect(),
+            [2, 1, 2],
+        );
+        particles.ids = vec![10, 11, 12, 13, 14];
+        particles.timesteps = (0..n).map(|i| 0.1 * (i + 1) as f64).collect();
+        particles.gravity = Some(GravityFields::new(n));
+        particles.gravity.as_mut().unwrap().potential = (0..n).map(|i| -(i as f64)).collect();
+        particles.gas = Some(GasFields::new(vec![3.0, 4.0], vec![0.5, 0.6]));
+        particles.sinks = Some(SinkFields::new(vec![0.01, 0.02]));
+        particles
+    }
+
+    #[test]
+    fn selecting_particles_and_appending_them_back_keeps_every_field_and_the_kind_blocks() {
+        let all = mixed_store();
+        // Split as an exchange between two ranks would: odd and even positions.
+        let odd: Vec<bool> = (0..all.len()).map(|i| i % 2 == 1).collect();
+        let even: Vec<bool> = odd.iter().map(|o| !o).collect();
+        let mut joined = all.select(&even);
+        assert_eq!(joined.counts(), [1, 1, 1]);
+        joined.append(all.select(&odd));
+        assert_eq!(joined.counts(), all.counts());
+        joined.validate().unwrap();
+        // Within each block, even-indexed particles first: gas [0, 1], collisionless [2],
+        // sinks [4, 3].
+        let order = [0u32, 1, 2, 4, 3];
+        assert_eq!(joined.ids, order.iter().map(|&k| all.ids[k as usize]).collect::<Vec<_>>());
+        let mut expected = all.clone();
+        expected.reorder(&order);
+        assert_eq!(joined.positions, expected.positions);
+        assert_eq!(joined.timesteps, expected.timesteps);
+        assert_eq!(joined.gravity, expected.gravity);
+        assert_eq!(joined.gas, expected.gas);
+        assert_eq!(joined.sinks, expected.sinks);
+        // Nothing selected, appended, changes nothing.
+        let mut same = all.clone();
+        same.append(all.select(&[false; 5]));
+        let mut expected = all.clone();
+        // (Only the identifier counter moves: it now counts from the identifiers it has seen.)
+        expected.next_id = all.unused_id();
+        assert_eq!(same, expected);
+    }
 
     #[test]
     fn reorder_moves_every_field_together() {

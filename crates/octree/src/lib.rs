@@ -26,17 +26,24 @@
 //! * **Gather-only parallelism.** Every query or force evaluation for particle `i` writes only
 //!   `i`'s result; rayon splits the particles, so no locks or atomics on the hot path.
 //!
+//! * **Trees across ranks.** [`TopTree`] decomposes the particles of a distributed run along
+//!   the Morton curve, balanced by cost; [`Octree::build_distributed`] gives each rank the
+//!   global tree's nodes with other ranks' top leaves as placeholders, bit for bit the nodes
+//!   of the serial build.
+//!
 //! ## Conventions
 //! * Neighbour radii are kernel **support radii** `h` (W = 0 for r ≥ h), as in all of treesph.
 //! * Quadrupole `Q_kl = Σ m (3 x_k x_l − r² δ_kl)` about the node's centre of mass (Hernquist 1987).
 #![warn(missing_docs)]
 
+mod distributed;
 mod morton;
 mod neighbours;
 mod reuse;
 mod tree;
 
-pub use morton::{morton_key, morton_order};
+pub use distributed::{Distribution, RemoteNode, TopLeaf, TopTree, TopTreeConfig};
+pub use morton::{bounding_cube, cube_around, morton_key, morton_order};
 pub use neighbours::NeighbourMode;
 pub use reuse::{ReusedTree, TreeUpdate};
 pub use tree::{Moments, Node, Octree, TreeConfig};

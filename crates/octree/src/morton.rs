@@ -39,6 +39,13 @@ pub fn bounding_cube(points: &[DVec3]) -> (DVec3, f64) {
         .par_iter()
         .fold(|| (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |(lo, hi), p| (lo.min(*p), hi.max(*p)))
         .reduce(|| (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)), |a, b| (a.0.min(b.0), a.1.max(b.1)));
+    cube_around(lo, hi)
+}
+
+/// The padded cube `(corner, size)` around the box `[lo, hi]` of a non-empty set of finite
+/// points (what [`bounding_cube`] returns for them; a distributed run reduces `lo` and `hi` over
+/// its ranks first, so that every rank gets the same cube).
+pub fn cube_around(lo: DVec3, hi: DVec3) -> (DVec3, f64) {
     let centre = 0.5 * (lo + hi);
     let extent = (hi - lo).max_element();
     // Pad by a relative 1e-9 so that the largest coordinate maps below the last cell edge;

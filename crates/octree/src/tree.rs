@@ -76,6 +76,9 @@ pub struct Octree {
     pub(crate) config: TreeConfig,
     /// Half the edge of the root's cube (a node's cube edge is `2 root_half / 2^level`).
     pub(crate) root_half: f64,
+    /// For a tree that spans ranks ([`Octree::build_distributed`]): its placeholders and top
+    /// nodes; `None` for a serial tree.
+    pub(crate) distribution: Option<Box<crate::distributed::Distribution>>,
 }
 
 /// Subtrees with more particles than this are built on a separate rayon task.
@@ -121,6 +124,7 @@ impl Octree {
             smoothing_lengths: Vec::new(),
             config,
             root_half: 0.5 * size,
+            distribution: None,
         };
         if n > 0 {
             let builder = Builder { keys: &keys, positions: &tree.positions, masses: &tree.masses, config };
@@ -157,11 +161,24 @@ impl Octree {
 
     /// Groups of nearby particles for shared walks: the largest nodes holding at most
     /// `max_count` particles, and leaves, in slot order (their slot ranges partition the slots).
+    /// In a tree that spans ranks, groups lie inside this rank's top leaves (no group spans
+    /// two ranks: the top tree splits no cell of at most the group size).
     pub fn groups(&self, max_count: usize) -> Vec<u32> {
         let mut groups = Vec::new();
         let mut n = 0;
         while n < self.nodes.len() {
             let node = &self.nodes[n];
+            if let Some(d) = &self.distribution {
+                if d.top_internal[n] {
+                    n += 1;
+                    continue;
+                }
+                if node.count == 0 {
+                    // Another rank's top leaf.
+                    n = node.next as usize;
+                    continue;
+                }
+            }
             if node.leaf || node.count as usize <= max_count {
                 groups.push(n as u32);
                 n = node.next as usize;
@@ -249,6 +266,10 @@ impl Octree {
             )));
         }
         let masses = checked_inputs(positions, masses, self.config)?;
+        if self.distribution.is_some() {
+            // Its top nodes hold other ranks' moments: only a collective build renews them.
+            return Ok(false);
+        }
         let order = &self.order;
         self.positions.par_iter_mut().zip(order.par_iter()).for_each(|(p, &i)| *p = positions[i as usize]);
         if let Some(m) = masses {
@@ -371,11 +392,11 @@ impl Iterator for ChildIter<'_> {
     }
 }
 
-struct Builder<'a> {
-    keys: &'a [u64],
-    positions: &'a [DVec3],
-    masses: &'a [f64],
-    config: TreeConfig,
+pub(crate) struct Builder<'a> {
+    pub(crate) keys: &'a [u64],
+    pub(crate) positions: &'a [DVec3],
+    pub(crate) masses: &'a [f64],
+    pub(crate) config: TreeConfig,
 }
 
 impl Builder<'_> {
@@ -383,7 +404,7 @@ impl Builder<'_> {
     /// `nodes`/`moments` in depth-first order. Large subtrees build their children on rayon
     /// tasks into separate arrays that are then appended (shifting their `next` indices).
     #[allow(clippy::too_many_arguments)]
-    fn build_node(
+    pub(crate) fn build_node(
         &self,
         nodes: &mut Vec<Node>,
         moments: &mut Vec<Moments>,
@@ -487,7 +508,7 @@ impl Builder<'_> {
 
 /// Checks what a build or refit is given; returns the masses when the tree has multipoles.
 /// Errors name the first particle with a non-finite coordinate or a non-positive mass.
-fn checked_inputs<'a>(
+pub(crate) fn checked_inputs<'a>(
     positions: &[DVec3],
     masses: Option<&'a [f64]>,
     config: TreeConfig,
@@ -531,7 +552,7 @@ fn points_box(points: &[DVec3]) -> (DVec3, DVec3) {
 }
 
 /// Tight bounding box of a union of nodes' boxes.
-fn union_box<'a>(children: impl Iterator<Item = &'a Node>) -> (DVec3, DVec3) {
+pub(crate) fn union_box<'a>(children: impl Iterator<Item = &'a Node>) -> (DVec3, DVec3) {
     let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
     for c in children {
         lo = lo.min(c.box_centre - c.box_half);
@@ -570,7 +591,7 @@ fn add_point_quadrupole(q: &mut [f64; 6], m: f64, d: DVec3) {
 
 /// Moments of a union of nodes: masses add, and each child's quadrupole is shifted to the new
 /// centre of mass by the parallel-axis term `m_c (3 d dᵀ − d² I)`, `d = com_c − com`.
-fn combine_moments(children: impl Iterator<Item = Moments>) -> Moments {
+pub(crate) fn combine_moments(children: impl Iterator<Item = Moments>) -> Moments {
     // One pass to gather the (at most eight) children, then two over the local copies.
     let mut local = [(0.0, DVec3::ZERO, [0.0; 6]); 8];
     let mut count = 0;
