@@ -318,9 +318,9 @@ fn permute<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
 fn splice_blocks<T>(mine: &mut Vec<T>, theirs: Vec<T>, mine_counts: [usize; 3], their_counts: [usize; 3]) {
     let mut spliced = Vec::with_capacity(mine.len() + theirs.len());
     let (mut a, mut b) = (std::mem::take(mine).into_iter(), theirs.into_iter());
-    for k in 0..3 {
-        spliced.extend(a.by_ref().take(mine_counts[k]));
-        spliced.extend(b.by_ref().take(their_counts[k]));
+    for (m, t) in mine_counts.into_iter().zip(their_counts) {
+        spliced.extend(a.by_ref().take(m));
+        spliced.extend(b.by_ref().take(t));
     }
     *mine = spliced;
 }
@@ -531,8 +531,8 @@ impl Particles {
             (None, Some(o)) => self.sinks = Some(o),
             (_, None) => {}
         }
-        for k in 0..3 {
-            self.counts[k] += theirs[k];
+        for (count, added) in self.counts.iter_mut().zip(theirs) {
+            *count += added;
         }
     }
 

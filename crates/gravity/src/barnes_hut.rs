@@ -231,17 +231,17 @@ pub trait TreeGravity {
 /// (the group opens more nodes than each target's walk would). The lists depend on the group,
 /// not on which of its particles are targets, so a partial evaluation is bit-identical to the
 /// full one.
-struct GroupWalk<'a> {
-    tree: &'a Octree,
-    params: &'a GravityParams,
-    level: SimdLevel,
+pub(crate) struct GroupWalk<'a> {
+    pub(crate) tree: &'a Octree,
+    pub(crate) params: &'a GravityParams,
+    pub(crate) level: SimdLevel,
 }
 
 /// Per-thread scratch lists of a group walk (reused, so the walks allocate nothing once warm).
 #[derive(Default)]
-struct Scratch {
-    particles: ParticleList,
-    nodes: NodeList,
+pub(crate) struct Scratch {
+    pub(crate) particles: ParticleList,
+    pub(crate) nodes: NodeList,
 }
 
 impl GroupWalk<'_> {
@@ -249,6 +249,32 @@ impl GroupWalk<'_> {
     /// group's own particles start.
     #[inline(always)]
     fn collect(&self, group: usize, min_previous_acceleration: f64, scratch: &mut Scratch) -> usize {
+        scratch.particles.clear();
+        scratch.nodes.clear();
+        let own = &self.tree.nodes()[group];
+        let (box_centre, box_half) = (own.box_centre, own.box_half);
+        let everything = 0..self.tree.node_count();
+        self.collect_range(everything, group, box_centre, box_half, min_previous_acceleration, scratch, |_| {})
+    }
+
+    /// The walk over the nodes `range` (a subtree, or the whole array) for the group with the
+    /// tight box (`box_centre`, `box_half`) whose node is `group` (`usize::MAX` for a group of
+    /// another rank), appending to the scratch lists; returns where the group's own particles
+    /// start in the particle list. In a tree that spans ranks, each placeholder the walk would
+    /// open (or, for a leaf, use particle by particle) goes to `remote` instead: its owner
+    /// continues the walk there ([`crate::distributed`]).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub(crate) fn collect_range(
+        &self,
+        range: std::ops::Range<usize>,
+        group: usize,
+        box_centre: DVec3,
+        box_half: DVec3,
+        min_previous_acceleration: f64,
+        scratch: &mut Scratch,
+        mut remote: impl FnMut(usize),
+    ) -> usize {
         let tree = self.tree;
         let params = self.params;
         let nodes = tree.nodes();
@@ -268,19 +294,19 @@ impl GroupWalk<'_> {
                 }
             }
         };
-        let own = &nodes[group];
-        let (box_centre, box_half) = (own.box_centre, own.box_half);
-        scratch.particles.clear();
-        scratch.nodes.clear();
         let mut own_start = 0;
-        let mut n = 0;
-        let end = nodes.len();
+        let mut n = range.start;
+        let end = range.end;
         while n < end {
             let node = &nodes[n];
             if n == group {
                 own_start = scratch.particles.len();
             }
             if node.leaf || n == group {
+                if node.count == 0 {
+                    // Only a placeholder of another rank's leaf is a leaf without particles.
+                    remote(n);
+                }
                 for s in node.first as usize..(node.first + node.count) as usize {
                     scratch.particles.push(positions[s], masses[s]);
                 }
@@ -310,6 +336,9 @@ impl GroupWalk<'_> {
                 };
             if accept {
                 scratch.nodes.push(moments.centre_of_mass, moments.mass, &moments.quadrupole);
+                n = node.next as usize;
+            } else if node.count == 0 && tree.distribution().is_some_and(|d| d.remote_node(n).is_some()) {
+                remote(n);
                 n = node.next as usize;
             } else {
                 n += 1;

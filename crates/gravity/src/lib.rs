@@ -10,6 +10,10 @@
 //! interaction lists summed by vectorised loops with runtime instruction-set dispatch
 //! ([`interactions`]).
 //!
+//! Across ranks, [`add_gravity_distributed`] walks a tree from
+//! `Octree::build_distributed`, exporting the groups whose walks reach other ranks' subtrees
+//! to their owners, so that forces do not depend on the rank count.
+//!
 //! It must not know about hydrodynamics, integrators or scenes; a user's own gravity solver
 //! depends on treesph-core alone and replaces this crate without touching any other.
 //!
@@ -22,6 +26,7 @@
 
 mod barnes_hut;
 mod direct;
+mod distributed;
 mod external;
 pub mod interactions;
 mod point_masses;
@@ -29,6 +34,7 @@ mod softening;
 
 pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, SolverKind, TreeGravity};
 pub use direct::DirectSummation;
+pub use distributed::add_gravity_distributed;
 pub use external::{ExternalField, ExternalPotential};
 pub use point_masses::SinkGravity;
 pub use softening::{limit_self_gravity_timesteps, softened_interaction, SPLINE_SOFTENING_FACTOR};
