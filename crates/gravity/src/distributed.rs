@@ -26,7 +26,8 @@ use treesph_octree::Octree;
 
 /// Adds tree-gravity acceleration and potential at this rank's targets (caller's order, as
 /// [`crate::TreeGravity::add_gravity`]) on a tree from [`Octree::build_distributed`], with
-/// every rank's particles as sources. Collective. Returns this rank's targets' interactions.
+/// every rank's particles as sources. Collective. Returns each local particle's interactions
+/// (caller's order; 0 for non-targets): the cost a decomposition balances.
 pub fn add_gravity_distributed<C: Communicator + ?Sized>(
     comm: &C,
     tree: &Octree,
@@ -35,7 +36,7 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
     previous_acceleration: Option<&[DVec3]>,
     acceleration: &mut [DVec3],
     potential: &mut [f64],
-) -> u64 {
+) -> Vec<u64> {
     assert!(tree.has_multipoles(), "gravity needs a tree built with multipoles");
     let distribution = tree.distribution().expect("a tree from Octree::build_distributed");
     assert_eq!(acceleration.len(), tree.len());
@@ -230,7 +231,7 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
         assert_eq!(at, data.len(), "one answer per exported target");
     }
 
-    let mut total = 0;
+    let mut interactions = vec![0; tree.len()];
     for walked_group in &walked {
         let first = nodes[walked_group.group as usize].first as usize;
         for (k, &(a, p, c)) in walked_group.results.iter().enumerate() {
@@ -238,11 +239,11 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
                 let i = order[first + k] as usize;
                 acceleration[i] += g * a;
                 potential[i] += g * p;
-                total += c;
+                interactions[i] = c;
             }
         }
     }
-    total
+    interactions
 }
 
 #[cfg(test)]

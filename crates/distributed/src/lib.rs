@@ -1,0 +1,26 @@
+//! # treesph-distributed
+//!
+//! Owns what a run needs to span ranks beyond the tree and the walks: moving particles to the
+//! ranks that own them ([`exchange_particles`], after the Morton decomposition of
+//! `treesph_octree::TopTree`), a gravity-only leapfrog over ranks ([`GravityRun`]: decompose,
+//! exchange, build the distributed tree, walk it, every step), and, with the `mpi` feature, the
+//! MPI implementation of `treesph_core::comm::Communicator` ([`mpi::MpiCommunicator`], rsmpi).
+//!
+//! What lives elsewhere: the communicator trait and in-process thread ranks (treesph-core), the
+//! top tree and the distributed tree (treesph-octree), the export walk (treesph-gravity). This
+//! crate must not know about hydrodynamics, scenes or the driver; it depends on no MPI library
+//! unless the `mpi` feature is on, so the default build and test suite need none.
+//!
+//! Determinism: results depend on the rank count only through the order of sums (forces to
+//! about 1e-15 relative, energies likewise); for a given rank and thread count they are
+//! reproducible bit for bit.
+#![warn(missing_docs)]
+
+mod exchange;
+mod run;
+
+#[cfg(feature = "mpi")]
+pub mod mpi;
+
+pub use exchange::{exchange_particles, owners};
+pub use run::{GravityRun, StepReport};

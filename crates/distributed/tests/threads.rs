@@ -1,0 +1,66 @@
+//! Distributed runs on ranks that are threads of this process: the exchange conserves
+//! particles, and a run's results do not depend on the rank count.
+
+mod common;
+
+use common::*;
+use treesph_core::comm::{run_on_threads, Communicator};
+use treesph_core::{DVec3, GasFields, Particles};
+use treesph_distributed::exchange_particles;
+use treesph_octree::{TopTree, TopTreeConfig};
+
+#[test]
+fn an_exchange_moves_every_particle_to_its_owner_with_its_fields_and_loses_none() {
+    let n = 3000;
+    for ranks in [2, 4] {
+        let results = run_on_threads(ranks, |comm| {
+            // Gas with fields, so the kind-block splice is exercised too.
+            let mut share = plummer_share(n, comm.rank(), ranks);
+            let counts = [share.len(), 0, 0];
+            let (ids, positions, velocities, masses) =
+                (share.ids.clone(), share.positions.clone(), share.velocities.clone(), share.masses.clone());
+            share = Particles::with_kinds(positions, velocities, masses, counts);
+            share.ids = ids;
+            let u: Vec<f64> = share.ids.iter().map(|&id| 1.0 + id as f64).collect();
+            share.gas = Some(GasFields::new(u, vec![0.1; share.len()]));
+            let top = TopTree::build(comm, &share.positions, &vec![1.0; share.len()], TopTreeConfig::default()).unwrap();
+            let mine = exchange_particles(comm, share, &top).unwrap();
+            mine.validate().unwrap();
+            let all_owned = mine.positions.iter().all(|p| top.leaves[top.leaf_of(*p).unwrap()].owner as usize == comm.rank());
+            let fields_follow = mine.ids.iter().zip(&mine.gas.as_ref().unwrap().internal_energy).all(|(&id, &u)| u == 1.0 + id as f64);
+            (mine.ids.clone(), mine.total_mass(), all_owned, fields_follow)
+        });
+        let mut ids: Vec<u64> = results.iter().flat_map(|r| r.0.clone()).collect();
+        ids.sort_unstable();
+        assert_eq!(ids, (0..n as u64).collect::<Vec<_>>(), "{ranks} ranks: every identifier once");
+        let mass: f64 = results.iter().map(|r| r.1).sum();
+        assert!((mass - 1.0).abs() < 1e-12, "mass {mass}");
+        assert!(results.iter().all(|r| r.2 && r.3), "every particle on its owner, with its own fields");
+    }
+}
+
+#[test]
+fn a_gravity_run_gives_the_serial_energy_curve_on_every_rank_count() {
+    // 40 steps of a Plummer sphere (a tenth of a crossing time): round-off differences in the
+    // forces (1e-15) grow by the sphere's instability over the run, but stay far below 1e-10
+    // in the energies; an export lost or doubled changes a force by 1e-4 or more.
+    let (n, steps, dt) = (2000, 40, 0.0025);
+    let (serial_curve, serial_forces, _) = serial(n, steps, dt);
+    // The run conserves what it should: energy to the tree's and the step's accuracy.
+    let e0 = serial_curve[0].0 + serial_curve[0].1;
+    let e1 = serial_curve[steps].0 + serial_curve[steps].1;
+    assert!(((e1 - e0) / e0).abs() < 1e-4, "serial energy drift {:e}", (e1 - e0) / e0);
+    for ranks in [2, 4] {
+        let results = run_on_threads(ranks, |comm| run(comm, n, steps, dt));
+        let forces: Vec<(u64, DVec3)> = results.iter().flat_map(|r| r.1.clone()).collect();
+        let force_difference = compare_forces(forces, &serial_forces);
+        assert!(force_difference < 1e-12, "{ranks} ranks: forces differ by {force_difference:e}");
+        for (curve, _, imbalance) in &results {
+            let (worst, counts) = compare_curves(curve, &serial_curve);
+            eprintln!("{ranks} ranks: forces {force_difference:.1e}, energies {worst:.1e}, imbalance {imbalance:.3}");
+            assert!(worst < 1e-10, "{ranks} ranks: energies differ by {worst:e}");
+            assert!(counts && curve.iter().all(|c| c.3 == n as u64), "particle count conserved");
+            assert!(*imbalance < 1.3, "{ranks} ranks: imbalance {imbalance}");
+        }
+    }
+}
