@@ -166,6 +166,23 @@ pub trait HydroScheme: Send {
         work: &mut WorkLog,
     ) -> Result<(), CoreError>;
 
+    /// As [`HydroScheme::compute`], with density and smoothing length solved for
+    /// `density_targets` (a superset of `targets`) but forces only for `targets`: a rank of a
+    /// distributed run solves the densities of the ghosts its force loop reads, with the
+    /// ghosts' own neighbours imported too, and needs no forces for them. The default runs
+    /// `compute` for `density_targets`, which is correct at `targets` and costs the extra
+    /// forces; a scheme whose force loop cannot run on the extra targets overrides it.
+    fn compute_with_density_targets(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        density_targets: Targets<'_>,
+        _targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        self.compute(input, gas, density_targets, work)
+    }
+
     /// Lowers `limits[i]` for the gas particles (the first `gas.len()` entries) to the
     /// scheme's timestep criteria (Courant, acceleration). `accelerations` are the gas
     /// particles' total accelerations.

@@ -2,8 +2,10 @@
 //!
 //! Owns what a run needs to span ranks beyond the tree and the walks: moving particles to the
 //! ranks that own them ([`exchange_particles`], after the Morton decomposition of
-//! `treesph_octree::TopTree`), a gravity-only leapfrog over ranks ([`GravityRun`]: decompose,
-//! exchange, build the distributed tree, walk it, every step), and, with the `mpi` feature, the
+//! `treesph_octree::TopTree`), gas neighbours from other ranks as ghosts for the SPH loops
+//! ([`gather_halo`]), a run over ranks with self-gravity and SPH on the leapfrog's global step
+//! ([`DistributedRun`]: decompose, exchange, build the distributed tree and walk it, import
+//! ghosts and run the hydro scheme, every step), and, with the `mpi` feature, the
 //! MPI implementation of `treesph_core::comm::Communicator` ([`mpi::MpiCommunicator`], rsmpi).
 //!
 //! What lives elsewhere: the communicator trait and in-process thread ranks (treesph-core), the
@@ -17,10 +19,12 @@
 #![warn(missing_docs)]
 
 mod exchange;
+mod halo;
 mod run;
 
 #[cfg(feature = "mpi")]
 pub mod mpi;
 
 pub use exchange::{exchange_particles, owners};
-pub use run::{GravityRun, StepReport};
+pub use halo::{all_within_guess, gather_halo, Halo};
+pub use run::{DistributedRun, StepReport, Totals};

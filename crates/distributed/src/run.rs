@@ -1,125 +1,336 @@
-//! A gravity-only leapfrog over ranks: the distributed pieces composed into a run.
+//! A run over ranks: self-gravity and SPH on a global kick-drift-kick step, the distributed
+//! pieces composed.
 
 use crate::exchange::exchange_particles;
+use crate::halo::{all_within_guess, gather_halo};
 use glam::DVec3;
 use treesph_core::comm::{Collectives, Communicator};
-use treesph_core::{CoreError, GravityFields, Particles};
-use treesph_gravity::{add_gravity_distributed, GravityParams};
+use treesph_core::{CoreError, GravityFields, HydroInput, HydroScheme, Kind, Particles, Targets, WorkLog};
+use treesph_gravity::{add_gravity_distributed, limit_self_gravity_timesteps, GravityParams, Opening};
 use treesph_octree::{Octree, TopTree, TopTreeConfig, TreeConfig};
 
-/// What one force evaluation of a [`GravityRun`] did on this rank.
+/// What one force evaluation of a [`DistributedRun`] did on this rank.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct StepReport {
     /// Particles this rank holds after the exchange.
     pub particles: usize,
-    /// Their gravity interactions.
+    /// Ghost gas particles it imported (both layers).
+    pub ghosts: usize,
+    /// Gravity interactions of its particles.
     pub interactions: u64,
-    /// Bytes this rank sent to other ranks during the evaluation (exchange, tree, walks).
+    /// Bytes this rank sent to other ranks during the evaluation (exchange, tree, walks, halo).
     pub bytes_sent: u64,
     /// Load imbalance of the decomposition: the largest rank's cost over the mean, from the
     /// costs measured at the previous evaluation.
     pub imbalance: f64,
 }
 
-/// Collisionless particles under self-gravity, integrated by a kick-drift-kick leapfrog with a
-/// fixed global step, on any number of ranks. Every evaluation decomposes the particles
-/// (balanced by each particle's interactions in the previous one), exchanges them, builds the
-/// distributed tree and walks it, as GADGET-4 does at each domain decomposition.
-pub struct GravityRun<'c, C: Communicator + ?Sized> {
+/// The totals of a run over all ranks, reduced in rank order (the same bits on every rank).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Totals {
+    /// Kinetic energy.
+    pub kinetic: f64,
+    /// Self-gravity potential energy `½ Σ m φ`.
+    pub potential: f64,
+    /// Thermal energy `Σ m u`.
+    pub thermal: f64,
+    /// Momentum.
+    pub momentum: DVec3,
+    /// Mass.
+    pub mass: f64,
+    /// Particles.
+    pub count: u64,
+}
+
+/// Particles under self-gravity and (for gas) SPH, integrated by the kick-drift-kick leapfrog
+/// of `treesph-integrators` (the same operations in the same order: half kick, drift, the
+/// internal-energy limiter, the hydro scheme's prediction, full-step prediction of `v` and `u`
+/// for the forces, closing kick) with a global step, on any number of ranks. Every evaluation
+/// decomposes the particles along the Morton curve, balanced by each particle's work in the
+/// previous evaluation (gravity interactions plus SPH neighbours), exchanges them, builds the
+/// distributed gravity tree and walks it, and runs the hydro scheme on the rank's gas with
+/// imported ghosts.
+pub struct DistributedRun<'c, C: Communicator + ?Sized> {
     comm: &'c C,
     /// This rank's particles.
     pub particles: Particles,
-    /// Gravity parameters (Barnes–Hut).
-    pub params: GravityParams,
+    /// Self-gravity (Barnes–Hut), if any.
+    pub gravity: Option<GravityParams>,
+    hydro: Option<Box<dyn HydroScheme>>,
     /// Top-tree refinement.
     pub top_config: TopTreeConfig,
+    /// Largest step.
+    pub max_step: f64,
     /// Time.
     pub time: f64,
-    /// Each particle's interactions in the last evaluation (1 before the first).
+    /// Each particle's work in the last evaluation (1 before the first).
     costs: Vec<f64>,
+    work: WorkLog,
 }
 
-impl<'c, C: Communicator + ?Sized> GravityRun<'c, C> {
+impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
     /// A run over this rank's share of the particles (any share: the first evaluation moves
-    /// them to their owners), with accelerations evaluated at once. Collective.
-    pub fn new(comm: &'c C, mut particles: Particles, params: GravityParams) -> Result<(Self, StepReport), CoreError> {
-        params.validate().map_err(|e| CoreError::from(e.within("gravity")))?;
-        let n = particles.len();
-        particles.gravity.get_or_insert_with(|| GravityFields::new(n));
+    /// them to their owners), with forces evaluated at once (twice with a relative opening
+    /// criterion, as the serial driver does, so that the second has a previous acceleration).
+    /// Collective.
+    pub fn new(
+        comm: &'c C,
+        mut particles: Particles,
+        gravity: Option<GravityParams>,
+        hydro: Option<Box<dyn HydroScheme>>,
+        max_step: f64,
+    ) -> Result<(Self, StepReport), CoreError> {
+        if let Some(params) = &gravity {
+            params.validate().map_err(|e| CoreError::from(e.within("gravity")))?;
+            let n = particles.len();
+            particles.gravity.get_or_insert_with(|| GravityFields::new(n));
+        }
+        if particles.count(Kind::Gas) > 0 && hydro.is_none() {
+            return Err(CoreError::InvalidInput("gas particles need a hydro scheme".into()));
+        }
+        if !(max_step.is_finite() && max_step > 0.0) {
+            return Err(CoreError::InvalidInput(format!("max_step {max_step} must be positive and finite")));
+        }
+        particles.validate()?;
+        let min_split = gravity.map_or(1, |g| g.group_size.max(g.leaf_size));
         let costs = vec![1.0; particles.len()];
-        let top_config = TopTreeConfig { min_split: params.group_size.max(params.leaf_size), leaves_per_rank: 16 };
-        let mut run = Self { comm, particles, params, top_config, time: 0.0, costs };
-        let report = run.evaluate()?;
+        let mut run = Self {
+            comm,
+            particles,
+            gravity,
+            hydro,
+            top_config: TopTreeConfig { min_split, leaves_per_rank: 16 },
+            max_step,
+            time: 0.0,
+            costs,
+            work: WorkLog::default(),
+        };
+        if let Some(gas) = &mut run.particles.gas {
+            gas.evaluation_interval.fill(0.0);
+        }
+        let mut report = run.decompose_and_evaluate(true)?;
+        if matches!(gravity, Some(GravityParams { opening: Opening::Relative { .. }, .. })) {
+            let top = run.current_top()?;
+            report = run.evaluate(&top)?;
+        }
         Ok((run, report))
     }
 
-    /// Decomposes, exchanges and evaluates self-gravity at the current positions. Collective.
-    pub fn evaluate(&mut self) -> Result<StepReport, CoreError> {
+    /// The top tree of the current positions and owners (no exchange needed: used right after
+    /// one).
+    fn current_top(&self) -> Result<TopTree, CoreError> {
+        TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)
+    }
+
+    /// Decomposes and exchanges at the current positions; evaluates the forces if `evaluate`.
+    fn decompose_and_evaluate(&mut self, evaluate: bool) -> Result<StepReport, CoreError> {
         let sent_before = self.comm.bytes_sent();
         let top = TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)?;
         let particles = std::mem::take(&mut self.particles);
-        let mut particles = exchange_particles(self.comm, particles, &top)?;
-        let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: true };
-        let tree = Octree::build_distributed(self.comm, &top, &particles.positions, Some(&particles.masses), config)?;
-        let n = particles.len();
-        let (mut acceleration, mut potential) = (vec![DVec3::ZERO; n], vec![0.0; n]);
-        let gravity = particles.gravity.get_or_insert_with(|| GravityFields::new(n));
-        let interactions = add_gravity_distributed(
-            self.comm,
-            &tree,
-            &self.params,
-            treesph_core::Targets::All,
-            None,
-            &mut acceleration,
-            &mut potential,
-        );
-        gravity.acceleration.clone_from(&acceleration);
-        gravity.potential = potential;
-        particles.accelerations = acceleration;
-        self.costs = interactions.iter().map(|&c| c as f64).collect();
-        self.particles = particles;
+        self.particles = exchange_particles(self.comm, particles, &top)?;
+        let mut report = if evaluate { self.evaluate(&top)? } else { StepReport::default() };
+        report.bytes_sent = self.comm.bytes_sent() - sent_before;
+        Ok(report)
+    }
+
+    /// Forces at the current state for particles already on their owners under `top`.
+    fn evaluate(&mut self, top: &TopTree) -> Result<StepReport, CoreError> {
+        let sent_before = self.comm.bytes_sent();
+        let n = self.particles.len();
+        let mut total = vec![DVec3::ZERO; n];
+        let mut costs = vec![0.0; n];
+        let mut interactions = 0;
+        if let Some(params) = self.gravity {
+            let p = &mut self.particles;
+            let config = TreeConfig { leaf_size: params.leaf_size, multipoles: true };
+            let tree = Octree::build_distributed(self.comm, top, &p.positions, Some(&p.masses), config)?;
+            let gravity = p.gravity.get_or_insert_with(|| GravityFields::new(n));
+            let previous =
+                (gravity.acceleration.iter().any(|a| *a != DVec3::ZERO)).then(|| gravity.acceleration.clone());
+            let (mut acceleration, mut potential) = (vec![DVec3::ZERO; n], vec![0.0; n]);
+            let counts = add_gravity_distributed(
+                self.comm,
+                &tree,
+                &params,
+                Targets::All,
+                previous.as_deref(),
+                &mut acceleration,
+                &mut potential,
+            );
+            for (c, k) in costs.iter_mut().zip(&counts) {
+                *c += *k as f64;
+            }
+            interactions = counts.iter().sum();
+            total.clone_from(&acceleration);
+            gravity.acceleration = acceleration;
+            gravity.potential = potential;
+        }
+        let mut ghosts = 0;
+        if let Some(hydro) = &mut self.hydro {
+            let guesses = self.particles.gas.as_ref().map(|g| g.smoothing_length.clone()).unwrap_or_default();
+            let mut kappa = 1.25;
+            let halo = loop {
+                let mut halo = gather_halo(self.comm, &self.particles, top, kappa)?;
+                let density_targets: Vec<u32> = (0..halo.targets as u32).collect();
+                let targets = &density_targets[..halo.local];
+                let store = &mut halo.store;
+                let before: Vec<f64> =
+                    store.gas.as_ref().map(|g| g.smoothing_length[..halo.targets].to_vec()).unwrap_or_default();
+                let gas = store.gas.as_mut().expect("gas fields");
+                let input = HydroInput {
+                    positions: &store.positions,
+                    velocities: &store.velocities,
+                    masses: &store.masses,
+                    domain: &store.domain,
+                    timesteps: &[],
+                };
+                hydro.particles_rearranged();
+                hydro.compute_with_density_targets(
+                    input,
+                    gas,
+                    Targets::Only(&density_targets),
+                    Targets::Only(targets),
+                    &mut self.work,
+                )?;
+                if all_within_guess(self.comm, &before, &gas.smoothing_length[..halo.targets], kappa) {
+                    break halo;
+                }
+                // Some smoothing length outgrew the imported layers: again, wider, from the
+                // same guesses (the store is rebuilt from `self.particles`, untouched).
+                kappa *= 1.5;
+            };
+            debug_assert_eq!(guesses.len(), halo.local);
+            ghosts = halo.store.len() - halo.local;
+            // The store's first `local` particles are this rank's gas block, in order.
+            let mut store = halo.store;
+            let keep: Vec<bool> = (0..store.len()).map(|k| k < halo.local).collect();
+            store.retain(&keep);
+            self.particles.gas = store.gas;
+            let gas = self.particles.gas.as_ref().expect("gas fields");
+            let offset = self.particles.range(Kind::Gas).start;
+            for (k, a) in gas.acceleration.iter().enumerate() {
+                total[offset + k] += *a;
+                costs[offset + k] += gas.neighbour_count[k] as f64;
+            }
+        }
+        self.particles.accelerations = total;
+        self.costs = costs.into_iter().map(|c: f64| c.max(1.0)).collect();
         Ok(StepReport {
             particles: n,
-            interactions: interactions.iter().sum(),
+            ghosts,
+            interactions,
             bytes_sent: self.comm.bytes_sent() - sent_before,
             imbalance: top.imbalance(),
         })
     }
 
-    /// One kick-drift-kick step of `dt`. Collective.
-    pub fn step(&mut self, dt: f64) -> Result<StepReport, CoreError> {
-        self.kick(0.5 * dt);
-        for (x, v) in self.particles.positions.iter_mut().zip(&self.particles.velocities) {
-            *x += dt * *v;
+    /// The global step: `max_step`, lowered by the hydro scheme's and gravity's criteria of
+    /// every particle on every rank. Collective.
+    pub fn timestep(&self) -> f64 {
+        let p = &self.particles;
+        let mut limits = vec![self.max_step; p.len()];
+        if let (Some(hydro), Some(gas)) = (&self.hydro, &p.gas) {
+            hydro.limit_timesteps(gas, &p.accelerations[p.range(Kind::Gas)], &mut limits);
         }
-        let report = self.evaluate()?;
-        self.kick(0.5 * dt);
+        if let Some(g) = &self.gravity {
+            limit_self_gravity_timesteps(p, g.timestep_eta, g.softening, &mut limits);
+        }
+        let local = limits.into_iter().fold(self.max_step, f64::min);
+        self.comm.min_f64(&[local])[0]
+    }
+
+    /// One step of `dt`: the operations of `treesph_integrators::Leapfrog::step` (without
+    /// source terms), with the decomposition and exchange after the drift. Collective.
+    pub fn step(&mut self, dt: f64) -> Result<StepReport, CoreError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(CoreError::InvalidInput(format!("timestep {dt} must be positive and finite")));
+        }
+        let half = 0.5 * dt;
+        let evolve_u = self.hydro.as_ref().is_some_and(|h| h.evolves_internal_energy());
+        {
+            let p = &mut self.particles;
+            let domain = p.domain;
+            for ((v, x), a) in p.velocities.iter_mut().zip(p.positions.iter_mut()).zip(&p.accelerations) {
+                *v += half * *a;
+                *x = domain.wrap(*x + dt * *v);
+            }
+            if let (Some(gas), true) = (&mut p.gas, evolve_u) {
+                for (u, du) in gas.internal_energy.iter_mut().zip(&gas.internal_energy_rate) {
+                    *u = limited(*u, du * half);
+                }
+            }
+        }
+        // The particles carry their old rates (`accelerations`, `internal_energy_rate`) to
+        // their new owners; everything below is per particle again.
+        let sent_before = self.comm.bytes_sent();
+        let top = TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)?;
+        let particles = std::mem::take(&mut self.particles);
+        self.particles = exchange_particles(self.comm, particles, &top)?;
+        let p = &mut self.particles;
+        let old_acceleration = p.accelerations.clone();
+        for (v, a) in p.velocities.iter_mut().zip(&old_acceleration) {
+            *v += half * *a;
+        }
+        let mut half_kicked = Vec::new();
+        if let (Some(hydro), Some(gas)) = (&self.hydro, &mut p.gas) {
+            hydro.drift(gas, dt);
+            if evolve_u {
+                half_kicked = gas.internal_energy.clone();
+                for ((u, u_half), du) in gas.internal_energy.iter_mut().zip(&half_kicked).zip(&gas.internal_energy_rate)
+                {
+                    *u = limited(*u_half, du * half);
+                }
+            }
+            gas.evaluation_interval.fill(dt);
+        }
+        let mut report = self.evaluate(&top)?;
+        report.bytes_sent = self.comm.bytes_sent() - sent_before;
+        let p = &mut self.particles;
+        for ((v, a_new), a_old) in p.velocities.iter_mut().zip(&p.accelerations).zip(&old_acceleration) {
+            *v += half * (*a_new - *a_old);
+        }
+        if let (Some(gas), true) = (&mut p.gas, evolve_u) {
+            for ((u, u_half), du) in gas.internal_energy.iter_mut().zip(&half_kicked).zip(&gas.internal_energy_rate) {
+                *u = limited(*u_half, du * half);
+            }
+        }
         self.time += dt;
         Ok(report)
     }
 
-    fn kick(&mut self, dt: f64) {
-        for (v, a) in self.particles.velocities.iter_mut().zip(&self.particles.accelerations) {
-            *v += dt * *a;
-        }
-    }
-
-    /// Kinetic energy, potential energy `½ Σ m φ`, total momentum and particle count over all
-    /// ranks (reduced in rank order: the same bits on every rank). Collective.
-    pub fn totals(&self) -> (f64, f64, DVec3, u64) {
+    /// Energies, momentum, mass and count over all ranks. Collective.
+    pub fn totals(&self) -> Totals {
         let p = &self.particles;
         let potential = p.gravity.as_ref().map_or(&[][..], |g| g.potential.as_slice());
-        let mut local = [0.0; 5];
+        let mut local = [0.0; 7];
         for i in 0..p.len() {
             local[0] += 0.5 * p.masses[i] * p.velocities[i].length_squared();
             local[1] += 0.5 * p.masses[i] * potential.get(i).copied().unwrap_or(0.0);
             let momentum = p.masses[i] * p.velocities[i];
-            local[2] += momentum.x;
-            local[3] += momentum.y;
-            local[4] += momentum.z;
+            local[3] += momentum.x;
+            local[4] += momentum.y;
+            local[5] += momentum.z;
+            local[6] += p.masses[i];
+        }
+        if let Some(gas) = &p.gas {
+            let offset = p.range(Kind::Gas).start;
+            local[2] = gas.internal_energy.iter().enumerate().map(|(k, u)| p.masses[offset + k] * u).sum();
         }
         let total = self.comm.sum_f64(&local);
         let count = self.comm.sum_u64(&[p.len() as u64])[0];
-        (total[0], total[1], DVec3::new(total[2], total[3], total[4]), count)
+        Totals {
+            kinetic: total[0],
+            potential: total[1],
+            thermal: total[2],
+            momentum: DVec3::new(total[3], total[4], total[5]),
+            mass: total[6],
+            count,
+        }
     }
+}
+
+/// `u + Δu`, never below `u/2`: the leapfrog's internal-energy limiter.
+#[inline]
+fn limited(u: f64, change: f64) -> f64 {
+    (u + change).max(0.5 * u)
 }

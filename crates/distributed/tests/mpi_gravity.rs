@@ -22,7 +22,9 @@ fn main() {
     let all: Vec<(u64, treesph_core::DVec3)> = comm
         .all_gather_f64(&mine)
         .iter()
-        .flat_map(|r| r.chunks_exact(4).map(|c| (c[0] as u64, treesph_core::DVec3::new(c[1], c[2], c[3]))).collect::<Vec<_>>())
+        .flat_map(|r| {
+            r.chunks_exact(4).map(|c| (c[0] as u64, treesph_core::DVec3::new(c[1], c[2], c[3]))).collect::<Vec<_>>()
+        })
         .collect();
     let force_difference = compare_forces(all, &serial_forces);
     let (energy_difference, counts) = compare_curves(&curve, &serial_curve);

@@ -23,11 +23,14 @@ fn an_exchange_moves_every_particle_to_its_owner_with_its_fields_and_loses_none(
             share.ids = ids;
             let u: Vec<f64> = share.ids.iter().map(|&id| 1.0 + id as f64).collect();
             share.gas = Some(GasFields::new(u, vec![0.1; share.len()]));
-            let top = TopTree::build(comm, &share.positions, &vec![1.0; share.len()], TopTreeConfig::default()).unwrap();
+            let top =
+                TopTree::build(comm, &share.positions, &vec![1.0; share.len()], TopTreeConfig::default()).unwrap();
             let mine = exchange_particles(comm, share, &top).unwrap();
             mine.validate().unwrap();
-            let all_owned = mine.positions.iter().all(|p| top.leaves[top.leaf_of(*p).unwrap()].owner as usize == comm.rank());
-            let fields_follow = mine.ids.iter().zip(&mine.gas.as_ref().unwrap().internal_energy).all(|(&id, &u)| u == 1.0 + id as f64);
+            let all_owned =
+                mine.positions.iter().all(|p| top.leaves[top.leaf_of(*p).unwrap()].owner as usize == comm.rank());
+            let fields_follow =
+                mine.ids.iter().zip(&mine.gas.as_ref().unwrap().internal_energy).all(|(&id, &u)| u == 1.0 + id as f64);
             (mine.ids.clone(), mine.total_mass(), all_owned, fields_follow)
         });
         let mut ids: Vec<u64> = results.iter().flat_map(|r| r.0.clone()).collect();
@@ -62,5 +65,26 @@ fn a_gravity_run_gives_the_serial_energy_curve_on_every_rank_count() {
             assert!(counts && curve.iter().all(|c| c.3 == n as u64), "particle count conserved");
             assert!(*imbalance < 1.3, "{ranks} ranks: imbalance {imbalance}");
         }
+    }
+}
+
+#[test]
+fn one_evrard_step_gives_every_particle_the_serial_density_and_acceleration_on_any_rank_count() {
+    // The bar: 1e-10 relative. The distributed run holds every neighbour and the serial
+    // tree's nodes, so only summation order differs (about 1e-15), and the smoothing-length
+    // iteration stops at the same step; a missing ghost changes a density by ~1e-2.
+    let grid = 14; // GADGET's 1472-particle lattice
+    let (serial, serial_curve, _, _) = evrard_run(&treesph_core::comm::SingleRank, grid, 1);
+    for ranks in [2, 4] {
+        let results = run_on_threads(ranks, |comm| evrard_run(comm, grid, 1));
+        let all: PerParticle = results.iter().flat_map(|r| r.0.clone()).collect();
+        let (density, acceleration) = compare_particles(all, &serial);
+        let (energy, same) = compare_energy_curves(&results[0].1, &serial_curve);
+        eprintln!("{ranks} ranks: density {density:.1e}, acceleration {acceleration:.1e}, energies {energy:.1e}, ghosts up to {}", results.iter().map(|r| r.2).max().unwrap());
+        assert!(
+            density < 1e-10 && acceleration < 1e-10,
+            "{ranks} ranks: density {density:e}, acceleration {acceleration:e}"
+        );
+        assert!(energy < 1e-10 && same, "{ranks} ranks: energies {energy:e}");
     }
 }

@@ -166,7 +166,11 @@ pub fn solve<K: Kernel>(
         }
         let df = volume * (dimensions as f64 * rho / h + drho);
         let newton = h - f / df;
-        let mut next = if df > 0.0 && newton > lo && newton < hi && newton.is_finite() {
+        // The bracket is closed: from a guess that is already the root to the last bit the
+        // Newton step rounds to `h` itself, which equals the bracket end just set, and must be
+        // taken (an open bracket sent such a guess to bisection at h/2, and the solve ended up
+        // to the tolerance away from where it started, differently for different round-off).
+        let mut next = if df > 0.0 && newton >= lo && newton <= hi && newton.is_finite() {
             newton
         } else if hi.is_finite() {
             0.5 * (lo + hi)
@@ -200,4 +204,44 @@ pub fn solve<K: Kernel>(
         h = next;
     }
     Err(CoreError::SmoothingLengthNotConverged { particle, smoothing_length: h, iterations: params.max_iterations })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use treesph_octree::TreeConfig;
+
+    #[test]
+    fn a_converged_smoothing_length_is_a_fixed_point_of_the_solve() {
+        // GADGET's stretched Evrard lattice (grid 14, 1472 particles): solving again from a
+        // solution must return it, to round-off (a few ulps), for every particle. Before the
+        // bracket was closed, a guess at the root to the last bit went to bisection, and the
+        // second solve moved h by up to the tolerance (2.8e-7 of h here), so the result of a
+        // solve depended on the round-off of its guess.
+        let grid = 14;
+        let spacing = 2.0 / grid as f64;
+        let mut positions = Vec::new();
+        for i in 0..grid {
+            for j in 0..grid {
+                for k in 0..grid {
+                    let x = DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * spacing - DVec3::ONE;
+                    if x.length() < 1.0 {
+                        positions.push(x * x.length().sqrt());
+                    }
+                }
+            }
+        }
+        let masses = vec![1.0 / positions.len() as f64; positions.len()];
+        let tree = Octree::build(&positions, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+        let (kernel, params, domain) = (treesph_kernels::CubicSpline, DensityParams::default(), Domain::open());
+        let mut cache = Vec::new();
+        let mut worst: f64 = 0.0;
+        for (i, p) in positions.iter().enumerate() {
+            let first = solve(&kernel, &params, &tree, &domain, &masses, i, *p, 0.3, &mut cache).unwrap();
+            let again =
+                solve(&kernel, &params, &tree, &domain, &masses, i, *p, first.smoothing_length, &mut cache).unwrap();
+            worst = worst.max((again.smoothing_length - first.smoothing_length).abs() / first.smoothing_length);
+        }
+        assert!(worst < 1e-11, "a second solve moved h by {worst:e} of itself");
+    }
 }

@@ -465,34 +465,13 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
     }
 }
 
-impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
-    fn name(&self) -> &str {
-        F::NAME
-    }
-
-    fn evolves_internal_energy(&self) -> bool {
-        self.params.eos.evolves_internal_energy()
-    }
-
-    fn set_tree_rebuild_fraction(&mut self, fraction: f64) {
-        self.tree = ReusedTree::new(fraction);
-    }
-
-    fn particles_rearranged(&mut self) {
-        self.tree.forget();
-    }
-
-    fn limit_timesteps(&self, gas: &GasFields, accelerations: &[DVec3], limits: &mut [f64]) {
-        let criteria = self.params.timestep();
-        for (i, (dt, a)) in limits.iter_mut().zip(accelerations).take(gas.len()).enumerate() {
-            *dt = criteria.particle_timestep(gas, *a, i, *dt);
-        }
-    }
-
-    fn compute(
+impl<K: Kernel, F: PairForce> Sph<K, F> {
+    /// The density loop for `density_targets`, the force loop for `targets` (a subset).
+    fn compute_split(
         &mut self,
         input: HydroInput<'_>,
         gas: &mut GasFields,
+        density_targets: Targets<'_>,
         targets: Targets<'_>,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
@@ -508,24 +487,25 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             )));
         }
         targets.validate(n)?;
-        if n == 0 || targets.is_empty(n) {
+        density_targets.validate(n)?;
+        if n == 0 || density_targets.is_empty(n) {
             return Ok(());
         }
         let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: false };
-        let target_count = targets.len(n);
+        let target_count = density_targets.len(n);
         let (mut tree, update) =
             work.time(Module::TreeBuild, |_| self.tree.acquire(input.positions, None, config, target_count))?;
         work.count(if update == TreeUpdate::Built { Counter::TreeBuilds } else { Counter::TreeRefits }, 1);
 
         // Density loop.
         let start = std::time::Instant::now();
-        let dens = self.density_loop(&tree, &input, gas, targets)?;
+        let dens = self.density_loop(&tree, &input, gas, density_targets)?;
         let eos = self.params.eos;
         let viscosity = self.params.viscosity;
         let mut walks = 0u64;
         let mut pairs = 0u64;
         for (k, d) in dens.iter().enumerate() {
-            let i = targets.get(k);
+            let i = density_targets.get(k);
             gas.smoothing_length[i] = d.smoothing_length;
             gas.density[i] = d.density;
             gas.grad_h_factor[i] = d.grad_h_factor;
@@ -638,6 +618,52 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             return Err(CoreError::NonFinite { field: "hydro acceleration", particle: targets.get(k) });
         }
         Ok(())
+    }
+}
+
+impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
+    fn name(&self) -> &str {
+        F::NAME
+    }
+
+    fn evolves_internal_energy(&self) -> bool {
+        self.params.eos.evolves_internal_energy()
+    }
+
+    fn set_tree_rebuild_fraction(&mut self, fraction: f64) {
+        self.tree = ReusedTree::new(fraction);
+    }
+
+    fn particles_rearranged(&mut self) {
+        self.tree.forget();
+    }
+
+    fn limit_timesteps(&self, gas: &GasFields, accelerations: &[DVec3], limits: &mut [f64]) {
+        let criteria = self.params.timestep();
+        for (i, (dt, a)) in limits.iter_mut().zip(accelerations).take(gas.len()).enumerate() {
+            *dt = criteria.particle_timestep(gas, *a, i, *dt);
+        }
+    }
+
+    fn compute(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        self.compute_split(input, gas, targets, targets, work)
+    }
+
+    fn compute_with_density_targets(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        density_targets: Targets<'_>,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        self.compute_split(input, gas, density_targets, targets, work)
     }
 
     fn thermal_energy(&self, gas: &GasFields, masses: &[f64]) -> Option<f64> {

@@ -5,7 +5,7 @@
 
 use treesph_core::comm::{Communicator, SingleRank};
 use treesph_core::{DVec3, Particles};
-use treesph_distributed::GravityRun;
+use treesph_distributed::DistributedRun;
 use treesph_gravity::GravityParams;
 
 /// The gravity of the tests: softened, geometric θ = 0.5, quadrupoles (the defaults).
@@ -35,18 +35,19 @@ pub type Curve = Vec<(f64, f64, f64, u64)>;
 /// accelerations of the first evaluation keyed by particle identifier.
 pub fn run<C: Communicator + ?Sized>(comm: &C, n: usize, steps: usize, dt: f64) -> (Curve, Vec<(u64, DVec3)>, f64) {
     let share = plummer_share(n, comm.rank(), comm.size());
-    let (mut run, report) = GravityRun::new(comm, share, params()).expect("a valid run");
-    let first: Vec<(u64, DVec3)> = run.particles.ids.iter().copied().zip(run.particles.accelerations.iter().copied()).collect();
+    let (mut run, report) = DistributedRun::new(comm, share, Some(params()), None, dt).expect("a valid run");
+    let first: Vec<(u64, DVec3)> =
+        run.particles.ids.iter().copied().zip(run.particles.accelerations.iter().copied()).collect();
     let mut curve = Vec::new();
     let mut worst_imbalance = report.imbalance;
     for _ in 0..steps {
-        let (k, w, p, count) = run.totals();
-        curve.push((k, w, p.length(), count));
+        let t = run.totals();
+        curve.push((t.kinetic, t.potential, t.momentum.length(), t.count));
         let report = run.step(dt).expect("a step");
         worst_imbalance = worst_imbalance.max(report.imbalance);
     }
-    let (k, w, p, count) = run.totals();
-    curve.push((k, w, p.length(), count));
+    let t = run.totals();
+    curve.push((t.kinetic, t.potential, t.momentum.length(), t.count));
     (curve, first, worst_imbalance)
 }
 
@@ -74,8 +75,133 @@ pub fn compare_forces(mut a: Vec<(u64, DVec3)>, b: &[(u64, DVec3)]) -> f64 {
     let mut b = b.to_vec();
     b.sort_by_key(|x| x.0);
     assert_eq!(a.len(), b.len(), "the same particles");
-    a.iter().zip(&b).map(|(x, y)| {
+    a.iter()
+        .zip(&b)
+        .map(|(x, y)| {
+            assert_eq!(x.0, y.0, "the same identifiers");
+            (x.1 - y.1).length() / y.1.length()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The Evrard (1988) collapse with the settings of its scene: GADGET's stretched lattice of
+/// `grid³` cells (M = R = G = 1, ρ ∝ 1/r, u = 0.05), grad-h SPH with the cubic spline, 64
+/// neighbours, γ = 5/3, α = 1 with the Balsara switch, Courant 0.15; quadrupole gravity with
+/// the relative criterion α = 0.0025, ε = 0.01.
+pub fn evrard_share(grid: usize, rank: usize, ranks: usize) -> Particles {
+    let ic = treesph_problems::evrard::evrard_lattice(grid);
+    let n = ic.len();
+    let mine: Vec<usize> = (rank..n).step_by(ranks).collect();
+    let mut p = Particles::with_kinds(
+        mine.iter().map(|&i| ic.positions[i]).collect(),
+        mine.iter().map(|&i| ic.velocities[i]).collect(),
+        mine.iter().map(|&i| ic.masses[i]).collect(),
+        [mine.len(), 0, 0],
+    );
+    p.ids = mine.iter().map(|&i| i as u64).collect();
+    let u = ic.internal_energy.expect("gas");
+    // First guesses of h from the mean density inside each radius, ρ = 1/(2π r²)·r... the
+    // solver converges from any positive guess; this one is within a factor of two.
+    let h: Vec<f64> = mine
+        .iter()
+        .map(|&i| {
+            let r = ic.positions[i].length().max(0.05);
+            let density = 1.0 / (2.0 * std::f64::consts::PI * r);
+            (3.0 * 64.0 * ic.masses[i] / (4.0 * std::f64::consts::PI * density)).cbrt()
+        })
+        .collect();
+    p.gas = Some(treesph_core::GasFields::new(mine.iter().map(|&i| u[i]).collect(), h));
+    p
+}
+
+/// The Evrard scene's hydro scheme.
+pub fn evrard_hydro() -> Box<dyn treesph_core::HydroScheme> {
+    let mut params = treesph_hydro::SphParams::for_kernel(treesph_kernels::KernelKind::CubicSpline);
+    params.neighbours = Some(64.0);
+    params.courant = 0.15;
+    treesph_hydro::make_scheme(params)
+}
+
+/// The Evrard scene's gravity.
+pub fn evrard_gravity() -> GravityParams {
+    GravityParams {
+        softening: 0.01,
+        opening: treesph_gravity::Opening::relative(0.0025, 0.5),
+        timestep_eta: 0.025,
+        ..Default::default()
+    }
+}
+
+/// Per particle, by identifier: density, acceleration.
+pub type PerParticle = Vec<(u64, f64, DVec3)>;
+
+/// Per step: time, kinetic, potential, thermal energy, mass, count.
+pub type EnergyCurve = Vec<(f64, f64, f64, f64, f64, u64)>;
+
+/// The Evrard collapse on `comm`'s ranks for `steps` global steps: the per-particle state after
+/// the first step, the energy curve, and the largest ghost count and imbalance seen.
+pub fn evrard_run<C: Communicator + ?Sized>(
+    comm: &C,
+    grid: usize,
+    steps: usize,
+) -> (PerParticle, EnergyCurve, usize, f64) {
+    let share = evrard_share(grid, comm.rank(), comm.size());
+    let (mut run, _) =
+        DistributedRun::new(comm, share, Some(evrard_gravity()), Some(evrard_hydro()), 0.01).expect("a valid run");
+    let mut curve = Vec::new();
+    let mut first = Vec::new();
+    let (mut ghosts, mut imbalance) = (0, 1.0f64);
+    for step in 0..steps {
+        let t = run.totals();
+        curve.push((run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count));
+        let dt = run.timestep();
+        let report = run.step(dt).expect("a step");
+        ghosts = ghosts.max(report.ghosts);
+        imbalance = imbalance.max(report.imbalance);
+        if step == 0 {
+            let p = &run.particles;
+            let gas = p.gas.as_ref().unwrap();
+            first = (0..p.len()).map(|i| (p.ids[i], gas.density[i], p.accelerations[i])).collect();
+        }
+    }
+    let t = run.totals();
+    curve.push((run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count));
+    (first, curve, ghosts, imbalance)
+}
+
+/// Largest relative differences of density and acceleration, matched by identifier.
+pub fn compare_particles(mut a: PerParticle, b: &PerParticle) -> (f64, f64) {
+    a.sort_by_key(|x| x.0);
+    let mut b = b.clone();
+    b.sort_by_key(|x| x.0);
+    assert_eq!(a.len(), b.len(), "the same particles");
+    let (mut density, mut acceleration) = (0.0f64, 0.0f64);
+    for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.0, y.0, "the same identifiers");
-        (x.1 - y.1).length() / y.1.length()
-    }).fold(0.0, f64::max)
+        density = density.max(((x.1 - y.1) / y.1).abs());
+        acceleration = acceleration.max((x.2 - y.2).length() / y.2.length());
+    }
+    (density, acceleration)
+}
+
+/// Largest relative difference of the energies (each and the total) and whether times,
+/// masses and counts agree (times and masses to 1e-12).
+pub fn compare_energy_curves(a: &EnergyCurve, b: &EnergyCurve) -> (f64, bool) {
+    let mut worst: f64 = 0.0;
+    let mut same = a.len() == b.len();
+    for (x, y) in a.iter().zip(b) {
+        for (u, v) in [(x.1, y.1), (x.2, y.2), (x.3, y.3), (x.1 + x.2 + x.3, y.1 + y.2 + y.3)] {
+            if v != 0.0 {
+                worst = worst.max(((u - v) / v).abs());
+            }
+        }
+        // Masses are summed in another order on another rank count: 1e-12 is a thousand times
+        // the round-off of 10^4 terms, and one lost or doubled particle is 1e-4.
+        let agree = (x.0 - y.0).abs() <= 1e-12 * y.0 && ((x.4 - y.4) / y.4).abs() < 1e-12 && x.5 == y.5;
+        if !agree {
+            eprintln!("times {} {}, masses {} {}, counts {} {}", x.0, y.0, x.4, y.4, x.5, y.5);
+        }
+        same &= agree;
+    }
+    (worst, same)
 }

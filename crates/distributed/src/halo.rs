@@ -1,0 +1,150 @@
+//! Gas neighbours from other ranks, imported as ghosts for the SPH loops.
+//!
+//! The hydro scheme computes for explicit targets with every stored gas particle as a
+//! neighbour, so a rank can run it unchanged on a store of its own gas followed by copies of
+//! other ranks' gas ("ghosts"). For the local particles' results to be the serial ones, the
+//! store needs two layers:
+//!
+//! 1. every remote particle `j` that a local `i` interacts with: `r_ij < max(h_i, h_j)` (the
+//!    density sum gathers within `h_i`, the force loop pairs within either support);
+//! 2. every remote particle within `h_j` of a layer-1 ghost `j`: the rank solves the ghosts'
+//!    densities itself (they are targets of the scheme too), so that the force loop reads the
+//!    same density, pressure and grad-h factor for them as their owner computes.
+//!
+//! Smoothing lengths are only known after the density solve, so the layers are chosen with the
+//! first guesses `h⁰` stretched by `κ`: particles are requested within `κ max h⁰` of the boxes
+//! of each top leaf's particles, and sent when within `max(κ max h⁰ of the box, κ h⁰_j)`. After
+//! the solve every rank checks that no target's `h` grew beyond `κ h⁰`; if one did, the caller
+//! repeats with a larger `κ` from the same guesses ([`all_within_guess`]). Layer-2 ghosts are
+//! neighbours only: their own fields are their owner's, as they stood.
+
+use glam::DVec3;
+use treesph_core::comm::{Collectives, Communicator};
+use treesph_core::{CoreError, Kind, Particles};
+use treesph_octree::TopTree;
+
+/// A rank's gas with its ghosts: `store` holds this rank's gas particles (`0..local`), then the
+/// layer-1 ghosts (`local..targets`), then the layer-2 ghosts. The hydro scheme's targets are
+/// `0..targets`.
+#[derive(Debug, Clone)]
+pub struct Halo {
+    /// Gas only: local, then ghosts (every field of their owners' stores).
+    pub store: Particles,
+    /// Local gas particles.
+    pub local: usize,
+    /// Local plus layer-1 ghosts: the targets of the density solve.
+    pub targets: usize,
+}
+
+/// One request: "send me your gas within `radius` of this box (or whose own `κ h⁰` reaches
+/// it)".
+const REQUEST_LEN: usize = 7;
+
+/// Boxes (lo, hi) and radii `κ max h` of `positions` grouped by top leaf.
+fn requests(top: &TopTree, positions: &[DVec3], smoothing_lengths: &[f64], kappa: f64) -> Vec<f64> {
+    let mut boxes: Vec<Option<(DVec3, DVec3, f64)>> = vec![None; top.leaves.len()];
+    for (p, h) in positions.iter().zip(smoothing_lengths) {
+        // A ghost outside every top leaf (it moved since the decomposition) joins leaf 0's box.
+        let leaf = top.leaf_of(*p).unwrap_or(0);
+        let b = boxes[leaf].get_or_insert((*p, *p, 0.0));
+        b.0 = b.0.min(*p);
+        b.1 = b.1.max(*p);
+        b.2 = b.2.max(kappa * h);
+    }
+    boxes.into_iter().flatten().flat_map(|(lo, hi, r)| [lo.x, lo.y, lo.z, hi.x, hi.y, hi.z, r]).collect()
+}
+
+/// Distance from `p` to the box `[lo, hi]` (0 inside).
+#[inline]
+fn box_distance(p: DVec3, lo: DVec3, hi: DVec3) -> f64 {
+    (lo - p).max(p - hi).max(DVec3::ZERO).length()
+}
+
+/// Sends each other rank the gas particles of `source` that its requests ask for (and that
+/// `already[r]` has not sent it), returns what arrived, rank by rank, and marks what was sent.
+fn answer<C: Communicator + ?Sized>(
+    comm: &C,
+    source: &Particles,
+    reach: &[f64],
+    requests: &[Vec<f64>],
+    already: &mut [Vec<bool>],
+) -> Result<Vec<Particles>, CoreError> {
+    let rank = comm.rank();
+    let mut outgoing = vec![Vec::new(); comm.size()];
+    for (r, boxes) in requests.iter().enumerate() {
+        if r == rank {
+            continue;
+        }
+        let wanted: Vec<bool> = source
+            .positions
+            .iter()
+            .zip(reach)
+            .enumerate()
+            .map(|(j, (p, &own_reach))| {
+                !already[r][j]
+                    && boxes.chunks_exact(REQUEST_LEN).any(|b| {
+                        let (lo, hi) = (DVec3::new(b[0], b[1], b[2]), DVec3::new(b[3], b[4], b[5]));
+                        box_distance(*p, lo, hi) < b[6].max(own_reach)
+                    })
+            })
+            .collect();
+        for (sent, w) in already[r].iter_mut().zip(&wanted) {
+            *sent |= *w;
+        }
+        outgoing[r] = postcard::to_stdvec(&source.select(&wanted))
+            .map_err(|e| CoreError::InvalidInput(format!("ghosts could not be serialized: {e}")))?;
+    }
+    comm.all_to_all(outgoing)
+        .into_iter()
+        .enumerate()
+        .filter(|(from, _)| *from != rank)
+        .map(|(from, bytes)| {
+            postcard::from_bytes(&bytes)
+                .map_err(|e| CoreError::InvalidInput(format!("ghosts from rank {from} could not be read: {e}")))
+        })
+        .collect()
+}
+
+/// This rank's gas and the two ghost layers for the smoothing-length guesses in `particles`
+/// (module documentation), with stretch `kappa` ≥ 1. Collective.
+pub fn gather_halo<C: Communicator + ?Sized>(
+    comm: &C,
+    particles: &Particles,
+    top: &TopTree,
+    kappa: f64,
+) -> Result<Halo, CoreError> {
+    let gas_range = particles.range(Kind::Gas);
+    let is_gas: Vec<bool> = (0..particles.len()).map(|i| gas_range.contains(&i)).collect();
+    let mut store = particles.select(&is_gas);
+    let local = store.len();
+    let h = |p: &Particles| p.gas.as_ref().map(|g| g.smoothing_length.clone()).unwrap_or_default();
+    let own_h = h(&store);
+    let reach: Vec<f64> = own_h.iter().map(|h| kappa * h).collect();
+    let mut already = vec![vec![false; local]; comm.size()];
+
+    // Layer 1: around this rank's own gas.
+    let mine = requests(top, &store.positions, &own_h, kappa);
+    let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
+    let source = store.clone();
+    for ghosts in answer(comm, &source, &reach, &asked, &mut already)? {
+        store.append(ghosts);
+    }
+    let targets = store.len();
+
+    // Layer 2: around the layer-1 ghosts, gathered within their own guesses only.
+    let ghost_h = h(&store)[local..].to_vec();
+    let mine = requests(top, &store.positions[local..], &ghost_h, kappa);
+    let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
+    let no_reach = vec![0.0; local];
+    for ghosts in answer(comm, &source, &no_reach, &asked, &mut already)? {
+        store.append(ghosts);
+    }
+    Ok(Halo { store, local, targets })
+}
+
+/// Whether, on every rank, each target's solved smoothing length stayed within `kappa` times
+/// its guess (then the layers held every neighbour). Collective.
+pub fn all_within_guess<C: Communicator + ?Sized>(comm: &C, guesses: &[f64], solved: &[f64], kappa: f64) -> bool {
+    let grown = guesses.iter().zip(solved).filter(|(g, s)| **s > kappa * **g).count() as u64;
+    comm.sum_u64(&[grown])[0] == 0
+}
