@@ -20,9 +20,12 @@ pub struct StepReport {
     pub interactions: u64,
     /// Bytes this rank sent to other ranks during the evaluation (exchange, tree, walks, halo).
     pub bytes_sent: u64,
-    /// Load imbalance of the decomposition: the largest rank's cost over the mean, from the
-    /// costs measured at the previous evaluation.
+    /// Load imbalance the decomposition aimed at: the largest rank's cost over the mean, from
+    /// the costs measured at the previous evaluation.
     pub imbalance: f64,
+    /// Load imbalance this evaluation had: the largest rank's work (gravity interactions plus
+    /// SPH neighbours) over the mean.
+    pub measured_imbalance: f64,
 }
 
 /// The totals of a run over all ranks, reduced in rank order (the same bits on every rank).
@@ -108,29 +111,30 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         if let Some(gas) = &mut run.particles.gas {
             gas.evaluation_interval.fill(0.0);
         }
-        let mut report = run.decompose_and_evaluate(true)?;
+        let mut report = run.decompose_and_evaluate()?;
         if matches!(gravity, Some(GravityParams { opening: Opening::Relative { .. }, .. })) {
-            let top = run.current_top()?;
-            report = run.evaluate(&top)?;
+            // Decomposed again, now balanced by the first evaluation's measured work.
+            report = run.decompose_and_evaluate()?;
         }
         Ok((run, report))
     }
 
-    /// The top tree of the current positions and owners (no exchange needed: used right after
-    /// one).
-    fn current_top(&self) -> Result<TopTree, CoreError> {
-        TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)
+    /// Decomposes and exchanges at the current positions, then evaluates the forces.
+    fn decompose_and_evaluate(&mut self) -> Result<StepReport, CoreError> {
+        let sent_before = self.comm.bytes_sent();
+        let top = self.redistribute()?;
+        let mut report = self.evaluate(&top)?;
+        report.bytes_sent = self.comm.bytes_sent() - sent_before;
+        Ok(report)
     }
 
-    /// Decomposes and exchanges at the current positions; evaluates the forces if `evaluate`.
-    fn decompose_and_evaluate(&mut self, evaluate: bool) -> Result<StepReport, CoreError> {
-        let sent_before = self.comm.bytes_sent();
+    /// Builds the top tree of the current positions, balanced by the last measured work, and
+    /// moves every particle to its owner under it. Collective.
+    fn redistribute(&mut self) -> Result<TopTree, CoreError> {
         let top = TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)?;
         let particles = std::mem::take(&mut self.particles);
         self.particles = exchange_particles(self.comm, particles, &top)?;
-        let mut report = if evaluate { self.evaluate(&top)? } else { StepReport::default() };
-        report.bytes_sent = self.comm.bytes_sent() - sent_before;
-        Ok(report)
+        Ok(top)
     }
 
     /// Forces at the current state for particles already on their owners under `top`.
@@ -185,14 +189,25 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                     timesteps: &[],
                 };
                 hydro.particles_rearranged();
-                hydro.compute_with_density_targets(
+                let result = hydro.compute_with_density_targets(
                     input,
                     gas,
                     Targets::Only(&density_targets),
                     Targets::Only(targets),
                     &mut self.work,
-                )?;
-                if all_within_guess(self.comm, &before, &gas.smoothing_length[..halo.targets], kappa) {
+                );
+                // The layers are checked first: a force loop that paired a particle with a
+                // layer-2 ghost (possible only when some h outgrew its guess) may have failed
+                // on that ghost's stale fields, and is repeated with wider layers anyway.
+                let complete = all_within_guess(self.comm, &before, &gas.smoothing_length[..halo.targets], kappa);
+                if complete {
+                    // Every rank fails together, so that none waits in a collective for one
+                    // that has returned.
+                    let failures = self.comm.sum_u64(&[u64::from(result.is_err())])[0];
+                    result?;
+                    if failures > 0 {
+                        return Err(CoreError::InvalidInput("the hydro scheme failed on another rank".into()));
+                    }
                     break halo;
                 }
                 // Some smoothing length outgrew the imported layers: again, wider, from the
@@ -215,12 +230,15 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         }
         self.particles.accelerations = total;
         self.costs = costs.into_iter().map(|c: f64| c.max(1.0)).collect();
+        let work: Vec<f64> = self.comm.all_gather_f64(&[self.costs.iter().sum()]).into_iter().map(|w| w[0]).collect();
+        let mean = work.iter().sum::<f64>() / work.len() as f64;
         Ok(StepReport {
             particles: n,
             ghosts,
             interactions,
             bytes_sent: self.comm.bytes_sent() - sent_before,
             imbalance: top.imbalance(),
+            measured_imbalance: work.iter().copied().fold(0.0, f64::max) / mean,
         })
     }
 
@@ -263,9 +281,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         // The particles carry their old rates (`accelerations`, `internal_energy_rate`) to
         // their new owners; everything below is per particle again.
         let sent_before = self.comm.bytes_sent();
-        let top = TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)?;
-        let particles = std::mem::take(&mut self.particles);
-        self.particles = exchange_particles(self.comm, particles, &top)?;
+        let top = self.redistribute()?;
         let p = &mut self.particles;
         let old_acceleration = p.accelerations.clone();
         for (v, a) in p.velocities.iter_mut().zip(&old_acceleration) {

@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use treesph_core::comm::{run_on_threads, Communicator};
 use treesph_core::{DVec3, GasFields, Particles};
-use treesph_distributed::exchange_particles;
+use treesph_distributed::{exchange_particles, DistributedRun};
 use treesph_octree::{TopTree, TopTreeConfig};
 
 #[test]
@@ -74,17 +74,54 @@ fn one_evrard_step_gives_every_particle_the_serial_density_and_acceleration_on_a
     // tree's nodes, so only summation order differs (about 1e-15), and the smoothing-length
     // iteration stops at the same step; a missing ghost changes a density by ~1e-2.
     let grid = 14; // GADGET's 1472-particle lattice
-    let (serial, serial_curve, _, _) = evrard_run(&treesph_core::comm::SingleRank, grid, 1);
+    let serial = evrard_run(&treesph_core::comm::SingleRank, grid, 1);
     for ranks in [2, 4] {
         let results = run_on_threads(ranks, |comm| evrard_run(comm, grid, 1));
-        let all: PerParticle = results.iter().flat_map(|r| r.0.clone()).collect();
-        let (density, acceleration) = compare_particles(all, &serial);
-        let (energy, same) = compare_energy_curves(&results[0].1, &serial_curve);
-        eprintln!("{ranks} ranks: density {density:.1e}, acceleration {acceleration:.1e}, energies {energy:.1e}, ghosts up to {}", results.iter().map(|r| r.2).max().unwrap());
+        let all: PerParticle = results.iter().flat_map(|r| r.first.clone()).collect();
+        let (density, acceleration) = compare_particles(all, &serial.first);
+        let (energy, same) = compare_energy_curves(&results[0].curve, &serial.curve);
+        let ghosts = results.iter().map(|r| r.ghosts).max().unwrap();
+        eprintln!("{ranks} ranks: density {density:.1e}, acceleration {acceleration:.1e}, energies {energy:.1e}, ghosts up to {ghosts}");
         assert!(
             density < 1e-10 && acceleration < 1e-10,
             "{ranks} ranks: density {density:e}, acceleration {acceleration:e}"
         );
         assert!(energy < 1e-10 && same, "{ranks} ranks: energies {energy:e}");
     }
+}
+
+#[test]
+fn the_evrard_1e5_scene_on_four_ranks_is_balanced_to_ten_per_cent() {
+    // 10^5 particles sampling the Evrard sphere at random (the lattice's symmetry would balance
+    // four ranks by construction), decomposed first by count, then by the work the first
+    // evaluation measured (gravity interactions plus neighbours): the bar is
+    // max/mean ≤ 1.1, here in the work of the evaluation after the decomposition.
+    let reports = run_on_threads(4, |comm| {
+        let share = evrard_random_share(100_000, comm.rank(), comm.size());
+        let (_, report) = DistributedRun::new(comm, share, Some(evrard_gravity()), Some(evrard_hydro()), 0.01).unwrap();
+        report
+    });
+    let r = reports[0];
+    eprintln!(
+        "Evrard 1e5 on 4 ranks: aimed imbalance {:.3}, measured {:.3}; particles per rank {:?}, ghosts {:?}",
+        r.imbalance,
+        r.measured_imbalance,
+        reports.iter().map(|r| r.particles).collect::<Vec<_>>(),
+        reports.iter().map(|r| r.ghosts).collect::<Vec<_>>()
+    );
+    assert!(r.imbalance <= 1.1 && r.measured_imbalance <= 1.1, "imbalance {} / {}", r.imbalance, r.measured_imbalance);
+}
+
+#[test]
+fn a_hundred_evrard_steps_on_four_ranks_give_the_serial_energy_curve() {
+    // The bar: energies equal to 1e-8 relative over 100 steps on 1 and 4 ranks, with
+    // particle count, identifiers and mass conserved across every exchange (the count and mass
+    // are checked at every step, the identifiers at the end).
+    let grid = 14;
+    let serial = evrard_run(&treesph_core::comm::SingleRank, grid, 100);
+    let results = run_on_threads(4, |comm| evrard_run(comm, grid, 100));
+    let (energy, same) = compare_energy_curves(&results[0].curve, &serial.curve);
+    eprintln!("100 Evrard steps (t = {:.3}) on 4 ranks: energies differ by {energy:.1e}", serial.curve[100].0);
+    assert!(energy < 1e-8 && same, "energies differ by {energy:e}");
+    assert!(ids_complete(results.iter().flat_map(|r| r.ids.clone()), serial.ids.len()), "every identifier once");
 }

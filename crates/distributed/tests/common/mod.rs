@@ -89,7 +89,16 @@ pub fn compare_forces(mut a: Vec<(u64, DVec3)>, b: &[(u64, DVec3)]) -> f64 {
 /// neighbours, γ = 5/3, α = 1 with the Balsara switch, Courant 0.15; quadrupole gravity with
 /// the relative criterion α = 0.0025, ε = 0.01.
 pub fn evrard_share(grid: usize, rank: usize, ranks: usize) -> Particles {
-    let ic = treesph_problems::evrard::evrard_lattice(grid);
+    share_of(treesph_problems::evrard::evrard_lattice(grid), rank, ranks)
+}
+
+/// The Evrard sphere sampled at random (`n` particles), as [`evrard_share`] otherwise: no
+/// lattice symmetry to make a decomposition balanced by construction.
+pub fn evrard_random_share(n: usize, rank: usize, ranks: usize) -> Particles {
+    share_of(treesph_problems::evrard::evrard_random(n, 5), rank, ranks)
+}
+
+fn share_of(ic: treesph_ics::InitialConditions, rank: usize, ranks: usize) -> Particles {
     let n = ic.len();
     let mine: Vec<usize> = (rank..n).step_by(ranks).collect();
     let mut p = Particles::with_kinds(
@@ -100,8 +109,8 @@ pub fn evrard_share(grid: usize, rank: usize, ranks: usize) -> Particles {
     );
     p.ids = mine.iter().map(|&i| i as u64).collect();
     let u = ic.internal_energy.expect("gas");
-    // First guesses of h from the mean density inside each radius, ρ = 1/(2π r²)·r... the
-    // solver converges from any positive guess; this one is within a factor of two.
+    // First guesses of h from the profile ρ = 1/(2π r) (the solver converges from any
+    // positive guess; this one is within a factor of two).
     let h: Vec<f64> = mine
         .iter()
         .map(|&i| {
@@ -138,13 +147,22 @@ pub type PerParticle = Vec<(u64, f64, DVec3)>;
 /// Per step: time, kinetic, potential, thermal energy, mass, count.
 pub type EnergyCurve = Vec<(f64, f64, f64, f64, f64, u64)>;
 
-/// The Evrard collapse on `comm`'s ranks for `steps` global steps: the per-particle state after
-/// the first step, the energy curve, and the largest ghost count and imbalance seen.
-pub fn evrard_run<C: Communicator + ?Sized>(
-    comm: &C,
-    grid: usize,
-    steps: usize,
-) -> (PerParticle, EnergyCurve, usize, f64) {
+/// What [`evrard_run`] reports from one rank.
+pub struct EvrardRun {
+    /// Density and acceleration of this rank's particles after the first step.
+    pub first: PerParticle,
+    /// The energy curve (the same on every rank).
+    pub curve: EnergyCurve,
+    /// The most ghosts this rank imported in one evaluation.
+    pub ghosts: usize,
+    /// The largest load imbalance seen.
+    pub imbalance: f64,
+    /// This rank's particle identifiers at the end.
+    pub ids: Vec<u64>,
+}
+
+/// The Evrard collapse on `comm`'s ranks for `steps` global steps.
+pub fn evrard_run<C: Communicator + ?Sized>(comm: &C, grid: usize, steps: usize) -> EvrardRun {
     let share = evrard_share(grid, comm.rank(), comm.size());
     let (mut run, _) =
         DistributedRun::new(comm, share, Some(evrard_gravity()), Some(evrard_hydro()), 0.01).expect("a valid run");
@@ -166,20 +184,34 @@ pub fn evrard_run<C: Communicator + ?Sized>(
     }
     let t = run.totals();
     curve.push((run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count));
-    (first, curve, ghosts, imbalance)
+    EvrardRun { first, curve, ghosts, imbalance, ids: run.particles.ids.clone() }
 }
 
-/// Largest relative differences of density and acceleration, matched by identifier.
+/// True if the ranks' identifiers together are `0..n`, each once.
+pub fn ids_complete(ids: impl IntoIterator<Item = u64>, n: usize) -> bool {
+    let mut all: Vec<u64> = ids.into_iter().collect();
+    all.sort_unstable();
+    all == (0..n as u64).collect::<Vec<_>>()
+}
+
+/// Largest relative differences of density and acceleration, matched by identifier. The
+/// acceleration difference is taken relative to `|a_i|`, or to 10⁻³ of the median `|a|` where
+/// `|a_i|` is smaller: there the acceleration is a cancellation residue (the central particle
+/// of the symmetric lattice has `|a|` 10⁻¹⁴ of the median in hydro, 10⁻⁶ in gravity), and a
+/// difference relative to it measures the cancellation, not the code.
 pub fn compare_particles(mut a: PerParticle, b: &PerParticle) -> (f64, f64) {
     a.sort_by_key(|x| x.0);
     let mut b = b.clone();
     b.sort_by_key(|x| x.0);
     assert_eq!(a.len(), b.len(), "the same particles");
+    let mut magnitudes: Vec<f64> = b.iter().map(|x| x.2.length()).collect();
+    magnitudes.sort_by(f64::total_cmp);
+    let floor = 1e-3 * magnitudes[magnitudes.len() / 2];
     let (mut density, mut acceleration) = (0.0f64, 0.0f64);
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.0, y.0, "the same identifiers");
         density = density.max(((x.1 - y.1) / y.1).abs());
-        acceleration = acceleration.max((x.2 - y.2).length() / y.2.length());
+        acceleration = acceleration.max((x.2 - y.2).length() / y.2.length().max(floor));
     }
     (density, acceleration)
 }
