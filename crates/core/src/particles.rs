@@ -59,12 +59,13 @@ impl Kind {
 /// in space are neighbours in memory; [`Particles::reorder`] accepts only permutations that
 /// keep every particle in its block, which is how kind membership survives the sort.
 ///
-/// ## Imported particles (the plan for distributed runs)
-/// A rank of a distributed run will hold copies of other ranks' particles that act as sources
-/// (neighbours, gravity) but are never targets. They will be appended at the end of each kind
-/// block (owned first, imported last), with a per-kind count of imported particles; solvers
-/// already take explicit target sets ([`crate::Targets`]) and treat every stored particle as a
-/// source, so nothing in the solvers changes when imports arrive.
+/// ## Distributed runs
+/// A rank's store holds the particles it owns. Particles change owner through
+/// [`Particles::select`] (the leaving ones, with every field) and [`Particles::append`] (the
+/// arriving ones, each at the end of its kind block). Copies of other ranks' gas for the SPH
+/// loops (ghosts) are appended to a separate gas-only store in the same way; solvers take
+/// explicit target sets ([`crate::Targets`]) and treat every stored particle as a source, so
+/// they need nothing else for ghosts.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Particles {
     /// Persistent particle identifiers (survive reordering; written to snapshots).

@@ -6,7 +6,7 @@
 //! ([`gather_halo`]), a run over ranks with self-gravity and SPH on the leapfrog's global step
 //! ([`DistributedRun`]: decompose, exchange, build the distributed tree and walk it, import
 //! ghosts and run the hydro scheme, every step), and, with the `mpi` feature, the
-//! MPI implementation of `treesph_core::comm::Communicator` ([`mpi::MpiCommunicator`], rsmpi).
+//! MPI implementation of `treesph_core::comm::Communicator` (`mpi::MpiCommunicator`, rsmpi).
 //!
 //! What lives elsewhere: the communicator trait and in-process thread ranks (treesph-core), the
 //! top tree and the distributed tree (treesph-octree), the export walk (treesph-gravity). This

@@ -20,6 +20,10 @@ pub struct StepReport {
     pub interactions: u64,
     /// Bytes this rank sent to other ranks during the evaluation (exchange, tree, walks, halo).
     pub bytes_sent: u64,
+    /// Of these, the gravity tree's top-leaf summaries and the walks' exports and answers.
+    pub bytes_gravity: u64,
+    /// Of these, the ghosts of both layers and the smoothing-length checks.
+    pub bytes_hydro: u64,
     /// Load imbalance the decomposition aimed at: the largest rank's cost over the mean, from
     /// the costs measured at the previous evaluation.
     pub imbalance: f64,
@@ -169,6 +173,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             gravity.acceleration = acceleration;
             gravity.potential = potential;
         }
+        let after_gravity = self.comm.bytes_sent();
         let mut ghosts = 0;
         if let Some(hydro) = &mut self.hydro {
             let guesses = self.particles.gas.as_ref().map(|g| g.smoothing_length.clone()).unwrap_or_default();
@@ -228,6 +233,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 costs[offset + k] += gas.neighbour_count[k] as f64;
             }
         }
+        let after_hydro = self.comm.bytes_sent();
         self.particles.accelerations = total;
         self.costs = costs.into_iter().map(|c: f64| c.max(1.0)).collect();
         let work: Vec<f64> = self.comm.all_gather_f64(&[self.costs.iter().sum()]).into_iter().map(|w| w[0]).collect();
@@ -237,6 +243,8 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             ghosts,
             interactions,
             bytes_sent: self.comm.bytes_sent() - sent_before,
+            bytes_gravity: after_gravity - sent_before,
+            bytes_hydro: after_hydro - after_gravity,
             imbalance: top.imbalance(),
             measured_imbalance: work.iter().copied().fold(0.0, f64::max) / mean,
         })
