@@ -16,11 +16,14 @@
 //! of each top leaf's particles, and sent when within `max(κ max h⁰ of the box, κ h⁰_j)`. After
 //! the solve every rank checks that no target's `h` grew beyond `κ h⁰`; if one did, the caller
 //! repeats with a larger `κ` from the same guesses ([`all_within_guess`]). Layer-2 ghosts are
-//! neighbours only: their own fields are their owner's, as they stood.
+//! neighbours only: their own fields are their owner's, as they stood. In a periodic box the
+//! distances are taken at the nearest image; ghosts keep their wrapped positions, and the hydro
+//! scheme's neighbour search pairs them by the minimum-image convention as it does any
+//! particle.
 
 use glam::DVec3;
 use treesph_core::comm::{Collectives, Communicator};
-use treesph_core::{CoreError, Kind, Particles};
+use treesph_core::{CoreError, Domain, Kind, Particles};
 use treesph_octree::TopTree;
 
 /// A rank's gas with its ghosts: `store` holds this rank's gas particles (`0..local`), then the
@@ -54,10 +57,22 @@ fn requests(top: &TopTree, positions: &[DVec3], smoothing_lengths: &[f64], kappa
     boxes.into_iter().flatten().flat_map(|(lo, hi, r)| [lo.x, lo.y, lo.z, hi.x, hi.y, hi.z, r]).collect()
 }
 
-/// Distance from `p` to the box `[lo, hi]` (0 inside).
+/// Distance from `p` to the box `[lo, hi]` (0 inside), at the nearest periodic image along
+/// the domain's periodic axes (boxes and points lie inside the periodic box, so the images one
+/// box length away either side are the only candidates).
 #[inline]
-fn box_distance(p: DVec3, lo: DVec3, hi: DVec3) -> f64 {
-    (lo - p).max(p - hi).max(DVec3::ZERO).length()
+fn box_distance(domain: &Domain, p: DVec3, lo: DVec3, hi: DVec3) -> f64 {
+    let gap = |x: f64, k: usize| (lo[k] - x).max(x - hi[k]).max(0.0);
+    let mut d = DVec3::ZERO;
+    for k in 0..3 {
+        d[k] = if domain.periodic[k] {
+            let l = domain.length[k];
+            gap(p[k], k).min(gap(p[k] + l, k)).min(gap(p[k] - l, k))
+        } else {
+            gap(p[k], k)
+        };
+    }
+    d.length()
 }
 
 /// Sends each other rank the gas particles of `source` that its requests ask for (and that
@@ -84,7 +99,7 @@ fn answer<C: Communicator + ?Sized>(
                 !already[r][j]
                     && boxes.chunks_exact(REQUEST_LEN).any(|b| {
                         let (lo, hi) = (DVec3::new(b[0], b[1], b[2]), DVec3::new(b[3], b[4], b[5]));
-                        box_distance(*p, lo, hi) < b[6].max(own_reach)
+                        box_distance(&source.domain, *p, lo, hi) < b[6].max(own_reach)
                     })
             })
             .collect();

@@ -5,7 +5,8 @@
 //! `treesph_octree::TopTree`), gas neighbours from other ranks as ghosts for the SPH loops
 //! ([`gather_halo`]), a run over ranks with self-gravity and SPH on the leapfrog's global step
 //! ([`DistributedRun`]: decompose, exchange, build the distributed tree and walk it, import
-//! ghosts and run the hydro scheme, every step), and, with the `mpi` feature, the
+//! ghosts and run the hydro scheme, every step), snapshots as one file per rank read back on
+//! any rank count ([`write_snapshot`], [`read_share`]), and, with the `mpi` feature, the
 //! MPI implementation of `treesph_core::comm::Communicator` (`mpi::MpiCommunicator`, rsmpi).
 //!
 //! What lives elsewhere: the communicator trait and in-process thread ranks (treesph-core), the
@@ -21,6 +22,7 @@
 mod exchange;
 mod halo;
 mod run;
+mod snapshot;
 
 #[cfg(feature = "mpi")]
 pub mod mpi;
@@ -28,3 +30,4 @@ pub mod mpi;
 pub use exchange::{exchange_particles, owners};
 pub use halo::{all_within_guess, gather_halo, Halo};
 pub use run::{DistributedRun, StepReport, Totals};
+pub use snapshot::{read_share, write_snapshot};

@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use treesph_core::comm::{run_on_threads, Communicator};
 use treesph_core::{DVec3, GasFields, Particles};
-use treesph_distributed::{exchange_particles, DistributedRun};
+use treesph_distributed::{exchange_particles, read_share, write_snapshot, DistributedRun};
 use treesph_octree::{TopTree, TopTreeConfig};
 
 #[test]
@@ -124,4 +124,101 @@ fn a_hundred_evrard_steps_on_four_ranks_give_the_serial_energy_curve() {
     eprintln!("100 Evrard steps (t = {:.3}) on 4 ranks: energies differ by {energy:.1e}", serial.curve[100].0);
     assert!(energy < 1e-8 && same, "energies differ by {energy:e}");
     assert!(ids_complete(results.iter().flat_map(|r| r.ids.clone()), serial.ids.len()), "every identifier once");
+}
+
+#[test]
+fn the_sod_tube_across_ranks_meets_its_single_rank_bar_and_matches_one_rank() {
+    // The 1D tube at dense spacing 1/800 (900 particles, 450 in 0 ≤ x < 1), periodic along x:
+    // ghosts cross the periodic boundary. The single-rank bar (GANDALF's, the serial suite's
+    // `sod_in_one_dimension_meets_gandalfs_bar`): L1(v_x) < 9e-3 against the exact Riemann
+    // solution; and the ranks' particles equal one rank's to 1e-10 in density after the
+    // whole run (shocks do not amplify round-off the way an N-body system does).
+    let spacing = 0.00125;
+    let (serial, time, steps) = sod_run(&treesph_core::comm::SingleRank, spacing);
+    let serial_errors = treesph_problems::sod::sod_errors(&serial, time, 1.4);
+    for ranks in [2, 4] {
+        let parts = run_on_threads(ranks, |comm| sod_run(comm, spacing));
+        let mut all = parts[0].0.clone();
+        for (p, t, _) in parts.iter().skip(1) {
+            assert_eq!(*t, time);
+            all.append(p.clone());
+        }
+        let errors = treesph_problems::sod::sod_errors(&all, time, 1.4);
+        let per = |p: &Particles| -> PerParticle {
+            let gas = p.gas.as_ref().unwrap();
+            (0..p.len()).map(|i| (p.ids[i], gas.density[i], p.velocities[i])).collect()
+        };
+        let (density, velocity) = compare_particles(per(&all), &per(&serial));
+        eprintln!(
+            "Sod 1D on {ranks} ranks, {steps} steps: L1(v) {:.3e} (one rank {:.3e}); density {density:.1e}, velocity {velocity:.1e} from one rank",
+            errors.velocity, serial_errors.velocity
+        );
+        assert!(errors.velocity < 9e-3 && errors.particles == 450, "{errors:?}");
+        assert!(density < 1e-10, "density differs from one rank by {density:e}");
+    }
+}
+
+#[test]
+fn a_snapshot_written_one_file_per_rank_reads_back_whole_and_on_any_rank_count() {
+    // Four ranks write four files (GADGET's NumFilesPerSnapshot); the set reads back whole from
+    // any of its files, and as starting shares on 1, 2, 3 and 5 ranks (fewer or more ranks than
+    // files), every particle once with its fields bit for bit (float64 snapshots), and a run
+    // goes on from the shares.
+    let dir = std::env::temp_dir().join(format!("treesph-distributed-snapshot-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let base = dir.join("snapshot");
+    let meta = treesph_io::hdf5::Metadata {
+        kernel: "cubic_spline".into(),
+        dimension: 3,
+        precision: treesph_io::Precision::Double,
+        ..Default::default()
+    };
+    let written: Vec<Particles> = run_on_threads(4, |comm| {
+        let share = evrard_share(14, comm.rank(), comm.size());
+        let (mut run, _) =
+            DistributedRun::new(comm, share, Some(evrard_gravity()), Some(evrard_hydro()), 0.01).unwrap();
+        let dt = run.timestep();
+        run.step(dt).unwrap();
+        write_snapshot(comm, &base, &run.particles, &treesph_io::hdf5::Metadata { time: run.time, ..meta.clone() })
+            .unwrap();
+        run.particles
+    });
+    let mut all = written[0].clone();
+    for p in &written[1..] {
+        all.append(p.clone());
+    }
+    // By identifier: position, velocity, mass, u, h.
+    let key = |p: &Particles| {
+        let gas = p.gas.as_ref().unwrap();
+        let mut rows: Vec<(u64, [f64; 8])> = (0..p.len())
+            .map(|i| {
+                let (x, v) = (p.positions[i], p.velocities[i]);
+                (p.ids[i], [x.x, x.y, v.x, v.z, p.masses[i], gas.internal_energy[i], gas.smoothing_length[i], x.z])
+            })
+            .collect();
+        rows.sort_by_key(|r| r.0);
+        rows
+    };
+    let expected = key(&all);
+    let third = treesph_io::hdf5::file_set_path(&base, 2);
+    let whole = treesph_io::read(&third).unwrap();
+    assert_eq!(whole.ids.len(), 1472);
+    for ranks in [1, 2, 3, 5] {
+        let shares = run_on_threads(ranks, |comm| {
+            let share = read_share(comm, &third).unwrap();
+            // A run starts from the share (its first evaluation moves the particles to their
+            // owners) and takes a step.
+            let (mut run, _) =
+                DistributedRun::new(comm, share.clone(), Some(evrard_gravity()), Some(evrard_hydro()), 0.01).unwrap();
+            let dt = run.timestep();
+            run.step(dt).unwrap();
+            share
+        });
+        let mut joined = shares[0].clone();
+        for p in &shares[1..] {
+            joined.append(p.clone());
+        }
+        assert_eq!(key(&joined), expected, "{ranks} ranks read every particle once, bit for bit");
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

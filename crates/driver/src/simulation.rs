@@ -597,6 +597,7 @@ impl Simulation {
                         ("external gravity".into(), self.physics.gravity.iter().any(|g| g.is_external())),
                         ("sinks".into(), self.particles.count(treesph_core::Kind::Sink) > 0),
                     ],
+                    file_set: None,
                 };
                 treesph_io::hdf5::write(path, &self.particles, &meta)?
             }

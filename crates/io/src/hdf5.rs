@@ -35,7 +35,7 @@ use crate::{write_atomically, IoError as Error, Precision, Result, Snapshot};
 use glam::DVec3;
 use hdf5_pure::{AttrValue, FileBuilder};
 use std::collections::HashMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use treesph_core::{Domain, Kind, Particles};
 
 /// The first eight bytes of every HDF5 file (a file may also start after a user block).
@@ -82,6 +82,29 @@ pub struct Metadata {
     pub precision: Precision,
     /// Which physics the run had on, for `/Policy` (`"hydro"`, `"self gravity"`, …).
     pub policy: Vec<(String, bool)>,
+    /// For one file of a snapshot written as several (one per rank of a distributed run, the
+    /// GADGET convention): which file this is, of how many, and the particle totals per GADGET
+    /// type over all of them. `None`: a single-file snapshot.
+    pub file_set: Option<FileSet>,
+}
+
+/// One file's place in a snapshot split over several files (`NumFilesPerSnapshot`). The files
+/// are named `<base>.<k>.hdf5`, `k = 0..files`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FileSet {
+    /// This file's index (`ThisFile`).
+    pub this_file: usize,
+    /// Number of files (`NumFilesPerSnapshot`).
+    pub files: usize,
+    /// Particles per GADGET type over all files (`NumPart_Total`, `NumPart_Total_HighWord`).
+    pub total: [u64; 6],
+}
+
+/// The name of file `k` of the snapshot `<base>.<k>.hdf5`.
+pub fn file_set_path(base: &Path, k: usize) -> PathBuf {
+    let mut name = base.as_os_str().to_os_string();
+    name.push(format!(".{k}.hdf5"));
+    PathBuf::from(name)
 }
 
 /// Unit exponents (length, mass, time) of a field.
@@ -228,8 +251,12 @@ pub fn encode(particles: &Particles, meta: &Metadata) -> std::result::Result<Vec
     let mut header = file.create_group("Header");
     let counts_i64: Vec<i64> = counts.iter().map(|&c| c as i64).collect();
     header.set_attr("NumPart_ThisFile", AttrValue::I64Array(counts_i64));
-    header.set_attr("NumPart_Total", AttrValue::U32Array(counts.to_vec()));
-    header.set_attr("NumPart_Total_HighWord", AttrValue::U32Array(vec![0; 6]));
+    let (this_file, files, total) = match meta.file_set {
+        Some(set) => (set.this_file, set.files, set.total),
+        None => (0, 1, counts.map(u64::from)),
+    };
+    header.set_attr("NumPart_Total", AttrValue::U32Array(total.iter().map(|&t| t as u32).collect()));
+    header.set_attr("NumPart_Total_HighWord", AttrValue::U32Array(total.iter().map(|&t| (t >> 32) as u32).collect()));
     header.set_attr("MassTable", AttrValue::F64Array(vec![0.0; 6]));
     header.set_attr("Time", AttrValue::F64Array(vec![meta.time]));
     header.set_attr("Redshift", AttrValue::F64Array(vec![0.0]));
@@ -243,8 +270,8 @@ pub fn encode(particles: &Particles, meta: &Metadata) -> std::result::Result<Vec
         header.set_attr("BoxSize", AttrValue::F64Array(edges.to_vec()));
     }
     header.set_attr("Dimension", AttrValue::I32Array(vec![meta.dimension as i32]));
-    header.set_attr("NumFilesPerSnapshot", AttrValue::I32Array(vec![1]));
-    header.set_attr("ThisFile", AttrValue::I32Array(vec![0]));
+    header.set_attr("NumFilesPerSnapshot", AttrValue::I32Array(vec![files as i32]));
+    header.set_attr("ThisFile", AttrValue::I32Array(vec![this_file as i32]));
     header.set_attr("Flag_Entropy_ICs", AttrValue::I32Array(vec![0]));
     header.set_attr("PeriodicAxes", AttrValue::I32Array(periodic.iter().map(|&p| p as i32).collect()));
     header.set_attr("BoxOrigin", AttrValue::F64Array(vec![origin.x, origin.y, origin.z]));
@@ -496,14 +523,6 @@ fn header_attributes(file: &hdf5_pure::File, path: &Path) -> Result<HashMap<Stri
 fn header_counts(attrs: &HashMap<String, AttrValue>, path: &Path) -> Result<[u64; 6]> {
     let this_file = numbers(attrs, "NumPart_ThisFile")
         .ok_or_else(|| format_error(path, "/Header has no NumPart_ThisFile attribute"))?;
-    if let Some(files) = numbers(attrs, "NumFilesPerSnapshot") {
-        if files.first().is_some_and(|&f| f > 1.0) {
-            return Err(format_error(
-                path,
-                format!("a snapshot split over {} files: only single-file snapshots are read", files[0]),
-            ));
-        }
-    }
     let mut counts = [0u64; 6];
     for (k, c) in counts.iter_mut().enumerate() {
         let v = this_file.get(k).copied().unwrap_or(0.0);
@@ -518,9 +537,112 @@ fn header_counts(attrs: &HashMap<String, AttrValue>, path: &Path) -> Result<[u64
 /// Reads an HDF5 snapshot: treesph's own, or a single-file GADGET-4 or SWIFT one. Types 2–4
 /// are collisionless, as in the format-1 reader; datasets a file lacks (`Density`,
 /// `SmoothingLength`) read as zeros.
+///
+/// A snapshot split over several files (`NumFilesPerSnapshot` > 1, GADGET's convention, as a
+/// distributed run writes it) is read whole from any of its files, `<base>.<k>.hdf5`: the
+/// files' particles are joined type by type, in file order.
 pub fn read(path: &Path) -> Result<Snapshot> {
     let file = hdf5_pure::File::open(path).map_err(|e| format_error(path, format!("not a readable HDF5 file: {e}")))?;
     let attrs = header_attributes(&file, path)?;
+    let files = numbers(&attrs, "NumFilesPerSnapshot").and_then(|f| f.first().copied()).unwrap_or(1.0);
+    if files <= 1.0 {
+        return read_file(&file, &attrs, path);
+    }
+    if files.fract() != 0.0 {
+        return Err(format_error(path, format!("NumFilesPerSnapshot = {files} is not a count")));
+    }
+    let this_file = numbers(&attrs, "ThisFile").and_then(|f| f.first().copied()).unwrap_or(0.0);
+    let name = path.to_string_lossy();
+    let suffix = format!(".{}.hdf5", this_file as usize);
+    let Some(base) = name.strip_suffix(&suffix) else {
+        return Err(format_error(
+            path,
+            format!("file {this_file} of a {files}-file snapshot must be named <base>{suffix}"),
+        ));
+    };
+    let total = numbers(&attrs, "NumPart_Total").unwrap_or_default();
+    let high = numbers(&attrs, "NumPart_Total_HighWord").unwrap_or_default();
+    let mut parts = Vec::with_capacity(files as usize);
+    for k in 0..files as usize {
+        let part_path = file_set_path(Path::new(base), k);
+        let part = hdf5_pure::File::open(&part_path)
+            .map_err(|e| format_error(&part_path, format!("not a readable HDF5 file: {e}")))?;
+        let part_attrs = header_attributes(&part, &part_path)?;
+        parts.push(read_file(&part, &part_attrs, &part_path)?);
+    }
+    let joined = join_parts(parts);
+    for k in 0..6 {
+        let expected =
+            total.get(k).copied().unwrap_or(0.0) as u64 + ((high.get(k).copied().unwrap_or(0.0) as u64) << 32);
+        if u64::from(joined.counts[k]) != expected {
+            return Err(format_error(
+                path,
+                format!(
+                    "the {files} files hold {} particles of type {k}, NumPart_Total says {expected}",
+                    joined.counts[k]
+                ),
+            ));
+        }
+    }
+    Ok(joined)
+}
+
+/// One file of a snapshot, alone, even if it is one of several (`read` joins them): what a
+/// rank of a distributed run reads when the files are shared out between ranks.
+pub fn read_single(path: &Path) -> Result<Snapshot> {
+    let file = hdf5_pure::File::open(path).map_err(|e| format_error(path, format!("not a readable HDF5 file: {e}")))?;
+    let attrs = header_attributes(&file, path)?;
+    read_file(&file, &attrs, path)
+}
+
+/// The number of files of the snapshot `path` belongs to (`NumFilesPerSnapshot`, 1 if absent).
+pub fn files_in_set(path: &Path) -> Result<usize> {
+    let file = hdf5_pure::File::open(path).map_err(|e| format_error(path, format!("not a readable HDF5 file: {e}")))?;
+    let attrs = header_attributes(&file, path)?;
+    let files = numbers(&attrs, "NumFilesPerSnapshot").and_then(|f| f.first().copied()).unwrap_or(1.0);
+    Ok(files.max(1.0) as usize)
+}
+
+/// The particles of several files of one snapshot, type by type (GADGET order), in file order.
+fn join_parts(parts: Vec<Snapshot>) -> Snapshot {
+    let mut joined = Snapshot {
+        counts: [0; 6],
+        positions: Vec::new(),
+        velocities: Vec::new(),
+        ids: Vec::new(),
+        masses: Vec::new(),
+        gas: None,
+        sink_accretion_radius: Vec::new(),
+        ..parts[0].clone()
+    };
+    for k in 0..6 {
+        for part in &parts {
+            let start: usize = part.counts[..k].iter().map(|&c| c as usize).sum();
+            let range = start..start + part.counts[k] as usize;
+            joined.positions.extend_from_slice(&part.positions[range.clone()]);
+            joined.velocities.extend_from_slice(&part.velocities[range.clone()]);
+            joined.ids.extend_from_slice(&part.ids[range.clone()]);
+            joined.masses.extend_from_slice(&part.masses[range]);
+            joined.counts[k] += part.counts[k];
+            if k == 0 {
+                if let Some((u, rho, h)) = &part.gas {
+                    let gas = joined.gas.get_or_insert_with(Default::default);
+                    gas.0.extend_from_slice(u);
+                    gas.1.extend_from_slice(rho);
+                    gas.2.extend_from_slice(h);
+                }
+            }
+            if k == 5 {
+                joined.sink_accretion_radius.extend_from_slice(&part.sink_accretion_radius);
+            }
+        }
+    }
+    joined
+}
+
+/// One file's particles.
+fn read_file(file: &hdf5_pure::File, attrs: &HashMap<String, AttrValue>, path: &Path) -> Result<Snapshot> {
+    let attrs = attrs.clone();
     let counts = header_counts(&attrs, path)?;
     let time = numbers(&attrs, "Time").and_then(|v| v.first().copied()).unwrap_or(0.0);
     let mass_table = numbers(&attrs, "MassTable").unwrap_or_else(|| vec![0.0; 6]);

@@ -237,3 +237,51 @@ pub fn compare_energy_curves(a: &EnergyCurve, b: &EnergyCurve) -> (f64, bool) {
     }
     (worst, same)
 }
+
+/// The Sod tube in one dimension as its scene runs it (dense spacing `spacing`, periodic along
+/// x, γ = 1.4; cubic spline with the 3D default's support in spacings, α = 1 without Balsara,
+/// conduction 1, Courant 0.15), a strided share for `rank` of `ranks`.
+pub fn sod_share(spacing: f64, rank: usize, ranks: usize) -> Particles {
+    let ic = treesph_problems::sod::sod_tube_1d(spacing, 1.4);
+    let domain = ic.domain;
+    let n = ic.len();
+    let mine: Vec<usize> = (rank..n).step_by(ranks).collect();
+    let mut p = Particles::with_kinds(
+        mine.iter().map(|&i| ic.positions[i]).collect(),
+        mine.iter().map(|&i| ic.velocities[i]).collect(),
+        mine.iter().map(|&i| ic.masses[i]).collect(),
+        [mine.len(), 0, 0],
+    );
+    p.ids = mine.iter().map(|&i| i as u64).collect();
+    p.domain = domain;
+    let u = ic.internal_energy.expect("gas");
+    // The light side's spacing times the kernel's support in spacings is about 0.025; the
+    // solve shrinks the guess on the dense side.
+    p.gas = Some(treesph_core::GasFields::new(mine.iter().map(|&i| u[i]).collect(), vec![0.02; mine.len()]));
+    p
+}
+
+/// The 1D Sod scene's hydro scheme.
+pub fn sod_hydro() -> Box<dyn treesph_core::HydroScheme> {
+    let mut params = treesph_hydro::SphParams::for_kernel(treesph_kernels::KernelKind::CubicSpline);
+    params.dimensions = 1;
+    params.eos = treesph_hydro::Eos::IdealGas { gamma: 1.4 };
+    params.viscosity = treesph_hydro::Viscosity { alpha: 1.0, balsara: false, conduction: 1.0, ..Default::default() };
+    params.courant = 0.15;
+    treesph_hydro::make_scheme(params)
+}
+
+/// The Sod tube run to t = 0.2 on `comm`'s ranks: this rank's particles at the end.
+pub fn sod_run<C: Communicator + ?Sized>(comm: &C, spacing: f64) -> (Particles, f64, usize) {
+    let (mut run, _) =
+        DistributedRun::new(comm, sod_share(spacing, comm.rank(), comm.size()), None, Some(sod_hydro()), 0.01)
+            .expect("a valid run");
+    let end = 0.2;
+    let mut steps = 0;
+    while run.time < end * (1.0 - 1e-12) {
+        let dt = run.timestep().min(end - run.time);
+        run.step(dt).expect("a step");
+        steps += 1;
+    }
+    (run.particles, run.time, steps)
+}
