@@ -10,10 +10,12 @@
 //! * [`problems`]: one folder per test problem (set-up, truth, measure, ladder, scene);
 //! * [`ics`], [`io`] (with [`snapshot`]), [`analysis`], [`plots`]: around the physics;
 //! * [`scene`], [`simulation`], [`physics`], [`error`]: the driver;
-//! * [`validation`], [`validate`], [`cost`]: the long checks.
+//! * [`validation`], [`validate`], [`cost`]: the long checks;
+//! * [`distributed`] and [`ranks`]: runs across ranks (MPI with the `mpi` feature).
 #![warn(missing_docs)]
 
 pub mod cli;
+pub mod ranks;
 
 pub use treesph_driver::{
     checkpoint, error, limits, physics, scene, simulation, Error, Result, RunSummary, Scene, Simulation,
@@ -22,6 +24,7 @@ pub use treesph_driver::{
 pub use treesph_analysis as analysis;
 pub use treesph_analysis::{diagnostics, profiles};
 pub use treesph_core as core;
+pub use treesph_distributed as distributed;
 pub use treesph_gravity as gravity;
 pub use treesph_hydro as hydro;
 pub use treesph_ics as ics;

@@ -66,6 +66,16 @@ enum Command {
     },
 }
 
+/// MPI's world when this process was started by an MPI launcher (`mpirun`, `srun`) with more
+/// than one rank: then `treesph run` runs across the ranks.
+#[cfg(feature = "mpi")]
+fn mpi_ranks() -> Option<treesph::distributed::mpi::MpiCommunicator> {
+    use treesph::core::comm::Communicator;
+    let launched = ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK"].iter().any(|v| std::env::var_os(v).is_some());
+    let comm = launched.then(treesph::distributed::mpi::MpiCommunicator::initialize).flatten()?;
+    (comm.size() > 1).then_some(comm)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -75,6 +85,10 @@ fn main() -> ExitCode {
                 None => Scene::evrard(),
             };
             let out = out.unwrap_or_else(|| PathBuf::from("runs").join(&scene.name));
+            #[cfg(feature = "mpi")]
+            if let Some(comm) = mpi_ranks() {
+                return treesph::ranks::run_on_ranks(&comm, scene, &out).map(|_| ());
+            }
             let sim = treesph::Simulation::from_scene(scene)?;
             treesph::cli::run_simulation(sim, &out).map(|_| ())
         })(),

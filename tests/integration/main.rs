@@ -7,6 +7,7 @@ mod gravity;
 mod hard_cases;
 mod io;
 mod neighbours;
+mod ranks;
 mod restarts;
 mod scenes;
 mod sinks;

@@ -4,7 +4,7 @@
 //!
 //! | group | content |
 //! |---|---|
-//! | `/Header` | attributes `NumPart_ThisFile`, `NumPart_Total`, `NumPart_Total_HighWord` (6 entries, GADGET type order), `MassTable` (all zero: masses are per particle), `Time`, `Redshift` (0), `BoxSize` (one edge for open space (0) and for a cube periodic along every axis, as GADGET readers expect; else three, 0 along an open axis), `Dimension`, `NumFilesPerSnapshot` (1), `Flag_Entropy_ICs` (0: `InternalEnergy` is u), and treesph's `PeriodicAxes`, `BoxOrigin` and `SmoothingLengthConvention` |
+//! | `/Header` | attributes `NumPart_ThisFile`, `NumPart_Total`, `NumPart_Total_HighWord` (6 entries, GADGET type order), `MassTable` (all zero: masses are per particle), `Time`, `Redshift` (0), `BoxSize` (one edge for open space (0) and for a cube periodic along every axis, as GADGET readers expect; else three, 0 along an open axis), `Dimension`, `NumFilesPerSnapshot` and `ThisFile` (1 and 0; a distributed run writes one file per rank, see [`FileSet`]), `Flag_Entropy_ICs` (0: `InternalEnergy` is u), and treesph's `PeriodicAxes`, `BoxOrigin` and `SmoothingLengthConvention` |
 //! | `/Units`, `/InternalCodeUnits` | `Unit length in cgs (U_L)`, `Unit mass in cgs (U_M)`, `Unit time in cgs (U_t)`, `Unit current in cgs (U_I)`, `Unit temperature in cgs (U_T)` (SWIFT's names, and nothing else: swiftsimio reads every attribute there as a unit) |
 //! | `/Cosmology` | `Cosmological run` = 0, `Scale-factor` = 1, `Redshift` = 0 |
 //! | `/Policy` | which physics were on (`hydro`, `self gravity`, `external gravity`, `sinks`, `cosmological integration`), as SWIFT writes it |
