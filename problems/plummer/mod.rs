@@ -100,8 +100,16 @@ pub fn run(runner: &dyn Runner, n: usize) -> Result<PlummerRun, Error> {
     let mut radii = Vec::new();
     let request = RunRequest::new(SCENE, "plummer/scene.json").with_edited_initial_conditions(edit);
     let run = runner.run(request, &mut |p, t| radii.push((t, lagrangian_radii(p, &PLUMMER_FRACTIONS))))?;
+    let (max_drift, trend) = radius_drift(&radii);
+    Ok(PlummerRun { particles: run.particles.len(), radii, max_drift, trend })
+}
+
+/// From `(t, Lagrangian radii at [`PLUMMER_FRACTIONS`])` samples: per fraction, the largest
+/// deviation from the first sample and the secular change over the run (the least-squares
+/// line's value at the end minus at the start), both relative ([`PlummerRun`]).
+pub fn radius_drift(radii: &[(f64, Vec<f64>)]) -> ([f64; 3], [f64; 3]) {
     let mut max_drift = [0.0f64; 3];
-    for (_, r) in &radii {
+    for (_, r) in radii {
         for k in 0..3 {
             max_drift[k] = max_drift[k].max((r[k] / radii[0].1[k] - 1.0).abs());
         }
@@ -111,7 +119,7 @@ pub fn run(runner: &dyn Runner, n: usize) -> Result<PlummerRun, Error> {
         let span = points.last().map_or(0.0, |p| p.0) - points[0].0;
         least_squares_slope(&points) * span
     });
-    Ok(PlummerRun { particles: run.particles.len(), radii, max_drift, trend })
+    (max_drift, trend)
 }
 
 /// Plummer sphere, gravity only, over 10 crossing times: Lagrangian radii constant.

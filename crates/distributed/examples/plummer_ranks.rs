@@ -65,16 +65,7 @@ fn main() {
     }
     let wall = start.elapsed().as_secs_f64();
     if comm.rank() == 0 {
-        let mut max_drift = [0.0f64; 3];
-        for (_, r) in &radii {
-            for k in 0..3 {
-                max_drift[k] = max_drift[k].max((r[k] / radii[0].1[k] - 1.0).abs());
-            }
-        }
-        let trend = [0, 1, 2].map(|k| {
-            let points: Vec<(f64, f64)> = radii.iter().map(|(t, r)| (*t, r[k] / radii[0].1[k])).collect();
-            treesph_analysis::measures::least_squares_slope(&points) * (points.last().unwrap().0 - points[0].0)
-        });
+        let (max_drift, trend) = treesph_problems::plummer::radius_drift(&radii);
         println!(
             "Plummer, {n} particles, {} ranks × {} threads: {steps} steps to t = {:.3} in {wall:.1} s; max |ΔE/E0| {worst_energy:.2e}; {:.2} MB sent per step by rank 0",
             comm.size(),

@@ -21,7 +21,9 @@
 //! never below the deepest level of the keys.
 
 use crate::morton::{cube_around, morton_key, BITS_PER_AXIS};
-use crate::tree::{checked_inputs, combine_moments, union_box, Builder, Moments, Node, Octree, TreeConfig};
+use crate::tree::{
+    checked_inputs, combine_moments, sort_slots, union_box, Builder, Moments, Node, Octree, SortedSlots, TreeConfig,
+};
 use glam::DVec3;
 use rayon::prelude::*;
 use std::ops::Range;
@@ -280,17 +282,8 @@ impl Octree {
         }
         let masses = checked_inputs(positions, masses, config)?;
         let rank = comm.rank() as u32;
-        let mut keyed: Vec<(u64, u32)> =
-            positions.par_iter().enumerate().map(|(i, p)| (morton_key(*p, top.corner, top.size), i as u32)).collect();
-        keyed.par_sort_unstable();
-        let keys: Vec<u64> = keyed.iter().map(|k| k.0).collect();
-        let order: Vec<u32> = keyed.iter().map(|k| k.1).collect();
-        drop(keyed);
-        let sorted_positions: Vec<DVec3> = order.par_iter().map(|&i| positions[i as usize]).collect();
-        let sorted_masses: Vec<f64> = match masses {
-            Some(m) => order.par_iter().map(|&i| m[i as usize]).collect(),
-            None => Vec::new(),
-        };
+        let SortedSlots { keys, order, positions: sorted_positions, masses: sorted_masses } =
+            sort_slots(positions, masses, top.corner, top.size);
 
         // This rank's top leaves and their slot ranges; they must hold every local particle.
         let slots = |leaf: &TopLeaf| {

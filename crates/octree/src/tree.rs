@@ -102,17 +102,8 @@ impl Octree {
 
         let n = positions.len();
         let (corner, size) = bounding_cube(positions);
-        let mut keyed: Vec<(u64, u32)> =
-            positions.par_iter().enumerate().map(|(i, p)| (morton_key(*p, corner, size), i as u32)).collect();
-        keyed.par_sort_unstable();
-        let keys: Vec<u64> = keyed.par_iter().map(|k| k.0).collect();
-        let order: Vec<u32> = keyed.par_iter().map(|k| k.1).collect();
-        drop(keyed);
-        let sorted_positions: Vec<DVec3> = order.par_iter().map(|&i| positions[i as usize]).collect();
-        let sorted_masses: Vec<f64> = match masses {
-            Some(m) => order.par_iter().map(|&i| m[i as usize]).collect(),
-            None => Vec::new(),
-        };
+        let SortedSlots { keys, order, positions: sorted_positions, masses: sorted_masses } =
+            sort_slots(positions, masses, corner, size);
 
         let mut tree = Octree {
             nodes: Vec::new(),
@@ -504,6 +495,31 @@ impl Builder<'_> {
             moments[index] = geometry(combine_moments(child_roots.iter().map(|&c| moments[c])));
         }
     }
+}
+
+/// Particles in slot order: Morton keys in the cube (`corner`, `size`), ascending (ties in index
+/// order), the permutation, and the positions and masses (empty without) permuted by it.
+pub(crate) struct SortedSlots {
+    pub(crate) keys: Vec<u64>,
+    pub(crate) order: Vec<u32>,
+    pub(crate) positions: Vec<DVec3>,
+    pub(crate) masses: Vec<f64>,
+}
+
+/// Sorts the particles into slot (Morton) order in the cube (`corner`, `size`).
+pub(crate) fn sort_slots(positions: &[DVec3], masses: Option<&[f64]>, corner: DVec3, size: f64) -> SortedSlots {
+    let mut keyed: Vec<(u64, u32)> =
+        positions.par_iter().enumerate().map(|(i, p)| (morton_key(*p, corner, size), i as u32)).collect();
+    keyed.par_sort_unstable();
+    let keys: Vec<u64> = keyed.par_iter().map(|k| k.0).collect();
+    let order: Vec<u32> = keyed.par_iter().map(|k| k.1).collect();
+    drop(keyed);
+    let sorted_positions = order.par_iter().map(|&i| positions[i as usize]).collect();
+    let sorted_masses = match masses {
+        Some(m) => order.par_iter().map(|&i| m[i as usize]).collect(),
+        None => Vec::new(),
+    };
+    SortedSlots { keys, order, positions: sorted_positions, masses: sorted_masses }
 }
 
 /// Checks what a build or refit is given; returns the masses when the tree has multipoles.

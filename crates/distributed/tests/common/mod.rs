@@ -98,7 +98,9 @@ pub fn evrard_random_share(n: usize, rank: usize, ranks: usize) -> Particles {
     share_of(treesph_problems::evrard::evrard_random(n, 5), rank, ranks)
 }
 
-fn share_of(ic: treesph_ics::InitialConditions, rank: usize, ranks: usize) -> Particles {
+/// Every `ranks`-th gas particle of `ic`, from `rank`, with identifiers by position in `ic` and
+/// the first smoothing-length guesses `h(i)` (the solver converges from any positive guess).
+fn gas_share_of(ic: treesph_ics::InitialConditions, rank: usize, ranks: usize, h: impl Fn(usize) -> f64) -> Particles {
     let n = ic.len();
     let mine: Vec<usize> = (rank..n).step_by(ranks).collect();
     let mut p = Particles::with_kinds(
@@ -108,19 +110,21 @@ fn share_of(ic: treesph_ics::InitialConditions, rank: usize, ranks: usize) -> Pa
         [mine.len(), 0, 0],
     );
     p.ids = mine.iter().map(|&i| i as u64).collect();
-    let u = ic.internal_energy.expect("gas");
-    // First guesses of h from the profile ρ = 1/(2π r) (the solver converges from any
-    // positive guess; this one is within a factor of two).
-    let h: Vec<f64> = mine
-        .iter()
-        .map(|&i| {
-            let r = ic.positions[i].length().max(0.05);
-            let density = 1.0 / (2.0 * std::f64::consts::PI * r);
-            (3.0 * 64.0 * ic.masses[i] / (4.0 * std::f64::consts::PI * density)).cbrt()
-        })
-        .collect();
-    p.gas = Some(treesph_core::GasFields::new(mine.iter().map(|&i| u[i]).collect(), h));
+    p.domain = ic.domain;
+    let u = ic.internal_energy.as_ref().expect("gas");
+    p.gas =
+        Some(treesph_core::GasFields::new(mine.iter().map(|&i| u[i]).collect(), mine.iter().map(|&i| h(i)).collect()));
     p
+}
+
+/// The Evrard sphere's share, with h guessed from the profile ρ = 1/(2π r) (within a factor of
+/// two).
+fn share_of(ic: treesph_ics::InitialConditions, rank: usize, ranks: usize) -> Particles {
+    let (positions, masses) = (ic.positions.clone(), ic.masses.clone());
+    gas_share_of(ic, rank, ranks, |i| {
+        let density = 1.0 / (2.0 * std::f64::consts::PI * positions[i].length().max(0.05));
+        (3.0 * 64.0 * masses[i] / (4.0 * std::f64::consts::PI * density)).cbrt()
+    })
 }
 
 /// The Evrard scene's hydro scheme.
@@ -242,23 +246,9 @@ pub fn compare_energy_curves(a: &EnergyCurve, b: &EnergyCurve) -> (f64, bool) {
 /// x, γ = 1.4; cubic spline with the 3D default's support in spacings, α = 1 without Balsara,
 /// conduction 1, Courant 0.15), a strided share for `rank` of `ranks`.
 pub fn sod_share(spacing: f64, rank: usize, ranks: usize) -> Particles {
-    let ic = treesph_problems::sod::sod_tube_1d(spacing, 1.4);
-    let domain = ic.domain;
-    let n = ic.len();
-    let mine: Vec<usize> = (rank..n).step_by(ranks).collect();
-    let mut p = Particles::with_kinds(
-        mine.iter().map(|&i| ic.positions[i]).collect(),
-        mine.iter().map(|&i| ic.velocities[i]).collect(),
-        mine.iter().map(|&i| ic.masses[i]).collect(),
-        [mine.len(), 0, 0],
-    );
-    p.ids = mine.iter().map(|&i| i as u64).collect();
-    p.domain = domain;
-    let u = ic.internal_energy.expect("gas");
     // The light side's spacing times the kernel's support in spacings is about 0.025; the
     // solve shrinks the guess on the dense side.
-    p.gas = Some(treesph_core::GasFields::new(mine.iter().map(|&i| u[i]).collect(), vec![0.02; mine.len()]));
-    p
+    gas_share_of(treesph_problems::sod::sod_tube_1d(spacing, 1.4), rank, ranks, |_| 0.02)
 }
 
 /// The 1D Sod scene's hydro scheme.
