@@ -53,10 +53,12 @@ pub struct Totals {
 /// of `treesph-integrators` (the same operations in the same order: half kick, drift, the
 /// internal-energy limiter, the hydro scheme's prediction, full-step prediction of `v` and `u`
 /// for the forces, closing kick) with a global step, on any number of ranks. Every evaluation
-/// decomposes the particles along the Morton curve, balanced by each particle's work in the
-/// previous evaluation (gravity interactions plus SPH neighbours), exchanges them, builds the
-/// distributed gravity tree and walks it, and runs the hydro scheme on the rank's gas with
-/// imported ghosts.
+/// builds the top tree of the current positions; the ranks keep their key ranges of the Morton
+/// curve while the load imbalance stays within [`DistributedRun::repartition_threshold`], and
+/// are rebalanced by each particle's work in the previous evaluation (gravity interactions plus
+/// SPH neighbours) when it does not. The particles are exchanged to their owners, the
+/// distributed gravity tree is built and walked, and the hydro scheme runs on the rank's gas
+/// with imported ghosts.
 pub struct DistributedRun<'c, C: Communicator + ?Sized> {
     comm: &'c C,
     /// This rank's particles.
@@ -66,6 +68,15 @@ pub struct DistributedRun<'c, C: Communicator + ?Sized> {
     hydro: Option<Box<dyn HydroScheme>>,
     /// Top-tree refinement.
     pub top_config: TopTreeConfig,
+    /// Repartition when the load imbalance (largest rank's work over the mean, from the last
+    /// evaluation) exceeds `1 + repartition_threshold`; until then each rank keeps its key
+    /// range of the curve (GADGET-4 and SWIFT repartition on such a threshold). 0: balance at
+    /// every step.
+    pub repartition_threshold: f64,
+    /// The key boundaries between the ranks in force (empty before the first decomposition).
+    boundaries: Vec<u64>,
+    /// Decompositions that rebalanced the ranks.
+    pub repartitions: u64,
     /// Largest step.
     pub max_step: f64,
     /// Time.
@@ -107,6 +118,9 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             gravity,
             hydro,
             top_config: TopTreeConfig { min_split, leaves_per_rank: 16 },
+            repartition_threshold: 0.1,
+            boundaries: Vec::new(),
+            repartitions: 0,
             max_step,
             time: 0.0,
             costs,
@@ -135,7 +149,20 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
     /// Builds the top tree of the current positions, balanced by the last measured work, and
     /// moves every particle to its owner under it. Collective.
     fn redistribute(&mut self) -> Result<TopTree, CoreError> {
-        let top = TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)?;
+        let mut top = TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)?;
+        if self.boundaries.len() + 1 == self.comm.size() {
+            // The cost-balanced assignment `build` made, unless the ranks' current ranges
+            // are balanced within the threshold.
+            let balanced = top.clone();
+            top.assign_by_boundaries(&self.boundaries);
+            if top.imbalance() > 1.0 + self.repartition_threshold {
+                top = balanced;
+                self.repartitions += 1;
+            }
+        } else {
+            self.repartitions += 1;
+        }
+        self.boundaries = top.boundaries();
         let particles = std::mem::take(&mut self.particles);
         self.particles = exchange_particles(self.comm, particles, &top)?;
         Ok(top)

@@ -121,7 +121,14 @@ fn a_hundred_evrard_steps_on_four_ranks_give_the_serial_energy_curve() {
     let serial = evrard_run(&treesph_core::comm::SingleRank, grid, 100);
     let results = run_on_threads(4, |comm| evrard_run(comm, grid, 100));
     let (energy, same) = compare_energy_curves(&results[0].curve, &serial.curve);
-    eprintln!("100 Evrard steps (t = {:.3}) on 4 ranks: energies differ by {energy:.1e}", serial.curve[100].0);
+    let (repartitions, imbalance) = (results[0].repartitions, results[0].imbalance);
+    eprintln!(
+        "100 Evrard steps (t = {:.3}) on 4 ranks: energies differ by {energy:.1e}; {repartitions} of 102 decompositions rebalanced, largest imbalance {imbalance:.3}",
+        serial.curve[100].0
+    );
+    // The ranks keep their ranges while the imbalance stays within 10 % (the threshold), so
+    // most decompositions move nothing between ranks, and none leaves more than 10 %.
+    assert!(repartitions < 50 && imbalance <= 1.1, "{repartitions} repartitions, imbalance {imbalance}");
     assert!(energy < 1e-8 && same, "energies differ by {energy:e}");
     assert!(ids_complete(results.iter().flat_map(|r| r.ids.clone()), serial.ids.len()), "every identifier once");
 }
@@ -221,4 +228,27 @@ fn a_snapshot_written_one_file_per_rank_reads_back_whole_and_on_any_rank_count()
         assert_eq!(key(&joined), expected, "{ranks} ranks read every particle once, bit for bit");
     }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn ranks_keep_their_ranges_until_the_imbalance_passes_the_threshold() {
+    // 4000 particles sampling the Evrard sphere at random on 3 ranks for 40 steps. With the
+    // default 10 % the ranks keep the key ranges of the first balanced decomposition (measured:
+    // the imbalance reaches 1.043, nothing is rebalanced after the start); with 0.5 % they are
+    // rebalanced whenever their last evaluation's work passes it (41 of 42 measured), and a
+    // rebalanced decomposition is within one top leaf of the mean: with 16 leaves per rank, a
+    // leaf holds about 1/16 of a rank's work, so 1.0625 at most (1.040 measured).
+    let run = |threshold: f64| {
+        let results = run_on_threads(3, |comm| {
+            evrard_run_of(comm, evrard_random_share(4000, comm.rank(), comm.size()), 40, threshold)
+        });
+        (results[0].repartitions, results[0].imbalance)
+    };
+    let (kept, kept_imbalance) = run(0.1);
+    let (rebalanced, rebalanced_imbalance) = run(0.005);
+    eprintln!(
+        "random Evrard, 4000 on 3 ranks, 40 steps: threshold 10 %: {kept} of 42 decompositions rebalanced, largest imbalance {kept_imbalance:.3}; 0.5 %: {rebalanced}, {rebalanced_imbalance:.3}"
+    );
+    assert!(kept_imbalance <= 1.1 && rebalanced_imbalance <= 1.0625, "{kept_imbalance}, {rebalanced_imbalance}");
+    assert!(kept < rebalanced && rebalanced < 42, "{kept} and {rebalanced} repartitions");
 }

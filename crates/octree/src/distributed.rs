@@ -194,6 +194,29 @@ impl TopTree {
         }
     }
 
+    /// Hands the leaves to ranks by the key boundaries of an earlier decomposition
+    /// (`boundaries[r]`: the first key of rank `r + 1`, ascending, one fewer than the ranks): a
+    /// leaf goes to the rank whose key range holds its first key. Keeps particles where they
+    /// are while the load stays balanced; see [`TopTree::boundaries`].
+    pub fn assign_by_boundaries(&mut self, boundaries: &[u64]) {
+        self.ranks = boundaries.len() + 1;
+        for leaf in &mut self.leaves {
+            leaf.owner = boundaries.partition_point(|&b| b <= leaf.first_key) as u32;
+        }
+    }
+
+    /// The key boundaries between the ranks' runs of leaves (for
+    /// [`TopTree::assign_by_boundaries`] in a later decomposition): for ranks `1..ranks`, the
+    /// first key of its first leaf, or the previous boundary for a rank without leaves.
+    pub fn boundaries(&self) -> Vec<u64> {
+        let mut boundaries = Vec::with_capacity(self.ranks.saturating_sub(1));
+        for r in 1..self.ranks as u32 {
+            let first = self.leaves.iter().find(|l| l.owner >= r).map_or(u64::MAX, |l| l.first_key);
+            boundaries.push(first);
+        }
+        boundaries
+    }
+
     /// Number of ranks the leaves were assigned to.
     pub fn ranks(&self) -> usize {
         self.ranks
@@ -640,5 +663,9 @@ mod tests {
         assert!(counts.iter().max() > counts.iter().min(), "cost, not count, was balanced: {counts:?}");
         // Owners run contiguously along the curve.
         assert!(top4.leaves.windows(2).all(|w| w[0].owner <= w[1].owner));
+        // Boundaries reproduce the assignment they were taken from.
+        let mut again = top4.clone();
+        again.assign_by_boundaries(&top4.boundaries());
+        assert_eq!(again, top4);
     }
 }

@@ -163,13 +163,21 @@ pub struct EvrardRun {
     pub imbalance: f64,
     /// This rank's particle identifiers at the end.
     pub ids: Vec<u64>,
+    /// Decompositions that rebalanced the ranks (the first included).
+    pub repartitions: u64,
 }
 
 /// The Evrard collapse on `comm`'s ranks for `steps` global steps.
 pub fn evrard_run<C: Communicator + ?Sized>(comm: &C, grid: usize, steps: usize) -> EvrardRun {
-    let share = evrard_share(grid, comm.rank(), comm.size());
+    evrard_run_of(comm, evrard_share(grid, comm.rank(), comm.size()), steps, 0.1)
+}
+
+/// The Evrard collapse from this rank's `share` for `steps` global steps, repartitioning past
+/// `threshold` (from the second decomposition on: the first two are made by `new`).
+pub fn evrard_run_of<C: Communicator + ?Sized>(comm: &C, share: Particles, steps: usize, threshold: f64) -> EvrardRun {
     let (mut run, _) =
         DistributedRun::new(comm, share, Some(evrard_gravity()), Some(evrard_hydro()), 0.01).expect("a valid run");
+    run.repartition_threshold = threshold;
     let mut curve = Vec::new();
     let mut first = Vec::new();
     let (mut ghosts, mut imbalance) = (0, 1.0f64);
@@ -188,7 +196,7 @@ pub fn evrard_run<C: Communicator + ?Sized>(comm: &C, grid: usize, steps: usize)
     }
     let t = run.totals();
     curve.push((run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count));
-    EvrardRun { first, curve, ghosts, imbalance, ids: run.particles.ids.clone() }
+    EvrardRun { first, curve, ghosts, imbalance, ids: run.particles.ids.clone(), repartitions: run.repartitions }
 }
 
 /// True if the ranks' identifiers together are `0..n`, each once.
