@@ -77,8 +77,16 @@ pub fn run_on_ranks<C: Communicator + ?Sized>(comm: &C, scene: Scene, out_dir: &
     std::fs::create_dir_all(out_dir).map_err(|e| Error::File(treesph_io::IoError::os(out_dir, e)))?;
     let hydro = scene.hydro.map(treesph_hydro::make_scheme);
     let start = Instant::now();
-    let (mut run, _) =
-        DistributedRun::new(comm, share, scene.gravity, hydro, scene.integrator.max_step).map_err(physics)?;
+    let (mut run, _) = DistributedRun::with_decomposition(
+        comm,
+        share,
+        scene.gravity,
+        hydro,
+        scene.integrator.max_step,
+        scene.distributed.top_leaves_per_rank,
+        scene.distributed.repartition_threshold,
+    )
+    .map_err(physics)?;
 
     let energy = |run: &DistributedRun<'_, C>| {
         let t = run.totals();

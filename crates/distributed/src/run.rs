@@ -93,10 +93,24 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
     /// Collective.
     pub fn new(
         comm: &'c C,
+        particles: Particles,
+        gravity: Option<GravityParams>,
+        hydro: Option<Box<dyn HydroScheme>>,
+        max_step: f64,
+    ) -> Result<(Self, StepReport), CoreError> {
+        Self::with_decomposition(comm, particles, gravity, hydro, max_step, 16, 0.1)
+    }
+
+    /// As [`DistributedRun::new`], with `leaves_per_rank` top-tree leaves aimed at per rank
+    /// and the [`DistributedRun::repartition_threshold`]. Collective.
+    pub fn with_decomposition(
+        comm: &'c C,
         mut particles: Particles,
         gravity: Option<GravityParams>,
         hydro: Option<Box<dyn HydroScheme>>,
         max_step: f64,
+        leaves_per_rank: usize,
+        repartition_threshold: f64,
     ) -> Result<(Self, StepReport), CoreError> {
         if let Some(params) = &gravity {
             params.validate().map_err(|e| CoreError::from(e.within("gravity")))?;
@@ -117,8 +131,8 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             particles,
             gravity,
             hydro,
-            top_config: TopTreeConfig { min_split, leaves_per_rank: 16 },
-            repartition_threshold: 0.1,
+            top_config: TopTreeConfig { min_split, leaves_per_rank: leaves_per_rank.max(1) },
+            repartition_threshold,
             boundaries: Vec::new(),
             repartitions: 0,
             max_step,

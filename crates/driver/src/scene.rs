@@ -54,6 +54,40 @@ pub struct Scene {
     /// Outputs.
     #[serde(default)]
     pub output: OutputSpec,
+    /// How a run across ranks decomposes the particles (used only under an MPI launcher).
+    #[serde(default)]
+    pub distributed: DistributedSpec,
+}
+
+/// The domain decomposition of a run across ranks (the scene's `distributed` block).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DistributedSpec {
+    /// Rebalance the ranks when the largest rank's work in the last evaluation exceeds the
+    /// mean by more than this fraction; until then each keeps its range of the Morton curve.
+    #[serde(default = "default_repartition_threshold")]
+    pub repartition_threshold: f64,
+    /// Top-tree leaves aimed at per rank (GADGET-4's `TopNodeFactor`): more balance the work
+    /// more finely and cost more placeholders and exports.
+    #[serde(default = "default_top_leaves_per_rank")]
+    pub top_leaves_per_rank: usize,
+}
+
+fn default_repartition_threshold() -> f64 {
+    // GADGET-4 and SWIFT rebalance at about this imbalance.
+    0.1
+}
+fn default_top_leaves_per_rank() -> usize {
+    16
+}
+
+impl Default for DistributedSpec {
+    fn default() -> Self {
+        Self {
+            repartition_threshold: default_repartition_threshold(),
+            top_leaves_per_rank: default_top_leaves_per_rank(),
+        }
+    }
 }
 
 fn yes() -> bool {
@@ -222,6 +256,11 @@ impl Scene {
         };
         if let Some(g) = &self.gravity {
             block("gravity", g.validate())?;
+        }
+        treesph_core::non_negative("distributed.repartition_threshold", self.distributed.repartition_threshold)
+            .map_err(|e| Error::field(e.field, e.message))?;
+        if self.distributed.top_leaves_per_rank == 0 {
+            return Err(Error::field("distributed.top_leaves_per_rank", "must be at least 1"));
         }
         if let Some(h) = &self.hydro {
             block("hydro", h.validate())?;
