@@ -27,7 +27,7 @@
 //! * [`cpu`]: the run-time choice between a hot loop's baseline and AVX2 builds, shared by the
 //!   solver crates so that one binary uses what the CPU offers and gives the same bits.
 //!
-//! It must not know about kernels, trees, EOS or scenes, and depends on glam alone.
+//! It must not know about kernels, trees, EOS, scenes or MPI, and depends on glam and serde alone.
 #![warn(missing_docs)]
 
 pub mod comm;
