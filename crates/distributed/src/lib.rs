@@ -6,7 +6,8 @@
 //! ([`gather_halo`]), a run over ranks with self-gravity and SPH on the leapfrog's global step
 //! ([`DistributedRun`]: decompose, exchange, build the distributed tree and walk it, import
 //! ghosts and run the hydro scheme, every step), snapshots as one file per rank read back on
-//! any rank count ([`write_snapshot`], [`read_share`]), and, with the `mpi` feature, the
+//! any rank count ([`write_snapshot`], [`read_share`]), checkpoints likewise
+//! (`DistributedRun::write_checkpoint`, `DistributedRun::resume`), and, with the `mpi` feature, the
 //! MPI implementation of `treesph_core::comm::Communicator` (`mpi::MpiCommunicator`, rsmpi).
 //!
 //! What lives elsewhere: the communicator trait and in-process thread ranks (treesph-core), the
@@ -19,6 +20,7 @@
 //! reproducible bit for bit.
 #![warn(missing_docs)]
 
+mod checkpoint;
 mod exchange;
 mod halo;
 mod run;
@@ -27,6 +29,7 @@ mod snapshot;
 #[cfg(feature = "mpi")]
 pub mod mpi;
 
+pub use checkpoint::checkpoint_path;
 pub use exchange::{exchange_particles, owners};
 pub use halo::{all_within_guess, gather_halo, Halo};
 pub use run::{DistributedRun, StepReport, Totals};

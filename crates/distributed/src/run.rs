@@ -151,6 +151,63 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         Ok((run, report))
     }
 
+    /// The communicator.
+    pub(crate) fn comm(&self) -> &'c C {
+        self.comm
+    }
+
+    /// What a checkpoint keeps of this rank.
+    pub(crate) fn state(&self) -> crate::checkpoint::RankState {
+        crate::checkpoint::RankState {
+            rank: self.comm.rank() as u32,
+            ranks: self.comm.size() as u32,
+            time: self.time,
+            particles: self.particles.clone(),
+            costs: self.costs.clone(),
+            boundaries: self.boundaries.clone(),
+            repartitions: self.repartitions,
+        }
+    }
+
+    /// A run continuing from a checkpoint's state, without evaluating (the particles hold the
+    /// last evaluation's rates).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn from_state(
+        comm: &'c C,
+        state: crate::checkpoint::RankState,
+        gravity: Option<GravityParams>,
+        hydro: Option<Box<dyn HydroScheme>>,
+        max_step: f64,
+        leaves_per_rank: usize,
+        repartition_threshold: f64,
+    ) -> Result<Self, CoreError> {
+        if let Some(params) = &gravity {
+            params.validate().map_err(|e| CoreError::from(e.within("gravity")))?;
+        }
+        if state.particles.count(Kind::Gas) > 0 && hydro.is_none() {
+            return Err(CoreError::InvalidInput("gas particles need a hydro scheme".into()));
+        }
+        if state.costs.len() != state.particles.len() {
+            return Err(CoreError::InvalidInput("a checkpoint with one cost per particle".into()));
+        }
+        state.particles.validate()?;
+        let min_split = gravity.map_or(1, |g| g.group_size.max(g.leaf_size));
+        Ok(Self {
+            comm,
+            particles: state.particles,
+            gravity,
+            hydro,
+            top_config: TopTreeConfig { min_split, leaves_per_rank: leaves_per_rank.max(1) },
+            repartition_threshold,
+            boundaries: state.boundaries,
+            repartitions: state.repartitions,
+            max_step,
+            time: state.time,
+            costs: state.costs,
+            work: WorkLog::default(),
+        })
+    }
+
     /// Decomposes and exchanges at the current positions, then evaluates the forces.
     fn decompose_and_evaluate(&mut self) -> Result<StepReport, CoreError> {
         let sent_before = self.comm.bytes_sent();

@@ -252,3 +252,52 @@ fn ranks_keep_their_ranges_until_the_imbalance_passes_the_threshold() {
     assert!(kept_imbalance <= 1.1 && rebalanced_imbalance <= 1.0625, "{kept_imbalance}, {rebalanced_imbalance}");
     assert!(kept < rebalanced && rebalanced < 42, "{kept} and {rebalanced} repartitions");
 }
+
+#[test]
+fn a_checkpoint_resumes_bit_for_bit_on_its_rank_count_and_to_round_off_on_another() {
+    // The Evrard lattice (1472) on 4 ranks: 3 steps, a checkpoint, 3 more steps. Resumed on 4
+    // ranks the 3 steps after it give the same energies bit for bit; resumed on 2, within 1e-10
+    // (the order of sums changes with the rank count), with every particle once.
+    let dir = std::env::temp_dir().join(format!("treesph-distributed-checkpoint-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let base = dir.join("checkpoint");
+    let after = |ranks: usize, resume: bool| -> (Vec<[f64; 3]>, usize) {
+        let results = run_on_threads(ranks, |comm| {
+            let mut run = if resume {
+                DistributedRun::resume(comm, &base, Some(evrard_gravity()), Some(evrard_hydro()), 0.01, 16, 0.1)
+                    .unwrap()
+            } else {
+                let share = evrard_share(14, comm.rank(), comm.size());
+                let (mut run, _) =
+                    DistributedRun::new(comm, share, Some(evrard_gravity()), Some(evrard_hydro()), 0.01).unwrap();
+                for _ in 0..3 {
+                    let dt = run.timestep();
+                    run.step(dt).unwrap();
+                }
+                run.write_checkpoint(&base).unwrap();
+                run
+            };
+            let mut curve = Vec::new();
+            for _ in 0..3 {
+                let dt = run.timestep();
+                run.step(dt).unwrap();
+                let t = run.totals();
+                curve.push([t.kinetic, t.potential, t.thermal]);
+            }
+            (curve, run.totals().count as usize)
+        });
+        results[0].clone()
+    };
+    let (original, n) = after(4, false);
+    let (same_ranks, n4) = after(4, true);
+    let (two_ranks, n2) = after(2, true);
+    assert_eq!(same_ranks, original, "resumed on 4 ranks: bit for bit");
+    let worst = original
+        .iter()
+        .zip(&two_ranks)
+        .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| ((x - y) / y).abs()))
+        .fold(0.0, f64::max);
+    eprintln!("checkpoint resumed on 2 ranks: energies within {worst:.1e}");
+    assert!(worst < 1e-10 && n == 1472 && n4 == n && n2 == n, "{worst:e}, {n} {n4} {n2}");
+    std::fs::remove_dir_all(&dir).ok();
+}
