@@ -93,6 +93,15 @@ fn main() -> ExitCode {
             treesph::cli::run_simulation(sim, &out).map(|_| ())
         })(),
         Command::Resume { dir } => (|| {
+            // A run across ranks leaves one checkpoint file per rank; it resumes on any rank
+            // count, one process included.
+            if treesph::distributed::checkpoint_path(&dir.join("checkpoint"), 0).exists() {
+                #[cfg(feature = "mpi")]
+                if let Some(comm) = mpi_ranks() {
+                    return treesph::ranks::resume_on_ranks(&comm, &dir).map(|_| ());
+                }
+                return treesph::ranks::resume_on_ranks(&treesph::core::comm::SingleRank, &dir).map(|_| ());
+            }
             let sim = treesph::Simulation::resume(&dir.join(treesph::checkpoint::FILE_NAME))?;
             eprintln!("treesph: resuming `{}` at t = {}, step {}", sim.scene.name, sim.time, sim.step);
             treesph::cli::run_simulation(sim, &dir).map(|_| ())

@@ -10,7 +10,7 @@
 use crate::{Error, Result, Scene};
 use std::path::Path;
 use std::time::Instant;
-use treesph_core::comm::Communicator;
+use treesph_core::comm::{Collectives, Communicator};
 use treesph_core::Kind;
 use treesph_distributed::{write_snapshot, DistributedRun};
 use treesph_gravity::SolverKind;
@@ -56,6 +56,21 @@ pub fn check_supported(scene: &Scene) -> Result<()> {
     Ok(())
 }
 
+/// Where a run across ranks is, beside its checkpoint files: what `treesph resume` needs that
+/// the ranks' states do not hold. Written by rank 0 with every checkpoint.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Progress {
+    steps: u64,
+    e0: f64,
+    max_energy_error: f64,
+    last_row: f64,
+    next_snapshot: usize,
+    rows: Vec<String>,
+}
+
+/// The checkpoint files' base name in a run directory (`checkpoint.<rank>.ckpt`).
+const CHECKPOINT: &str = "checkpoint";
+
 /// Runs `scene` on `comm`'s ranks into `out_dir`. Collective.
 pub fn run_on_ranks<C: Communicator + ?Sized>(comm: &C, scene: Scene, out_dir: &Path) -> Result<RanksSummary> {
     check_supported(&scene)?;
@@ -75,9 +90,12 @@ pub fn run_on_ranks<C: Communicator + ?Sized>(comm: &C, scene: Scene, out_dir: &
     let share = all.select(&keep);
     drop(all);
     std::fs::create_dir_all(out_dir).map_err(|e| Error::File(treesph_io::IoError::os(out_dir, e)))?;
+    if rank == 0 {
+        let json = serde_json::to_string_pretty(&scene).unwrap_or_default();
+        treesph_io::write_atomically(&out_dir.join("scene.json"), json.as_bytes())?;
+    }
     let hydro = scene.hydro.map(treesph_hydro::make_scheme);
-    let start = Instant::now();
-    let (mut run, _) = DistributedRun::with_decomposition(
+    let (run, _) = DistributedRun::with_decomposition(
         comm,
         share,
         scene.gravity,
@@ -87,79 +105,142 @@ pub fn run_on_ranks<C: Communicator + ?Sized>(comm: &C, scene: Scene, out_dir: &
         scene.distributed.repartition_threshold,
     )
     .map_err(physics)?;
+    let t = run.totals();
+    let e0 = t.kinetic + t.potential + t.thermal;
+    let progress =
+        Progress { steps: 0, e0, max_energy_error: 0.0, last_row: 0.0, next_snapshot: 0, rows: vec![row(&run)] };
+    continue_run(comm, &scene, out_dir, run, progress)
+}
 
-    let energy = |run: &DistributedRun<'_, C>| {
-        let t = run.totals();
-        (t.kinetic, t.potential, t.thermal, t.mass, t.count)
-    };
-    let mut rows = Vec::new();
-    let record = |run: &DistributedRun<'_, C>, rows: &mut Vec<String>| {
-        let (k, w, u, m, n) = energy(run);
-        rows.push(format!("{},{k},{w},{u},{},{m},{n}", run.time, k + w + u));
-        k + w + u
-    };
-    let e0 = record(&run, &mut rows);
-    let mut max_energy_error: f64 = 0.0;
+/// Resumes the run across ranks in `dir` (its `scene.json`, `progress.json` and checkpoint
+/// files) on `comm`'s ranks, of any count, writing into `dir`. Collective.
+pub fn resume_on_ranks<C: Communicator + ?Sized>(comm: &C, dir: &Path) -> Result<RanksSummary> {
+    let scene = Scene::from_file(&dir.join("scene.json"))?;
+    check_supported(&scene)?;
+    let path = dir.join("progress.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::File(treesph_io::IoError::os(&path, e)))?;
+    let progress: Progress = serde_json::from_str(&text).map_err(|e| Error::field("progress.json", e.to_string()))?;
+    let hydro = scene.hydro.map(treesph_hydro::make_scheme);
+    let run = DistributedRun::resume(
+        comm,
+        &dir.join(CHECKPOINT),
+        scene.gravity,
+        hydro,
+        scene.integrator.max_step,
+        scene.distributed.top_leaves_per_rank,
+        scene.distributed.repartition_threshold,
+    )
+    .map_err(|source| Error::Physics { time: 0.0, step: progress.steps, source })?;
+    continue_run(comm, &scene, dir, run, progress)
+}
+
+/// One row of `energy.csv`. Collective.
+fn row<C: Communicator + ?Sized>(run: &DistributedRun<'_, C>) -> String {
+    let t = run.totals();
+    let total = t.kinetic + t.potential + t.thermal;
+    format!("{},{},{},{},{total},{},{}", run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count)
+}
+
+/// The run loop from `progress` on: steps to the scene's end, rows of `energy.csv`, snapshots,
+/// checkpoints every `output.checkpoint_minutes` of wall time (0: after every step).
+fn continue_run<C: Communicator + ?Sized>(
+    comm: &C,
+    scene: &Scene,
+    out_dir: &Path,
+    mut run: DistributedRun<'_, C>,
+    mut progress: Progress,
+) -> Result<RanksSummary> {
+    let (rank, ranks) = (comm.rank(), comm.size());
+    let physics = |time: f64, step: u64| move |source| Error::Physics { time, step, source };
+    let start = Instant::now();
+    let total_of = |row: &str| row.split(',').nth(4).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
     let mut snapshot_times: Vec<f64> =
         scene.output.snapshot_times.iter().copied().filter(|t| *t <= scene.end_time).collect();
     snapshot_times.sort_by(f64::total_cmp);
-    let mut next_snapshot = 0;
     let mut snapshots = Vec::new();
     let meta = |time: f64| treesph_io::hdf5::Metadata {
         time,
         kernel: scene.hydro.as_ref().map_or("none", |h| h.kernel.name()).to_string(),
         dimension: scene.hydro.as_ref().map_or(3, |h| h.dimensions.max(1) as usize),
         units: scene.output.units,
-        parameters_json: serde_json::to_string(&scene).unwrap_or_default(),
+        parameters_json: serde_json::to_string(scene).unwrap_or_default(),
         precision: scene.output.snapshot_precision,
         policy: vec![("hydro".into(), scene.hydro.is_some()), ("self gravity".into(), scene.gravity.is_some())],
         file_set: None,
     };
     let write = |run: &DistributedRun<'_, C>, snapshots: &mut Vec<std::path::PathBuf>| -> Result<()> {
         let base = out_dir.join(format!("snapshot_t{:.3}", run.time));
-        snapshots.push(write_snapshot(comm, &base, &run.particles, &meta(run.time)).map_err(physics)?);
+        snapshots.push(write_snapshot(comm, &base, &run.particles, &meta(run.time)).map_err(physics(run.time, 0))?);
         Ok(())
     };
-    while next_snapshot < snapshot_times.len() && snapshot_times[next_snapshot] <= run.time {
+    let energy_csv = |rows: &[String]| -> Result<()> {
+        let csv = format!("time,kinetic,potential,thermal,total,mass,particles\n{}\n", rows.join("\n"));
+        Ok(treesph_io::write_atomically(&out_dir.join("energy.csv"), csv.as_bytes())?)
+    };
+    while progress.next_snapshot < snapshot_times.len() && snapshot_times[progress.next_snapshot] <= run.time {
         write(&run, &mut snapshots)?;
-        next_snapshot += 1;
+        progress.next_snapshot += 1;
     }
-    let mut steps = 0u64;
-    let mut last_row = 0.0;
+    let checkpoint_every = 60.0 * scene.output.checkpoint_minutes;
+    let mut last_checkpoint = Instant::now();
     while run.time < scene.end_time * (1.0 - 1e-12) {
         let mut until = scene.end_time;
-        if let Some(&t) = snapshot_times.get(next_snapshot) {
+        if let Some(&t) = snapshot_times.get(progress.next_snapshot) {
             until = until.min(t);
         }
         let dt = run.timestep().min(until - run.time);
-        run.step(dt).map_err(|source| Error::Physics { time: run.time, step: steps, source })?;
-        steps += 1;
-        if run.time - last_row >= scene.output.diagnostics_interval {
-            let e = record(&run, &mut rows);
-            max_energy_error = max_energy_error.max(((e - e0) / e0).abs());
-            last_row = run.time;
+        run.step(dt).map_err(physics(run.time, progress.steps))?;
+        progress.steps += 1;
+        if run.time - progress.last_row >= scene.output.diagnostics_interval {
+            let r = row(&run);
+            progress.max_energy_error =
+                progress.max_energy_error.max(((total_of(&r) - progress.e0) / progress.e0).abs());
+            progress.rows.push(r);
+            progress.last_row = run.time;
         }
-        while next_snapshot < snapshot_times.len() && snapshot_times[next_snapshot] <= run.time * (1.0 + 1e-12) {
+        while progress.next_snapshot < snapshot_times.len()
+            && snapshot_times[progress.next_snapshot] <= run.time * (1.0 + 1e-12)
+        {
             write(&run, &mut snapshots)?;
-            next_snapshot += 1;
+            progress.next_snapshot += 1;
+        }
+        // Every rank checkpoints on the same step: rank 0's clock decides.
+        let due = rank == 0 && last_checkpoint.elapsed().as_secs_f64() >= checkpoint_every;
+        if comm.max_f64(&[if due { 1.0 } else { 0.0 }])[0] > 0.0 {
+            run.write_checkpoint(&out_dir.join(CHECKPOINT)).map_err(physics(run.time, progress.steps))?;
+            if rank == 0 {
+                let json = serde_json::to_string(&progress).unwrap_or_default();
+                treesph_io::write_atomically(&out_dir.join("progress.json"), json.as_bytes())?;
+                energy_csv(&progress.rows)?;
+            }
+            last_checkpoint = Instant::now();
         }
     }
-    if last_row < run.time {
-        let e = record(&run, &mut rows);
-        max_energy_error = max_energy_error.max(((e - e0) / e0).abs());
+    if progress.last_row < run.time {
+        let r = row(&run);
+        progress.max_energy_error = progress.max_energy_error.max(((total_of(&r) - progress.e0) / progress.e0).abs());
+        progress.rows.push(r);
+        progress.last_row = run.time;
     }
-    let particles = energy(&run).4;
+    let particles = run.totals().count;
     if rank == 0 {
-        let csv = format!("time,kinetic,potential,thermal,total,mass,particles\n{}\n", rows.join("\n"));
-        treesph_io::write_atomically(&out_dir.join("energy.csv"), csv.as_bytes())?;
+        energy_csv(&progress.rows)?;
         eprintln!(
-            "treesph: `{}` on {ranks} ranks: {steps} steps to t = {:.4} in {:.1} s, {particles} particles, max |dE/E0| = {max_energy_error:.2e}; energy.csv and {} snapshot sets in {}",
+            "treesph: `{}` on {ranks} ranks: {} steps to t = {:.4} in {:.1} s, {particles} particles, max |dE/E0| = {:.2e}; energy.csv and {} snapshot sets in {}",
             scene.name,
+            progress.steps,
             run.time,
             start.elapsed().as_secs_f64(),
+            progress.max_energy_error,
             snapshots.len(),
             out_dir.display()
         );
     }
-    Ok(RanksSummary { steps, time: run.time, particles, max_energy_error, snapshots })
+    Ok(RanksSummary {
+        steps: progress.steps,
+        time: run.time,
+        particles,
+        max_energy_error: progress.max_energy_error,
+        snapshots,
+    })
 }

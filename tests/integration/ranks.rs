@@ -57,3 +57,44 @@ fn a_scene_the_distributed_run_cannot_run_is_a_clear_error() {
     let e = treesph::ranks::check_supported(&scene).unwrap_err().to_string();
     assert!(e.contains("integrator.timesteps") && e.contains("not supported across ranks"), "{e}");
 }
+
+#[test]
+fn a_run_across_ranks_resumes_from_its_checkpoint_bit_for_bit_and_on_another_rank_count() {
+    // The CI scene on 2 ranks, checkpointing after every step, stopped at t = 0.05 (its end
+    // time in the run directory's scene.json then raised to 0.1, as if it had been
+    // interrupted there), resumed on 2 ranks: energy.csv equals the uninterrupted run's to the
+    // bit. Resumed on 3 ranks instead: the same rows within 1e-10.
+    let dir = std::env::temp_dir().join(format!("treesph-ranks-resume-{}", std::process::id()));
+    let scene = Scene::from_json(SCENE, "evrard_ranks.json").unwrap();
+    run_on_threads(2, |comm| treesph::ranks::run_on_ranks(comm, scene.clone(), &dir.join("straight")).unwrap());
+    let interrupted = |name: &str| {
+        let mut short = scene.clone();
+        short.end_time = 0.05;
+        short.output.snapshot_times.clear();
+        short.output.checkpoint_minutes = 0.0;
+        let out = dir.join(name);
+        run_on_threads(2, |comm| treesph::ranks::run_on_ranks(comm, short.clone(), &out).unwrap());
+        // Raise the end time where the resumed run reads it.
+        let mut written = Scene::from_file(&out.join("scene.json")).unwrap();
+        written.end_time = 0.1;
+        written.output.snapshot_times = scene.output.snapshot_times.clone();
+        std::fs::write(out.join("scene.json"), serde_json::to_string(&written).unwrap()).unwrap();
+        out
+    };
+    let same = interrupted("same");
+    run_on_threads(2, |comm| treesph::ranks::resume_on_ranks(comm, &same).unwrap());
+    let other = interrupted("other");
+    run_on_threads(3, |comm| treesph::ranks::resume_on_ranks(comm, &other).unwrap());
+    let read = |d: &std::path::Path| std::fs::read_to_string(d.join("energy.csv")).unwrap();
+    let straight = read(&dir.join("straight"));
+    assert_eq!(read(&same), straight, "resumed on 2 ranks: energy.csv bit for bit");
+    let rows = |text: &str| -> Vec<Vec<f64>> {
+        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect()
+    };
+    let (a, b) = (rows(&straight), rows(&read(&other)));
+    assert_eq!(a.len(), b.len());
+    let worst = a.iter().zip(&b).map(|(x, y)| ((x[4] - y[4]) / y[4]).abs()).fold(0.0, f64::max);
+    eprintln!("resumed on 3 ranks: {} rows, totals within {worst:.1e}", a.len());
+    assert!(worst < 1e-10);
+    std::fs::remove_dir_all(&dir).ok();
+}
