@@ -7,7 +7,7 @@ use glam::DVec3;
 use treesph_core::comm::{Collectives, Communicator};
 use treesph_core::{CoreError, GravityFields, HydroInput, HydroScheme, Kind, Particles, Targets, WorkLog};
 use treesph_gravity::{add_gravity_distributed, limit_self_gravity_timesteps, GravityParams, Opening};
-use treesph_octree::{Octree, TopTree, TopTreeConfig, TreeConfig};
+use treesph_octree::{morton_order_in_blocks, Octree, TopTree, TopTreeConfig, TreeConfig};
 
 /// What one force evaluation of a [`DistributedRun`] did on this rank.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -236,6 +236,11 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         self.boundaries = top.boundaries();
         let particles = std::mem::take(&mut self.particles);
         self.particles = exchange_particles(self.comm, particles, &top)?;
+        // Each kind block in Morton order, as the serial driver keeps it: the SPH loops run in
+        // index order and read their neighbours' fields by index (unsorted, the hydro loops
+        // took 2.3 times as long on the random Evrard sample).
+        let order = morton_order_in_blocks(&self.particles.positions, &self.particles.counts());
+        self.particles.reorder(&order);
         Ok(top)
     }
 

@@ -19,7 +19,7 @@ use treesph_ics::{self as ics, InitialConditions};
 use treesph_integrators::{HierarchicalLeapfrog, Leapfrog, TimestepCriteria, TimestepMode};
 use treesph_io::{gadget as snapshot, SnapshotFormat};
 use treesph_kernels::KernelKind;
-use treesph_octree::morton_order;
+use treesph_octree::morton_order_in_blocks;
 
 /// A simulation in progress.
 pub struct Simulation {
@@ -381,12 +381,7 @@ impl Simulation {
     /// memory; kinds stay in their blocks).
     fn reorder(&mut self) {
         let start = Instant::now();
-        let mut order = Vec::with_capacity(self.particles.len());
-        for kind in Kind::ALL {
-            let block = self.particles.range(kind);
-            let offset = block.start as u32;
-            order.extend(morton_order(&self.particles.positions[block]).into_iter().map(|k| k + offset));
-        }
+        let order = morton_order_in_blocks(&self.particles.positions, &self.particles.counts());
         self.particles.reorder(&order);
         self.physics.particles_rearranged();
         self.work.add_time(Module::Integration, start.elapsed());

@@ -72,6 +72,20 @@ pub fn morton_order(points: &[DVec3]) -> Vec<u32> {
     keyed.into_iter().map(|(_, i)| i).collect()
 }
 
+/// The permutation that sorts each of the consecutive blocks of `points` (of lengths
+/// `blocks`, summing to the point count) into Morton order on its own, every block staying in
+/// place: how a particle store's kind blocks are sorted.
+pub fn morton_order_in_blocks(points: &[DVec3], blocks: &[usize]) -> Vec<u32> {
+    assert_eq!(blocks.iter().sum::<usize>(), points.len(), "blocks cover the points");
+    let mut order = Vec::with_capacity(points.len());
+    let mut start = 0;
+    for &len in blocks {
+        order.extend(morton_order(&points[start..start + len]).into_iter().map(|k| k + start as u32));
+        start += len;
+    }
+    order
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
