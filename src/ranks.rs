@@ -105,10 +105,8 @@ pub fn run_on_ranks<C: Communicator + ?Sized>(comm: &C, scene: Scene, out_dir: &
         scene.distributed.repartition_threshold,
     )
     .map_err(physics)?;
-    let t = run.totals();
-    let e0 = t.kinetic + t.potential + t.thermal;
-    let progress =
-        Progress { steps: 0, e0, max_energy_error: 0.0, last_row: 0.0, next_snapshot: 0, rows: vec![row(&run)] };
+    let (first, e0) = row(&run);
+    let progress = Progress { steps: 0, e0, max_energy_error: 0.0, last_row: 0.0, next_snapshot: 0, rows: vec![first] };
     continue_run(comm, &scene, out_dir, run, progress)
 }
 
@@ -134,11 +132,11 @@ pub fn resume_on_ranks<C: Communicator + ?Sized>(comm: &C, dir: &Path) -> Result
     continue_run(comm, &scene, dir, run, progress)
 }
 
-/// One row of `energy.csv`. Collective.
-fn row<C: Communicator + ?Sized>(run: &DistributedRun<'_, C>) -> String {
+/// One row of `energy.csv`, and its total energy. Collective.
+fn row<C: Communicator + ?Sized>(run: &DistributedRun<'_, C>) -> (String, f64) {
     let t = run.totals();
     let total = t.kinetic + t.potential + t.thermal;
-    format!("{},{},{},{},{total},{},{}", run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count)
+    (format!("{},{},{},{},{total},{},{}", run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count), total)
 }
 
 /// The run loop from `progress` on: steps to the scene's end, rows of `energy.csv`, snapshots,
@@ -153,7 +151,6 @@ fn continue_run<C: Communicator + ?Sized>(
     let (rank, ranks) = (comm.rank(), comm.size());
     let physics = |time: f64, step: u64| move |source| Error::Physics { time, step, source };
     let start = Instant::now();
-    let total_of = |row: &str| row.split(',').nth(4).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
     let mut snapshot_times: Vec<f64> =
         scene.output.snapshot_times.iter().copied().filter(|t| *t <= scene.end_time).collect();
     snapshot_times.sort_by(f64::total_cmp);
@@ -192,9 +189,8 @@ fn continue_run<C: Communicator + ?Sized>(
         run.step(dt).map_err(physics(run.time, progress.steps))?;
         progress.steps += 1;
         if run.time - progress.last_row >= scene.output.diagnostics_interval {
-            let r = row(&run);
-            progress.max_energy_error =
-                progress.max_energy_error.max(((total_of(&r) - progress.e0) / progress.e0).abs());
+            let (r, total) = row(&run);
+            progress.max_energy_error = progress.max_energy_error.max(((total - progress.e0) / progress.e0).abs());
             progress.rows.push(r);
             progress.last_row = run.time;
         }
@@ -217,8 +213,8 @@ fn continue_run<C: Communicator + ?Sized>(
         }
     }
     if progress.last_row < run.time {
-        let r = row(&run);
-        progress.max_energy_error = progress.max_energy_error.max(((total_of(&r) - progress.e0) / progress.e0).abs());
+        let (r, total) = row(&run);
+        progress.max_energy_error = progress.max_energy_error.max(((total - progress.e0) / progress.e0).abs());
         progress.rows.push(r);
         progress.last_row = run.time;
     }

@@ -279,7 +279,6 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         let after_gravity = self.comm.bytes_sent();
         let mut ghosts = 0;
         if let Some(hydro) = &mut self.hydro {
-            let guesses = self.particles.gas.as_ref().map(|g| g.smoothing_length.clone()).unwrap_or_default();
             let mut kappa = 1.25;
             let halo = loop {
                 let mut halo = gather_halo(self.comm, &self.particles, top, kappa)?;
@@ -322,7 +321,6 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 // same guesses (the store is rebuilt from `self.particles`, untouched).
                 kappa *= 1.5;
             };
-            debug_assert_eq!(guesses.len(), halo.local);
             ghosts = halo.store.len() - halo.local;
             // The store's first `local` particles are this rank's gas block, in order.
             let mut store = halo.store;

@@ -348,6 +348,23 @@ impl GroupWalk<'_> {
     }
 }
 
+/// Which of the tree's slots hold targets: `None` for every particle, else one flag per slot
+/// (the target list is in the caller's order, the walks run in slot order).
+pub(crate) fn target_slots(tree: &Octree, targets: Targets<'_>) -> Option<Vec<bool>> {
+    let Targets::Only(list) = targets else {
+        return None;
+    };
+    let mut slot_of = vec![0u32; tree.len()];
+    for (s, &i) in tree.order().iter().enumerate() {
+        slot_of[i as usize] = s as u32;
+    }
+    let mut mark = vec![false; tree.len()];
+    for &i in list {
+        mark[slot_of[i as usize] as usize] = true;
+    }
+    Some(mark)
+}
+
 /// One target's acceleration and potential (without G) and its interaction count.
 type TargetResult = (DVec3, f64, u64);
 
@@ -367,20 +384,7 @@ impl TreeGravity for Octree {
         let order = self.order();
         let nodes = self.nodes();
         // Which slots are targets.
-        let is_target: Option<Vec<bool>> = match targets {
-            Targets::All => None,
-            Targets::Only(list) => {
-                let mut slot_of = vec![0u32; self.len()];
-                for (s, &i) in order.iter().enumerate() {
-                    slot_of[i as usize] = s as u32;
-                }
-                let mut mark = vec![false; self.len()];
-                for &i in list {
-                    mark[slot_of[i as usize] as usize] = true;
-                }
-                Some(mark)
-            }
-        };
+        let is_target = target_slots(self, targets);
         let targeted = |s: usize| is_target.as_ref().is_none_or(|m| m[s]);
         let walk = GroupWalk { tree: self, params, level: SimdLevel::detected() };
         let support = SPLINE_SOFTENING_FACTOR * params.softening;

@@ -15,7 +15,7 @@
 //! exported group and placeholder header plus 3 per target out and 5 back
 //! ([`treesph_core::comm::Communicator::bytes_sent`] measures it).
 
-use crate::barnes_hut::{GravityParams, GroupWalk, MultipoleOrder, Scratch};
+use crate::barnes_hut::{target_slots, GravityParams, GroupWalk, MultipoleOrder, Scratch};
 use crate::interactions::{evaluate, SimdLevel};
 use crate::softening::SPLINE_SOFTENING_FACTOR;
 use glam::DVec3;
@@ -44,16 +44,7 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
     let g = params.gravitational_constant;
     let order = tree.order();
     let nodes = tree.nodes();
-    let mut is_target = vec![matches!(targets, Targets::All); tree.len()];
-    if let Targets::Only(list) = targets {
-        let mut slot_of = vec![0u32; tree.len()];
-        for (s, &i) in order.iter().enumerate() {
-            slot_of[i as usize] = s as u32;
-        }
-        for &i in list {
-            is_target[slot_of[i as usize] as usize] = true;
-        }
-    }
+    let is_target = target_slots(tree, targets).unwrap_or_else(|| vec![true; tree.len()]);
     let walk = GroupWalk { tree, params, level: SimdLevel::detected() };
     let support = SPLINE_SOFTENING_FACTOR * params.softening;
     let quadrupole = params.order == MultipoleOrder::Quadrupole;
@@ -131,17 +122,17 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
         let node = &nodes[walked_group.group as usize];
         let slots = node.first as usize..(node.first + node.count) as usize;
         let targets: Vec<usize> = slots.filter(|&s| is_target[s]).collect();
-        for owner in 0..ranks {
-            let leaves: Vec<u32> = walked_group
-                .exports
-                .iter()
-                .filter_map(|&n| distribution.remote_node(n as usize))
-                .filter(|r| r.owner as usize == owner)
-                .map(|r| r.top_leaf)
-                .collect();
-            if leaves.is_empty() {
-                continue;
-            }
+        // The placeholders by owner (once per group, not once per rank).
+        let mut remote: Vec<(u32, u32)> = walked_group
+            .exports
+            .iter()
+            .filter_map(|&n| distribution.remote_node(n as usize))
+            .map(|r| (r.owner, r.top_leaf))
+            .collect();
+        remote.sort_unstable();
+        for chunk in remote.chunk_by(|a, b| a.0 == b.0) {
+            let owner = chunk[0].0 as usize;
+            let leaves: Vec<u32> = chunk.iter().map(|r| r.1).collect();
             let record = &mut outgoing[owner];
             record.push(targets.len() as f64);
             record.push(leaves.len() as f64);
