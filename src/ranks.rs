@@ -4,14 +4,21 @@
 //! and/or SPH on the global step (`integrator.timesteps = "global"`), no sinks, no external
 //! potential. Every rank builds the scene's initial conditions (they are deterministic), keeps a
 //! strided share, and the first evaluation moves the particles to their owners. Rank 0 writes
-//! `energy.csv`; every rank writes its file of each snapshot (`snapshot_t<time>.<rank>.hdf5`,
-//! one set per snapshot time, readable whole from any of its files).
+//! what the serial driver writes, from values reduced over the ranks: `energy.csv` (the same
+//! columns), `energy.png` and `energy_error.png`, `profiles.csv` and its plot at
+//! `output.profile_time` (each rank bins its share, the bin sums are added), and `work.txt`
+//! (each module's time on the slowest rank, counters summed, then the communication time and
+//! volume). Every rank writes its file of each snapshot (`snapshot_t<time>.<rank>.hdf5`, one
+//! set per snapshot time, readable whole from any of its files). Column-density images would
+//! need every particle on one rank and are refused.
 
 use crate::{Error, Result, Scene};
 use std::path::Path;
 use std::time::Instant;
+use treesph_analysis::diagnostics::{csv, Diagnostics};
+use treesph_analysis::profiles::{ProfileSums, RadialProfiles};
 use treesph_core::comm::{Collectives, Communicator};
-use treesph_core::Kind;
+use treesph_core::{Counter, Kind, Module, Particles, WorkLog};
 use treesph_distributed::{write_snapshot, DistributedRun};
 use treesph_gravity::SolverKind;
 use treesph_integrators::TimestepMode;
@@ -29,6 +36,11 @@ pub struct RanksSummary {
     pub max_energy_error: f64,
     /// Snapshot files this rank wrote.
     pub snapshots: Vec<std::path::PathBuf>,
+    /// The radial profiles at `output.profile_time`, if the scene asks for them (the same on
+    /// every rank).
+    pub profiles: Option<RadialProfiles>,
+    /// The rows of `energy.csv`.
+    pub rows: Vec<Diagnostics>,
 }
 
 fn unsupported(field: &str, what: &str) -> Error {
@@ -50,6 +62,9 @@ pub fn check_supported(scene: &Scene) -> Result<()> {
     if scene.gravity.is_some_and(|g| g.solver != SolverKind::BarnesHut) {
         return Err(unsupported("gravity.solver", "direct summation"));
     }
+    if scene.output.column_density.is_some() {
+        return Err(unsupported("output.column_density", "drawing column-density images"));
+    }
     if scene.gravity.is_none() && scene.hydro.is_none() {
         return Err(Error::field("gravity", "a scene without gravity or hydro has nothing to compute"));
     }
@@ -61,11 +76,20 @@ pub fn check_supported(scene: &Scene) -> Result<()> {
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Progress {
     steps: u64,
-    e0: f64,
     max_energy_error: f64,
     last_row: f64,
     next_snapshot: usize,
-    rows: Vec<String>,
+    /// The rows of `energy.csv` so far (the serial driver's columns).
+    rows: Vec<Diagnostics>,
+    /// The last step's size.
+    dt: f64,
+    /// The radial profiles at `output.profile_time`, once measured.
+    #[serde(default)]
+    profiles: Option<RadialProfiles>,
+    /// Wall time and particle-updates of the run before this process took it over (resumed
+    /// runs; written with each checkpoint).
+    wall_before: f64,
+    updates_before: u64,
 }
 
 /// The checkpoint files' base name in a run directory (`checkpoint.<rank>.ckpt`).
@@ -105,8 +129,18 @@ pub fn run_on_ranks<C: Communicator + ?Sized>(comm: &C, scene: Scene, out_dir: &
         scene.distributed.repartition_threshold,
     )
     .map_err(physics)?;
-    let (first, e0) = row(&run);
-    let progress = Progress { steps: 0, e0, max_energy_error: 0.0, last_row: 0.0, next_snapshot: 0, rows: vec![first] };
+    let mut progress = Progress {
+        steps: 0,
+        max_energy_error: 0.0,
+        last_row: 0.0,
+        next_snapshot: 0,
+        rows: Vec::new(),
+        dt: 0.0,
+        wall_before: 0.0,
+        updates_before: 0,
+        profiles: None,
+    };
+    progress.rows.push(row(&run, &progress, 0.0));
     continue_run(comm, &scene, out_dir, run, progress)
 }
 
@@ -132,15 +166,36 @@ pub fn resume_on_ranks<C: Communicator + ?Sized>(comm: &C, dir: &Path) -> Result
     continue_run(comm, &scene, dir, run, progress)
 }
 
-/// One row of `energy.csv`, and its total energy. Collective.
-fn row<C: Communicator + ?Sized>(run: &DistributedRun<'_, C>) -> (String, f64) {
+/// One row of `energy.csv` (the serial driver's [`Diagnostics`]), `wall` seconds into this
+/// process's part of the run. Collective.
+fn row<C: Communicator + ?Sized>(run: &DistributedRun<'_, C>, progress: &Progress, wall: f64) -> Diagnostics {
     let t = run.totals();
-    let total = t.kinetic + t.potential + t.thermal;
-    (format!("{},{},{},{},{total},{},{}", run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count), total)
+    let updates = progress.updates_before + global_updates(run);
+    Diagnostics {
+        time: run.time,
+        step: progress.steps,
+        dt: progress.dt,
+        updates,
+        kinetic: t.kinetic,
+        thermal: t.thermal,
+        potential: t.potential,
+        total: t.kinetic + t.thermal + t.potential,
+        removed_energy: 0.0,
+        momentum: t.momentum,
+        angular_momentum: t.angular_momentum,
+        // The slowest rank's clock, so that every rank holds the same row.
+        wall_time: progress.wall_before + run.comm().max_f64(&[wall])[0],
+    }
+}
+
+/// Particle-updates over all ranks since this process's part of the run began. Collective.
+fn global_updates<C: Communicator + ?Sized>(run: &DistributedRun<'_, C>) -> u64 {
+    run.comm().sum_u64(&[run.work().get(Counter::ParticleUpdates)])[0]
 }
 
 /// The run loop from `progress` on: steps to the scene's end, rows of `energy.csv`, snapshots,
-/// checkpoints every `output.checkpoint_minutes` of wall time (0: after every step).
+/// the radial profiles at `output.profile_time`, checkpoints every `output.checkpoint_minutes`
+/// of wall time (0: after every step); at the end the plots and `work.txt`.
 fn continue_run<C: Communicator + ?Sized>(
     comm: &C,
     scene: &Scene,
@@ -154,6 +209,8 @@ fn continue_run<C: Communicator + ?Sized>(
     let mut snapshot_times: Vec<f64> =
         scene.output.snapshot_times.iter().copied().filter(|t| *t <= scene.end_time).collect();
     snapshot_times.sort_by(f64::total_cmp);
+    let profile_time = scene.output.profile_time.filter(|t| *t <= scene.end_time);
+    let gamma = treesph_driver::simulation::scene_gamma(scene);
     let mut snapshots = Vec::new();
     let meta = |time: f64| treesph_io::hdf5::Metadata {
         time,
@@ -170,42 +227,57 @@ fn continue_run<C: Communicator + ?Sized>(
         snapshots.push(write_snapshot(comm, &base, &run.particles, &meta(run.time)).map_err(physics(run.time, 0))?);
         Ok(())
     };
-    let energy_csv = |rows: &[String]| -> Result<()> {
-        let csv = format!("time,kinetic,potential,thermal,total,mass,particles\n{}\n", rows.join("\n"));
-        Ok(treesph_io::write_atomically(&out_dir.join("energy.csv"), csv.as_bytes())?)
+    let energy_csv = |rows: &[Diagnostics]| -> Result<()> {
+        Ok(treesph_io::write_atomically(&out_dir.join("energy.csv"), csv(rows).as_bytes())?)
     };
-    while progress.next_snapshot < snapshot_times.len() && snapshot_times[progress.next_snapshot] <= run.time {
-        write(&run, &mut snapshots)?;
-        progress.next_snapshot += 1;
-    }
+    // The events due at the run's time (a resumed run has done those before it).
+    let events = |run: &DistributedRun<'_, C>, progress: &mut Progress, snapshots: &mut Vec<_>| -> Result<()> {
+        while progress.next_snapshot < snapshot_times.len()
+            && snapshot_times[progress.next_snapshot] <= run.time * (1.0 + 1e-12)
+        {
+            write(run, snapshots)?;
+            progress.next_snapshot += 1;
+        }
+        if progress.profiles.is_none() && profile_time.is_some_and(|t| t <= run.time * (1.0 + 1e-12)) {
+            progress.profiles = Some(radial_profiles(comm, &run.particles, gamma));
+        }
+        Ok(())
+    };
+    events(&run, &mut progress, &mut snapshots)?;
     let checkpoint_every = 60.0 * scene.output.checkpoint_minutes;
     let mut last_checkpoint = Instant::now();
+    let mut bytes_sent = 0u64;
+    let steps_before = progress.steps;
     while run.time < scene.end_time * (1.0 - 1e-12) {
         let mut until = scene.end_time;
         if let Some(&t) = snapshot_times.get(progress.next_snapshot) {
             until = until.min(t);
         }
+        if let (Some(t), None) = (profile_time, &progress.profiles) {
+            until = until.min(t);
+        }
         let dt = run.timestep().min(until - run.time);
-        run.step(dt).map_err(physics(run.time, progress.steps))?;
+        let report = run.step(dt).map_err(physics(run.time, progress.steps))?;
+        bytes_sent += report.bytes_sent;
         progress.steps += 1;
+        progress.dt = dt;
         if run.time - progress.last_row >= scene.output.diagnostics_interval {
-            let (r, total) = row(&run);
-            progress.max_energy_error = progress.max_energy_error.max(((total - progress.e0) / progress.e0).abs());
+            let r = row(&run, &progress, start.elapsed().as_secs_f64());
             progress.rows.push(r);
             progress.last_row = run.time;
         }
-        while progress.next_snapshot < snapshot_times.len()
-            && snapshot_times[progress.next_snapshot] <= run.time * (1.0 + 1e-12)
-        {
-            write(&run, &mut snapshots)?;
-            progress.next_snapshot += 1;
-        }
+        events(&run, &mut progress, &mut snapshots)?;
         // Every rank checkpoints on the same step: rank 0's clock decides.
         let due = rank == 0 && last_checkpoint.elapsed().as_secs_f64() >= checkpoint_every;
         if comm.max_f64(&[if due { 1.0 } else { 0.0 }])[0] > 0.0 {
             run.write_checkpoint(&out_dir.join(CHECKPOINT)).map_err(physics(run.time, progress.steps))?;
+            let saved = Progress {
+                wall_before: progress.wall_before + start.elapsed().as_secs_f64(),
+                updates_before: progress.updates_before + global_updates(&run),
+                ..progress.clone()
+            };
             if rank == 0 {
-                let json = serde_json::to_string(&progress).unwrap_or_default();
+                let json = serde_json::to_string(&saved).unwrap_or_default();
                 treesph_io::write_atomically(&out_dir.join("progress.json"), json.as_bytes())?;
                 energy_csv(&progress.rows)?;
             }
@@ -213,16 +285,32 @@ fn continue_run<C: Communicator + ?Sized>(
         }
     }
     if progress.last_row < run.time {
-        let (r, total) = row(&run);
-        progress.max_energy_error = progress.max_energy_error.max(((total - progress.e0) / progress.e0).abs());
+        let r = row(&run, &progress, start.elapsed().as_secs_f64());
         progress.rows.push(r);
         progress.last_row = run.time;
     }
+    let e0 = progress.rows[0].total;
+    progress.max_energy_error =
+        progress.rows.iter().map(|d| ((d.total - e0) / e0).abs()).fold(progress.max_energy_error, f64::max);
     let particles = run.totals().count;
+    let work = work_table(comm, &run, progress.steps - steps_before, bytes_sent);
     if rank == 0 {
+        let output = Instant::now();
         energy_csv(&progress.rows)?;
+        if scene.output.plots {
+            treesph_plots::energy_plots(out_dir, &scene.name, &progress.rows)?;
+        }
+        if let (Some(p), Some(t)) = (&progress.profiles, profile_time) {
+            treesph_io::write_atomically(&out_dir.join("profiles.csv"), p.to_csv().as_bytes())?;
+            if scene.output.plots {
+                let reference = treesph_problems::evrard::reference_for(&scene.name, t, gamma);
+                treesph_plots::profile_plot(out_dir, p, t, reference.as_ref())?;
+            }
+        }
+        let report = format!("{work}output (rank 0's plots and tables) {:.3} s\n", output.elapsed().as_secs_f64());
+        treesph_io::write_atomically(&out_dir.join("work.txt"), report.as_bytes())?;
         eprintln!(
-            "treesph: `{}` on {ranks} ranks: {} steps to t = {:.4} in {:.1} s, {particles} particles, max |dE/E0| = {:.2e}; energy.csv and {} snapshot sets in {}",
+            "treesph: `{}` on {ranks} ranks: {} steps to t = {:.4} in {:.1} s, {particles} particles, max |dE/E0| = {:.2e}; energy.csv, work.txt and {} snapshot sets in {}",
             scene.name,
             progress.steps,
             run.time,
@@ -238,5 +326,49 @@ fn continue_run<C: Communicator + ?Sized>(
         particles,
         max_energy_error: progress.max_energy_error,
         snapshots,
+        profiles: progress.profiles,
+        rows: progress.rows,
     })
+}
+
+/// The radial profiles of the gas on all ranks: each rank's bin sums, added in rank order.
+/// Collective.
+fn radial_profiles<C: Communicator + ?Sized>(comm: &C, particles: &Particles, gamma: f64) -> RadialProfiles {
+    const BINS: usize = 40;
+    let local = ProfileSums::of(particles, gamma, BINS);
+    let sums = comm.sum_f64(&[local.density.as_slice(), &local.radial_velocity, &local.entropy].concat());
+    let all = ProfileSums {
+        density: sums[..BINS].to_vec(),
+        radial_velocity: sums[BINS..2 * BINS].to_vec(),
+        entropy: sums[2 * BINS..].to_vec(),
+        count: comm.sum_u64(&local.count),
+    };
+    RadialProfiles::from_sums(&all)
+}
+
+/// The serial driver's work table for a run across ranks: each module's time on the slowest
+/// rank, each counter summed over the ranks, then the communication time and volume.
+/// Collective.
+fn work_table<C: Communicator + ?Sized>(comm: &C, run: &DistributedRun<'_, C>, steps: u64, bytes_sent: u64) -> String {
+    let work = run.work();
+    let times: Vec<f64> = Module::ALL.iter().map(|&m| work.elapsed(m).as_secs_f64()).collect();
+    let slowest = comm.max_f64(&times);
+    let counts = comm.sum_u64(&Counter::ALL.map(|c| work.get(c)));
+    let communication = comm.max_f64(&[run.communication_time().as_secs_f64()])[0];
+    let bytes = comm.all_gather_f64(&[bytes_sent as f64]);
+    let mean_bytes = bytes.iter().map(|b| b[0]).sum::<f64>() / (comm.size() as f64 * steps.max(1) as f64);
+    let mut merged = WorkLog::new();
+    for (&module, t) in Module::ALL.iter().zip(slowest) {
+        merged.add_time(module, std::time::Duration::from_secs_f64(t));
+    }
+    for (&counter, n) in Counter::ALL.iter().zip(counts) {
+        merged.count(counter, n);
+    }
+    format!(
+        "{} ranks: module times are the slowest rank's, counters summed over the ranks\n{}\n\
+         communication (exchange, decomposition, ghosts; slowest rank) {communication:.3} s\n\
+         bytes sent per rank per step (mean over ranks and the {steps} steps) {mean_bytes:.0}\n",
+        comm.size(),
+        merged.report()
+    )
 }

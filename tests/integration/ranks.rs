@@ -7,31 +7,41 @@ use treesph::Scene;
 const SCENE: &str = include_str!("../scenes/evrard_ranks.json");
 
 #[test]
-fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_and_one_snapshot_file_per_rank() {
+fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_snapshot_file_per_rank() {
     // The Evrard lattice (1472) to t = 0.1 on 1 and 3 ranks: the same energy curve to 1e-10
     // (the order of sums differs), energy conserved as on one rank, and a snapshot set of one
     // file per rank that reads back whole. Against the serial driver (`Simulation`), which
-    // takes the same steps with the same operations: the final total energy within 1e-12
-    // (measured 8e-16: only the order of sums differs).
+    // takes the same steps with the same operations: every row's energies within 1e-12
+    // (measured 8e-16 for the final total: only the order of sums differs) and the same
+    // particle-updates; the radial profiles at t = 0.05 within 1e-10 (bin means of the same
+    // particles, summed per rank); the serial driver's files, with its energy.csv columns and
+    // its work table's counters.
     let dir = std::env::temp_dir().join(format!("treesph-ranks-{}", std::process::id()));
     let scene = Scene::from_json(SCENE, "evrard_ranks.json").unwrap();
     let one = treesph::ranks::run_on_ranks(&treesph::core::comm::SingleRank, scene.clone(), &dir.join("one")).unwrap();
     let three =
         run_on_threads(3, |comm| treesph::ranks::run_on_ranks(comm, scene.clone(), &dir.join("three")).unwrap());
-    let read = |name: &str| std::fs::read_to_string(dir.join(name).join("energy.csv")).unwrap();
-    let rows = |text: &str| -> Vec<Vec<f64>> {
-        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect()
+    let relative = |a: f64, b: f64| ((a - b) / b).abs();
+    let energies = |d: &treesph::diagnostics::Diagnostics| [d.kinetic, d.thermal, d.potential, d.total];
+    let worst_energy = |a: &[treesph::diagnostics::Diagnostics], b: &[treesph::diagnostics::Diagnostics]| {
+        assert_eq!(a.len(), b.len(), "row counts");
+        let mut worst = 0.0f64;
+        for (x, y) in a.iter().zip(b) {
+            assert_eq!((x.step, x.updates), (y.step, y.updates), "steps and particle-updates at t = {}", x.time);
+            for (p, q) in energies(x).into_iter().zip(energies(y)) {
+                worst = worst.max(relative(p, q));
+            }
+        }
+        worst
     };
-    let (a, b) = (rows(&read("one")), rows(&read("three")));
-    assert_eq!(a.len(), b.len());
-    let worst = a.iter().zip(&b).map(|(x, y)| ((x[4] - y[4]) / y[4]).abs()).fold(0.0, f64::max);
+    let across = worst_energy(&one.rows, &three[0].rows);
     eprintln!(
-        "1 vs 3 ranks: {} rows, total energies differ by {worst:.1e}; max |dE/E0| {:.2e}",
-        a.len(),
+        "1 vs 3 ranks: {} rows, energies differ by {across:.1e}; max |dE/E0| {:.2e}",
+        one.rows.len(),
         one.max_energy_error
     );
-    assert!(worst < 1e-10, "total energies differ by {worst:e}");
-    assert!(three.iter().all(|s| s.steps == one.steps && s.particles == 1472));
+    assert!(across < 1e-10, "energies differ by {across:e}");
+    assert!(three.iter().all(|s| s.steps == one.steps && s.particles == 1472 && s.rows == three[0].rows));
     assert!(one.max_energy_error < 1e-3, "max |dE/E0| = {}", one.max_energy_error);
     // One file per rank, read whole from any of them.
     assert_eq!(three[1].snapshots.len(), 1);
@@ -39,14 +49,39 @@ fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_and_one_snapshot_f
     assert_eq!(snapshot.ids.len(), 1472);
     // The serial driver on the same scene.
     let mut sim = treesph::Simulation::from_scene(scene).unwrap();
-    sim.run(&dir.join("serial"), &mut |_| {}).unwrap();
-    let serial_total = sim.diagnostics.last().unwrap().total;
-    let distributed_total = a.last().unwrap()[4];
-    eprintln!(
-        "serial driver: {} steps, total {serial_total}; distributed {} steps, total {distributed_total}",
-        sim.step, one.steps
-    );
-    assert!(((serial_total - distributed_total) / serial_total).abs() < 1e-12);
+    let summary = sim.run(&dir.join("serial"), &mut |_| {}).unwrap();
+    let serial = worst_energy(&sim.diagnostics, &one.rows);
+    eprintln!("serial driver: {} steps; one rank {} steps; energies differ by {serial:.1e}", sim.step, one.steps);
+    assert!(serial < 1e-12, "serial and distributed energies differ by {serial:e}");
+    let (a, b) = (summary.profiles.unwrap(), three[2].profiles.clone().unwrap());
+    assert_eq!((&a.radius, &a.count), (&b.radius, &b.count), "profile bins");
+    let profile = [(&a.density, &b.density), (&a.radial_velocity, &b.radial_velocity), (&a.entropy, &b.entropy)]
+        .iter()
+        .flat_map(|(x, y)| x.iter().zip(y.iter()).map(|(p, q)| (p - q).abs() / q.abs().max(1e-300)))
+        .fold(0.0, f64::max);
+    eprintln!("profiles at t = 0.05: {} bins, serial and 3 ranks within {profile:.1e}", a.radius.len());
+    assert!(profile < 1e-10, "profiles differ by {profile:e}");
+    // The serial driver's files, energy.csv with its columns, work.txt with its counters.
+    for file in ["energy.csv", "energy.png", "energy_error.png", "profiles.csv", "profiles_t0.05.png", "work.txt"] {
+        assert!(dir.join("three").join(file).is_file(), "{file} missing");
+    }
+    let csv = std::fs::read_to_string(dir.join("three/energy.csv")).unwrap();
+    assert_eq!(csv.lines().next(), Some(treesph::diagnostics::CSV_HEADER));
+    let counter = |file: &std::path::Path, name: &str| -> u64 {
+        let text = std::fs::read_to_string(file).unwrap();
+        let line = text.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no `{name}` in {text}"));
+        line.split_whitespace().last().unwrap().parse().unwrap()
+    };
+    for name in ["particle-updates", "hydro pair interactions"] {
+        let (s, d) = (counter(&dir.join("serial/work.txt"), name), counter(&dir.join("three/work.txt"), name));
+        eprintln!("{name}: serial {s}, 3 ranks {d}");
+        if name == "particle-updates" {
+            assert_eq!(s, d);
+        } else {
+            // Two ranks solve the densities of their first ghost layer too.
+            assert!(d >= s, "{name}: serial {s}, 3 ranks {d}");
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -56,6 +91,11 @@ fn a_scene_the_distributed_run_cannot_run_is_a_clear_error() {
     scene.integrator.timesteps = treesph::integrators::TimestepMode::Individual;
     let e = treesph::ranks::check_supported(&scene).unwrap_err().to_string();
     assert!(e.contains("integrator.timesteps") && e.contains("not supported across ranks"), "{e}");
+    // Images would need every particle on one rank: refused rather than silently not drawn.
+    let mut scene = Scene::from_json(SCENE, "evrard_ranks.json").unwrap();
+    scene.output.column_density = Some(serde_json::from_str(r#"{"times": [0.1], "extent": 1.0}"#).unwrap());
+    let e = treesph::ranks::check_supported(&scene).unwrap_err().to_string();
+    assert!(e.contains("output.column_density") && e.contains("not supported across ranks"), "{e}");
 }
 
 #[test]
@@ -85,15 +125,20 @@ fn a_run_across_ranks_resumes_from_its_checkpoint_bit_for_bit_and_on_another_ran
     run_on_threads(2, |comm| treesph::ranks::resume_on_ranks(comm, &same).unwrap());
     let other = interrupted("other");
     run_on_threads(3, |comm| treesph::ranks::resume_on_ranks(comm, &other).unwrap());
-    let read = |d: &std::path::Path| std::fs::read_to_string(d.join("energy.csv")).unwrap();
+    // energy.csv without its last column, the wall time.
+    let read = |d: &std::path::Path| -> Vec<String> {
+        let text = std::fs::read_to_string(d.join("energy.csv")).unwrap();
+        text.lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect()
+    };
     let straight = read(&dir.join("straight"));
-    assert_eq!(read(&same), straight, "resumed on 2 ranks: energy.csv bit for bit");
-    let rows = |text: &str| -> Vec<Vec<f64>> {
-        text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect()
+    assert_eq!(read(&same), straight, "resumed on 2 ranks: energy.csv bit for bit but for the wall time");
+    let rows = |lines: &[String]| -> Vec<Vec<f64>> {
+        lines.iter().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect()
     };
     let (a, b) = (rows(&straight), rows(&read(&other)));
     assert_eq!(a.len(), b.len());
-    let worst = a.iter().zip(&b).map(|(x, y)| ((x[4] - y[4]) / y[4]).abs()).fold(0.0, f64::max);
+    // Column 7 is the total energy.
+    let worst = a.iter().zip(&b).map(|(x, y)| ((x[7] - y[7]) / y[7]).abs()).fold(0.0, f64::max);
     eprintln!("resumed on 3 ranks: {} rows, totals within {worst:.1e}", a.len());
     assert!(worst < 1e-10);
     std::fs::remove_dir_all(&dir).ok();

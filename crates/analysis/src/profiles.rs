@@ -3,7 +3,7 @@
 use treesph_core::Particles;
 
 /// Binned radial profiles about the origin (logarithmic bins).
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct RadialProfiles {
     /// Bin centres (geometric mean of the edges).
     pub radius: Vec<f64>,
@@ -44,39 +44,88 @@ impl RadialProfiles {
 /// Profiles of the gas particles in `bins` logarithmic shells from r = 0.005 to r = 2; empty
 /// shells are left out. Without gas fields, an empty profile.
 pub fn radial_profiles(particles: &Particles, gamma: f64, bins: usize) -> RadialProfiles {
-    let Some(gas) = &particles.gas else {
-        return RadialProfiles::default();
-    };
-    let (r_min, r_max) = (0.005f64, 2.0f64);
-    let width = (r_max / r_min).ln() / bins as f64;
-    let mut sums = vec![(0.0, 0.0, 0.0, 0usize); bins];
-    for i in 0..gas.len() {
-        let x = particles.positions[i];
-        let r = x.length();
-        if !(r > r_min && r < r_max) {
-            continue;
+    RadialProfiles::from_sums(&ProfileSums::of(particles, gamma, bins))
+}
+
+/// The sums behind [`RadialProfiles`], per bin: Σ ρ, Σ v·r̂, Σ A and the particle count. Sums
+/// over disjoint sets of particles add ([`ProfileSums::add`]), so a run whose particles are
+/// spread over ranks bins each rank's share and adds the ranks' sums.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ProfileSums {
+    /// Σ ρ per bin.
+    pub density: Vec<f64>,
+    /// Σ v·r̂ per bin.
+    pub radial_velocity: Vec<f64>,
+    /// Σ (γ − 1) u / ρ^{γ−1} per bin.
+    pub entropy: Vec<f64>,
+    /// Particles per bin.
+    pub count: Vec<u64>,
+}
+
+/// The bins: `bins` logarithmic bins from r = 0.005 to 2.
+const PROFILE_RANGE: (f64, f64) = (0.005, 2.0);
+
+impl ProfileSums {
+    /// The gas particles' sums (all empty bins without gas).
+    pub fn of(particles: &Particles, gamma: f64, bins: usize) -> Self {
+        let mut sums = ProfileSums {
+            density: vec![0.0; bins],
+            radial_velocity: vec![0.0; bins],
+            entropy: vec![0.0; bins],
+            count: vec![0; bins],
+        };
+        let Some(gas) = &particles.gas else {
+            return sums;
+        };
+        let (r_min, r_max) = PROFILE_RANGE;
+        let width = (r_max / r_min).ln() / bins as f64;
+        let offset = particles.range(treesph_core::Kind::Gas).start;
+        for k in 0..gas.len() {
+            let x = particles.positions[offset + k];
+            let r = x.length();
+            if !(r > r_min && r < r_max) {
+                continue;
+            }
+            let b = (((r / r_min).ln() / width) as usize).min(bins - 1);
+            let rho = gas.density[k];
+            sums.density[b] += rho;
+            sums.radial_velocity[b] += particles.velocities[offset + k].dot(x) / r;
+            sums.entropy[b] += (gamma - 1.0) * gas.internal_energy[k] / rho.powf(gamma - 1.0);
+            sums.count[b] += 1;
         }
-        let k = (((r / r_min).ln() / width) as usize).min(bins - 1);
-        let rho = gas.density[i];
-        let s = &mut sums[k];
-        s.0 += rho;
-        s.1 += particles.velocities[i].dot(x) / r;
-        s.2 += (gamma - 1.0) * gas.internal_energy[i] / rho.powf(gamma - 1.0);
-        s.3 += 1;
+        sums
     }
-    let mut p = RadialProfiles::default();
-    for (k, s) in sums.iter().enumerate() {
-        if s.3 == 0 {
-            continue;
+
+    /// Adds the sums of another set of particles (the same bins).
+    pub fn add(&mut self, other: &ProfileSums) {
+        let add = |a: &mut Vec<f64>, b: &[f64]| a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+        add(&mut self.density, &other.density);
+        add(&mut self.radial_velocity, &other.radial_velocity);
+        add(&mut self.entropy, &other.entropy);
+        self.count.iter_mut().zip(&other.count).for_each(|(x, y)| *x += y);
+    }
+}
+
+impl RadialProfiles {
+    /// The bin means of `sums`, empty bins left out.
+    pub fn from_sums(sums: &ProfileSums) -> Self {
+        let bins = sums.count.len();
+        let (r_min, r_max) = PROFILE_RANGE;
+        let width = (r_max / r_min).ln() / bins as f64;
+        let mut p = RadialProfiles::default();
+        for k in 0..bins {
+            if sums.count[k] == 0 {
+                continue;
+            }
+            let n = sums.count[k] as f64;
+            p.radius.push(r_min * (width * (k as f64 + 0.5)).exp());
+            p.density.push(sums.density[k] / n);
+            p.radial_velocity.push(sums.radial_velocity[k] / n);
+            p.entropy.push(sums.entropy[k] / n);
+            p.count.push(sums.count[k] as usize);
         }
-        let n = s.3 as f64;
-        p.radius.push(r_min * (width * (k as f64 + 0.5)).exp());
-        p.density.push(s.0 / n);
-        p.radial_velocity.push(s.1 / n);
-        p.entropy.push(s.2 / n);
-        p.count.push(s.3);
+        p
     }
-    p
 }
 
 /// How far binned profiles are from a reference solution over a radial range.

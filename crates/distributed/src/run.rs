@@ -4,8 +4,11 @@
 use crate::exchange::exchange_particles;
 use crate::halo::{all_within_guess, gather_halo};
 use glam::DVec3;
+use std::time::Instant;
 use treesph_core::comm::{Collectives, Communicator};
-use treesph_core::{CoreError, GravityFields, HydroInput, HydroScheme, Kind, Particles, Targets, WorkLog};
+use treesph_core::{
+    CoreError, Counter, GravityFields, HydroInput, HydroScheme, Kind, Module, Particles, Targets, WorkLog,
+};
 use treesph_gravity::{add_gravity_distributed, limit_self_gravity_timesteps, GravityParams, Opening};
 use treesph_octree::{morton_order_in_blocks, Octree, TopTree, TopTreeConfig, TreeConfig};
 
@@ -43,6 +46,8 @@ pub struct Totals {
     pub thermal: f64,
     /// Momentum.
     pub momentum: DVec3,
+    /// Σ m x × v (about the origin).
+    pub angular_momentum: DVec3,
     /// Mass.
     pub mass: f64,
     /// Particles.
@@ -83,7 +88,12 @@ pub struct DistributedRun<'c, C: Communicator + ?Sized> {
     pub time: f64,
     /// Each particle's work in the last evaluation (1 before the first).
     costs: Vec<f64>,
+    /// This rank's work log: tree builds, gravity, the SPH loops, the integration, and the
+    /// counters of the serial driver's work table.
     work: WorkLog,
+    /// Wall time this rank spent moving particles between ranks and importing ghosts
+    /// (exchange, decomposition and halo; the gravity walk's exports are in its gravity time).
+    communication: std::time::Duration,
 }
 
 impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
@@ -139,6 +149,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             time: 0.0,
             costs,
             work: WorkLog::default(),
+            communication: std::time::Duration::ZERO,
         };
         if let Some(gas) = &mut run.particles.gas {
             gas.evaluation_interval.fill(0.0);
@@ -148,11 +159,14 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             // Decomposed again, now balanced by the first evaluation's measured work.
             report = run.decompose_and_evaluate()?;
         }
+        // One evaluation's particle-updates, as the serial driver counts its first evaluation
+        // (whose gravity it also takes twice with a relative criterion).
+        run.work.count(Counter::ParticleUpdates, run.particles.len() as u64);
         Ok((run, report))
     }
 
-    /// The communicator.
-    pub(crate) fn comm(&self) -> &'c C {
+    /// The communicator the run is on.
+    pub fn comm(&self) -> &'c C {
         self.comm
     }
 
@@ -205,6 +219,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             time: state.time,
             costs: state.costs,
             work: WorkLog::default(),
+            communication: std::time::Duration::ZERO,
         })
     }
 
@@ -254,7 +269,11 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         if let Some(params) = self.gravity {
             let p = &mut self.particles;
             let config = TreeConfig { leaf_size: params.leaf_size, multipoles: true };
-            let tree = Octree::build_distributed(self.comm, top, &p.positions, Some(&p.masses), config)?;
+            let tree = self.work.time(Module::TreeBuild, |_| {
+                Octree::build_distributed(self.comm, top, &p.positions, Some(&p.masses), config)
+            })?;
+            self.work.count(Counter::TreeBuilds, 1);
+            let gravity_start = Instant::now();
             let gravity = p.gravity.get_or_insert_with(|| GravityFields::new(n));
             let previous =
                 (gravity.acceleration.iter().any(|a| *a != DVec3::ZERO)).then(|| gravity.acceleration.clone());
@@ -272,6 +291,8 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 *c += *k as f64;
             }
             interactions = counts.iter().sum();
+            self.work.add_time(Module::Gravity, gravity_start.elapsed());
+            self.work.count(Counter::GravityInteractions, interactions);
             total.clone_from(&acceleration);
             gravity.acceleration = acceleration;
             gravity.potential = potential;
@@ -281,7 +302,9 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         if let Some(hydro) = &mut self.hydro {
             let mut kappa = 1.25;
             let halo = loop {
+                let halo_start = Instant::now();
                 let mut halo = gather_halo(self.comm, &self.particles, top, kappa)?;
+                self.communication += halo_start.elapsed();
                 let density_targets: Vec<u32> = (0..halo.targets as u32).collect();
                 let targets = &density_targets[..halo.local];
                 let store = &mut halo.store;
@@ -374,6 +397,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         }
         let half = 0.5 * dt;
         let evolve_u = self.hydro.as_ref().is_some_and(|h| h.evolves_internal_energy());
+        let integration_start = Instant::now();
         {
             let p = &mut self.particles;
             let domain = p.domain;
@@ -390,7 +414,11 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         // The particles carry their old rates (`accelerations`, `internal_energy_rate`) to
         // their new owners; everything below is per particle again.
         let sent_before = self.comm.bytes_sent();
+        let mut integration = integration_start.elapsed();
+        let exchange_start = Instant::now();
         let top = self.redistribute()?;
+        self.communication += exchange_start.elapsed();
+        let integration_start = Instant::now();
         let p = &mut self.particles;
         let old_acceleration = p.accelerations.clone();
         for (v, a) in p.velocities.iter_mut().zip(&old_acceleration) {
@@ -408,8 +436,11 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             }
             gas.evaluation_interval.fill(dt);
         }
+        integration += integration_start.elapsed();
         let mut report = self.evaluate(&top)?;
+        self.work.count(Counter::ParticleUpdates, self.particles.len() as u64);
         report.bytes_sent = self.comm.bytes_sent() - sent_before;
+        let integration_start = Instant::now();
         let p = &mut self.particles;
         for ((v, a_new), a_old) in p.velocities.iter_mut().zip(&p.accelerations).zip(&old_acceleration) {
             *v += half * (*a_new - *a_old);
@@ -419,16 +450,32 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 *u = limited(*u_half, du * half);
             }
         }
+        self.work.add_time(Module::Integration, integration + integration_start.elapsed());
         self.time += dt;
         Ok(report)
+    }
+
+    /// This rank's work log since the run was made (or resumed): module times and counters as
+    /// in the serial driver's work table.
+    pub fn work(&self) -> &WorkLog {
+        &self.work
+    }
+
+    /// Wall time this rank has spent in particle exchanges, decompositions and ghost imports.
+    pub fn communication_time(&self) -> std::time::Duration {
+        self.communication
     }
 
     /// Energies, momentum, mass and count over all ranks. Collective.
     pub fn totals(&self) -> Totals {
         let p = &self.particles;
         let potential = p.gravity.as_ref().map_or(&[][..], |g| g.potential.as_slice());
-        let mut local = [0.0; 7];
+        let mut local = [0.0; 10];
         for i in 0..p.len() {
+            let spin = p.masses[i] * p.positions[i].cross(p.velocities[i]);
+            local[7] += spin.x;
+            local[8] += spin.y;
+            local[9] += spin.z;
             local[0] += 0.5 * p.masses[i] * p.velocities[i].length_squared();
             local[1] += 0.5 * p.masses[i] * potential.get(i).copied().unwrap_or(0.0);
             let momentum = p.masses[i] * p.velocities[i];
@@ -448,6 +495,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             potential: total[1],
             thermal: total[2],
             momentum: DVec3::new(total[3], total[4], total[5]),
+            angular_momentum: DVec3::new(total[7], total[8], total[9]),
             mass: total[6],
             count,
         }
