@@ -59,6 +59,9 @@ pub fn check_supported(scene: &Scene) -> Result<()> {
     if scene.external_potential.is_some() {
         return Err(unsupported("external_potential", "an external potential"));
     }
+    if scene.gravity.is_some_and(|g| g.adaptive_softening) {
+        return Err(unsupported("gravity.adaptive_softening", "adaptive softening"));
+    }
     if scene.gravity.is_some_and(|g| g.solver != SolverKind::BarnesHut) {
         return Err(unsupported("gravity.solver", "direct summation"));
     }

@@ -154,3 +154,28 @@ fn the_avx2_and_baseline_builds_of_the_hot_loops_give_the_same_bits() {
     assert_eq!(widest, baseline);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Gas softened by its own smoothing length (`gravity.adaptive_softening`, Price & Monaghan
+/// 2007) through the collapse and bounce (1472 lattice to t = 1.2, 142 steps): energy is
+/// conserved as with the fixed softening ε = 0.01, max |ΔE/E₀| ≤ 2e-3 (measured 6.0e-4; the
+/// fixed-softening scene 6.1e-4). Without the correction term in the SPH force loop the same
+/// run loses 3.45e-2 (measured with a build that dropped it), so the bar is the correction's.
+/// Across ranks the option is refused, and with the classic SPH scheme (no grad-h factors) it
+/// is an error naming the field.
+#[test]
+fn adaptive_softening_conserves_energy_through_the_bounce() {
+    let text = include_str!("../scenes/evrard_adaptive_softening.json");
+    let scene = Scene::from_json(text, "evrard_adaptive_softening.json").unwrap();
+    let dir = std::env::temp_dir().join(format!("treesph-adaptive-softening-{}", std::process::id()));
+    let mut sim = Simulation::from_scene(scene.clone()).unwrap();
+    let summary = sim.run(&dir, &mut |_| {}).unwrap();
+    eprintln!("adaptive softening: {} steps, max |dE/E0| = {:.2e}", summary.steps, summary.max_energy_error);
+    assert!(summary.max_energy_error <= 2e-3, "max |dE/E0| = {:e}", summary.max_energy_error);
+    std::fs::remove_dir_all(&dir).ok();
+    let e = treesph::ranks::check_supported(&scene).unwrap_err().to_string();
+    assert!(e.contains("gravity.adaptive_softening"), "{e}");
+    let mut classic = scene;
+    classic.hydro.as_mut().unwrap().scheme = treesph::hydro::SchemeKind::Classic;
+    let e = classic.validate().unwrap_err().to_string();
+    assert!(e.contains("gravity.adaptive_softening") && e.contains("grad-h"), "{e}");
+}

@@ -285,3 +285,130 @@ fn a_refit_tree_gives_forces_as_accurate_as_a_new_build() {
         assert!(r.p99 <= 1.5 * f.p99, "{label}: refit p99 {:.2e} against a new build's {:.2e}", r.p99, f.p99);
     }
 }
+
+/// Adaptive softening (Price & Monaghan 2007): every particle with its own spline support
+/// (here the Evrard sphere's h ∝ ρ^{-1/3} ∝ r^{1/3}, from 0.02 to 0.15, most pairs inside
+/// someone's kernel), each pair the mean of its two softened forces. Against direct summation
+/// with the same supports the tree must meet the fixed-softening bars of `check_table`
+/// (quadrupole θ = 0.5: p50 < 1e-3, p99 < 4e-3); a walk that used nodes inside a source's
+/// support, or took one side's softening for both, is off by far more. Direct summation of
+/// symmetrised pairs conserves momentum to round-off (Σ m a below 1e-13 of Σ m |a|).
+#[test]
+fn adaptive_softening_tree_matches_direct_summation_and_pairs_stay_symmetric() {
+    use treesph::core::{GravitySolver, Targets, WorkLog};
+    let ic = evrard_random(12_000, 5);
+    let supports: Vec<f64> = ic.positions.iter().map(|p| 0.02 + 0.13 * p.length().cbrt()).collect();
+    let n = ic.positions.len();
+    let solve = |solver: &mut dyn GravitySolver| {
+        solver.set_softening_supports(Some(&supports)).unwrap();
+        let (mut acc, mut pot) = (vec![DVec3::ZERO; n], vec![0.0; n]);
+        let mut work = WorkLog::new();
+        solver.accumulate(&ic.positions, &ic.masses, Targets::All, None, &mut acc, &mut pot, &mut work).unwrap();
+        (acc, pot)
+    };
+    let (exact, exact_potential) = solve(&mut DirectSummation::new(1.0, 0.0));
+    let params = geometric(0.5, MultipoleOrder::Quadrupole, 0.0);
+    let (tree, tree_potential) = solve(&mut treesph::gravity::BarnesHut::new(params));
+    let e = relative_force_errors(&tree, &exact);
+    let potential_error =
+        tree_potential.iter().zip(&exact_potential).map(|(a, b)| ((a - b) / b).abs()).fold(0.0, f64::max);
+    let net: DVec3 = exact.iter().zip(&ic.masses).map(|(a, m)| *m * *a).sum();
+    let scale: f64 = exact.iter().zip(&ic.masses).map(|(a, m)| m * a.length()).sum();
+    eprintln!(
+        "adaptive softening: tree p50 {:.2e} p99 {:.2e} max {:.2e}, potential within {potential_error:.1e}; direct |Σ m a| / Σ m|a| = {:.1e}",
+        e.p50,
+        e.p99,
+        e.max,
+        net.length() / scale
+    );
+    assert!(e.p50 < 1e-3 && e.p99 < 4e-3, "tree with adaptive softening: {e:?}");
+    assert!(net.length() < 1e-13 * scale, "direct sum momentum {:e}", net.length() / scale);
+    // The fixed-softening tree on the same particles is far from this truth: the test sees
+    // the supports.
+    let (fixed, _) = tree_with_count(&ic, &geometric(0.5, MultipoleOrder::Quadrupole, 0.01), None);
+    let off = relative_force_errors(&fixed, &exact);
+    assert!(off.p50 > 10.0 * e.p50, "fixed softening is as close as adaptive: {off:?}");
+    // One pair with different supports: equal and opposite forces, the mean of the two
+    // softened pulls.
+    let pair = [DVec3::ZERO, DVec3::new(0.05, 0.0, 0.0)];
+    let mut direct = DirectSummation::new(1.0, 0.0);
+    direct.set_softening_supports(Some(&[0.2, 0.01])).unwrap();
+    let (a, _) = direct.evaluate(&pair, &[1.0, 1.0]);
+    let expected = 0.5
+        * (treesph::gravity::softened_interaction(1.0, 0.0025, 0.2).0
+            + treesph::gravity::softened_interaction(1.0, 0.0025, 0.01).0)
+        * 0.05;
+    assert!((a[0].x - expected).abs() < 1e-12 * expected && (a[0] + a[1]).length() < 1e-12 * expected);
+}
+
+/// Gravity softened by each particle's own smoothing length is conservative only with Price &
+/// Monaghan's (2007) correction: the force on a particle must be minus the gradient of the
+/// potential energy W = ½ Σ m φ, where moving a particle changes the densities, hence every
+/// h near it, hence the softened potential. Checked by central differences of W (each
+/// displaced configuration with its densities and smoothing lengths solved again, to 1e-12)
+/// on 400 clustered gas particles, at eight particles: the gravity solver's force plus the SPH
+/// loop's correction matches −∇W/m to 1e-6 of |a| (measured 2.5e-9 to 1.7e-8, the central
+/// differences' truncation and round-off at a step of 1e-5 of the sphere's radius); the
+/// gravity force alone misses it by 2.4e-2 to 1.5e-1 (bar: more than 1e-2), so the correction
+/// is what makes the force conservative.
+#[test]
+fn adaptive_softening_forces_are_minus_the_gradient_of_the_potential_energy() {
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+    use treesph::core::{Domain, GasFields, GravitySolver, HydroInput, Targets, WorkLog};
+    use treesph::hydro::{make_scheme, SphParams};
+    let n = 400;
+    let mut rng = StdRng::seed_from_u64(3);
+    let positions: Vec<DVec3> = (0..n)
+        .map(|_| loop {
+            let p = DVec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+            if p.length_squared() < 1.0 {
+                break p * p.length();
+            }
+        })
+        .collect();
+    let masses = vec![1.0 / n as f64; n];
+    let mut params = SphParams::for_kernel(treesph::kernels::KernelKind::CubicSpline);
+    params.h_tolerance = 1e-12;
+    params.neighbours = Some(40.0);
+    params.adaptive_softening_gravity = Some(1.0);
+    // Returns (W, gravity acceleration, SPH acceleration) of a configuration: the SPH loop
+    // with zero velocities and a vanishing internal energy gives the correction alone.
+    let evaluate = |x: &[DVec3]| -> (f64, Vec<DVec3>, Vec<DVec3>) {
+        let mut gas = GasFields::new(vec![1e-12; n], vec![0.3; n]);
+        let velocities = vec![DVec3::ZERO; n];
+        let domain = Domain::open();
+        let input =
+            HydroInput { positions: x, velocities: &velocities, masses: &masses, domain: &domain, timesteps: &[] };
+        let mut scheme = make_scheme(params);
+        let mut work = WorkLog::new();
+        scheme.compute(input, &mut gas, Targets::All, &mut work).unwrap();
+        let mut direct = DirectSummation::new(1.0, 0.0);
+        direct.set_softening_supports(Some(&gas.smoothing_length)).unwrap();
+        let (acc, pot) = direct.evaluate(x, &masses);
+        let w = 0.5 * pot.iter().zip(&masses).map(|(p, m)| p * m).sum::<f64>();
+        (w, acc, gas.acceleration.clone())
+    };
+    let (_, gravity, correction) = evaluate(&positions);
+    let step = 1e-5;
+    let (mut worst, mut worst_without) = (0.0f64, f64::INFINITY);
+    for a in (0..n).step_by(50) {
+        let mut gradient = DVec3::ZERO;
+        for axis in 0..3 {
+            let mut moved = positions.clone();
+            moved[a][axis] += step;
+            let up = evaluate(&moved).0;
+            moved[a][axis] -= 2.0 * step;
+            let down = evaluate(&moved).0;
+            gradient[axis] = (up - down) / (2.0 * step);
+        }
+        let expected = -gradient / masses[a];
+        let scale = expected.length();
+        let with = (gravity[a] + correction[a] - expected).length() / scale;
+        let without = (gravity[a] - expected).length() / scale;
+        eprintln!("particle {a}: |a| {scale:.3e}, with the correction {with:.1e}, without {without:.1e}");
+        worst = worst.max(with);
+        worst_without = worst_without.min(without);
+    }
+    assert!(worst < 1e-6, "force with the correction is {worst:e} from -grad W");
+    assert!(worst_without > 1e-2, "the correction made no measurable difference: {worst_without:e}");
+}

@@ -152,6 +152,11 @@ pub struct GasFields {
     pub acceleration: Vec<DVec3>,
     /// Number of neighbours inside `h` (including the particle itself).
     pub neighbour_count: Vec<u32>,
+    /// `½ G ζ_i / Ω_i`, the factor of the correction force that gravity softened with
+    /// `ε = h` needs for energy conservation (Price & Monaghan 2007; the hydro scheme's force
+    /// loop applies it); 0 without adaptive softening.
+    #[serde(default)]
+    pub softening_correction: Vec<f64>,
 }
 
 /// Sink-particle fields (Bate, Bonnell & Price 1995), per sink.
@@ -218,6 +223,7 @@ impl GasFields {
             neighbour_timesteps: vec![(f64::INFINITY, 0.0); n],
             acceleration: vec![DVec3::ZERO; n],
             neighbour_count: vec![0; n],
+            softening_correction: vec![0.0; n],
         }
     }
 
@@ -248,6 +254,7 @@ impl GasFields {
         permute(&mut self.neighbour_timesteps, order);
         permute(&mut self.acceleration, order);
         permute(&mut self.neighbour_count, order);
+        permute(&mut self.softening_correction, order);
     }
 
     fn append(&mut self, other: GasFields) {
@@ -267,6 +274,7 @@ impl GasFields {
         self.neighbour_timesteps.extend(other.neighbour_timesteps);
         self.acceleration.extend(other.acceleration);
         self.neighbour_count.extend(other.neighbour_count);
+        self.softening_correction.extend(other.softening_correction);
     }
 
     fn retain(&mut self, keep: &[bool]) {
@@ -286,6 +294,7 @@ impl GasFields {
         retain_by(&mut self.neighbour_timesteps, keep);
         retain_by(&mut self.acceleration, keep);
         retain_by(&mut self.neighbour_count, keep);
+        retain_by(&mut self.softening_correction, keep);
     }
 }
 
@@ -310,6 +319,10 @@ impl GravityFields {
 
 /// `v[k] ← v[order[k]]`.
 fn permute<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
+    if v.is_empty() {
+        // A field a checkpoint of an older format did not carry (filled when first computed).
+        return;
+    }
     debug_assert_eq!(v.len(), order.len());
     let permuted: Vec<T> = order.iter().map(|&k| v[k as usize]).collect();
     *v = permuted;
@@ -328,6 +341,9 @@ fn splice_blocks<T>(mine: &mut Vec<T>, theirs: Vec<T>, mine_counts: [usize; 3], 
 
 /// Keeps the entries `k` with `keep[k]`, in their order.
 fn retain_by<T>(v: &mut Vec<T>, keep: &[bool]) {
+    if v.is_empty() {
+        return;
+    }
     debug_assert_eq!(v.len(), keep.len());
     let mut k = 0;
     v.retain(|_| {

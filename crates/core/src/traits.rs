@@ -128,6 +128,18 @@ pub trait GravitySolver: Send {
     /// between calls, must be dropped. The driver's force composition calls this whenever the
     /// particle identifiers' order changes.
     fn particles_rearranged(&mut self) {}
+
+    /// Per-particle softening supports for the following calls (the spline support radius of
+    /// each particle, one per particle of the calls' slices): adaptive softening, where gas is
+    /// softened by its smoothing length (Price & Monaghan 2007) and a pair feels the mean of
+    /// its two softened forces. `None` returns to the solver's fixed softening. The default
+    /// refuses, for solvers that have no per-particle softening.
+    fn set_softening_supports(&mut self, supports: Option<&[f64]>) -> Result<(), CoreError> {
+        match supports {
+            None => Ok(()),
+            Some(_) => Err(CoreError::InvalidInput(format!("{} has no adaptive softening", self.name()))),
+        }
+    }
 }
 
 /// What a hydro scheme reads besides the gas fields: the gas block's common fields.

@@ -23,6 +23,10 @@ pub struct Physics {
     /// The particle identifiers in index order at the last call: when they differ the
     /// particles were reordered, added or removed, and the solvers drop their kept trees.
     layout_ids: Vec<u64>,
+    /// Adaptive softening: the spline support of the particles that are not gas (gas is
+    /// softened by its smoothing length), `None` for the solvers' fixed softening.
+    adaptive_softening: Option<f64>,
+    supports: Vec<f64>,
 }
 
 impl Physics {
@@ -37,7 +41,17 @@ impl Physics {
             gas_targets: Vec::new(),
             tree_targets: Vec::new(),
             layout_ids: Vec::new(),
+            adaptive_softening: None,
+            supports: Vec::new(),
         }
+    }
+
+    /// Softens gas by its smoothing length in the self-gravity solvers, and every other
+    /// particle by the spline support `other_support` (the gravity block's `2.8 ε`). The SPH
+    /// densities then come first in each evaluation, so gravity sees this evaluation's `h`.
+    pub fn with_adaptive_softening(mut self, other_support: Option<f64>) -> Self {
+        self.adaptive_softening = other_support;
+        self
     }
 
     /// Lets every solver keep its tree between evaluations and refit it until more than
@@ -98,6 +112,31 @@ impl Physics {
     pub fn set_previous_gravity(&mut self, has_previous: bool) {
         self.has_previous = has_previous;
     }
+    /// The SPH scheme at the gas targets, its acceleration added to the total.
+    fn hydro_forces(
+        &mut self,
+        particles: &mut Particles,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        if let Some(hydro) = &mut self.hydro {
+            let block = particles.range(Kind::Gas);
+            let gas = particles.gas.as_mut().ok_or_else(|| {
+                CoreError::InvalidInput("a hydro scheme is on but the particles carry no gas fields".into())
+            })?;
+            let gas_targets = below(targets, block.end, &mut self.gas_targets);
+            let input = HydroInput {
+                positions: &particles.positions[block.clone()],
+                velocities: &particles.velocities[block.clone()],
+                masses: &particles.masses[block.clone()],
+                domain: &particles.domain,
+                timesteps: particles.timesteps.get(block.clone()).unwrap_or_default(),
+            };
+            hydro.compute(input, gas, gas_targets, work)?;
+            for_each_target(gas_targets, block.len(), |i| particles.accelerations[i] += gas.acceleration[i]);
+        }
+        Ok(())
+    }
 }
 
 /// The targets below index `end`, as targets of the particles `0..end` (the gas block, or
@@ -135,6 +174,14 @@ impl ForceModel for Physics {
         targets.validate(n)?;
         work.count(treesph_core::Counter::ParticleUpdates, targets.len(n) as u64);
         for_each_target(targets, n, |i| particles.accelerations[i] = DVec3::ZERO);
+        if let Some(other_support) = self.adaptive_softening {
+            // Gravity softened by h needs this evaluation's h: the SPH loops first.
+            self.hydro_forces(particles, targets, work)?;
+            let gas = particles.range(Kind::Gas);
+            let h = particles.gas.as_ref().map(|g| g.smoothing_length.as_slice()).unwrap_or_default();
+            self.supports.clear();
+            self.supports.extend((0..n).map(|i| if gas.contains(&i) { h[i - gas.start] } else { other_support }));
+        }
         if !self.gravity.is_empty() {
             let split = if self.sink_gravity.is_some() { particles.range(Kind::Sink).start } else { n };
             let g = particles.gravity.get_or_insert_with(|| treesph_core::GravityFields::new(n));
@@ -160,6 +207,9 @@ impl ForceModel for Physics {
                 let tree_targets = below(targets, split, &mut self.tree_targets);
                 let previous = if self.has_previous || pass > 0 { Some(&self.previous_gravity[..split]) } else { None };
                 for solver in self.gravity.iter_mut().filter(|s| !s.is_external() && split > 0) {
+                    if self.adaptive_softening.is_some() {
+                        solver.set_softening_supports(Some(&self.supports[..split]))?;
+                    }
                     solver.accumulate(
                         &particles.positions[..split],
                         &particles.masses[..split],
@@ -197,21 +247,8 @@ impl ForceModel for Physics {
             for_each_target(targets, n, |i| particles.accelerations[i] += g.acceleration[i]);
             self.has_previous = true;
         }
-        if let Some(hydro) = &mut self.hydro {
-            let block = particles.range(Kind::Gas);
-            let gas = particles.gas.as_mut().ok_or_else(|| {
-                CoreError::InvalidInput("a hydro scheme is on but the particles carry no gas fields".into())
-            })?;
-            let gas_targets = below(targets, block.end, &mut self.gas_targets);
-            let input = HydroInput {
-                positions: &particles.positions[block.clone()],
-                velocities: &particles.velocities[block.clone()],
-                masses: &particles.masses[block.clone()],
-                domain: &particles.domain,
-                timesteps: particles.timesteps.get(block.clone()).unwrap_or_default(),
-            };
-            hydro.compute(input, gas, gas_targets, work)?;
-            for_each_target(gas_targets, block.len(), |i| particles.accelerations[i] += gas.acceleration[i]);
+        if self.adaptive_softening.is_none() {
+            self.hydro_forces(particles, targets, work)?;
         }
         Ok(())
     }

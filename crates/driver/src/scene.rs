@@ -265,6 +265,16 @@ impl Scene {
         if let Some(h) = &self.hydro {
             block("hydro", h.validate())?;
         }
+        if self.gravity.is_some_and(|g| g.adaptive_softening) {
+            let grad_h = self.hydro.is_some_and(|h| h.scheme == treesph_hydro::SchemeKind::GradH && h.dimensions == 3);
+            if !grad_h {
+                return Err(Error::field(
+                    "gravity.adaptive_softening",
+                    "softens gas by its smoothing length, and its energy-conserving correction needs the \
+                     grad-h SPH scheme in three dimensions: add a hydro block with scheme \"grad-h\"",
+                ));
+            }
+        }
         if let Some(sinks) = &self.sinks {
             block("sinks", sinks.validate())?;
             if self.gravity.is_none() {

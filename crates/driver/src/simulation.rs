@@ -276,7 +276,11 @@ impl Simulation {
         if let Some(p) = scene.external_potential {
             gravity.push(Box::new(ExternalField { potential: p }));
         }
-        let hydro = scene.hydro.map(make_scheme);
+        let adaptive = scene.gravity.filter(|g| g.adaptive_softening);
+        let hydro = scene.hydro.map(|mut params| {
+            params.adaptive_softening_gravity = adaptive.map(|g| g.gravitational_constant);
+            make_scheme(params)
+        });
         let criteria = scene.integrator;
         let mut sources: Vec<Box<dyn SourceTerms>> = Vec::new();
         let sink_gravity = scene.sinks.zip(scene.gravity).map(|(sinks, gravity)| treesph_gravity::SinkGravity {
@@ -298,7 +302,9 @@ impl Simulation {
             };
             sources.push(Box::new(treesph_sinks::SinkParticles::new(params, physics)));
         }
-        let mut physics = Physics::new(gravity, hydro).with_sink_gravity(sink_gravity);
+        let mut physics = Physics::new(gravity, hydro)
+            .with_sink_gravity(sink_gravity)
+            .with_adaptive_softening(adaptive.map(|g| treesph_gravity::SPLINE_SOFTENING_FACTOR * g.softening));
         physics.set_tree_rebuild_fraction(criteria.tree_rebuild_fraction);
         Self {
             scene,

@@ -1,7 +1,7 @@
 //! Barnes–Hut tree gravity (Barnes & Hut 1986) with monopole or quadrupole nodes, the
 //! geometric and the GADGET relative opening criteria, and GADGET-2 spline softening.
 
-use crate::interactions::{evaluate, NodeList, ParticleList, SimdLevel};
+use crate::interactions::{evaluate, evaluate_adaptive, NodeList, ParticleList, SimdLevel};
 use crate::softening::SPLINE_SOFTENING_FACTOR;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -145,6 +145,14 @@ pub struct GravityParams {
     /// η in the gravity timestep `dt = sqrt(2 η ε / |a|)` (GADGET's `ErrTolIntAccuracy`).
     #[serde(default = "default_eta")]
     pub timestep_eta: f64,
+    /// Adaptive softening for gas (Price & Monaghan 2007): each gas particle is softened by
+    /// its own smoothing length (the spline support equals `h`, i.e. ε = h/2.8 in GADGET's
+    /// Plummer-equivalent terms, the same kernel as the density), a pair feels the mean of its
+    /// two softened forces, and the SPH force loop adds the correction that makes the
+    /// softening's change with `h` conserve energy. `softening` then applies to the other
+    /// particles. Needs the grad-h SPH scheme.
+    #[serde(default)]
+    pub adaptive_softening: bool,
 }
 
 impl Default for GravityParams {
@@ -158,6 +166,7 @@ impl Default for GravityParams {
             leaf_size: default_leaf_size(),
             group_size: default_group_size(),
             timestep_eta: default_eta(),
+            adaptive_softening: false,
         }
     }
 }
@@ -235,6 +244,10 @@ pub(crate) struct GroupWalk<'a> {
     pub(crate) tree: &'a Octree,
     pub(crate) params: &'a GravityParams,
     pub(crate) level: SimdLevel,
+    /// Adaptive softening: the tree carries each particle's spline support as its smoothing
+    /// length ([`Octree::set_smoothing_lengths`]), and nodes are opened within the larger of
+    /// the group's and the node's largest support.
+    pub(crate) adaptive: bool,
 }
 
 /// Per-thread scratch lists of a group walk (reused, so the walks allocate nothing once warm).
@@ -242,6 +255,8 @@ pub(crate) struct GroupWalk<'a> {
 pub(crate) struct Scratch {
     pub(crate) particles: ParticleList,
     pub(crate) nodes: NodeList,
+    /// The particle list's supports (adaptive softening only).
+    pub(crate) supports: Vec<f64>,
 }
 
 impl GroupWalk<'_> {
@@ -251,6 +266,7 @@ impl GroupWalk<'_> {
     fn collect(&self, group: usize, min_previous_acceleration: f64, scratch: &mut Scratch) -> usize {
         scratch.particles.clear();
         scratch.nodes.clear();
+        scratch.supports.clear();
         let own = &self.tree.nodes()[group];
         let (box_centre, box_half) = (own.box_centre, own.box_half);
         let everything = 0..self.tree.node_count();
@@ -281,7 +297,18 @@ impl GroupWalk<'_> {
         let all_moments = tree.moments();
         let positions = tree.slot_positions();
         let masses = tree.slot_masses();
-        let support = SPLINE_SOFTENING_FACTOR * params.softening;
+        let mut support = SPLINE_SOFTENING_FACTOR * params.softening;
+        let (slot_supports, node_supports) = if self.adaptive {
+            let slots = tree.slot_smoothing_lengths();
+            if group < nodes.len() {
+                let own = &nodes[group];
+                support =
+                    slots[own.first as usize..(own.first + own.count) as usize].iter().copied().fold(0.0, f64::max);
+            }
+            (slots, tree.node_max_smoothing_lengths())
+        } else {
+            (&[][..], &[][..])
+        };
         let support2 = support * support;
         let quadrupole = params.order == MultipoleOrder::Quadrupole;
         let (theta2, relative_bound) = match params.opening {
@@ -310,6 +337,11 @@ impl GroupWalk<'_> {
                 for s in node.first as usize..(node.first + node.count) as usize {
                     scratch.particles.push(positions[s], masses[s]);
                 }
+                if self.adaptive {
+                    scratch
+                        .supports
+                        .extend_from_slice(&slot_supports[node.first as usize..(node.first + node.count) as usize]);
+                }
                 n = node.next as usize;
                 continue;
             }
@@ -325,8 +357,12 @@ impl GroupWalk<'_> {
             let side = moments.cube_side;
             // GADGET-2's guard: open if any target may lie within 1.2× the node's cube.
             let inside = ((box_centre - moments.cube_centre).abs() - box_half).max_element() < 0.6 * side;
+            // Softened pairs are summed particle by particle: a node is used whole only beyond
+            // the softening of the group's targets and of its own particles.
+            let softened_reach2 =
+                if self.adaptive { support2.max(node_supports[n] * node_supports[n]) } else { support2 };
             let accept = !inside
-                && r2 > support2
+                && r2 > softened_reach2
                 && side * side < theta2 * r2
                 && match relative_bound {
                     None => true,
@@ -386,7 +422,12 @@ impl TreeGravity for Octree {
         // Which slots are targets.
         let is_target = target_slots(self, targets);
         let targeted = |s: usize| is_target.as_ref().is_none_or(|m| m[s]);
-        let walk = GroupWalk { tree: self, params, level: SimdLevel::detected() };
+        let adaptive = params.adaptive_softening;
+        assert!(
+            !adaptive || self.slot_smoothing_lengths().len() == self.len(),
+            "adaptive softening needs the supports set on the tree"
+        );
+        let walk = GroupWalk { tree: self, params, level: SimdLevel::detected(), adaptive };
         let support = SPLINE_SOFTENING_FACTOR * params.softening;
         let quadrupole = params.order == MultipoleOrder::Quadrupole;
         // Results in slot order, one contiguous range per group.
@@ -418,15 +459,28 @@ impl TreeGravity for Octree {
                     continue;
                 }
                 let point = self.slot_positions()[s];
-                let (a, p) = evaluate(
-                    walk.level,
-                    point,
-                    Some(own_start + k),
-                    support,
-                    &scratch.particles,
-                    &scratch.nodes,
-                    quadrupole,
-                );
+                let (a, p) = if adaptive {
+                    evaluate_adaptive(
+                        walk.level,
+                        point,
+                        Some(own_start + k),
+                        self.slot_smoothing_lengths()[s],
+                        &scratch.particles,
+                        &scratch.supports,
+                        &scratch.nodes,
+                        quadrupole,
+                    )
+                } else {
+                    evaluate(
+                        walk.level,
+                        point,
+                        Some(own_start + k),
+                        support,
+                        &scratch.particles,
+                        &scratch.nodes,
+                        quadrupole,
+                    )
+                };
                 out[k] = (a, p, interactions);
             }
         });
@@ -453,12 +507,14 @@ pub struct BarnesHut {
     /// Parameters.
     pub params: GravityParams,
     tree: ReusedTree,
+    /// Per-particle spline supports (adaptive softening), set before each call.
+    supports: Option<Vec<f64>>,
 }
 
 impl BarnesHut {
     /// A solver with the given parameters (validated on each call).
     pub fn new(params: GravityParams) -> Self {
-        Self { params, tree: ReusedTree::new(0.0) }
+        Self { params, tree: ReusedTree::new(0.0), supports: None }
     }
 }
 
@@ -480,11 +536,18 @@ impl GravitySolver for BarnesHut {
         self.params.validate().map_err(|e| CoreError::from(e.within("gravity")))?;
         let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: true };
         let target_count = targets.len(positions.len());
-        let (tree, update) =
+        let (mut tree, update) =
             work.time(Module::TreeBuild, |_| self.tree.acquire(positions, Some(masses), config, target_count))?;
         work.count(if update == TreeUpdate::Built { Counter::TreeBuilds } else { Counter::TreeRefits }, 1);
         work.count(Counter::MultipoleNodes, tree.node_count() as u64);
-        let params = self.params;
+        let mut params = self.params;
+        params.adaptive_softening = self.supports.is_some();
+        if let Some(supports) = &self.supports {
+            if supports.len() != positions.len() {
+                return Err(CoreError::InvalidInput("one softening support per particle is needed".into()));
+            }
+            work.time(Module::TreeBuild, |_| tree.set_smoothing_lengths(supports));
+        }
         let interactions = work.time(Module::Gravity, |_| {
             tree.add_gravity(&params, targets, previous_acceleration, acceleration, potential)
         });
@@ -512,5 +575,10 @@ impl GravitySolver for BarnesHut {
 
     fn uses_previous_acceleration(&self) -> bool {
         matches!(self.params.opening, Opening::Relative { .. })
+    }
+
+    fn set_softening_supports(&mut self, supports: Option<&[f64]>) -> Result<(), CoreError> {
+        self.supports = crate::direct::checked_supports(supports)?;
+        Ok(())
     }
 }

@@ -1,13 +1,13 @@
 //! Direct summation: the exact O(N²) reference for tree gravity, and the right choice for
 //! small N.
 
-use crate::softening::{softened_interaction, SPLINE_SOFTENING_FACTOR};
+use crate::softening::{adaptive_interaction, softened_interaction, SPLINE_SOFTENING_FACTOR};
 use glam::DVec3;
 use rayon::prelude::*;
 use treesph_core::{CoreError, Counter, GravitySolver, Module, Particles, Targets, WorkLog};
 
 /// Direct-summation self-gravity with the same GADGET-2 spline softening as the tree.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct DirectSummation {
     /// Gravitational constant.
     pub gravitational_constant: f64,
@@ -15,12 +15,14 @@ pub struct DirectSummation {
     pub softening: f64,
     /// η in the gravity timestep `Δt = √(2 η ε / |a|)`.
     pub timestep_eta: f64,
+    /// Per-particle spline supports (adaptive softening), replacing `2.8 ε` when set.
+    supports: Option<Vec<f64>>,
 }
 
 impl DirectSummation {
     /// A solver with constant `g` and softening `softening` (timestep η = 0.025).
     pub fn new(gravitational_constant: f64, softening: f64) -> Self {
-        Self { gravitational_constant, softening, timestep_eta: 0.025 }
+        Self { gravitational_constant, softening, timestep_eta: 0.025, supports: None }
     }
 
     /// Acceleration and potential at every particle (no accumulation), for tests.
@@ -48,10 +50,15 @@ impl DirectSummation {
                 for (j, (&xj, &mj)) in positions.iter().zip(masses).enumerate() {
                     let dx = xi - xj;
                     let r2 = dx.length_squared();
-                    if j == i || (r2 == 0.0 && support == 0.0) {
+                    let (s_i, s_j) = self.supports.as_ref().map_or((support, support), |s| (s[i], s[j]));
+                    if j == i || (r2 == 0.0 && s_i.min(s_j) == 0.0) {
                         continue;
                     }
-                    let (gf, phi) = softened_interaction(mj, r2, support);
+                    let (gf, phi) = if self.supports.is_some() {
+                        adaptive_interaction(mj, r2, s_i, s_j)
+                    } else {
+                        softened_interaction(mj, r2, support)
+                    };
                     acc -= gf * dx;
                     pot += phi;
                 }
@@ -82,6 +89,9 @@ impl GravitySolver for DirectSummation {
         if let Some(i) = positions.iter().position(|p| !p.is_finite()) {
             return Err(CoreError::NonFinite { field: "position", particle: i });
         }
+        if self.supports.as_ref().is_some_and(|s| s.len() != positions.len()) {
+            return Err(CoreError::InvalidInput("one softening support per particle is needed".into()));
+        }
         let (acc, pot) = work.time(Module::Gravity, |_| self.evaluate_targets(positions, masses, targets));
         for (k, (a, p)) in acc.into_iter().zip(pot).enumerate() {
             let i = targets.get(k);
@@ -96,4 +106,18 @@ impl GravitySolver for DirectSummation {
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
         crate::softening::limit_self_gravity_timesteps(particles, self.timestep_eta, self.softening, limits);
     }
+
+    fn set_softening_supports(&mut self, supports: Option<&[f64]>) -> Result<(), CoreError> {
+        self.supports = checked_supports(supports)?;
+        Ok(())
+    }
+}
+
+/// `supports` copied, after checking each is finite and non-negative.
+pub(crate) fn checked_supports(supports: Option<&[f64]>) -> Result<Option<Vec<f64>>, CoreError> {
+    let Some(s) = supports else { return Ok(None) };
+    if let Some(i) = s.iter().position(|h| !(h.is_finite() && *h >= 0.0)) {
+        return Err(CoreError::InvalidInput(format!("softening support {} of particle {i} is out of range", s[i])));
+    }
+    Ok(Some(s.to_vec()))
 }

@@ -45,7 +45,7 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
     let order = tree.order();
     let nodes = tree.nodes();
     let is_target = target_slots(tree, targets).unwrap_or_else(|| vec![true; tree.len()]);
-    let walk = GroupWalk { tree, params, level: SimdLevel::detected() };
+    let walk = GroupWalk { tree, params, level: SimdLevel::detected(), adaptive: false };
     let support = SPLINE_SOFTENING_FACTOR * params.softening;
     let quadrupole = params.order == MultipoleOrder::Quadrupole;
     let a_old = |s: usize| previous_acceleration.map_or(0.0, |a| a[order[s] as usize].length());

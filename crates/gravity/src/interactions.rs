@@ -18,7 +18,7 @@
 //! `TREESPH_SIMD=reference|baseline|avx2|avx512` in the environment forces a path (for
 //! benchmarks); a path the CPU lacks falls back to the widest it has.
 
-use crate::softening::softened_interaction;
+use crate::softening::{adaptive_interaction, softened_interaction};
 use glam::DVec3;
 use std::sync::OnceLock;
 
@@ -174,6 +174,39 @@ pub fn evaluate(
         #[cfg(not(target_arch = "x86_64"))]
         _ => lanes(point, skip, support, particles, nodes, quadrupole),
     }
+}
+
+/// [`evaluate`] with adaptive softening: source `k` of `particles` has its own spline support
+/// `supports[k]` and the target `support`, and each pair is [`adaptive_interaction`] (the
+/// mean of the two softened interactions). The particle sum is the plain sequential loop; the
+/// nodes (accepted only beyond both supports, so Newtonian) go through [`evaluate`].
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn evaluate_adaptive(
+    level: SimdLevel,
+    point: DVec3,
+    skip: Option<usize>,
+    support: f64,
+    particles: &ParticleList,
+    supports: &[f64],
+    nodes: &NodeList,
+    quadrupole: bool,
+) -> (DVec3, f64) {
+    let skip = skip.unwrap_or(usize::MAX);
+    let mut acc = DVec3::ZERO;
+    let mut pot = 0.0;
+    for (k, &source_support) in supports.iter().enumerate().take(particles.len()) {
+        let dx = point - DVec3::new(particles.x[k], particles.y[k], particles.z[k]);
+        let r2 = dx.length_squared();
+        if k == skip || (r2 == 0.0 && support.min(source_support) == 0.0) {
+            continue;
+        }
+        let (g, phi) = adaptive_interaction(particles.mass[k], r2, support, source_support);
+        acc -= g * dx;
+        pot += phi;
+    }
+    let (node_acc, node_pot) = evaluate(level, point, None, 0.0, &ParticleList::default(), nodes, quadrupole);
+    (acc + node_acc, pot + node_pot)
 }
 
 #[cfg(target_arch = "x86_64")]

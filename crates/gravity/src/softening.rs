@@ -31,34 +31,22 @@ pub fn limit_self_gravity_timesteps(particles: &Particles, eta: f64, softening: 
     }
 }
 
-/// Softened interaction with a point mass `m` at separation `r`: returns `(g, φ)` such that
-/// the acceleration is `−g · (x_target − x_source)` and the potential is `φ`, both without the
-/// factor `G`. `softening_support = 2.8 ε`; zero support means pure Newtonian.
-///
-/// `r = 0` with non-zero support gives the finite central values (`g = 0` direction-wise is
-/// handled by the zero separation vector); with zero support the caller must exclude `r = 0`.
+pub use treesph_kernels::softening::softened_interaction;
+
+/// The softened interaction of a pair with their own supports `s_i`, `s_j` (adaptive
+/// softening): the mean of the two spline-softened interactions (Price & Monaghan 2007, eq. 13:
+/// the symmetrised potential `½[φ(r, h_i) + φ(r, h_j)]`, so that the pair's forces are equal
+/// and opposite), Newtonian beyond both supports. Returns `(g, φ)` as
+/// [`softened_interaction`] does.
 #[inline(always)]
-pub fn softened_interaction(m: f64, r2: f64, softening_support: f64) -> (f64, f64) {
-    let h = softening_support;
-    if r2 >= h * h {
-        let inv_r = 1.0 / r2.sqrt();
-        let inv_r3 = inv_r * inv_r * inv_r;
-        return (m * inv_r3, -m * inv_r);
+pub fn adaptive_interaction(m: f64, r2: f64, support_i: f64, support_j: f64) -> (f64, f64) {
+    let reach = support_i.max(support_j);
+    if r2 >= reach * reach {
+        return softened_interaction(m, r2, 0.0);
     }
-    let inv_h = 1.0 / h;
-    let inv_h3 = inv_h * inv_h * inv_h;
-    let r = r2.sqrt();
-    let u = r * inv_h;
-    let u2 = u * u;
-    if u < 0.5 {
-        let g = m * inv_h3 * (32.0 / 3.0 + u2 * (32.0 * u - 38.4));
-        let phi = m * inv_h * (-2.8 + u2 * (16.0 / 3.0 + u2 * (6.4 * u - 9.6)));
-        (g, phi)
-    } else {
-        let g = m * inv_h3 * (64.0 / 3.0 - 48.0 * u + 38.4 * u2 - 32.0 / 3.0 * u2 * u - 1.0 / (15.0 * u2 * u));
-        let phi = m * inv_h * (-3.2 + 1.0 / (15.0 * u) + u2 * (32.0 / 3.0 + u * (-16.0 + u * (9.6 - 32.0 / 15.0 * u))));
-        (g, phi)
-    }
+    let (g_i, phi_i) = softened_interaction(m, r2, support_i);
+    let (g_j, phi_j) = softened_interaction(m, r2, support_j);
+    (0.5 * (g_i + g_j), 0.5 * (phi_i + phi_j))
 }
 
 #[cfg(test)]

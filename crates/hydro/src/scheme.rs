@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use treesph_core::{
     positive, CoreError, Counter, Domain, FieldError, GasFields, HydroInput, HydroScheme, Module, Targets, WorkLog,
 };
+use treesph_kernels::softening::potential_derivative_wrt_support;
 use treesph_kernels::{with_kernel, InDimensions, Kernel, KernelKind};
 use treesph_octree::{Octree, ReusedTree, TreeConfig, TreeUpdate};
 
@@ -76,6 +77,12 @@ pub struct SphParams {
     /// C_a in the acceleration step dt = C_a sqrt(h / (2 |a|)) (Phantom's C_force).
     #[serde(default = "default_acceleration_factor")]
     pub acceleration_factor: f64,
+    /// The gravitational constant G when self-gravity softens gas by its smoothing length
+    /// (the gravity block's `adaptive_softening`, which the driver copies here; not a field of
+    /// the hydro block): the force loop then adds Price & Monaghan's (2007) correction for the
+    /// softening's change with h. `None`: no correction.
+    #[serde(skip)]
+    pub adaptive_softening_gravity: Option<f64>,
 }
 
 fn default_h_tolerance() -> f64 {
@@ -109,6 +116,7 @@ impl SphParams {
             leaf_size: default_leaf_size(),
             courant: default_courant(),
             acceleration_factor: default_acceleration_factor(),
+            adaptive_softening_gravity: None,
         }
     }
 
@@ -157,6 +165,12 @@ impl SphParams {
             return Err(FieldError::new("leaf_size", "must be at least 1"));
         }
         positive("courant", self.courant)?;
+        if self.adaptive_softening_gravity.is_some() && (self.scheme != SchemeKind::GradH || self.dimensions != 3) {
+            return Err(FieldError::new(
+                "scheme",
+                "adaptive gravitational softening (its correction term needs the grad-h factors) needs the grad-h scheme in three dimensions",
+            ));
+        }
         positive("acceleration_factor", self.acceleration_factor)
     }
 }
@@ -223,6 +237,9 @@ pub struct ForceInput {
     pub internal_energy: f64,
     /// Pressure (for the conduction signal speed).
     pub pressure: f64,
+    /// `½ G ζ / Ω` of adaptive softening (0 without it): the correction force enters like the
+    /// grad-h pressure term, with the opposite sign of a pressure (Price & Monaghan 2007).
+    pub softening_correction: f64,
     /// Current time step (individual steps; ∞ when steps are global), for the limiter.
     pub timestep: f64,
 }
@@ -291,7 +308,13 @@ impl PairForce for GradH {
         let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, inv_r);
         let g_mean = 0.5 * (g_i + g_j);
         let vdx = v_ij.dot(dx);
-        let acc = -j.mass * (i.pressure_term * g_i + j.pressure_term * g_j + pi_ij * g_mean) * dx;
+        // Adaptive softening's correction force (Price & Monaghan 2007) has the form of the
+        // grad-h pressure term and does no thermal work, so it enters the acceleration only.
+        let acc = -j.mass
+            * ((i.pressure_term + i.softening_correction) * g_i
+                + (j.pressure_term + j.softening_correction) * g_j
+                + pi_ij * g_mean)
+            * dx;
         let conduction = viscosity.conduction_factor(
             i.internal_energy,
             j.internal_energy,
@@ -391,6 +414,8 @@ struct DensityOutput {
     curl: f64,
     neighbour_count: u32,
     walks: u32,
+    /// `Σ_j m_j ∂φ(r_ij, h_i)/∂h_i` (without G) for adaptive softening's ζ_i; 0 without it.
+    softening_sum: f64,
 }
 
 impl<K: Kernel, F: PairForce> Sph<K, F> {
@@ -403,6 +428,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
     ) -> Result<Vec<DensityOutput>, CoreError> {
         let kernel = self.kernel;
         let params = self.params.density();
+        let softening_correction = self.params.adaptive_softening_gravity.is_some();
         (0..targets.len(input.positions.len()))
             .into_par_iter()
             .with_min_len(32)
@@ -443,6 +469,15 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                         // bracket falls below 0.2 (a particle nearly alone in its kernel, where
                         // ∂ρ/∂h ≈ −dρ/h and the factor would blow up). The same f_i enters the
                         // momentum and energy equations, so the energy identity holds either way.
+                        // Adaptive softening: Σ_j m_j ∂φ(r_ij, h_i)/∂h_i over the particles inside
+                        // h_i (beyond it φ does not depend on h_i), self excluded as in the
+                        // potential energy (Price & Monaghan 2007, ζ_i without ∂h/∂ρ).
+                        let mut softening_sum = 0.0;
+                        if softening_correction {
+                            for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
+                                softening_sum += potential_derivative_wrt_support(nb.mass, nb.distance2, h);
+                            }
+                        }
                         let d = kernel.dimensions() as f64;
                         let bracket = 1.0 + h / (d * rho) * sol.density_derivative;
                         let omega = if F::GRAD_H && !sol.capped && bracket >= 0.2 { bracket } else { 1.0 };
@@ -457,6 +492,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                             curl: curl.length() / (omega * rho),
                             neighbour_count: sol.neighbour_count,
                             walks: sol.walks,
+                            softening_sum,
                         })
                     })
                 },
@@ -490,6 +526,10 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         density_targets.validate(n)?;
         if n == 0 || density_targets.is_empty(n) {
             return Ok(());
+        }
+        if gas.softening_correction.len() != n {
+            // Gas fields from a checkpoint of an older format.
+            gas.softening_correction.resize(n, 0.0);
         }
         let config = TreeConfig { leaf_size: self.params.leaf_size, multipoles: false };
         let target_count = density_targets.len(n);
@@ -526,6 +566,11 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                 c,
                 gas.max_signal_velocity[i],
             );
+            // ½ G ζ_i / Ω_i with ζ_i = (∂h/∂ρ) Σ_j m_j ∂φ_ij/∂h_i and ∂h/∂ρ = −h/(dρ) (h ∝ ρ^{−1/d}).
+            gas.softening_correction[i] = self.params.adaptive_softening_gravity.map_or(0.0, |g| {
+                let zeta = -d.smoothing_length / (self.kernel.dimensions() as f64 * d.density) * d.softening_sum;
+                0.5 * g * zeta * d.grad_h_factor
+            });
             walks += d.walks as u64;
             pairs += d.neighbour_count as u64;
         }
@@ -551,6 +596,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                 * if viscosity.alpha > 0.0 { gas.viscosity_alpha[i] / viscosity.alpha } else { 0.0 },
             internal_energy: gas.internal_energy[i],
             pressure: gas.pressure[i],
+            softening_correction: gas.softening_correction[i],
             timestep: input.timesteps.get(i).copied().unwrap_or(f64::INFINITY),
         }));
         let kernel = self.kernel;

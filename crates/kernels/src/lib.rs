@@ -36,6 +36,7 @@
 //! The neighbour number becomes `N_ngb = V_d h^d n` (V₁ = 2, V₂ = π, V₃ = 4π/3).
 #![warn(missing_docs)]
 
+pub mod softening;
 use std::f64::consts::PI;
 
 /// A 3D SPH smoothing kernel with compact support `h` (the support radius).

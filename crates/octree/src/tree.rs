@@ -208,6 +208,17 @@ impl Octree {
         &self.masses
     }
 
+    /// Smoothing lengths in slot order (empty before [`Octree::set_smoothing_lengths`]).
+    pub fn slot_smoothing_lengths(&self) -> &[f64] {
+        &self.smoothing_lengths
+    }
+
+    /// Each node's largest smoothing length (same indices as [`Octree::nodes`]; empty before
+    /// [`Octree::set_smoothing_lengths`]).
+    pub fn node_max_smoothing_lengths(&self) -> &[f64] {
+        &self.max_smoothing_length
+    }
+
     /// Records smoothing lengths (caller's order) and each node's maximum, needed by the
     /// symmetric neighbour query `r < max(h_i, h_j)`. Cost O(N + nodes).
     pub fn set_smoothing_lengths(&mut self, smoothing_lengths: &[f64]) {
