@@ -178,8 +178,9 @@ pub fn evaluate(
 
 /// [`evaluate`] with adaptive softening: source `k` of `particles` has its own spline support
 /// `supports[k]` and the target `support`, and each pair is [`adaptive_interaction`] (the
-/// mean of the two softened interactions). The particle sum is the plain sequential loop; the
-/// nodes (accepted only beyond both supports, so Newtonian) go through [`evaluate`].
+/// mean of the two softened interactions). The same paths as [`evaluate`]: the sequential
+/// reference, and lane-structured loops compiled for each instruction set, which agree with
+/// each other to the bit and with the reference to round-off.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 pub fn evaluate_adaptive(
@@ -192,21 +193,140 @@ pub fn evaluate_adaptive(
     nodes: &NodeList,
     quadrupole: bool,
 ) -> (DVec3, f64) {
+    assert_eq!(supports.len(), particles.len(), "one support per source particle");
     let skip = skip.unwrap_or(usize::MAX);
+    let (particle_acc, particle_pot) = match level {
+        SimdLevel::Reference => adaptive_reference(point, skip, support, particles, supports),
+        SimdLevel::Baseline => adaptive_lanes(point, skip, support, particles, supports),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as in `evaluate`: chosen only when the CPU reports AVX2.
+        SimdLevel::Avx2 => unsafe { adaptive_lanes_avx2(point, skip, support, particles, supports) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above, for AVX-512F.
+        SimdLevel::Avx512 => unsafe { adaptive_lanes_avx512(point, skip, support, particles, supports) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => adaptive_lanes(point, skip, support, particles, supports),
+    };
+    // The nodes lie beyond every support (the walk's acceptance), so they are Newtonian.
+    let (node_acc, node_pot) = evaluate(level, point, None, 0.0, &ParticleList::default(), nodes, quadrupole);
+    (particle_acc + node_acc, particle_pot + node_pot)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn adaptive_lanes_avx2(p: DVec3, skip: usize, h: f64, s: &ParticleList, sup: &[f64]) -> (DVec3, f64) {
+    adaptive_lanes(p, skip, h, s, sup)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn adaptive_lanes_avx512(p: DVec3, skip: usize, h: f64, s: &ParticleList, sup: &[f64]) -> (DVec3, f64) {
+    adaptive_lanes(p, skip, h, s, sup)
+}
+
+/// The adaptive reference: each source in turn with [`adaptive_interaction`].
+fn adaptive_reference(point: DVec3, skip: usize, support: f64, s: &ParticleList, supports: &[f64]) -> (DVec3, f64) {
     let mut acc = DVec3::ZERO;
     let mut pot = 0.0;
-    for (k, &source_support) in supports.iter().enumerate().take(particles.len()) {
-        let dx = point - DVec3::new(particles.x[k], particles.y[k], particles.z[k]);
+    for (k, &source_support) in supports.iter().enumerate() {
+        let dx = point - DVec3::new(s.x[k], s.y[k], s.z[k]);
         let r2 = dx.length_squared();
         if k == skip || (r2 == 0.0 && support.min(source_support) == 0.0) {
             continue;
         }
-        let (g, phi) = adaptive_interaction(particles.mass[k], r2, support, source_support);
+        let (g, phi) = adaptive_interaction(s.mass[k], r2, support, source_support);
         acc -= g * dx;
         pot += phi;
     }
-    let (node_acc, node_pot) = evaluate(level, point, None, 0.0, &ParticleList::default(), nodes, quadrupole);
-    (acc + node_acc, pot + node_pot)
+    (acc, pot)
+}
+
+/// Lane-structured adaptive sums: chunks of [`LANES`] sources; a chunk with no lane inside
+/// either support is summed as Newtonian lanes, any other takes both softened branches per
+/// lane and selects (the target's support `h`, the source's `s_j`), as [`particle_chunk`]
+/// does for one support.
+#[inline(always)]
+fn adaptive_lanes(point: DVec3, skip: usize, h: f64, s: &ParticleList, supports: &[f64]) -> (DVec3, f64) {
+    let mut acc = [[0.0f64; LANES]; 4];
+    let len = s.len();
+    let chunks = len.div_ceil(LANES);
+    for c in 0..chunks {
+        let base = c * LANES;
+        let count = (len - base).min(LANES);
+        // Missing tail lanes sit at the target with no mass and the target's support: the
+        // softened branch gives them exactly zero.
+        let fill = |v: &[f64], pad: f64| -> [f64; LANES] {
+            let mut out = [pad; LANES];
+            out[..count].copy_from_slice(&v[base..base + count]);
+            out
+        };
+        let (x, y, z, m) = (fill(&s.x, point.x), fill(&s.y, point.y), fill(&s.z, point.z), fill(&s.mass, 0.0));
+        let sj = fill(supports, h);
+        let skip_lane = skip.wrapping_sub(base);
+        let mut dx = [0.0; LANES];
+        let mut dy = [0.0; LANES];
+        let mut dz = [0.0; LANES];
+        let mut r2 = [0.0; LANES];
+        let mut margin = [0.0; LANES];
+        for l in 0..LANES {
+            dx[l] = point.x - x[l];
+            dy[l] = point.y - y[l];
+            dz[l] = point.z - z[l];
+            r2[l] = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
+            let reach = h.max(sj[l]);
+            margin[l] = r2[l] - reach * reach;
+        }
+        let nearest = margin.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let closest = r2.iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        if skip_lane < LANES || nearest < 0.0 || closest == 0.0 {
+            // Written as passes over lane arrays (each a plain loop the compiler vectorises):
+            // through per-lane tuples it ran scalar.
+            let mut r = [0.0; LANES];
+            let mut inv_r = [0.0; LANES];
+            let mut newton = [0.0; LANES];
+            let mut newton_phi = [0.0; LANES];
+            for l in 0..LANES {
+                r[l] = r2[l].sqrt();
+                inv_r[l] = 1.0 / r[l];
+                newton[l] = m[l] * inv_r[l] * inv_r[l] * inv_r[l];
+                newton_phi[l] = -m[l] * inv_r[l];
+            }
+            // Σ over the two supports (the target's, the source's) of the softened or the
+            // Newtonian interaction, halved below: the mean of `adaptive_interaction`.
+            let mut g = [0.0; LANES];
+            let mut phi = [0.0; LANES];
+            for side in [[h; LANES], sj] {
+                for l in 0..LANES {
+                    let support = side[l];
+                    let inv_support = if support > 0.0 { 1.0 / support } else { 0.0 };
+                    let (gs, ps) = softened_lane(m[l], r[l], inv_r[l], support, inv_support);
+                    let inside = r2[l] < support * support;
+                    g[l] += if inside { gs } else { newton[l] };
+                    phi[l] += if inside { ps } else { newton_phi[l] };
+                }
+            }
+            for l in 0..LANES {
+                let excluded = l == skip_lane || (r2[l] == 0.0 && h.min(sj[l]) == 0.0);
+                let g = if excluded { 0.0 } else { 0.5 * g[l] };
+                let phi = if excluded { 0.0 } else { 0.5 * phi[l] };
+                acc[0][l] -= g * dx[l];
+                acc[1][l] -= g * dy[l];
+                acc[2][l] -= g * dz[l];
+                acc[3][l] += phi;
+            }
+        } else {
+            for l in 0..LANES {
+                let inv_r = 1.0 / r2[l].sqrt();
+                let g = m[l] * inv_r * inv_r * inv_r;
+                acc[0][l] -= g * dx[l];
+                acc[1][l] -= g * dy[l];
+                acc[2][l] -= g * dz[l];
+                acc[3][l] -= m[l] * inv_r;
+            }
+        }
+    }
+    let sum = |v: &[f64; LANES]| v.iter().fold(0.0, |t, &x| t + x);
+    (DVec3::new(sum(&acc[0]), sum(&acc[1]), sum(&acc[2])), sum(&acc[3]))
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -517,6 +637,57 @@ mod tests {
                             None => first = Some((a, p)),
                             Some(f) => assert_eq!(f, (a, p), "{level:?} differs from the baseline path"),
                         }
+                    }
+                }
+            }
+        }
+    }
+    #[test]
+    fn every_adaptive_simd_path_agrees_with_the_reference_to_round_off_and_with_each_other_exactly() {
+        // As the fixed-softening test, with a support per source drawn from 0 (Newtonian) to
+        // 0.2 (most of the list inside it) and targets of supports 0, 0.028 and 0.2; the bound
+        // is the same 1e-13 of the sum of magnitudes.
+        let levels = SimdLevel::available();
+        for (seed, n_particles, n_nodes) in [(1, 0, 0), (2, 1, 3), (3, 7, 8), (4, 8, 9), (5, 17, 31), (6, 64, 100)] {
+            let (mut particles, nodes) = lists(seed, n_particles, n_nodes);
+            let mut rng = StdRng::seed_from_u64(seed + 100);
+            let supports: Vec<f64> =
+                (0..n_particles).map(|k| if k % 5 == 4 { 0.0 } else { rng.gen_range(0.005..0.2) }).collect();
+            let point = if n_particles > 0 {
+                DVec3::new(particles.x[0], particles.y[0], particles.z[0])
+            } else {
+                DVec3::new(0.01, 0.0, 0.0)
+            };
+            if n_particles > 2 {
+                particles.x[2] = point.x;
+                particles.y[2] = point.y;
+                particles.z[2] = point.z;
+            }
+            for support in [0.0, 0.028, 0.2] {
+                let skip = (n_particles > 0).then_some(0);
+                let (a_ref, p_ref) =
+                    evaluate_adaptive(SimdLevel::Reference, point, skip, support, &particles, &supports, &nodes, true);
+                assert!(a_ref.is_finite() && p_ref.is_finite());
+                let mut scale = 1e-300;
+                for (k, &source_support) in supports.iter().enumerate() {
+                    let r = (point - DVec3::new(particles.x[k], particles.y[k], particles.z[k])).length();
+                    if r > 0.0 {
+                        scale += particles.mass[k] / r.max(support.max(source_support) / 2.8).powi(2);
+                    }
+                }
+                for k in 0..nodes.len() {
+                    let c = &nodes.monopoles;
+                    scale += c.mass[k] / (point - DVec3::new(c.x[k], c.y[k], c.z[k])).length_squared();
+                }
+                let mut first: Option<(DVec3, f64)> = None;
+                for &level in &levels[1..] {
+                    let (a, p) = evaluate_adaptive(level, point, skip, support, &particles, &supports, &nodes, true);
+                    let da = (a - a_ref).length() / scale;
+                    assert!(da < 1e-13, "{level:?}, n = {n_particles}/{n_nodes}, support {support}: {da:e}");
+                    assert!((p - p_ref).abs() <= 1e-13 * p_ref.abs().max(1e-300), "{level:?}: {p} vs {p_ref}");
+                    match first {
+                        None => first = Some((a, p)),
+                        Some(f) => assert_eq!(f, (a, p), "{level:?} differs from the baseline path"),
                     }
                 }
             }
