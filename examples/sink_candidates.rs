@@ -40,6 +40,7 @@ fn report(snapshot: &str, scene_path: &str, count: usize) -> Result<(), String> 
     let physics = SinkPhysics {
         gravitational_constant: gravity.gravitational_constant,
         softening: gravity.softening,
+        adaptive_softening: gravity.adaptive_softening,
         thermal: if evolves_u { ThermalEnergy::Specific } else { ThermalEnergy::FromPressure },
     };
     let mut sim = Simulation::from_scene(scene).map_err(|e| e.to_string())?;

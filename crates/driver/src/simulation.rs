@@ -294,6 +294,7 @@ impl Simulation {
             let physics = treesph_sinks::SinkPhysics {
                 gravitational_constant: gravity.gravitational_constant,
                 softening: gravity.softening,
+                adaptive_softening: gravity.adaptive_softening,
                 thermal: if evolves_u {
                     treesph_sinks::ThermalEnergy::Specific
                 } else {

@@ -37,4 +37,6 @@ pub use direct::DirectSummation;
 pub use distributed::add_gravity_distributed;
 pub use external::{ExternalField, ExternalPotential};
 pub use point_masses::SinkGravity;
-pub use softening::{limit_self_gravity_timesteps, softened_interaction, SPLINE_SOFTENING_FACTOR};
+pub use softening::{
+    adaptive_interaction, limit_self_gravity_timesteps, softened_interaction, SPLINE_SOFTENING_FACTOR,
+};

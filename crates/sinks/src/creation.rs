@@ -3,7 +3,7 @@
 use crate::SinkParams;
 use glam::DVec3;
 use treesph_core::{Kind, Particles};
-use treesph_gravity::{softened_interaction, SPLINE_SOFTENING_FACTOR};
+use treesph_gravity::{adaptive_interaction, softened_interaction, SPLINE_SOFTENING_FACTOR};
 
 /// Why a candidate did not become a sink, in the order the tests are applied.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -66,6 +66,10 @@ pub struct SinkPhysics {
     pub gravitational_constant: f64,
     /// Plummer-equivalent softening ε of the gravity solver (0: Newtonian).
     pub softening: f64,
+    /// The gravity solver softens gas by its smoothing length (adaptive softening): a pair of
+    /// clump members then has the mean of the potentials softened by their two h, as the
+    /// forces they feel (`softening` is then unused here, the clump being gas).
+    pub adaptive_softening: bool,
     /// Thermal energy measure.
     pub thermal: ThermalEnergy,
 }
@@ -195,10 +199,16 @@ pub fn measure_clump(particles: &Particles, c: usize, physics: &SinkPhysics) -> 
     }
     e.rotational = rotation.length();
     let support = SPLINE_SOFTENING_FACTOR * physics.softening;
+    let gas_start = particles.range(Kind::Gas).start;
     for (a, &j) in members.iter().enumerate() {
         for &k in &members[a + 1..] {
             let r2 = domain.separation(particles.positions[j], particles.positions[k]).length_squared();
-            let (_, phi) = softened_interaction(particles.masses[k], r2, support);
+            let (_, phi) = if physics.adaptive_softening {
+                let h_of = |i: usize| gas.smoothing_length[i - gas_start];
+                adaptive_interaction(particles.masses[k], r2, h_of(j), h_of(k))
+            } else {
+                softened_interaction(particles.masses[k], r2, support)
+            };
             e.potential += physics.gravitational_constant * particles.masses[j] * phi;
         }
     }

@@ -44,8 +44,12 @@ fn params(accretion_radius: f64) -> SinkParams {
     }
 }
 
-const NEWTONIAN: SinkPhysics =
-    SinkPhysics { gravitational_constant: 1.0, softening: 0.0, thermal: ThermalEnergy::Specific };
+const NEWTONIAN: SinkPhysics = SinkPhysics {
+    gravitational_constant: 1.0,
+    softening: 0.0,
+    adaptive_softening: false,
+    thermal: ThermalEnergy::Specific,
+};
 
 /// Phantom's `test_accretion` case 1: a sink of mass 10 at (1, 1, 1) moving at −40 in each
 /// component swallows two gas particles of mass 5 at (5, 5, 5) with velocities (40, 40, −10)
@@ -357,4 +361,35 @@ fn sinks_merge_when_close_and_bound_conserving_mass_momentum_and_angular_momentu
     // Off by default.
     let mut p = make();
     assert_eq!(SinkParticles::new(params(0.01), NEWTONIAN).merge(&mut p, 1.0), 0);
+}
+
+/// With adaptive softening the clump's binding energy is measured with the potentials the
+/// clump feels: each pair's mean of the two potentials softened by the members' smoothing
+/// lengths. Against direct summation with those supports over the clump alone (the
+/// gravity crate's reference): equal to 1e-12; the fixed-softening measure differs by more
+/// than 1 % here, so the test sees the option.
+#[test]
+fn clump_energy_with_adaptive_softening_uses_the_members_smoothing_lengths() {
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+    let mut rng = StdRng::seed_from_u64(8);
+    let n = 30;
+    let positions: Vec<DVec3> = (0..n)
+        .map(|k| if k == 0 { DVec3::ZERO } else { 0.05 * DVec3::new(rng.gen(), rng.gen(), rng.gen()) - 0.025 })
+        .collect();
+    let masses: Vec<f64> = (0..n).map(|_| rng.gen_range(0.5..1.5) / n as f64).collect();
+    let h: Vec<f64> = (0..n).map(|k| if k == 0 { 0.2 } else { rng.gen_range(0.02..0.08) }).collect();
+    let mut particles = Particles::with_kinds(positions.clone(), vec![DVec3::ZERO; n], masses.clone(), [n, 0, 0]);
+    particles.gas = Some(treesph_core::GasFields::new(vec![1.0; n], h.clone()));
+    let adaptive = SinkPhysics { adaptive_softening: true, softening: 0.001, ..NEWTONIAN };
+    let clump = crate::creation::measure_clump(&particles, 0, &adaptive);
+    assert_eq!(clump.members.len(), n);
+    let mut direct = treesph_gravity::DirectSummation::new(1.0, 0.0);
+    treesph_core::GravitySolver::set_softening_supports(&mut direct, Some(&h)).unwrap();
+    let (_, phi) = direct.evaluate(&positions, &masses);
+    let expected = 0.5 * phi.iter().zip(&masses).map(|(p, m)| p * m).sum::<f64>();
+    let got = clump.energies.potential;
+    assert!(((got - expected) / expected).abs() < 1e-12, "{got} against {expected}");
+    let fixed = crate::creation::measure_clump(&particles, 0, &SinkPhysics { adaptive_softening: false, ..adaptive });
+    let differs = ((fixed.energies.potential - got) / got).abs();
+    assert!(differs > 0.01, "fixed and adaptive softening measure the same energy ({differs:e})");
 }
