@@ -232,3 +232,31 @@ fn isothermal_gas_conserves_kinetic_plus_compression_energy() {
     assert!(k_max - k_min > 0.5 * k_max, "the wave must trade K for compression energy: K in [{k_min}, {k_max}]");
     assert!(swing < 0.02 * (k_max - k_min), "max |E - E0| = {swing:e} against K's swing {:e}", k_max - k_min);
 }
+
+/// Adaptive softening with individual steps (the Evrard lattice, gas softened by h, to
+/// t = 0.2): the SPH loops before gravity, the per-particle supports in the tree walk and the
+/// correction term keep results bit-identical on 1 and 2 threads.
+#[test]
+fn adaptive_softening_with_individual_steps_does_not_depend_on_the_thread_count() {
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| {
+            let mut scene = treesph::Scene::from_json(
+                include_str!("../scenes/evrard_adaptive_softening.json"),
+                "evrard_adaptive_softening.json",
+            )
+            .unwrap();
+            scene.integrator.timesteps = TimestepMode::Individual;
+            scene.end_time = 0.2;
+            let mut sim = treesph::Simulation::from_scene(scene).unwrap();
+            let dir = std::env::temp_dir().join(format!("treesph-adaptive-threads-{}-{threads}", std::process::id()));
+            let summary = sim.run(&dir, &mut |_| {}).unwrap();
+            std::fs::remove_dir_all(&dir).ok();
+            eprintln!("{threads} threads: max |dE/E0| = {:.2e}", summary.max_energy_error);
+            (
+                sim.diagnostics.iter().map(|d| (d.total, d.momentum, d.updates)).collect::<Vec<_>>(),
+                sim.particles.positions,
+            )
+        })
+    };
+    assert_eq!(run(1), run(2));
+}
