@@ -565,10 +565,11 @@ impl GravitySolver for BarnesHut {
     }
 
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
-        crate::softening::limit_self_gravity_timesteps(
+        crate::softening::limit_timesteps_on_lengths(
             particles,
             self.params.timestep_eta,
             self.params.softening,
+            self.supports.is_some(),
             limits,
         );
     }

@@ -104,7 +104,8 @@ impl GravitySolver for DirectSummation {
     }
 
     fn limit_timesteps(&self, particles: &Particles, limits: &mut [f64]) {
-        crate::softening::limit_self_gravity_timesteps(particles, self.timestep_eta, self.softening, limits);
+        let adaptive = self.supports.is_some();
+        crate::softening::limit_timesteps_on_lengths(particles, self.timestep_eta, self.softening, adaptive, limits);
     }
 
     fn set_softening_supports(&mut self, supports: Option<&[f64]>) -> Result<(), CoreError> {

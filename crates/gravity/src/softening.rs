@@ -18,12 +18,24 @@ pub const SPLINE_SOFTENING_FACTOR: f64 = 2.8;
 /// scale, and gas keeps a gravity step when ε = 0. A particle with `ℓ = 0` (a collisionless one
 /// in Newtonian gravity) gets no limit here; the driver refuses that combination.
 pub fn limit_self_gravity_timesteps(particles: &Particles, eta: f64, softening: f64, limits: &mut [f64]) {
+    limit_timesteps_on_lengths(particles, eta, softening, false, limits)
+}
+
+/// [`limit_self_gravity_timesteps`] where `adaptive` says whether gas is softened by its own
+/// smoothing length: its length is then `h/2.8` alone (ε applies to the other particles only).
+pub(crate) fn limit_timesteps_on_lengths(
+    particles: &Particles,
+    eta: f64,
+    softening: f64,
+    adaptive: bool,
+    limits: &mut [f64],
+) {
     let gas = particles.range(Kind::Gas);
     let smoothing = particles.gas.as_ref().map(|g| g.smoothing_length.as_slice()).unwrap_or_default();
     for (i, (dt, a)) in limits.iter_mut().zip(&particles.accelerations).enumerate() {
         let kernel_length =
             if gas.contains(&i) { smoothing.get(i).map_or(0.0, |h| h / SPLINE_SOFTENING_FACTOR) } else { 0.0 };
-        let length = softening.max(kernel_length);
+        let length = if adaptive && gas.contains(&i) { kernel_length } else { softening.max(kernel_length) };
         let a = a.length();
         if length > 0.0 && a > 0.0 {
             *dt = dt.min((2.0 * eta * length / a).sqrt());
@@ -78,6 +90,13 @@ mod tests {
         assert!((newtonian[0] - expected(0.1)).abs() < 1e-15);
         assert!((newtonian[1] - expected(0.001)).abs() < 1e-15);
         assert_eq!(newtonian[2], f64::INFINITY);
+        // Gas softened by its own h (adaptive softening): h/2.8 alone, even below ε; the
+        // collisionless particle keeps ε.
+        let mut adaptive = vec![f64::INFINITY; 3];
+        limit_timesteps_on_lengths(&particles, 0.025, 0.01, true, &mut adaptive);
+        assert!((adaptive[0] - expected(0.1)).abs() < 1e-15);
+        assert!((adaptive[1] - expected(0.001)).abs() < 1e-15);
+        assert!((adaptive[2] - expected(0.01)).abs() < 1e-15);
     }
 
     #[test]
