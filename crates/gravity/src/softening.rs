@@ -46,9 +46,9 @@ pub(crate) fn limit_timesteps_on_lengths(
 pub use treesph_kernels::softening::softened_interaction;
 
 /// The softened interaction of a pair with their own supports `s_i`, `s_j` (adaptive
-/// softening): the mean of the two spline-softened interactions (Price & Monaghan 2007, eq. 13:
-/// the symmetrised potential `½[φ(r, h_i) + φ(r, h_j)]`, so that the pair's forces are equal
-/// and opposite), Newtonian beyond both supports. Returns `(g, φ)` as
+/// softening): the mean of the two spline-softened interactions (Price & Monaghan 2007's
+/// symmetrised potential `½[φ(r, h_i) + φ(r, h_j)]`, so that the pair's forces are equal and
+/// opposite), Newtonian beyond both supports. Returns `(g, φ)` as
 /// [`softened_interaction`] does.
 #[inline(always)]
 pub fn adaptive_interaction(m: f64, r2: f64, support_i: f64, support_j: f64) -> (f64, f64) {
