@@ -337,7 +337,7 @@ fn continue_run<C: Communicator + ?Sized>(
 /// The radial profiles of the gas on all ranks: each rank's bin sums, added in rank order.
 /// Collective.
 fn radial_profiles<C: Communicator + ?Sized>(comm: &C, particles: &Particles, gamma: f64) -> RadialProfiles {
-    const BINS: usize = 40;
+    const BINS: usize = treesph_analysis::profiles::PROFILE_BINS;
     let local = ProfileSums::of(particles, gamma, BINS);
     let sums = comm.sum_f64(&[local.density.as_slice(), &local.radial_velocity, &local.entropy].concat());
     let all = ProfileSums {
@@ -358,8 +358,7 @@ fn work_table<C: Communicator + ?Sized>(comm: &C, run: &DistributedRun<'_, C>, s
     let slowest = comm.max_f64(&times);
     let counts = comm.sum_u64(&Counter::ALL.map(|c| work.get(c)));
     let communication = comm.max_f64(&[run.communication_time().as_secs_f64()])[0];
-    let bytes = comm.all_gather_f64(&[bytes_sent as f64]);
-    let mean_bytes = bytes.iter().map(|b| b[0]).sum::<f64>() / (comm.size() as f64 * steps.max(1) as f64);
+    let mean_bytes = comm.sum_f64(&[bytes_sent as f64])[0] / (comm.size() as f64 * steps.max(1) as f64);
     let mut merged = WorkLog::new();
     for (&module, t) in Module::ALL.iter().zip(slowest) {
         merged.add_time(module, std::time::Duration::from_secs_f64(t));

@@ -65,6 +65,9 @@ pub struct ProfileSums {
 /// The bins: `bins` logarithmic bins from r = 0.005 to 2.
 const PROFILE_RANGE: (f64, f64) = (0.005, 2.0);
 
+/// The number of bins the run outputs use (`profiles.csv` of a run, on one rank or many).
+pub const PROFILE_BINS: usize = 40;
+
 impl ProfileSums {
     /// The gas particles' sums (all empty bins without gas).
     pub fn of(particles: &Particles, gamma: f64, bins: usize) -> Self {

@@ -707,7 +707,11 @@ impl Simulation {
                 }
             }
             if self.scene.output.profile_time.is_some_and(|p| (p - t).abs() <= 1e-12 * t.max(1.0)) {
-                profiles = Some(treesph_analysis::profiles::radial_profiles(&self.particles, self.gamma(), 40));
+                profiles = Some(treesph_analysis::profiles::radial_profiles(
+                    &self.particles,
+                    self.gamma(),
+                    treesph_analysis::profiles::PROFILE_BINS,
+                ));
             }
             self.work.add_time(Module::Output, start.elapsed());
         }

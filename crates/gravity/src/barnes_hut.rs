@@ -579,7 +579,6 @@ impl GravitySolver for BarnesHut {
     }
 
     fn set_softening_supports(&mut self, supports: Option<&[f64]>) -> Result<(), CoreError> {
-        self.supports = crate::direct::checked_supports(supports)?;
-        Ok(())
+        crate::direct::store_supports(&mut self.supports, supports)
     }
 }

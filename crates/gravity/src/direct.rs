@@ -109,16 +109,22 @@ impl GravitySolver for DirectSummation {
     }
 
     fn set_softening_supports(&mut self, supports: Option<&[f64]>) -> Result<(), CoreError> {
-        self.supports = checked_supports(supports)?;
-        Ok(())
+        store_supports(&mut self.supports, supports)
     }
 }
 
-/// `supports` copied, after checking each is finite and non-negative.
-pub(crate) fn checked_supports(supports: Option<&[f64]>) -> Result<Option<Vec<f64>>, CoreError> {
-    let Some(s) = supports else { return Ok(None) };
+/// Copies `supports` into `stored` (reusing its allocation: the driver sets them at every
+/// evaluation), after checking each is finite and non-negative; `None` clears it.
+pub(crate) fn store_supports(stored: &mut Option<Vec<f64>>, supports: Option<&[f64]>) -> Result<(), CoreError> {
+    let Some(s) = supports else {
+        *stored = None;
+        return Ok(());
+    };
     if let Some(i) = s.iter().position(|h| !(h.is_finite() && *h >= 0.0)) {
         return Err(CoreError::InvalidInput(format!("softening support {} of particle {i} is out of range", s[i])));
     }
-    Ok(Some(s.to_vec()))
+    let buffer = stored.get_or_insert_with(Vec::new);
+    buffer.clear();
+    buffer.extend_from_slice(s);
+    Ok(())
 }

@@ -584,6 +584,38 @@ mod tests {
         (particles, nodes)
     }
 
+    /// The target: the first source (so that it skips itself), with the third source moved
+    /// onto it (a coincident source that is not the target); a point off the sources for an
+    /// empty list.
+    fn target_with_a_coincident_source(particles: &mut ParticleList) -> DVec3 {
+        let n = particles.len();
+        let point =
+            if n > 0 { DVec3::new(particles.x[0], particles.y[0], particles.z[0]) } else { DVec3::new(0.01, 0.0, 0.0) };
+        if n > 2 {
+            particles.x[2] = point.x;
+            particles.y[2] = point.y;
+            particles.z[2] = point.z;
+        }
+        point
+    }
+
+    /// Σ m / max(r, softening)² over the sources (`support(k)`: the larger support of pair k)
+    /// and nodes: the scale the round-off bounds are relative to.
+    fn magnitude(point: DVec3, particles: &ParticleList, support: impl Fn(usize) -> f64, nodes: &NodeList) -> f64 {
+        let mut magnitude = 0.0;
+        for k in 0..particles.len() {
+            let r = (point - DVec3::new(particles.x[k], particles.y[k], particles.z[k])).length();
+            if r > 0.0 {
+                magnitude += particles.mass[k] / r.max(support(k) / 2.8).powi(2);
+            }
+        }
+        for k in 0..nodes.len() {
+            let c = &nodes.monopoles;
+            magnitude += c.mass[k] / (point - DVec3::new(c.x[k], c.y[k], c.z[k])).length_squared();
+        }
+        magnitude.max(1e-300)
+    }
+
     #[test]
     fn every_simd_path_agrees_with_the_reference_to_round_off_and_with_each_other_exactly() {
         // Lists of every length around the chunk size, with sources inside and outside the
@@ -596,37 +628,13 @@ mod tests {
         assert!(levels.contains(&SimdLevel::Baseline));
         for (seed, n_particles, n_nodes) in [(1, 0, 0), (2, 1, 3), (3, 7, 8), (4, 8, 9), (5, 17, 31), (6, 64, 100)] {
             let (mut particles, nodes) = lists(seed, n_particles, n_nodes);
-            let point = if n_particles > 0 {
-                DVec3::new(particles.x[0], particles.y[0], particles.z[0])
-            } else {
-                DVec3::new(0.01, 0.0, 0.0)
-            };
-            if n_particles > 2 {
-                // A source coincident with the target (not the target itself).
-                particles.x[2] = point.x;
-                particles.y[2] = point.y;
-                particles.z[2] = point.z;
-            }
+            let point = target_with_a_coincident_source(&mut particles);
             for support in [0.0, 0.028, 0.2] {
                 for quad in [false, true] {
                     let skip = (n_particles > 0).then_some(0);
                     let (a_ref, p_ref) = evaluate(SimdLevel::Reference, point, skip, support, &particles, &nodes, quad);
                     assert!(a_ref.is_finite() && p_ref.is_finite());
-                    let scale = {
-                        let mut magnitude = 0.0;
-                        for k in 0..particles.len() {
-                            let r = (point - DVec3::new(particles.x[k], particles.y[k], particles.z[k])).length();
-                            if r > 0.0 {
-                                magnitude += particles.mass[k] / r.max(support / 2.8).powi(2);
-                            }
-                        }
-                        for k in 0..nodes.len() {
-                            let c = &nodes.monopoles;
-                            let r = (point - DVec3::new(c.x[k], c.y[k], c.z[k])).length();
-                            magnitude += c.mass[k] / (r * r);
-                        }
-                        magnitude.max(1e-300)
-                    };
+                    let scale = magnitude(point, &particles, |_| support, &nodes);
                     let mut first: Option<(DVec3, f64)> = None;
                     for &level in &levels[1..] {
                         let (a, p) = evaluate(level, point, skip, support, &particles, &nodes, quad);
@@ -653,32 +661,13 @@ mod tests {
             let mut rng = StdRng::seed_from_u64(seed + 100);
             let supports: Vec<f64> =
                 (0..n_particles).map(|k| if k % 5 == 4 { 0.0 } else { rng.gen_range(0.005..0.2) }).collect();
-            let point = if n_particles > 0 {
-                DVec3::new(particles.x[0], particles.y[0], particles.z[0])
-            } else {
-                DVec3::new(0.01, 0.0, 0.0)
-            };
-            if n_particles > 2 {
-                particles.x[2] = point.x;
-                particles.y[2] = point.y;
-                particles.z[2] = point.z;
-            }
+            let point = target_with_a_coincident_source(&mut particles);
             for support in [0.0, 0.028, 0.2] {
                 let skip = (n_particles > 0).then_some(0);
                 let (a_ref, p_ref) =
                     evaluate_adaptive(SimdLevel::Reference, point, skip, support, &particles, &supports, &nodes, true);
                 assert!(a_ref.is_finite() && p_ref.is_finite());
-                let mut scale = 1e-300;
-                for (k, &source_support) in supports.iter().enumerate() {
-                    let r = (point - DVec3::new(particles.x[k], particles.y[k], particles.z[k])).length();
-                    if r > 0.0 {
-                        scale += particles.mass[k] / r.max(support.max(source_support) / 2.8).powi(2);
-                    }
-                }
-                for k in 0..nodes.len() {
-                    let c = &nodes.monopoles;
-                    scale += c.mass[k] / (point - DVec3::new(c.x[k], c.y[k], c.z[k])).length_squared();
-                }
+                let scale = magnitude(point, &particles, |k| support.max(supports[k]), &nodes);
                 let mut first: Option<(DVec3, f64)> = None;
                 for &level in &levels[1..] {
                     let (a, p) = evaluate_adaptive(level, point, skip, support, &particles, &supports, &nodes, true);

@@ -200,11 +200,11 @@ pub fn measure_clump(particles: &Particles, c: usize, physics: &SinkPhysics) -> 
     e.rotational = rotation.length();
     let support = SPLINE_SOFTENING_FACTOR * physics.softening;
     let gas_start = particles.range(Kind::Gas).start;
+    let h_of = |i: usize| gas.smoothing_length[i - gas_start];
     for (a, &j) in members.iter().enumerate() {
         for &k in &members[a + 1..] {
             let r2 = domain.separation(particles.positions[j], particles.positions[k]).length_squared();
             let (_, phi) = if physics.adaptive_softening {
-                let h_of = |i: usize| gas.smoothing_length[i - gas_start];
                 adaptive_interaction(particles.masses[k], r2, h_of(j), h_of(k))
             } else {
                 softened_interaction(particles.masses[k], r2, support)

@@ -254,7 +254,11 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64], rebuild_fract
         // core, 0.02 < r < 0.08, where the time integration matters most).
         let profile = if end >= PPM_TIME {
             sim.advance_to(PPM_TIME, &mut |_| {})?;
-            let profiles = treesph_analysis::profiles::radial_profiles(&sim.particles, 5.0 / 3.0, 40);
+            let profiles = treesph_analysis::profiles::radial_profiles(
+                &sim.particles,
+                5.0 / 3.0,
+                treesph_analysis::profiles::PROFILE_BINS,
+            );
             let reference = treesph_problems::evrard::ppm_reference(5.0 / 3.0);
             Some(treesph_analysis::profiles::deviation_from_reference(&profiles, &reference, 0.02, 0.08))
         } else {
