@@ -1,8 +1,9 @@
 //! `treesph run` across ranks: a scene run by `treesph_distributed::DistributedRun`.
 //!
 //! What a distributed run supports today, and the scene is checked for: Barnes–Hut self-gravity
-//! and/or SPH on the global step (`integrator.timesteps = "global"`), no sinks, no external
-//! potential. Every rank builds the scene's initial conditions (they are deterministic), keeps a
+//! and/or SPH on the global step or on individual time steps without the neighbour limiter
+//! (`integrator.limiter = false`; the trees are built at every sync point, whatever
+//! `integrator.tree_rebuild_fraction` says), no sinks, no external potential. Every rank builds the scene's initial conditions (they are deterministic), keeps a
 //! strided share, and the first evaluation moves the particles to their owners. Rank 0 writes
 //! what the serial driver writes, from values reduced over the ranks: `energy.csv` (the same
 //! columns), `energy.png` and `energy_error.png`, `profiles.csv` and its plot at
@@ -50,8 +51,11 @@ fn unsupported(field: &str, what: &str) -> Error {
 /// Checks that a distributed run can run `scene`.
 pub fn check_supported(scene: &Scene) -> Result<()> {
     scene.validate()?;
-    if scene.integrator.timesteps != TimestepMode::Global {
-        return Err(unsupported("integrator.timesteps", "individual time steps"));
+    if scene.integrator.timesteps == TimestepMode::Individual && scene.integrator.limiter {
+        return Err(Error::field(
+            "integrator.limiter",
+            "the neighbour timestep limiter is not supported across ranks yet (it would wake other ranks' particles): set it false, or run on one rank",
+        ));
     }
     if scene.sinks.is_some() {
         return Err(unsupported("sinks", "sink particles"));
@@ -259,11 +263,19 @@ fn continue_run<C: Communicator + ?Sized>(
         if let (Some(t), None) = (profile_time, &progress.profiles) {
             until = until.min(t);
         }
-        let dt = run.timestep().min(until - run.time);
-        let report = run.step(dt).map_err(physics(run.time, progress.steps))?;
+        let (syncs, shortest, report) = if scene.integrator.timesteps == TimestepMode::Individual {
+            // A macro step of the largest step, as the serial driver takes it.
+            let top = treesph_driver::simulation::step_within(scene.integrator.max_step, until - run.time);
+            let (steps, report) =
+                run.macro_step(top, scene.integrator.min_step).map_err(physics(run.time, progress.steps))?;
+            (steps.syncs, steps.shortest_step, report)
+        } else {
+            let dt = run.timestep().min(until - run.time);
+            (1, dt, run.step(dt).map_err(physics(run.time, progress.steps))?)
+        };
         bytes_sent += report.bytes_sent;
-        progress.steps += 1;
-        progress.dt = dt;
+        progress.steps += syncs;
+        progress.dt = shortest;
         if run.time - progress.last_row >= scene.output.diagnostics_interval {
             let r = row(&run, &progress, start.elapsed().as_secs_f64());
             progress.rows.push(r);

@@ -5,6 +5,7 @@ use treesph::core::comm::run_on_threads;
 use treesph::Scene;
 
 const SCENE: &str = include_str!("../scenes/evrard_ranks.json");
+const INDIVIDUAL: &str = include_str!("../scenes/evrard_ranks_individual.json");
 
 #[test]
 fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_snapshot_file_per_rank() {
@@ -90,7 +91,9 @@ fn a_scene_the_distributed_run_cannot_run_is_a_clear_error() {
     let mut scene = Scene::from_json(SCENE, "evrard_ranks.json").unwrap();
     scene.integrator.timesteps = treesph::integrators::TimestepMode::Individual;
     let e = treesph::ranks::check_supported(&scene).unwrap_err().to_string();
-    assert!(e.contains("integrator.timesteps") && e.contains("not supported across ranks"), "{e}");
+    assert!(e.contains("integrator.limiter") && e.contains("not supported across ranks"), "{e}");
+    scene.integrator.limiter = false;
+    treesph::ranks::check_supported(&scene).unwrap();
     // Images would need every particle on one rank: refused rather than silently not drawn.
     let mut scene = Scene::from_json(SCENE, "evrard_ranks.json").unwrap();
     scene.output.column_density = Some(serde_json::from_str(r#"{"times": [0.1], "extent": 1.0}"#).unwrap());
@@ -141,5 +144,64 @@ fn a_run_across_ranks_resumes_from_its_checkpoint_bit_for_bit_and_on_another_ran
     let worst = a.iter().zip(&b).map(|(x, y)| ((x[7] - y[7]) / y[7]).abs()).fold(0.0, f64::max);
     eprintln!("resumed on 3 ranks: {} rows, totals within {worst:.1e}", a.len());
     assert!(worst < 1e-10);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn individual_time_steps_across_ranks_give_the_serial_drivers_steps_and_energies() {
+    // The Evrard lattice (1472) to t = 0.8 on individual steps of at most 0.1 without the
+    // limiter, trees built at every sync point: the serial driver, one rank and three ranks take the same sync
+    // points and particle-updates (integers: any difference in a particle's bin shows), and
+    // every row's energies agree within 1e-12 (only the order of sums differs between the
+    // runs, which leaves a relative 1e-15 per evaluation; 1e-12 leaves room for its growth
+    // over 60 sync points, while a particle on a wrong bin or a ghost wrongly re-solved
+    // moves the energies by far more). The bins spread: more sync points than macro steps, and
+    // fewer updates than a global step would take. Particles, identifiers and mass conserved.
+    let dir = std::env::temp_dir().join(format!("treesph-ranks-individual-{}", std::process::id()));
+    let scene = Scene::from_json(INDIVIDUAL, "evrard_ranks_individual.json").unwrap();
+    let one = treesph::ranks::run_on_ranks(&treesph::core::comm::SingleRank, scene.clone(), &dir.join("one")).unwrap();
+    let three =
+        run_on_threads(3, |comm| treesph::ranks::run_on_ranks(comm, scene.clone(), &dir.join("three")).unwrap());
+    let mut sim = treesph::Simulation::from_scene(scene).unwrap();
+    sim.run(&dir.join("serial"), &mut |_| {}).unwrap();
+    let worst = |a: &[treesph::diagnostics::Diagnostics], b: &[treesph::diagnostics::Diagnostics]| {
+        assert_eq!(a.len(), b.len(), "row counts");
+        let mut worst = 0.0f64;
+        for (x, y) in a.iter().zip(b) {
+            assert_eq!((x.step, x.updates), (y.step, y.updates), "sync points and particle-updates at t = {}", x.time);
+            for (p, q) in [(x.kinetic, y.kinetic), (x.thermal, y.thermal), (x.potential, y.potential)] {
+                worst = worst.max(((p - q) / q).abs());
+            }
+        }
+        worst
+    };
+    let serial = worst(&sim.diagnostics, &one.rows);
+    let across = worst(&one.rows, &three[0].rows);
+    let last = one.rows.last().unwrap();
+    eprintln!(
+        "individual steps: {} sync points in {} macro steps, {} particle-updates (a global step would take {}); \
+         serial vs 1 rank {serial:.1e}, 1 vs 3 ranks {across:.1e}; max |dE/E0| {:.2e}",
+        last.step,
+        one.rows.len() - 1,
+        last.updates,
+        1472 * (last.step + 1),
+        one.max_energy_error
+    );
+    assert!(serial < 1e-12, "serial and distributed energies differ by {serial:e}");
+    assert!(across < 1e-12, "1 and 3 ranks differ by {across:e}");
+    assert!(three.iter().all(|s| s.rows == three[0].rows && s.particles == 1472));
+    assert!(last.step > one.rows.len() as u64, "the bins did not spread: {} sync points", last.step);
+    assert!(last.updates < 1472 * last.step, "every particle active at every sync point");
+    // Conservation is the serial driver's (this coarse lattice through t = 0.8 on individual
+    // steps drifts by a few 1e-3): the same figure to round-off.
+    let e0 = sim.diagnostics[0].total;
+    let serial_max = sim.diagnostics.iter().map(|d| ((d.total - e0) / e0).abs()).fold(0.0, f64::max);
+    assert!((one.max_energy_error - serial_max).abs() < 1e-9 * serial_max, "{} vs {serial_max}", one.max_energy_error);
+    let snapshot = treesph::io::read(&three[1].snapshots[0]).unwrap();
+    let mut ids = snapshot.ids.clone();
+    ids.sort_unstable();
+    assert_eq!(ids, (0..1472).collect::<Vec<u64>>(), "identifiers after the exchanges");
+    let mass: f64 = snapshot.masses.iter().sum();
+    assert!((mass - 1.0).abs() < 1e-12, "mass {mass}");
     std::fs::remove_dir_all(&dir).ok();
 }

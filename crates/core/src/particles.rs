@@ -88,6 +88,11 @@ pub struct Particles {
     pub gas: Option<GasFields>,
     /// Sink fields (the sink block); `None` when there are no sinks.
     pub sinks: Option<SinkFields>,
+    /// Where each particle stands on the timeline of an integrator with individual time steps,
+    /// while such an integrator lends it to the force model (for a distributed run to move it
+    /// with the particles between ranks, and to tell active ghosts from inactive ones); `None`
+    /// at every other time, between macro steps in particular.
+    pub step_state: Option<StepState>,
     /// Open space or a periodic box.
     pub domain: Domain,
     /// Particles per kind, in [`Kind::ALL`] order.
@@ -96,6 +101,68 @@ pub struct Particles {
     /// that an identifier that left with a removed particle (accreted gas, a merged sink) is
     /// never given again.
     next_id: u64,
+}
+
+/// A particle's place on an integer timeline of individual time steps: the ticks at which its
+/// current step began and ends, and its velocity and internal energy after its opening half
+/// kick (the integrator drifts and predicts from these). One entry per particle (the internal
+/// energy is 0 for particles that are not gas); reordered, removed and appended with the
+/// particles.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StepState {
+    /// Tick at which the current step began.
+    pub begin: Vec<u64>,
+    /// Tick at which it ends.
+    pub end: Vec<u64>,
+    /// Velocity after the opening half kick.
+    pub half_velocity: Vec<DVec3>,
+    /// Specific internal energy after the opening half kick (gas; 0 otherwise).
+    pub half_energy: Vec<f64>,
+}
+
+impl StepState {
+    /// A state for `n` particles, every step from tick 0 to tick 0.
+    pub fn new(n: usize) -> Self {
+        Self { begin: vec![0; n], end: vec![0; n], half_velocity: vec![DVec3::ZERO; n], half_energy: vec![0.0; n] }
+    }
+
+    /// Particles held.
+    pub fn len(&self) -> usize {
+        self.begin.len()
+    }
+
+    /// True if it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.begin.is_empty()
+    }
+
+    fn reorder(&mut self, order: &[u32]) {
+        permute(&mut self.begin, order);
+        permute(&mut self.end, order);
+        permute(&mut self.half_velocity, order);
+        permute(&mut self.half_energy, order);
+    }
+
+    fn retain(&mut self, keep: &[bool]) {
+        retain_by(&mut self.begin, keep);
+        retain_by(&mut self.end, keep);
+        retain_by(&mut self.half_velocity, keep);
+        retain_by(&mut self.half_energy, keep);
+    }
+
+    fn append(&mut self, other: StepState, mine: [usize; 3], theirs: [usize; 3]) {
+        splice_blocks(&mut self.begin, other.begin, mine, theirs);
+        splice_blocks(&mut self.end, other.end, mine, theirs);
+        splice_blocks(&mut self.half_velocity, other.half_velocity, mine, theirs);
+        splice_blocks(&mut self.half_energy, other.half_energy, mine, theirs);
+    }
+
+    fn push(&mut self) {
+        self.begin.push(0);
+        self.end.push(0);
+        self.half_velocity.push(DVec3::ZERO);
+        self.half_energy.push(0.0);
+    }
 }
 
 /// Gravity outputs per particle.
@@ -378,6 +445,7 @@ impl Particles {
             gravity: None,
             gas: None,
             sinks: None,
+            step_state: None,
             domain: Domain::open(),
             next_id: n as u64,
             counts,
@@ -452,6 +520,9 @@ impl Particles {
         if let Some(g) = &mut self.gravity {
             g.reorder(order);
         }
+        if let Some(s) = &mut self.step_state {
+            s.reorder(order);
+        }
         let gas = self.range(Kind::Gas);
         if let Some(g) = &mut self.gas {
             g.reorder(&order[gas]);
@@ -494,6 +565,9 @@ impl Particles {
         if let Some(g) = &mut self.gravity {
             g.retain(keep);
         }
+        if let Some(s) = &mut self.step_state {
+            s.retain(keep);
+        }
     }
 
     /// The particles `i` with `selected[i]` (one flag per particle), in their order, as a store
@@ -532,6 +606,13 @@ impl Particles {
             splice_blocks(&mut g.acceleration, o.acceleration, mine, theirs);
             splice_blocks(&mut g.potential, o.potential, mine, theirs);
             splice_blocks(&mut g.external_potential, o.external_potential, mine, theirs);
+        }
+        match (&mut self.step_state, other.step_state) {
+            (Some(s), Some(o)) => s.append(o, mine, theirs),
+            (None, Some(o)) if mine.iter().sum::<usize>() == 0 => self.step_state = Some(o),
+            (_, None) if theirs.iter().sum::<usize>() == 0 => {}
+            (None, None) => {}
+            _ => panic!("both stores have step states or neither"),
         }
         match (&mut self.gas, other.gas) {
             (Some(g), Some(o)) => g.append(o),
@@ -578,6 +659,9 @@ impl Particles {
             g.acceleration.push(DVec3::ZERO);
             g.potential.push(0.0);
             g.external_potential.push(0.0);
+        }
+        if let Some(s) = &mut self.step_state {
+            s.push();
         }
         let sinks = self.sinks.get_or_insert_with(|| SinkFields::new(Vec::new()));
         sinks.accretion_radius.push(accretion_radius);

@@ -290,6 +290,23 @@ pub trait ForceModel {
 
     /// Whether `internal_energy` is integrated (false without gas or for isothermal gas).
     fn evolves_internal_energy(&self) -> bool;
+
+    /// Agreement at each sync point of an integrator with individual steps, for a force model
+    /// whose evaluations are collective over ranks: given this process's next sync tick and
+    /// whether it may go on, returns the earliest tick over all ranks and whether every rank
+    /// may go on, so that every rank evaluates at the same sync points and none waits in a
+    /// collective for one that has stopped. The default (one process) returns its arguments.
+    fn synchronise(&mut self, next_tick: u64, ok: bool) -> (u64, bool) {
+        (next_tick, ok)
+    }
+
+    /// Called at each sync point after the drift and before the active set is chosen: a
+    /// distributed force model moves particles to the ranks that now own them and reorders
+    /// them, with every field (`Particles::step_state`, which the integrator lends it here,
+    /// included). Whatever it does, each particle keeps its state. The default does nothing.
+    fn redistribute(&mut self, _particles: &mut Particles) -> Result<(), CoreError> {
+        Ok(())
+    }
 }
 
 /// A hook for source terms: cooling, heating, sink particles, star formation. Every method has

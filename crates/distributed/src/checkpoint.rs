@@ -16,7 +16,7 @@ use treesph_gravity::GravityParams;
 
 /// The first bytes of every checkpoint file, then the format version.
 const MAGIC: &[u8; 8] = b"TSPHRANK";
-const FORMAT_VERSION: u32 = 1;
+const FORMAT_VERSION: u32 = 2;
 
 /// What one rank writes.
 #[derive(serde::Serialize, serde::Deserialize)]

@@ -7,9 +7,10 @@ use glam::DVec3;
 use std::time::Instant;
 use treesph_core::comm::{Collectives, Communicator};
 use treesph_core::{
-    CoreError, Counter, GravityFields, HydroInput, HydroScheme, Kind, Module, Particles, Targets, WorkLog,
+    CoreError, Counter, ForceModel, GravityFields, HydroInput, HydroScheme, Kind, Module, Particles, Targets, WorkLog,
 };
 use treesph_gravity::{add_gravity_distributed, limit_self_gravity_timesteps, GravityParams, Opening};
+use treesph_integrators::{HierarchicalLeapfrog, MacroStep};
 use treesph_octree::{morton_order_in_blocks, Octree, TopTree, TopTreeConfig, TreeConfig};
 
 /// What one force evaluation of a [`DistributedRun`] did on this rank.
@@ -94,6 +95,8 @@ pub struct DistributedRun<'c, C: Communicator + ?Sized> {
     /// Wall time this rank spent moving particles between ranks and importing ghosts
     /// (exchange, decomposition and halo; the gravity walk's exports are in its gravity time).
     communication: std::time::Duration,
+    /// The integrator of [`DistributedRun::macro_step`] (its buffers, kept between macro steps).
+    integrator: HierarchicalLeapfrog,
 }
 
 impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
@@ -150,6 +153,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             costs,
             work: WorkLog::default(),
             communication: std::time::Duration::ZERO,
+            integrator: HierarchicalLeapfrog::new(false),
         };
         if let Some(gas) = &mut run.particles.gas {
             gas.evaluation_interval.fill(0.0);
@@ -220,6 +224,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             costs: state.costs,
             work: WorkLog::default(),
             communication: std::time::Duration::ZERO,
+            integrator: HierarchicalLeapfrog::new(false),
         })
     }
 
@@ -235,13 +240,33 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
     /// Builds the top tree of the current positions, balanced by the last measured work, and
     /// moves every particle to its owner under it. Collective.
     fn redistribute(&mut self) -> Result<TopTree, CoreError> {
-        let mut top = TopTree::build(self.comm, &self.particles.positions, &self.costs, self.top_config)?;
+        let particles = std::mem::take(&mut self.particles);
+        let (particles, top) = self.move_to_owners(particles, true)?;
+        self.particles = particles;
+        Ok(top)
+    }
+
+    /// Builds the top tree of `particles`' current positions and moves every particle to its
+    /// owner under it: with `rebalance`, by the last measured work (repartitioning when the
+    /// ranks' current ranges are out of balance by more than the threshold); without, on the
+    /// ranks' current key ranges (inside a macro step of individual steps, where the costs of
+    /// a whole macro step are not yet known). Collective.
+    fn move_to_owners(&mut self, particles: Particles, rebalance: bool) -> Result<(Particles, TopTree), CoreError> {
+        let start = Instant::now();
+        let unit;
+        let costs = if rebalance && self.costs.len() == particles.len() {
+            &self.costs
+        } else {
+            unit = vec![1.0; particles.len()];
+            &unit
+        };
+        let mut top = TopTree::build(self.comm, &particles.positions, costs, self.top_config)?;
         if self.boundaries.len() + 1 == self.comm.size() {
             // The cost-balanced assignment `build` made, unless the ranks' current ranges
             // are balanced within the threshold.
             let balanced = top.clone();
             top.assign_by_boundaries(&self.boundaries);
-            if top.imbalance() > 1.0 + self.repartition_threshold {
+            if rebalance && top.imbalance() > 1.0 + self.repartition_threshold {
                 top = balanced;
                 self.repartitions += 1;
             }
@@ -249,30 +274,54 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             self.repartitions += 1;
         }
         self.boundaries = top.boundaries();
-        let particles = std::mem::take(&mut self.particles);
-        self.particles = exchange_particles(self.comm, particles, &top)?;
+        let mut particles = exchange_particles(self.comm, particles, &top)?;
         // Each kind block in Morton order, as the serial driver keeps it: the SPH loops run in
         // index order and read their neighbours' fields by index (unsorted, the hydro loops
         // took 2.3 times as long on the random Evrard sample).
-        let order = morton_order_in_blocks(&self.particles.positions, &self.particles.counts());
-        self.particles.reorder(&order);
-        Ok(top)
+        let order = morton_order_in_blocks(&particles.positions, &particles.counts());
+        particles.reorder(&order);
+        self.communication += start.elapsed();
+        Ok((particles, top))
     }
 
-    /// Forces at the current state for particles already on their owners under `top`.
+    /// Forces at the current state for every particle, already on its owner under `top`.
     fn evaluate(&mut self, top: &TopTree) -> Result<StepReport, CoreError> {
+        let mut particles = std::mem::take(&mut self.particles);
+        let mut work = std::mem::take(&mut self.work);
+        let report = self.evaluate_on(&mut particles, top, Targets::All, None, &mut work);
+        self.particles = particles;
+        self.work = work;
+        report
+    }
+
+    /// Forces at the current state for the `targets` of `particles` (on their owners under
+    /// `top`); every particle on every rank is a source and a neighbour. With individual steps
+    /// `now` is the sync point's tick: a ghost is then a density target only if its step ends
+    /// now (`Particles::step_state`), and the other ghosts show the fields their owner
+    /// predicted, as inactive neighbours do on one rank. Writes accelerations, gravity and gas
+    /// fields at the targets only. Collective.
+    fn evaluate_on(
+        &mut self,
+        particles: &mut Particles,
+        top: &TopTree,
+        targets: Targets<'_>,
+        now: Option<u64>,
+        work: &mut WorkLog,
+    ) -> Result<StepReport, CoreError> {
         let sent_before = self.comm.bytes_sent();
-        let n = self.particles.len();
+        let n = particles.len();
+        targets.validate(n)?;
+        let target_count = targets.len(n);
         let mut total = vec![DVec3::ZERO; n];
         let mut costs = vec![0.0; n];
         let mut interactions = 0;
         if let Some(params) = self.gravity {
-            let p = &mut self.particles;
+            let p = &mut *particles;
             let config = TreeConfig { leaf_size: params.leaf_size, multipoles: true };
-            let tree = self.work.time(Module::TreeBuild, |_| {
+            let tree = work.time(Module::TreeBuild, |_| {
                 Octree::build_distributed(self.comm, top, &p.positions, Some(&p.masses), config)
             })?;
-            self.work.count(Counter::TreeBuilds, 1);
+            work.count(Counter::TreeBuilds, 1);
             let gravity_start = Instant::now();
             let gravity = p.gravity.get_or_insert_with(|| GravityFields::new(n));
             let previous =
@@ -282,7 +331,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 self.comm,
                 &tree,
                 &params,
-                Targets::All,
+                targets,
                 previous.as_deref(),
                 &mut acceleration,
                 &mut potential,
@@ -291,22 +340,34 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 *c += *k as f64;
             }
             interactions = counts.iter().sum();
-            self.work.add_time(Module::Gravity, gravity_start.elapsed());
-            self.work.count(Counter::GravityInteractions, interactions);
-            total.clone_from(&acceleration);
-            gravity.acceleration = acceleration;
-            gravity.potential = potential;
+            work.add_time(Module::Gravity, gravity_start.elapsed());
+            work.count(Counter::GravityInteractions, interactions);
+            for k in 0..target_count {
+                let i = targets.get(k);
+                total[i] = acceleration[i];
+                gravity.acceleration[i] = acceleration[i];
+                gravity.potential[i] = potential[i];
+            }
         }
         let after_gravity = self.comm.bytes_sent();
         let mut ghosts = 0;
         if let Some(hydro) = &mut self.hydro {
+            let gas_end = particles.range(Kind::Gas).end;
+            let local_targets: Vec<u32> =
+                (0..target_count).map(|k| targets.get(k) as u32).filter(|&i| (i as usize) < gas_end).collect();
             let mut kappa = 1.25;
             let halo = loop {
                 let halo_start = Instant::now();
-                let mut halo = gather_halo(self.comm, &self.particles, top, kappa)?;
+                let mut halo = gather_halo(self.comm, particles, top, kappa)?;
                 self.communication += halo_start.elapsed();
-                let density_targets: Vec<u32> = (0..halo.targets as u32).collect();
-                let targets = &density_targets[..halo.local];
+                // The local targets, then the layer-1 ghosts whose densities this rank solves as
+                // their owners do: all of them with a global step, the active ones otherwise.
+                let ghost_active = |k: usize| match (now, &halo.store.step_state) {
+                    (Some(tick), Some(state)) => state.end[k] == tick,
+                    _ => true,
+                };
+                let mut density_targets = local_targets.clone();
+                density_targets.extend((halo.local..halo.targets).filter(|&k| ghost_active(k)).map(|k| k as u32));
                 let store = &mut halo.store;
                 let before: Vec<f64> =
                     store.gas.as_ref().map(|g| g.smoothing_length[..halo.targets].to_vec()).unwrap_or_default();
@@ -316,15 +377,15 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                     velocities: &store.velocities,
                     masses: &store.masses,
                     domain: &store.domain,
-                    timesteps: &[],
+                    timesteps: &store.timesteps,
                 };
                 hydro.particles_rearranged();
                 let result = hydro.compute_with_density_targets(
                     input,
                     gas,
                     Targets::Only(&density_targets),
-                    Targets::Only(targets),
-                    &mut self.work,
+                    Targets::Only(&local_targets),
+                    work,
                 );
                 // The layers are checked first: a force loop that paired a particle with a
                 // layer-2 ghost (possible only when some h outgrew its guess) may have failed
@@ -341,7 +402,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                     break halo;
                 }
                 // Some smoothing length outgrew the imported layers: again, wider, from the
-                // same guesses (the store is rebuilt from `self.particles`, untouched).
+                // same guesses (the store is rebuilt from the particles, untouched).
                 kappa *= 1.5;
             };
             ghosts = halo.store.len() - halo.local;
@@ -349,16 +410,19 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             let mut store = halo.store;
             let keep: Vec<bool> = (0..store.len()).map(|k| k < halo.local).collect();
             store.retain(&keep);
-            self.particles.gas = store.gas;
-            let gas = self.particles.gas.as_ref().expect("gas fields");
-            let offset = self.particles.range(Kind::Gas).start;
-            for (k, a) in gas.acceleration.iter().enumerate() {
-                total[offset + k] += *a;
-                costs[offset + k] += gas.neighbour_count[k] as f64;
+            particles.gas = store.gas;
+            let gas = particles.gas.as_ref().expect("gas fields");
+            for &i in &local_targets {
+                let i = i as usize;
+                total[i] += gas.acceleration[i];
+                costs[i] += gas.neighbour_count[i] as f64;
             }
         }
         let after_hydro = self.comm.bytes_sent();
-        self.particles.accelerations = total;
+        for k in 0..target_count {
+            let i = targets.get(k);
+            particles.accelerations[i] = total[i];
+        }
         self.costs = costs.into_iter().map(|c: f64| c.max(1.0)).collect();
         let work: Vec<f64> = self.comm.all_gather_f64(&[self.costs.iter().sum()]).into_iter().map(|w| w[0]).collect();
         let mean = work.iter().sum::<f64>() / work.len() as f64;
@@ -415,9 +479,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         // their new owners; everything below is per particle again.
         let sent_before = self.comm.bytes_sent();
         let mut integration = integration_start.elapsed();
-        let exchange_start = Instant::now();
         let top = self.redistribute()?;
-        self.communication += exchange_start.elapsed();
         let integration_start = Instant::now();
         let p = &mut self.particles;
         let old_acceleration = p.accelerations.clone();
@@ -453,6 +515,48 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         self.work.add_time(Module::Integration, integration + integration_start.elapsed());
         self.time += dt;
         Ok(report)
+    }
+
+    /// One macro step of length `top_step` with individual, hierarchical time steps: the
+    /// operations of `treesph_integrators::HierarchicalLeapfrog` (without the neighbour
+    /// limiter, which would need the wake-ups of other ranks' particles), the ranks agreeing on
+    /// each sync point. The particles are balanced by cost at the start (each particle's work
+    /// at the last full evaluation times its evaluations per macro step, so the cost summed
+    /// over the time bins); at each sync point they move to the owners of their drifted
+    /// positions on the ranks' current key ranges, with their place on the timeline, and the
+    /// forces are evaluated for the active particles only, inactive ghosts showing what their
+    /// owners predicted. Returns the integrator's report (this rank's updates; sync points and
+    /// the shortest step are the same on every rank) and the last evaluation's, with the bytes
+    /// sent over the whole macro step. A step below `min_step` stops every rank. Collective.
+    pub fn macro_step(&mut self, top_step: f64, min_step: f64) -> Result<(MacroStep, StepReport), CoreError> {
+        if !(top_step.is_finite() && top_step > 0.0) {
+            return Err(CoreError::InvalidInput(format!("timestep {top_step} must be positive and finite")));
+        }
+        let sent_before = self.comm.bytes_sent();
+        let top = self.redistribute()?;
+        let mut particles = std::mem::take(&mut self.particles);
+        let mut work = std::mem::take(&mut self.work);
+        let mut integrator = std::mem::take(&mut self.integrator);
+        let result = {
+            let mut forces = RankForces { run: self, top, now: 0, last: StepReport::default() };
+            integrator
+                .macro_step(&mut particles, &mut forces, &mut (), top_step, min_step, &mut work)
+                .map(|report| (report, forces.last))
+        };
+        self.integrator = integrator;
+        self.work = work;
+        self.particles = particles;
+        let (report, mut last) = result?;
+        // Every particle ended its step at the macro step's end, so the costs are this
+        // evaluation's for all; weighted by evaluations per macro step they balance the next.
+        for (cost, step) in self.costs.iter_mut().zip(&self.particles.timesteps) {
+            if step.is_finite() && *step > 0.0 {
+                *cost *= (top_step / step).max(1.0);
+            }
+        }
+        self.time += top_step;
+        last.bytes_sent = self.comm.bytes_sent() - sent_before;
+        Ok((report, last))
     }
 
     /// This rank's work log since the run was made (or resumed): module times and counters as
@@ -499,6 +603,73 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             mass: total[6],
             count,
         }
+    }
+}
+
+/// A [`DistributedRun`]'s solvers as the force model of the hierarchical integrator: each
+/// evaluation is collective over the ranks, which agree on the sync points.
+struct RankForces<'r, 'c, C: Communicator + ?Sized> {
+    run: &'r mut DistributedRun<'c, C>,
+    /// The top tree of the last redistribution.
+    top: TopTree,
+    /// The current sync point's tick.
+    now: u64,
+    /// The last evaluation's report.
+    last: StepReport,
+}
+
+impl<C: Communicator + ?Sized> ForceModel for RankForces<'_, '_, C> {
+    fn evaluate(
+        &mut self,
+        particles: &mut Particles,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        // A NaN is reported at the sync point it appears, naming the particle, on every rank.
+        let valid = particles.validate();
+        let failures = self.run.comm.sum_u64(&[u64::from(valid.is_err())])[0];
+        valid?;
+        if failures > 0 {
+            return Err(CoreError::InvalidInput("a particle on another rank is not valid".into()));
+        }
+        work.count(Counter::ParticleUpdates, targets.len(particles.len()) as u64);
+        let top = self.top.clone();
+        self.last = self.run.evaluate_on(particles, &top, targets, Some(self.now), work)?;
+        Ok(())
+    }
+
+    fn limit_timesteps(&self, p: &Particles, limits: &mut [f64]) {
+        if let (Some(hydro), Some(gas)) = (&self.run.hydro, &p.gas) {
+            let block = p.range(Kind::Gas);
+            hydro.limit_timesteps(gas, &p.accelerations[block.clone()], &mut limits[block]);
+        }
+        if let Some(g) = &self.run.gravity {
+            limit_self_gravity_timesteps(p, g.timestep_eta, g.softening, limits);
+        }
+    }
+
+    fn evolves_internal_energy(&self) -> bool {
+        self.run.hydro.as_ref().is_some_and(|h| h.evolves_internal_energy())
+    }
+
+    fn drift(&mut self, particles: &mut Particles, dt: f64) {
+        if let (Some(hydro), Some(gas)) = (&self.run.hydro, &mut particles.gas) {
+            hydro.drift(gas, dt);
+        }
+    }
+
+    fn synchronise(&mut self, next_tick: u64, ok: bool) -> (u64, bool) {
+        // Ticks are below 2^53, exact in an f64.
+        let agreed = self.run.comm.min_f64(&[next_tick as f64, if ok { 1.0 } else { 0.0 }]);
+        self.now = agreed[0] as u64;
+        (self.now, agreed[1] > 0.0)
+    }
+
+    fn redistribute(&mut self, particles: &mut Particles) -> Result<(), CoreError> {
+        let (moved, top) = self.run.move_to_owners(std::mem::take(particles), false)?;
+        *particles = moved;
+        self.top = top;
+        Ok(())
     }
 }
 

@@ -1,7 +1,8 @@
 //! Under `mpirun -n R`: the Evrard collapse on R ranks equals the single-rank run, which rank 0
 //! also computes. One step of the 10⁴-particle lattice (per-particle density and acceleration
 //! within 1e-10), and 100 steps of the 1472-particle lattice (energies within 1e-8; count,
-//! identifiers and mass conserved). A binary of its own without the test harness (MPI
+//! identifiers and mass conserved), and four macro steps of individual time steps on the 1472
+//! lattice (the same sync points and particle-updates, energies within 1e-10). A binary of its own without the test harness (MPI
 //! initialises once per process); prints the plain `N passed, N failed` line from rank 0.
 
 mod common;
@@ -30,8 +31,19 @@ fn main() {
     let hundred = evrard_run(&comm, 14, 100);
     let ids: Vec<f64> = hundred.ids.iter().map(|&i| i as f64).collect();
     let all_ids: Vec<u64> = comm.all_gather_f64(&ids).concat().into_iter().map(|i| i as u64).collect();
+    // Individual time steps: four macro steps of 0.1, 1472 particles.
+    let individual = evrard_individual_run(&comm, 14, 4, 0.1);
+    let individual_ids: Vec<f64> = individual.ids.iter().map(|&i| i as f64).collect();
+    let individual_ids: Vec<u64> =
+        comm.all_gather_f64(&individual_ids).concat().into_iter().map(|i| i as u64).collect();
     let mut failed = 0;
     if comm.rank() == 0 {
+        let serial_individual = evrard_individual_run(&SingleRank, 14, 4, 0.1);
+        let (individual_energy, individual_same) = compare_energy_curves(&individual.curve, &serial_individual.curve);
+        println!(
+            "individual steps to t = 0.4: {} sync points, {} particle-updates on {ranks} ranks ({} and {} on one); energies {individual_energy:.1e}",
+            individual.syncs, individual.updates, serial_individual.syncs, serial_individual.updates
+        );
         let serial_one = evrard_run(&SingleRank, 27, 1);
         let serial_hundred = evrard_run(&SingleRank, 14, 100);
         let (density, acceleration) = compare_particles(all, &serial_one.first);
@@ -51,6 +63,14 @@ fn main() {
             ),
             ("100 steps: energies within 1e-8 of one rank, times, masses and counts agree", energy < 1e-8 && same),
             ("identifiers conserved across every exchange", ids_complete(all_ids, serial_hundred.ids.len())),
+            (
+                "individual steps: the same sync points and particle-updates as one rank, energies within 1e-10",
+                individual.syncs == serial_individual.syncs
+                    && individual.updates == serial_individual.updates
+                    && individual_energy < 1e-10
+                    && individual_same
+                    && ids_complete(individual_ids, serial_individual.ids.len()),
+            ),
         ];
         for (name, ok) in &checks {
             println!("{} {name}", if *ok { "ok  " } else { "FAIL" });

@@ -26,7 +26,7 @@ use treesph_core::{Particles, WorkLog};
 /// First bytes of every checkpoint.
 pub const MAGIC: &[u8; 8] = b"TSPHCKPT";
 /// Version of the layout below the magic; bumped whenever the state's fields change.
-pub const FORMAT_VERSION: u32 = 4;
+pub const FORMAT_VERSION: u32 = 5;
 /// The checkpoint's file name in a run directory.
 pub const FILE_NAME: &str = "checkpoint.treesph";
 

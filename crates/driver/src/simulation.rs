@@ -102,6 +102,16 @@ pub fn scene_gamma(scene: &Scene) -> f64 {
     }
 }
 
+/// The step to take towards a time `remaining` ahead when the criteria allow `dt`: `dt`, or
+/// all of `remaining` when `dt` would reach it or leave a sliver of less than 1e-3 of itself.
+pub fn step_within(dt: f64, remaining: f64) -> f64 {
+    if dt >= remaining * (1.0 - 1e-9) || remaining - dt < 1e-3 * dt {
+        remaining
+    } else {
+        dt
+    }
+}
+
 /// Potential energy of sampled initial conditions (G = 1): direct summation up to 100,000
 /// particles (a few seconds there); beyond, the scene's own gravity solver (its tree and softening: the softened W
 /// differs from the exact one by O((ε/a)²)), so that start-up stays O(N log N).
@@ -481,13 +491,7 @@ impl Simulation {
         } else {
             self.criteria.global_timestep(&self.particles, &self.physics, &self.sources)
         };
-        let remaining = until - self.time;
-        // Avoid a sliver step: if the step would leave less than 1e-3 of itself, take it all.
-        if dt >= remaining * (1.0 - 1e-9) || remaining - dt < 1e-3 * dt {
-            remaining
-        } else {
-            dt
-        }
+        step_within(dt, until - self.time)
     }
 
     /// Advances to `until` (or to `end_time`, whichever is first), calling `progress` after

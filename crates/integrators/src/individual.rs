@@ -39,10 +39,9 @@
 //! global leapfrog; the shortened kick of a woken particle is not replayed for them.
 
 use crate::limited;
-use glam::DVec3;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
-use treesph_core::{CoreError, Counter, ForceModel, Module, Particles, SourceTerms, Targets, WorkLog};
+use treesph_core::{CoreError, Counter, ForceModel, Module, Particles, SourceTerms, StepState, Targets, WorkLog};
 
 /// Depth of the timeline: a macro step holds `2^DEPTH` ticks, so the shortest possible step is
 /// `Δ_top / 2^52`. 52 keeps every tick count exact in an `f64` mantissa.
@@ -123,10 +122,9 @@ pub struct MacroStep {
 pub struct HierarchicalLeapfrog {
     /// Saitoh & Makino (2009) neighbour limiter.
     pub limiter: bool,
-    begin: Vec<u64>,
-    end: Vec<u64>,
-    half_velocity: Vec<DVec3>,
-    half_energy: Vec<f64>,
+    /// Each particle's step and half-kicked state; lent to the particles while the force model
+    /// redistributes and evaluates them.
+    state: StepState,
     active: Vec<u32>,
     limits: Vec<f64>,
     steps: Vec<f64>,
@@ -165,19 +163,13 @@ impl HierarchicalLeapfrog {
         if !(top_step.is_finite() && top_step > 0.0) {
             return Err(CoreError::InvalidInput(format!("timestep {top_step} must be positive and finite")));
         }
-        let n = particles.len();
-        let n_gas = particles.gas.as_ref().map_or(0, |g| g.len());
+        let mut n = particles.len();
         if particles.timesteps.len() != n {
             // The particle set changed: no previous steps bind (each particle's step is carried
             // between macro steps in `particles.timesteps`, so it survives reordering).
             particles.timesteps = vec![f64::INFINITY; n];
         }
-        self.begin.clear();
-        self.begin.resize(n, 0);
-        self.end.clear();
-        self.end.resize(n, 0);
-        self.half_velocity.resize(n, DVec3::ZERO);
-        self.half_energy.resize(n_gas, 0.0);
+        self.state = StepState::new(n);
         self.active.clear();
         self.active.extend(0..n as u32);
         let timeline = Timeline::new(top_step);
@@ -185,9 +177,16 @@ impl HierarchicalLeapfrog {
         let mut report = MacroStep { shortest_step: f64::INFINITY, ..Default::default() };
         let mut now = 0u64;
         loop {
-            self.assign_steps(particles, forces, sources, &timeline, now, min_step, &mut report)?;
-            self.open(particles, sources, &timeline, evolve_u, work)?;
-            let next = self.end.par_iter().copied().min().unwrap_or(TOP);
+            let assigned = self
+                .assign_steps(particles, forces, sources, &timeline, now, min_step, &mut report)
+                .and_then(|()| self.open(particles, sources, &timeline, evolve_u, work));
+            let local_next = self.state.end.par_iter().copied().min().unwrap_or(TOP);
+            // Over ranks, the earliest end of any step, and whether every rank got this far.
+            let (next, all_ok) = forces.synchronise(local_next, assigned.is_ok());
+            assigned?;
+            if !all_ok {
+                return Err(CoreError::InvalidInput("the step could not be assigned on another rank".into()));
+            }
             let dt = timeline.duration(next - now);
             now = next;
             work.time(Module::Integration, |_| {
@@ -195,20 +194,31 @@ impl HierarchicalLeapfrog {
                 particles
                     .positions
                     .par_iter_mut()
-                    .zip(self.half_velocity.par_iter())
+                    .zip(self.state.half_velocity.par_iter())
                     .for_each(|(x, v)| *x = domain.wrap(*x + dt * *v));
                 self.predict(particles, &timeline, now, evolve_u);
                 forces.drift(particles, dt);
+            });
+            // A distributed force model may move particles between ranks here: the state goes
+            // with them.
+            particles.step_state = Some(std::mem::take(&mut self.state));
+            let moved = forces.redistribute(particles);
+            n = particles.len();
+            let n_gas = particles.gas.as_ref().map_or(0, |g| g.len());
+            work.time(Module::Integration, |_| {
+                let state = particles.step_state.as_ref().expect("the state lent to the force model");
                 self.active.clear();
-                self.active.extend((0..n as u32).filter(|&i| self.end[i as usize] == now));
+                self.active.extend((0..n as u32).filter(|&i| state.end[i as usize] == now));
                 if let Some(gas) = &mut particles.gas {
                     for &i in self.active.iter().take_while(|&&i| (i as usize) < n_gas) {
                         let i = i as usize;
-                        gas.evaluation_interval[i] = timeline.duration(self.end[i] - self.begin[i]);
+                        gas.evaluation_interval[i] = timeline.duration(state.end[i] - state.begin[i]);
                     }
                 }
             });
-            forces.evaluate(particles, Targets::Only(&self.active), work)?;
+            let evaluated = moved.and_then(|()| forces.evaluate(particles, Targets::Only(&self.active), work));
+            self.state = particles.step_state.take().unwrap_or_default();
+            evaluated?;
             self.close(particles, sources, &timeline, evolve_u, work)?;
             report.syncs += 1;
             report.updates += self.active.len() as u64;
@@ -240,7 +250,7 @@ impl HierarchicalLeapfrog {
         sources.limit_timesteps(particles, &mut self.limits);
         // Current steps of the inactive, proposals of the active.
         self.steps.clear();
-        self.steps.extend((0..n).map(|i| timeline.duration(self.end[i] - self.begin[i])));
+        self.steps.extend((0..n).map(|i| timeline.duration(self.state.end[i] - self.state.begin[i])));
         for &i in &self.active {
             let i = i as usize;
             self.steps[i] = self.limits[i].min(2.0 * particles.timesteps[i]);
@@ -265,7 +275,7 @@ impl HierarchicalLeapfrog {
                 changed.clear();
                 for &(j, bound) in &self.requests {
                     let j = j as usize;
-                    if self.end[j] == now {
+                    if self.state.end[j] == now {
                         if bound < self.steps[j] {
                             self.steps[j] = bound;
                             changed.push(j as u32);
@@ -288,8 +298,8 @@ impl HierarchicalLeapfrog {
                 min_step,
             })?;
             let bin = Timeline::aligned_bin(now, bin);
-            self.begin[i] = now;
-            self.end[i] = now + (1u64 << bin);
+            self.state.begin[i] = now;
+            self.state.end[i] = now + (1u64 << bin);
             particles.timesteps[i] = timeline.bin_step(bin);
             report.shortest_step = report.shortest_step.min(particles.timesteps[i]);
         }
@@ -297,7 +307,7 @@ impl HierarchicalLeapfrog {
             let j = j as usize;
             let Some(bin) = timeline.bin_for(bound) else { continue };
             let new_end = ((now >> bin) + 1) << bin;
-            if new_end < self.end[j] {
+            if new_end < self.state.end[j] {
                 self.shorten(particles, timeline, j, now, new_end);
                 report.wake_ups += 1;
             }
@@ -309,19 +319,19 @@ impl HierarchicalLeapfrog {
     /// kick (and of that kick's effect on the drift since the step began) that the shorter
     /// step does not take.
     fn shorten(&mut self, particles: &mut Particles, timeline: &Timeline, j: usize, now: u64, new_end: u64) {
-        let old = timeline.duration(self.end[j] - self.begin[j]);
-        let new = timeline.duration(new_end - self.begin[j]);
-        let since = timeline.duration(now - self.begin[j]);
+        let old = timeline.duration(self.state.end[j] - self.state.begin[j]);
+        let new = timeline.duration(new_end - self.state.begin[j]);
+        let since = timeline.duration(now - self.state.begin[j]);
         let change = 0.5 * (new - old);
         let a = particles.accelerations[j];
-        self.half_velocity[j] += change * a;
+        self.state.half_velocity[j] += change * a;
         particles.positions[j] = particles.domain.wrap(particles.positions[j] + (change * since) * a);
         if let Some(gas) = &particles.gas {
             if j < gas.len() {
-                self.half_energy[j] = limited(self.half_energy[j], gas.internal_energy_rate[j] * change).0;
+                self.state.half_energy[j] = limited(self.state.half_energy[j], gas.internal_energy_rate[j] * change).0;
             }
         }
-        self.end[j] = new_end;
+        self.state.end[j] = new_end;
         particles.timesteps[j] = new;
     }
 
@@ -330,7 +340,7 @@ impl HierarchicalLeapfrog {
     fn groups(&self) -> BTreeMap<u64, Vec<u32>> {
         let mut groups: BTreeMap<u64, Vec<u32>> = BTreeMap::new();
         for &i in &self.active {
-            groups.entry(self.end[i as usize] - self.begin[i as usize]).or_default().push(i);
+            groups.entry(self.state.end[i as usize] - self.state.begin[i as usize]).or_default().push(i);
         }
         groups
     }
@@ -351,16 +361,16 @@ impl HierarchicalLeapfrog {
         work.time(Module::Integration, |_| {
             for &i in &self.active {
                 let i = i as usize;
-                let half = 0.5 * timeline.duration(self.end[i] - self.begin[i]);
-                let from = if closing { self.half_velocity[i] } else { particles.velocities[i] };
+                let half = 0.5 * timeline.duration(self.state.end[i] - self.state.begin[i]);
+                let from = if closing { self.state.half_velocity[i] } else { particles.velocities[i] };
                 particles.velocities[i] = from + half * particles.accelerations[i];
             }
             if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
                 let n_gas = gas.len();
                 for &i in self.active.iter().take_while(|&&i| (i as usize) < n_gas) {
                     let i = i as usize;
-                    let half = 0.5 * timeline.duration(self.end[i] - self.begin[i]);
-                    let from = if closing { self.half_energy[i] } else { gas.internal_energy[i] };
+                    let half = 0.5 * timeline.duration(self.state.end[i] - self.state.begin[i]);
+                    let from = if closing { self.state.half_energy[i] } else { gas.internal_energy[i] };
                     let (u, hit) = limited(from, gas.internal_energy_rate[i] * half);
                     gas.internal_energy[i] = u;
                     bound += hit as u64;
@@ -387,11 +397,11 @@ impl HierarchicalLeapfrog {
         self.half_kick(particles, sources, timeline, evolve_u, false, work)?;
         for &i in &self.active {
             let i = i as usize;
-            self.half_velocity[i] = particles.velocities[i];
+            self.state.half_velocity[i] = particles.velocities[i];
         }
         if let Some(gas) = &particles.gas {
             for &i in self.active.iter().take_while(|&&i| (i as usize) < gas.len()) {
-                self.half_energy[i as usize] = gas.internal_energy[i as usize];
+                self.state.half_energy[i as usize] = gas.internal_energy[i as usize];
             }
         }
         Ok(())
@@ -400,19 +410,19 @@ impl HierarchicalLeapfrog {
     /// Predicts every particle's velocity and internal energy to tick `now` from its opening
     /// kick and its last rates.
     fn predict(&self, particles: &mut Particles, timeline: &Timeline, now: u64, evolve_u: bool) {
-        let (begin, end) = (&self.begin, &self.end);
+        let (begin, end) = (&self.state.begin, &self.state.end);
         // t − t_mid in ticks, exact in f64 (ticks < 2^53).
         let offset = |i: usize| timeline.tick * ((now - begin[i]) as f64 - 0.5 * (end[i] - begin[i]) as f64);
         particles
             .velocities
             .par_iter_mut()
-            .zip(self.half_velocity.par_iter().zip(particles.accelerations.par_iter()))
+            .zip(self.state.half_velocity.par_iter().zip(particles.accelerations.par_iter()))
             .enumerate()
             .for_each(|(i, (v, (v_half, a)))| *v = *v_half + offset(i) * *a);
         if let (Some(gas), true) = (&mut particles.gas, evolve_u) {
             gas.internal_energy
                 .par_iter_mut()
-                .zip(self.half_energy.par_iter().zip(gas.internal_energy_rate.par_iter()))
+                .zip(self.state.half_energy.par_iter().zip(gas.internal_energy_rate.par_iter()))
                 .enumerate()
                 .for_each(|(i, (u, (u_half, du)))| *u = limited(*u_half, du * offset(i)).0);
         }
@@ -434,6 +444,7 @@ impl HierarchicalLeapfrog {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DVec3;
 
     /// Independent harmonic oscillators, `a = −x`, each with a step limit that may change after
     /// a given number of its evaluations, and optionally one limiter request for particle 1 on

@@ -3,7 +3,7 @@
 
 #![allow(dead_code)]
 
-use treesph_core::comm::{Communicator, SingleRank};
+use treesph_core::comm::{Collectives, Communicator, SingleRank};
 use treesph_core::{DVec3, Particles};
 use treesph_distributed::DistributedRun;
 use treesph_gravity::GravityParams;
@@ -282,4 +282,41 @@ pub fn sod_run<C: Communicator + ?Sized>(comm: &C, spacing: f64) -> (Particles, 
         steps += 1;
     }
     (run.particles, run.time, steps)
+}
+
+/// What [`evrard_individual_run`] reports (the same on every rank).
+pub struct IndividualRun {
+    /// The energy curve at the macro steps' ends.
+    pub curve: EnergyCurve,
+    /// Sync points over the run.
+    pub syncs: u64,
+    /// Particle-updates over all ranks.
+    pub updates: u64,
+    /// This rank's identifiers at the end.
+    pub ids: Vec<u64>,
+}
+
+/// The Evrard collapse of `grid`'s lattice for `macro_steps` macro steps of `top_step` on
+/// individual time steps (no neighbour limiter).
+pub fn evrard_individual_run<C: Communicator + ?Sized>(
+    comm: &C,
+    grid: usize,
+    macro_steps: usize,
+    top_step: f64,
+) -> IndividualRun {
+    let share = evrard_share(grid, comm.rank(), comm.size());
+    let (mut run, _) =
+        DistributedRun::new(comm, share, Some(evrard_gravity()), Some(evrard_hydro()), top_step).expect("a valid run");
+    let mut curve = Vec::new();
+    let (mut syncs, mut updates) = (0, 0);
+    for _ in 0..macro_steps {
+        let t = run.totals();
+        curve.push((run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count));
+        let (report, _) = run.macro_step(top_step, 1e-10).expect("a macro step");
+        syncs += report.syncs;
+        updates += comm.sum_u64(&[report.updates])[0];
+    }
+    let t = run.totals();
+    curve.push((run.time, t.kinetic, t.potential, t.thermal, t.mass, t.count));
+    IndividualRun { curve, syncs, updates, ids: run.particles.ids.clone() }
 }
