@@ -121,12 +121,18 @@ fn answer<C: Communicator + ?Sized>(
 }
 
 /// This rank's gas and the two ghost layers for the smoothing-length guesses in `particles`
-/// (module documentation), with stretch `kappa` ≥ 1. Collective.
+/// (module documentation), with stretch `kappa` ≥ 1. With individual time steps, `now` is the
+/// sync point's tick and the layers serve the particles active at it (those whose
+/// `Particles::step_state` step ends then): layer 1 lies around the active local gas, layer 2
+/// around the active layer-1 ghosts (the only ghosts whose densities are solved again; the
+/// others are neighbours with their owners' fields). `None`: every particle is active.
+/// Collective.
 pub fn gather_halo<C: Communicator + ?Sized>(
     comm: &C,
     particles: &Particles,
     top: &TopTree,
     kappa: f64,
+    now: Option<u64>,
 ) -> Result<Halo, CoreError> {
     let gas_range = particles.range(Kind::Gas);
     let is_gas: Vec<bool> = (0..particles.len()).map(|i| gas_range.contains(&i)).collect();
@@ -136,9 +142,18 @@ pub fn gather_halo<C: Communicator + ?Sized>(
     let own_h = h(&store);
     let reach: Vec<f64> = own_h.iter().map(|h| kappa * h).collect();
     let mut already = vec![vec![false; local]; comm.size()];
+    // The positions and guesses of the active particles among `range` of the store.
+    let active_of = |store: &Particles, h: &[f64], range: std::ops::Range<usize>| -> (Vec<DVec3>, Vec<f64>) {
+        let active = |k: usize| match (now, &store.step_state) {
+            (Some(tick), Some(state)) => state.end[k] == tick,
+            _ => true,
+        };
+        range.filter(|&k| active(k)).map(|k| (store.positions[k], h[k])).unzip()
+    };
 
-    // Layer 1: around this rank's own gas.
-    let mine = requests(top, &store.positions, &own_h, kappa);
+    // Layer 1: around this rank's own (active) gas.
+    let (positions, guesses) = active_of(&store, &own_h, 0..local);
+    let mine = requests(top, &positions, &guesses, kappa);
     let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
     let source = store.clone();
     for ghosts in answer(comm, &source, &reach, &asked, &mut already)? {
@@ -146,9 +161,9 @@ pub fn gather_halo<C: Communicator + ?Sized>(
     }
     let targets = store.len();
 
-    // Layer 2: around the layer-1 ghosts, gathered within their own guesses only.
-    let ghost_h = h(&store)[local..].to_vec();
-    let mine = requests(top, &store.positions[local..], &ghost_h, kappa);
+    // Layer 2: around the (active) layer-1 ghosts, gathered within their own guesses only.
+    let (positions, guesses) = active_of(&store, &h(&store), local..targets);
+    let mine = requests(top, &positions, &guesses, kappa);
     let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
     let no_reach = vec![0.0; local];
     for ghosts in answer(comm, &source, &no_reach, &asked, &mut already)? {

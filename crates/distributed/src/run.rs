@@ -358,7 +358,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             let mut kappa = 1.25;
             let halo = loop {
                 let halo_start = Instant::now();
-                let mut halo = gather_halo(self.comm, particles, top, kappa)?;
+                let mut halo = gather_halo(self.comm, particles, top, kappa, now)?;
                 self.communication += halo_start.elapsed();
                 // The local targets, then the layer-1 ghosts whose densities this rank solves as
                 // their owners do: all of them with a global step, the active ones otherwise.
