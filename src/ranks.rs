@@ -1,8 +1,8 @@
 //! `treesph run` across ranks: a scene run by `treesph_distributed::DistributedRun`.
 //!
 //! What a distributed run supports today, and the scene is checked for: Barnes–Hut self-gravity
-//! and/or SPH on the global step or on individual time steps without the neighbour limiter
-//! (`integrator.limiter = false`; the trees are built at every sync point, whatever
+//! and/or SPH on the global step or on individual time steps (with or without the neighbour
+//! limiter; the trees are built at every sync point, whatever
 //! `integrator.tree_rebuild_fraction` says), no sinks, no external potential. Every rank builds the scene's initial conditions (they are deterministic), keeps a
 //! strided share, and the first evaluation moves the particles to their owners. Rank 0 writes
 //! what the serial driver writes, from values reduced over the ranks: `energy.csv` (the same
@@ -51,12 +51,6 @@ fn unsupported(field: &str, what: &str) -> Error {
 /// Checks that a distributed run can run `scene`.
 pub fn check_supported(scene: &Scene) -> Result<()> {
     scene.validate()?;
-    if scene.integrator.timesteps == TimestepMode::Individual && scene.integrator.limiter {
-        return Err(Error::field(
-            "integrator.limiter",
-            "the neighbour timestep limiter is not supported across ranks yet (it would wake other ranks' particles): set it false, or run on one rank",
-        ));
-    }
     if scene.sinks.is_some() {
         return Err(unsupported("sinks", "sink particles"));
     }
@@ -212,6 +206,7 @@ fn continue_run<C: Communicator + ?Sized>(
 ) -> Result<RanksSummary> {
     let (rank, ranks) = (comm.rank(), comm.size());
     let physics = |time: f64, step: u64| move |source| Error::Physics { time, step, source };
+    run.set_limiter(scene.integrator.limiter);
     let start = Instant::now();
     let mut snapshot_times: Vec<f64> =
         scene.output.snapshot_times.iter().copied().filter(|t| *t <= scene.end_time).collect();

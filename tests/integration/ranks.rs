@@ -6,6 +6,7 @@ use treesph::Scene;
 
 const SCENE: &str = include_str!("../scenes/evrard_ranks.json");
 const INDIVIDUAL: &str = include_str!("../scenes/evrard_ranks_individual.json");
+const SEDOV: &str = include_str!("../scenes/sedov_16_ranks.json");
 
 #[test]
 fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_snapshot_file_per_rank() {
@@ -89,11 +90,9 @@ fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_sn
 #[test]
 fn a_scene_the_distributed_run_cannot_run_is_a_clear_error() {
     let mut scene = Scene::from_json(SCENE, "evrard_ranks.json").unwrap();
-    scene.integrator.timesteps = treesph::integrators::TimestepMode::Individual;
+    scene.sinks = Some(serde_json::from_str(r#"{"density_threshold": 100.0, "accretion_radius": 0.01}"#).unwrap());
     let e = treesph::ranks::check_supported(&scene).unwrap_err().to_string();
-    assert!(e.contains("integrator.limiter") && e.contains("not supported across ranks"), "{e}");
-    scene.integrator.limiter = false;
-    treesph::ranks::check_supported(&scene).unwrap();
+    assert!(e.contains("sinks") && e.contains("not supported across ranks"), "{e}");
     // Images would need every particle on one rank: refused rather than silently not drawn.
     let mut scene = Scene::from_json(SCENE, "evrard_ranks.json").unwrap();
     scene.output.column_density = Some(serde_json::from_str(r#"{"times": [0.1], "extent": 1.0}"#).unwrap());
@@ -203,5 +202,50 @@ fn individual_time_steps_across_ranks_give_the_serial_drivers_steps_and_energies
     assert_eq!(ids, (0..1472).collect::<Vec<u64>>(), "identifiers after the exchanges");
     let mass: f64 = snapshot.masses.iter().sum();
     assert!((mass - 1.0).abs() < 1e-12, "mass {mass}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_timestep_limiter_across_ranks_wakes_the_same_particles_as_on_one_rank() {
+    // Phantom's Sedov test on individual steps with the limiter (4,096 particles to t = 0.1),
+    // where the limiter is what holds energy (without it the error is 0.63): on three ranks
+    // the particles woken, the sync points and the particle-updates are the serial driver's
+    // (integers: one wake-up missed across a rank boundary, or one made twice, changes them),
+    // and the energies agree within 1e-12 at every row (only the order of sums differs); the
+    // energy error meets the serial test's bar as on one rank.
+    let dir = std::env::temp_dir().join(format!("treesph-ranks-limiter-{}", std::process::id()));
+    let scene = Scene::from_json(SEDOV, "sedov_16_ranks.json").unwrap();
+    let three =
+        run_on_threads(3, |comm| treesph::ranks::run_on_ranks(comm, scene.clone(), &dir.join("three")).unwrap());
+    let mut sim = treesph::Simulation::from_scene(scene).unwrap();
+    sim.run(&dir.join("serial"), &mut |_| {}).unwrap();
+    let (a, b) = (&sim.diagnostics, &three[0].rows);
+    assert_eq!(a.len(), b.len(), "row counts");
+    let mut worst = 0.0f64;
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!((x.step, x.updates), (y.step, y.updates), "sync points and particle-updates at t = {}", x.time);
+        for (p, q) in [(x.kinetic, y.kinetic), (x.thermal, y.thermal), (x.total, y.total)] {
+            worst = worst.max(((p - q) / q).abs());
+        }
+    }
+    let counter = |file: &std::path::Path, name: &str| -> u64 {
+        let text = std::fs::read_to_string(file).unwrap();
+        let line = text.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no `{name}` in {text}"));
+        line.split_whitespace().last().unwrap().parse().unwrap()
+    };
+    let woken = |d: &str| counter(&dir.join(d).join("work.txt"), "timestep-limiter wake-ups");
+    let (serial_woken, ranks_woken) = (woken("serial"), woken("three"));
+    let last = b.last().unwrap();
+    eprintln!(
+        "Sedov 16^3 with the limiter on 3 ranks: {} sync points, {} updates, {ranks_woken} wake-ups (serial {serial_woken}); \
+         energies within {worst:.1e} of the serial driver; max |dE/E0| {:.2e}",
+        last.step, last.updates, three[0].max_energy_error
+    );
+    assert!(serial_woken > 1000, "the limiter must act here: {serial_woken} wake-ups");
+    assert_eq!(ranks_woken, serial_woken, "wake-ups");
+    assert!(worst < 1e-12, "energies differ by {worst:e}");
+    // The serial test's bar (`timesteps::sedov_with_individual_steps_...`): within 1.25 times
+    // the global step's error, 1.80e-4 on this scene (validation/timesteps/README.md).
+    assert!(three[0].max_energy_error <= 1.25 * 1.80e-4, "max |dE/E0| = {}", three[0].max_energy_error);
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -300,6 +300,13 @@ pub trait ForceModel {
         (next_tick, ok)
     }
 
+    /// Whether `flag` holds on every rank, for a force model whose calls are collective over
+    /// ranks (the integrator ends the limiter's rounds when no rank has anything left to
+    /// spread). The default (one process) returns it.
+    fn all_ranks(&mut self, flag: bool) -> bool {
+        flag
+    }
+
     /// Called at each sync point after the drift and before the active set is chosen: a
     /// distributed force model moves particles to the ranks that now own them and reorders
     /// them, with every field (`Particles::step_state`, which the integrator lends it here,

@@ -37,6 +37,12 @@ pub struct Halo {
     pub local: usize,
     /// Local plus layer-1 ghosts: the targets of the density solve.
     pub targets: usize,
+    /// For each rank, the local gas indices this rank sent it as ghosts, in the order sent.
+    pub exported: Vec<Vec<u32>>,
+    /// For each rank, the store indices of the ghosts it sent, in the order it sent them:
+    /// `imported[r][k]` on this rank is `exported[this rank][k]` on rank `r`, so that values
+    /// per ghost can travel between owner and holder without identifiers.
+    pub imported: Vec<Vec<u32>>,
 }
 
 /// One request: "send me your gas within `radius` of this box (or whose own `κ h⁰` reaches
@@ -76,14 +82,16 @@ fn box_distance(domain: &Domain, p: DVec3, lo: DVec3, hi: DVec3) -> f64 {
 }
 
 /// Sends each other rank the gas particles of `source` that its requests ask for (and that
-/// `already[r]` has not sent it), returns what arrived, rank by rank, and marks what was sent.
+/// `already[r]` has not sent it), returns what arrived with the rank it came from, marks what
+/// was sent, and appends the indices sent to `exported[r]`.
 fn answer<C: Communicator + ?Sized>(
     comm: &C,
     source: &Particles,
     reach: &[f64],
     requests: &[Vec<f64>],
     already: &mut [Vec<bool>],
-) -> Result<Vec<Particles>, CoreError> {
+    exported: &mut [Vec<u32>],
+) -> Result<Vec<(usize, Particles)>, CoreError> {
     let rank = comm.rank();
     let mut outgoing = vec![Vec::new(); comm.size()];
     for (r, boxes) in requests.iter().enumerate() {
@@ -103,8 +111,11 @@ fn answer<C: Communicator + ?Sized>(
                     })
             })
             .collect();
-        for (sent, w) in already[r].iter_mut().zip(&wanted) {
+        for (j, (sent, w)) in already[r].iter_mut().zip(&wanted).enumerate() {
             *sent |= *w;
+            if *w {
+                exported[r].push(j as u32);
+            }
         }
         outgoing[r] = postcard::to_stdvec(&source.select(&wanted))
             .map_err(|e| CoreError::InvalidInput(format!("ghosts could not be serialized: {e}")))?;
@@ -115,6 +126,7 @@ fn answer<C: Communicator + ?Sized>(
         .filter(|(from, _)| *from != rank)
         .map(|(from, bytes)| {
             postcard::from_bytes(&bytes)
+                .map(|ghosts| (from, ghosts))
                 .map_err(|e| CoreError::InvalidInput(format!("ghosts from rank {from} could not be read: {e}")))
         })
         .collect()
@@ -142,6 +154,8 @@ pub fn gather_halo<C: Communicator + ?Sized>(
     let own_h = h(&store);
     let reach: Vec<f64> = own_h.iter().map(|h| kappa * h).collect();
     let mut already = vec![vec![false; local]; comm.size()];
+    let mut exported = vec![Vec::new(); comm.size()];
+    let mut imported: Vec<Vec<u32>> = vec![Vec::new(); comm.size()];
     // The positions and guesses of the active particles among `range` of the store.
     let active_of = |store: &Particles, h: &[f64], range: std::ops::Range<usize>| -> (Vec<DVec3>, Vec<f64>) {
         let active = |k: usize| match (now, &store.step_state) {
@@ -156,7 +170,8 @@ pub fn gather_halo<C: Communicator + ?Sized>(
     let mine = requests(top, &positions, &guesses, kappa);
     let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
     let source = store.clone();
-    for ghosts in answer(comm, &source, &reach, &asked, &mut already)? {
+    for (from, ghosts) in answer(comm, &source, &reach, &asked, &mut already, &mut exported)? {
+        imported[from].extend(store.len() as u32..(store.len() + ghosts.len()) as u32);
         store.append(ghosts);
     }
     let targets = store.len();
@@ -166,10 +181,11 @@ pub fn gather_halo<C: Communicator + ?Sized>(
     let mine = requests(top, &positions, &guesses, kappa);
     let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
     let no_reach = vec![0.0; local];
-    for ghosts in answer(comm, &source, &no_reach, &asked, &mut already)? {
+    for (from, ghosts) in answer(comm, &source, &no_reach, &asked, &mut already, &mut exported)? {
+        imported[from].extend(store.len() as u32..(store.len() + ghosts.len()) as u32);
         store.append(ghosts);
     }
-    Ok(Halo { store, local, targets })
+    Ok(Halo { store, local, targets, exported, imported })
 }
 
 /// Whether, on every rank, each target's solved smoothing length stayed within `kappa` times

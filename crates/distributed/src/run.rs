@@ -2,10 +2,10 @@
 //! pieces composed.
 
 use crate::exchange::exchange_particles;
-use crate::halo::{all_within_guess, gather_halo};
+use crate::halo::{all_within_guess, gather_halo, Halo};
 use glam::DVec3;
 use std::time::Instant;
-use treesph_core::comm::{Collectives, Communicator};
+use treesph_core::comm::{bytes_to_f64s, f64s_to_bytes, Collectives, Communicator};
 use treesph_core::{
     CoreError, Counter, ForceModel, GravityFields, HydroInput, HydroScheme, Kind, Module, Particles, Targets, WorkLog,
 };
@@ -97,6 +97,11 @@ pub struct DistributedRun<'c, C: Communicator + ?Sized> {
     communication: std::time::Duration,
     /// The integrator of [`DistributedRun::macro_step`] (its buffers, kept between macro steps).
     integrator: HierarchicalLeapfrog,
+    /// Whether [`DistributedRun::macro_step`] applies the neighbour timestep limiter.
+    limiter: bool,
+    /// With the limiter on: the gas and ghosts of the last evaluation (or of the macro step's
+    /// start), which the limiter walks at the sync point that follows.
+    limiter_halo: Option<Halo>,
 }
 
 impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
@@ -154,6 +159,8 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             work: WorkLog::default(),
             communication: std::time::Duration::ZERO,
             integrator: HierarchicalLeapfrog::new(false),
+            limiter: false,
+            limiter_halo: None,
         };
         if let Some(gas) = &mut run.particles.gas {
             gas.evaluation_interval.fill(0.0);
@@ -225,6 +232,8 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             work: WorkLog::default(),
             communication: std::time::Duration::ZERO,
             integrator: HierarchicalLeapfrog::new(false),
+            limiter: false,
+            limiter_halo: None,
         })
     }
 
@@ -406,9 +415,16 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 kappa *= 1.5;
             };
             ghosts = halo.store.len() - halo.local;
+            let local = halo.local;
             // The store's first `local` particles are this rank's gas block, in order.
-            let mut store = halo.store;
-            let keep: Vec<bool> = (0..store.len()).map(|k| k < halo.local).collect();
+            let mut store = if now.is_some() && self.limiter {
+                let store = halo.store.clone();
+                self.limiter_halo = Some(halo);
+                store
+            } else {
+                halo.store
+            };
+            let keep: Vec<bool> = (0..store.len()).map(|k| k < local).collect();
             store.retain(&keep);
             particles.gas = store.gas;
             let gas = particles.gas.as_ref().expect("gas fields");
@@ -517,10 +533,18 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         Ok(report)
     }
 
+    /// Turns the neighbour timestep limiter of [`DistributedRun::macro_step`] on or off (off
+    /// when the run is made).
+    pub fn set_limiter(&mut self, on: bool) {
+        self.limiter = on;
+    }
+
     /// One macro step of length `top_step` with individual, hierarchical time steps: the
-    /// operations of `treesph_integrators::HierarchicalLeapfrog` (without the neighbour
-    /// limiter, which would need the wake-ups of other ranks' particles), the ranks agreeing on
-    /// each sync point. The particles are balanced by cost at the start (each particle's work
+    /// operations of `treesph_integrators::HierarchicalLeapfrog`, the ranks agreeing on each
+    /// sync point and, with the limiter ([`DistributedRun::set_limiter`]), on each of its
+    /// rounds: a particle's neighbours on other ranks are the last evaluation's ghosts, whose
+    /// steps their owners send, and a neighbour on another rank that must be shortened or woken
+    /// is sent to its owner. The particles are balanced by cost at the start (each particle's work
     /// at the last full evaluation times its evaluations per macro step, so the cost summed
     /// over the time bins); at each sync point they move to the owners of their drifted
     /// positions on the ranks' current key ranges, with their place on the timeline, and the
@@ -534,9 +558,18 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         }
         let sent_before = self.comm.bytes_sent();
         let top = self.redistribute()?;
+        self.limiter_halo = None;
+        if self.limiter && self.hydro.is_some() {
+            // Every particle is active at the first sync point: its neighbours on other ranks
+            // at the current smoothing lengths (no solve follows, so no stretch is needed).
+            let start = Instant::now();
+            self.limiter_halo = Some(gather_halo(self.comm, &self.particles, &top, 1.0, None)?);
+            self.communication += start.elapsed();
+        }
         let mut particles = std::mem::take(&mut self.particles);
         let mut work = std::mem::take(&mut self.work);
         let mut integrator = std::mem::take(&mut self.integrator);
+        integrator.limiter = self.limiter;
         let result = {
             let mut forces = RankForces { run: self, top, now: 0, last: StepReport::default() };
             integrator
@@ -663,6 +696,84 @@ impl<C: Communicator + ?Sized> ForceModel for RankForces<'_, '_, C> {
         let agreed = self.run.comm.min_f64(&[next_tick as f64, if ok { 1.0 } else { 0.0 }]);
         self.now = agreed[0] as u64;
         (self.now, agreed[1] > 0.0)
+    }
+
+    fn all_ranks(&mut self, flag: bool) -> bool {
+        self.run.comm.min_f64(&[if flag { 1.0 } else { 0.0 }])[0] > 0.0
+    }
+
+    fn limit_neighbour_timesteps(
+        &mut self,
+        particles: &Particles,
+        active: Targets<'_>,
+        steps: &mut [f64],
+        requests: &mut Vec<(u32, f64)>,
+    ) {
+        let (Some(hydro), Some(halo)) = (&mut self.run.hydro, &self.run.limiter_halo) else {
+            return;
+        };
+        let comm = self.run.comm;
+        let local = halo.local;
+        // The ghosts' steps from their owners (an active ghost's proposal of this round).
+        let outgoing: Vec<Vec<u8>> = halo
+            .exported
+            .iter()
+            .map(|sent| f64s_to_bytes(&sent.iter().map(|&j| steps[j as usize]).collect::<Vec<_>>()))
+            .collect();
+        let mut store_steps = steps[..local].to_vec();
+        store_steps.resize(halo.store.len(), f64::INFINITY);
+        for (from, bytes) in comm.all_to_all(outgoing).into_iter().enumerate() {
+            for (&k, step) in halo.imported[from].iter().zip(bytes_to_f64s(&bytes)) {
+                store_steps[k as usize] = step;
+            }
+        }
+        let gas_end = particles.range(Kind::Gas).end;
+        let gas_active: Vec<u32> = (0..active.len(particles.len()))
+            .map(|k| active.get(k) as u32)
+            .filter(|&i| (i as usize) < gas_end)
+            .collect();
+        let store = &halo.store;
+        let mut store_requests = Vec::new();
+        if let Some(gas) = &store.gas {
+            let input = HydroInput {
+                positions: &store.positions,
+                velocities: &store.velocities,
+                masses: &store.masses,
+                domain: &store.domain,
+                timesteps: &store.timesteps,
+            };
+            hydro.limit_neighbour_timesteps(
+                input,
+                gas,
+                Targets::Only(&gas_active),
+                &mut store_steps,
+                &mut store_requests,
+            );
+        }
+        steps[..local].copy_from_slice(&store_steps[..local]);
+        // Requests for local neighbours stand; those for ghosts go to their owners as
+        // (position in the owner's export list, bound).
+        let mut origin = vec![(0u32, 0u32); store.len() - local];
+        for (r, slots) in halo.imported.iter().enumerate() {
+            for (k, &slot) in slots.iter().enumerate() {
+                origin[slot as usize - local] = (r as u32, k as u32);
+            }
+        }
+        let mut remote = vec![Vec::new(); comm.size()];
+        for (j, bound) in store_requests {
+            if (j as usize) < local {
+                requests.push((j, bound));
+            } else {
+                let (r, k) = origin[j as usize - local];
+                remote[r as usize].extend([k as f64, bound]);
+            }
+        }
+        let outgoing: Vec<Vec<u8>> = remote.iter().map(|v| f64s_to_bytes(v)).collect();
+        for (from, bytes) in comm.all_to_all(outgoing).into_iter().enumerate() {
+            for pair in bytes_to_f64s(&bytes).chunks_exact(2) {
+                requests.push((halo.exported[from][pair[0] as usize], pair[1]));
+            }
+        }
     }
 
     fn redistribute(&mut self, particles: &mut Particles) -> Result<(), CoreError> {

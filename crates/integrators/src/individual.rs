@@ -262,7 +262,7 @@ impl HierarchicalLeapfrog {
             // nothing changes (a wave through the active set, not a fixed number of passes).
             let mut changed = self.active.clone();
             for _round in 0..=DEPTH {
-                if changed.is_empty() {
+                if forces.all_ranks(changed.is_empty()) {
                     break;
                 }
                 self.requests.clear();
