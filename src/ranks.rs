@@ -3,7 +3,7 @@
 //! What a distributed run supports today, and the scene is checked for: Barnes–Hut self-gravity
 //! and/or SPH on the global step or on individual time steps (with or without the neighbour
 //! limiter; the trees are built at every sync point, whatever
-//! `integrator.tree_rebuild_fraction` says), no sinks, no external potential. Every rank builds the scene's initial conditions (they are deterministic), keeps a
+//! `integrator.tree_rebuild_fraction` says), with or without an external potential, no sinks. Every rank builds the scene's initial conditions (they are deterministic), keeps a
 //! strided share, and the first evaluation moves the particles to their owners. Rank 0 writes
 //! what the serial driver writes, from values reduced over the ranks: `energy.csv` (the same
 //! columns), `energy.png` and `energy_error.png`, `profiles.csv` and its plot at
@@ -54,9 +54,6 @@ pub fn check_supported(scene: &Scene) -> Result<()> {
     if scene.sinks.is_some() {
         return Err(unsupported("sinks", "sink particles"));
     }
-    if scene.external_potential.is_some() {
-        return Err(unsupported("external_potential", "an external potential"));
-    }
     if scene.gravity.is_some_and(|g| g.adaptive_softening) {
         return Err(unsupported("gravity.adaptive_softening", "adaptive softening"));
     }
@@ -66,10 +63,26 @@ pub fn check_supported(scene: &Scene) -> Result<()> {
     if scene.output.column_density.is_some() {
         return Err(unsupported("output.column_density", "drawing column-density images"));
     }
-    if scene.gravity.is_none() && scene.hydro.is_none() {
-        return Err(Error::field("gravity", "a scene without gravity or hydro has nothing to compute"));
+    if scene.gravity.is_none() && scene.hydro.is_none() && scene.external_potential.is_none() {
+        return Err(Error::field(
+            "gravity",
+            "a scene without gravity, hydro or an external potential has nothing to compute",
+        ));
     }
     Ok(())
+}
+
+/// The scene's settings a new or resumed [`DistributedRun`] takes after it is made: the
+/// timestep limiter and the external potential.
+fn configured<'c, C: Communicator + ?Sized>(
+    mut run: DistributedRun<'c, C>,
+    scene: &Scene,
+) -> std::result::Result<DistributedRun<'c, C>, treesph_core::CoreError> {
+    run.set_limiter(scene.integrator.limiter);
+    if let Some(potential) = scene.external_potential {
+        run.set_external_potential(potential)?;
+    }
+    Ok(run)
 }
 
 /// Where a run across ranks is, beside its checkpoint files: what `treesph resume` needs that
@@ -130,6 +143,7 @@ pub fn run_on_ranks<C: Communicator + ?Sized>(comm: &C, scene: Scene, out_dir: &
         scene.distributed.repartition_threshold,
     )
     .map_err(physics)?;
+    let run = configured(run, &scene).map_err(physics)?;
     let mut progress = Progress {
         steps: 0,
         max_energy_error: 0.0,
@@ -163,6 +177,7 @@ pub fn resume_on_ranks<C: Communicator + ?Sized>(comm: &C, dir: &Path) -> Result
         scene.distributed.top_leaves_per_rank,
         scene.distributed.repartition_threshold,
     )
+    .and_then(|run| configured(run, &scene))
     .map_err(|source| Error::Physics { time: 0.0, step: progress.steps, source })?;
     continue_run(comm, &scene, dir, run, progress)
 }
@@ -206,7 +221,6 @@ fn continue_run<C: Communicator + ?Sized>(
 ) -> Result<RanksSummary> {
     let (rank, ranks) = (comm.rank(), comm.size());
     let physics = |time: f64, step: u64| move |source| Error::Physics { time, step, source };
-    run.set_limiter(scene.integrator.limiter);
     let start = Instant::now();
     let mut snapshot_times: Vec<f64> =
         scene.output.snapshot_times.iter().copied().filter(|t| *t <= scene.end_time).collect();

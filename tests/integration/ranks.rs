@@ -249,3 +249,54 @@ fn the_timestep_limiter_across_ranks_wakes_the_same_particles_as_on_one_rank() {
     assert!(three[0].max_energy_error <= 1.25 * 1.80e-4, "max |dE/E0| = {}", three[0].max_energy_error);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn gas_in_an_external_potential_across_ranks_follows_the_serial_run() {
+    // The isothermal gas sphere settling in a fixed Plummer potential (hydro, no self-gravity),
+    // 1,500 particles, on the global step to t = 0.2 and on individual steps (largest 0.2,
+    // with the limiter) to t = 1: three ranks
+    // take the serial driver's steps and particle-updates, and every row's energies agree
+    // within 1e-12 (only the order of sums differs). The potential energy is all external
+    // here, and the isothermal gas counts its compression energy as the thermal energy, as
+    // the serial driver does: a run that dropped either would differ at once.
+    let mut json: serde_json::Value =
+        serde_json::from_str(include_str!("../../scenes/gas_in_external_potential.json")).unwrap();
+    json["initial_conditions"]["particles"] = 1500.into();
+    json["end_time"] = 0.2.into();
+    json["output"] = serde_json::json!({ "diagnostics_interval": 0.0 });
+    let dir = std::env::temp_dir().join(format!("treesph-ranks-external-{}", std::process::id()));
+    for mode in ["global", "individual"] {
+        json["integrator"]["timesteps"] = mode.into();
+        // Individual steps of up to 0.2 to t = 1, so that the bins spread as the gas falls in.
+        json["integrator"]["max_step"] = if mode == "global" { 0.01 } else { 0.2 }.into();
+        json["end_time"] = if mode == "global" { 0.2 } else { 1.0 }.into();
+        let scene = Scene::from_json(&json.to_string(), "gas_in_external_potential.json").unwrap();
+        let three = run_on_threads(3, |comm| {
+            treesph::ranks::run_on_ranks(comm, scene.clone(), &dir.join(format!("{mode}-three"))).unwrap()
+        });
+        let mut sim = treesph::Simulation::from_scene(scene).unwrap();
+        sim.run(&dir.join(format!("{mode}-serial")), &mut |_| {}).unwrap();
+        let (a, b) = (&sim.diagnostics, &three[0].rows);
+        assert_eq!(a.len(), b.len(), "{mode}: row counts");
+        let mut worst = 0.0f64;
+        for (x, y) in a.iter().zip(b) {
+            assert_eq!(
+                (x.step, x.updates),
+                (y.step, y.updates),
+                "{mode}: steps and particle-updates at t = {}",
+                x.time
+            );
+            for (p, q) in [(x.kinetic, y.kinetic), (x.thermal, y.thermal), (x.potential, y.potential)] {
+                worst = worst.max(((p - q) / q).abs());
+            }
+        }
+        let last = b.last().unwrap();
+        eprintln!(
+            "gas in an external potential, {mode} steps, 3 ranks: {} steps, {} updates, W = {:.6}; energies within {worst:.1e} of the serial driver",
+            last.step, last.updates, last.potential
+        );
+        assert!(last.potential < 0.0, "{mode}: the external potential's energy is missing");
+        assert!(worst < 1e-12, "{mode}: energies differ by {worst:e}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -7,9 +7,12 @@ use glam::DVec3;
 use std::time::Instant;
 use treesph_core::comm::{bytes_to_f64s, f64s_to_bytes, Collectives, Communicator};
 use treesph_core::{
-    CoreError, Counter, ForceModel, GravityFields, HydroInput, HydroScheme, Kind, Module, Particles, Targets, WorkLog,
+    limit_by_softening, CoreError, Counter, ForceModel, GravityFields, HydroInput, HydroScheme, Kind, Module,
+    Particles, Targets, WorkLog,
 };
-use treesph_gravity::{add_gravity_distributed, limit_self_gravity_timesteps, GravityParams, Opening};
+use treesph_gravity::{
+    add_gravity_distributed, limit_self_gravity_timesteps, ExternalPotential, GravityParams, Opening,
+};
 use treesph_integrators::{HierarchicalLeapfrog, MacroStep};
 use treesph_octree::{morton_order_in_blocks, Octree, TopTree, TopTreeConfig, TreeConfig};
 
@@ -41,9 +44,10 @@ pub struct StepReport {
 pub struct Totals {
     /// Kinetic energy.
     pub kinetic: f64,
-    /// Self-gravity potential energy `½ Σ m φ`.
+    /// Potential energy: self-gravity's `½ Σ m φ` plus the external potential's `Σ m φ_ext`.
     pub potential: f64,
-    /// Thermal energy `Σ m u`.
+    /// Thermal energy `Σ m u` (for an EOS without an energy equation, the hydro scheme's
+    /// compression energy, as the serial driver counts it).
     pub thermal: f64,
     /// Momentum.
     pub momentum: DVec3,
@@ -71,6 +75,8 @@ pub struct DistributedRun<'c, C: Communicator + ?Sized> {
     pub particles: Particles,
     /// Self-gravity (Barnes–Hut), if any.
     pub gravity: Option<GravityParams>,
+    /// A fixed external potential, if any (set with [`DistributedRun::set_external_potential`]).
+    external: Option<ExternalPotential>,
     hydro: Option<Box<dyn HydroScheme>>,
     /// Top-tree refinement.
     pub top_config: TopTreeConfig,
@@ -161,6 +167,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             integrator: HierarchicalLeapfrog::new(false),
             limiter: false,
             limiter_halo: None,
+            external: None,
         };
         if let Some(gas) = &mut run.particles.gas {
             gas.evaluation_interval.fill(0.0);
@@ -234,6 +241,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             integrator: HierarchicalLeapfrog::new(false),
             limiter: false,
             limiter_halo: None,
+            external: None,
         })
     }
 
@@ -324,6 +332,18 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         let mut total = vec![DVec3::ZERO; n];
         let mut costs = vec![0.0; n];
         let mut interactions = 0;
+        if let Some(field) = self.external {
+            let start = Instant::now();
+            let gravity = particles.gravity.get_or_insert_with(|| GravityFields::new(n));
+            for k in 0..target_count {
+                let i = targets.get(k);
+                let (a, phi) = field.field(particles.positions[i]);
+                total[i] = a;
+                gravity.external_potential[i] = phi;
+            }
+            work.add_time(Module::Gravity, start.elapsed());
+            work.count(Counter::ExternalPotentialEvaluations, target_count as u64);
+        }
         if let Some(params) = self.gravity {
             let p = &mut *particles;
             let config = TreeConfig { leaf_size: params.leaf_size, multipoles: true };
@@ -353,7 +373,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             work.count(Counter::GravityInteractions, interactions);
             for k in 0..target_count {
                 let i = targets.get(k);
-                total[i] = acceleration[i];
+                total[i] += acceleration[i];
                 gravity.acceleration[i] = acceleration[i];
                 gravity.potential[i] = potential[i];
             }
@@ -457,14 +477,8 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
     /// The global step: `max_step`, lowered by the hydro scheme's and gravity's criteria of
     /// every particle on every rank. Collective.
     pub fn timestep(&self) -> f64 {
-        let p = &self.particles;
-        let mut limits = vec![self.max_step; p.len()];
-        if let (Some(hydro), Some(gas)) = (&self.hydro, &p.gas) {
-            hydro.limit_timesteps(gas, &p.accelerations[p.range(Kind::Gas)], &mut limits);
-        }
-        if let Some(g) = &self.gravity {
-            limit_self_gravity_timesteps(p, g.timestep_eta, g.softening, &mut limits);
-        }
+        let mut limits = vec![self.max_step; self.particles.len()];
+        self.limit_steps(&self.particles, &mut limits);
         let local = limits.into_iter().fold(self.max_step, f64::min);
         self.comm.min_f64(&[local])[0]
     }
@@ -531,6 +545,53 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         self.work.add_time(Module::Integration, integration + integration_start.elapsed());
         self.time += dt;
         Ok(report)
+    }
+
+    /// Adds a fixed external potential (each particle feels it at its own position, so it
+    /// needs no communication) to every evaluation, its energy to [`Totals::potential`] and its
+    /// criterion to the steps, and to the forces of the current state: each particle's
+    /// acceleration is recomputed from its parts (the field, then the self-gravity and hydro
+    /// accelerations the particles hold, added in the order an evaluation adds them), so that a
+    /// run resumed from a checkpoint, whose accelerations include the field already, gets the
+    /// same bits. Call it once, before the first step.
+    pub fn set_external_potential(&mut self, potential: ExternalPotential) -> Result<(), CoreError> {
+        potential.validate().map_err(|e| CoreError::from(e.within("external_potential")))?;
+        if self.external.is_some() {
+            return Err(CoreError::InvalidInput("the run has an external potential already".into()));
+        }
+        self.external = Some(potential);
+        let p = &mut self.particles;
+        let n = p.positions.len();
+        let gas = p.range(Kind::Gas);
+        let gravity = p.gravity.get_or_insert_with(|| GravityFields::new(n));
+        for i in 0..n {
+            let (field, phi) = potential.field(p.positions[i]);
+            gravity.external_potential[i] = phi;
+            let mut total = field;
+            if self.gravity.is_some() {
+                total += gravity.acceleration[i];
+            }
+            if let (Some(g), true) = (&p.gas, gas.contains(&i)) {
+                total += g.acceleration[i - gas.start];
+            }
+            p.accelerations[i] = total;
+        }
+        Ok(())
+    }
+
+    /// Lowers `limits` (one per particle of `p`) to the hydro scheme's, self-gravity's and the
+    /// external potential's criteria.
+    fn limit_steps(&self, p: &Particles, limits: &mut [f64]) {
+        if let (Some(hydro), Some(gas)) = (&self.hydro, &p.gas) {
+            let block = p.range(Kind::Gas);
+            hydro.limit_timesteps(gas, &p.accelerations[block.clone()], &mut limits[block]);
+        }
+        if let Some(g) = &self.gravity {
+            limit_self_gravity_timesteps(p, g.timestep_eta, g.softening, limits);
+        }
+        if let Some(field) = &self.external {
+            limit_by_softening(p, field.timestep_eta(), field.length_scale(), limits);
+        }
     }
 
     /// Turns the neighbour timestep limiter of [`DistributedRun::macro_step`] on or off (off
@@ -606,7 +667,13 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
     /// Energies, momentum, mass and count over all ranks. Collective.
     pub fn totals(&self) -> Totals {
         let p = &self.particles;
-        let potential = p.gravity.as_ref().map_or(&[][..], |g| g.potential.as_slice());
+        let (potential, external) = match (&p.gravity, self.gravity.is_some(), self.external.is_some()) {
+            (Some(g), self_gravity, external) => (
+                if self_gravity { g.potential.as_slice() } else { &[][..] },
+                if external { g.external_potential.as_slice() } else { &[][..] },
+            ),
+            (None, ..) => (&[][..], &[][..]),
+        };
         let mut local = [0.0; 10];
         for i in 0..p.len() {
             let spin = p.masses[i] * p.positions[i].cross(p.velocities[i]);
@@ -614,7 +681,8 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             local[8] += spin.y;
             local[9] += spin.z;
             local[0] += 0.5 * p.masses[i] * p.velocities[i].length_squared();
-            local[1] += 0.5 * p.masses[i] * potential.get(i).copied().unwrap_or(0.0);
+            local[1] += 0.5 * p.masses[i] * potential.get(i).copied().unwrap_or(0.0)
+                + p.masses[i] * external.get(i).copied().unwrap_or(0.0);
             let momentum = p.masses[i] * p.velocities[i];
             local[3] += momentum.x;
             local[4] += momentum.y;
@@ -623,7 +691,12 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         }
         if let Some(gas) = &p.gas {
             let offset = p.range(Kind::Gas).start;
-            local[2] = gas.internal_energy.iter().enumerate().map(|(k, u)| p.masses[offset + k] * u).sum();
+            let masses = &p.masses[p.range(Kind::Gas)];
+            // An EOS without an energy equation stores its share of the energy elsewhere.
+            local[2] =
+                self.hydro.as_ref().and_then(|h| h.thermal_energy(gas, masses)).unwrap_or_else(|| {
+                    gas.internal_energy.iter().enumerate().map(|(k, u)| p.masses[offset + k] * u).sum()
+                });
         }
         let total = self.comm.sum_f64(&local);
         let count = self.comm.sum_u64(&[p.len() as u64])[0];
@@ -672,13 +745,7 @@ impl<C: Communicator + ?Sized> ForceModel for RankForces<'_, '_, C> {
     }
 
     fn limit_timesteps(&self, p: &Particles, limits: &mut [f64]) {
-        if let (Some(hydro), Some(gas)) = (&self.run.hydro, &p.gas) {
-            let block = p.range(Kind::Gas);
-            hydro.limit_timesteps(gas, &p.accelerations[block.clone()], &mut limits[block]);
-        }
-        if let Some(g) = &self.run.gravity {
-            limit_self_gravity_timesteps(p, g.timestep_eta, g.softening, limits);
-        }
+        self.run.limit_steps(p, limits);
     }
 
     fn evolves_internal_energy(&self) -> bool {
