@@ -136,18 +136,13 @@ impl StepState {
         self.begin.is_empty()
     }
 
-    fn reorder(&mut self, order: &[u32]) {
-        permute(&mut self.begin, order);
-        permute(&mut self.end, order);
-        permute(&mut self.half_velocity, order);
-        permute(&mut self.half_energy, order);
-    }
-
-    fn retain(&mut self, keep: &[bool]) {
-        retain_by(&mut self.begin, keep);
-        retain_by(&mut self.end, keep);
-        retain_by(&mut self.half_velocity, keep);
-        retain_by(&mut self.half_energy, keep);
+    fn gathered(&self, idx: &[u32]) -> Self {
+        Self {
+            begin: gather(&self.begin, idx),
+            end: gather(&self.end, idx),
+            half_velocity: gather(&self.half_velocity, idx),
+            half_energy: gather(&self.half_energy, idx),
+        }
     }
 
     fn append(&mut self, other: StepState, mine: [usize; 3], theirs: [usize; 3]) {
@@ -254,16 +249,12 @@ impl SinkFields {
         self.accretion_radius.is_empty()
     }
 
-    fn reorder(&mut self, order: &[u32]) {
-        permute(&mut self.accretion_radius, order);
-        permute(&mut self.accreted_mass, order);
-        permute(&mut self.spin, order);
-    }
-
-    fn retain(&mut self, keep: &[bool]) {
-        retain_by(&mut self.accretion_radius, keep);
-        retain_by(&mut self.accreted_mass, keep);
-        retain_by(&mut self.spin, keep);
+    fn gathered(&self, idx: &[u32]) -> Self {
+        Self {
+            accretion_radius: gather(&self.accretion_radius, idx),
+            accreted_mass: gather(&self.accreted_mass, idx),
+            spin: gather(&self.spin, idx),
+        }
     }
 }
 
@@ -304,24 +295,26 @@ impl GasFields {
         self.internal_energy.is_empty()
     }
 
-    fn reorder(&mut self, order: &[u32]) {
-        permute(&mut self.internal_energy, order);
-        permute(&mut self.internal_energy_rate, order);
-        permute(&mut self.density, order);
-        permute(&mut self.smoothing_length, order);
-        permute(&mut self.pressure, order);
-        permute(&mut self.sound_speed, order);
-        permute(&mut self.grad_h_factor, order);
-        permute(&mut self.velocity_divergence, order);
-        permute(&mut self.velocity_curl, order);
-        permute(&mut self.balsara, order);
-        permute(&mut self.viscosity_alpha, order);
-        permute(&mut self.evaluation_interval, order);
-        permute(&mut self.max_signal_velocity, order);
-        permute(&mut self.neighbour_timesteps, order);
-        permute(&mut self.acceleration, order);
-        permute(&mut self.neighbour_count, order);
-        permute(&mut self.softening_correction, order);
+    fn gathered(&self, idx: &[u32]) -> Self {
+        Self {
+            internal_energy: gather(&self.internal_energy, idx),
+            internal_energy_rate: gather(&self.internal_energy_rate, idx),
+            density: gather(&self.density, idx),
+            smoothing_length: gather(&self.smoothing_length, idx),
+            pressure: gather(&self.pressure, idx),
+            sound_speed: gather(&self.sound_speed, idx),
+            grad_h_factor: gather(&self.grad_h_factor, idx),
+            velocity_divergence: gather(&self.velocity_divergence, idx),
+            velocity_curl: gather(&self.velocity_curl, idx),
+            balsara: gather(&self.balsara, idx),
+            viscosity_alpha: gather(&self.viscosity_alpha, idx),
+            evaluation_interval: gather(&self.evaluation_interval, idx),
+            max_signal_velocity: gather(&self.max_signal_velocity, idx),
+            neighbour_timesteps: gather(&self.neighbour_timesteps, idx),
+            acceleration: gather(&self.acceleration, idx),
+            neighbour_count: gather(&self.neighbour_count, idx),
+            softening_correction: gather(&self.softening_correction, idx),
+        }
     }
 
     fn append(&mut self, other: GasFields) {
@@ -343,26 +336,6 @@ impl GasFields {
         self.neighbour_count.extend(other.neighbour_count);
         self.softening_correction.extend(other.softening_correction);
     }
-
-    fn retain(&mut self, keep: &[bool]) {
-        retain_by(&mut self.internal_energy, keep);
-        retain_by(&mut self.internal_energy_rate, keep);
-        retain_by(&mut self.density, keep);
-        retain_by(&mut self.smoothing_length, keep);
-        retain_by(&mut self.pressure, keep);
-        retain_by(&mut self.sound_speed, keep);
-        retain_by(&mut self.grad_h_factor, keep);
-        retain_by(&mut self.velocity_divergence, keep);
-        retain_by(&mut self.velocity_curl, keep);
-        retain_by(&mut self.balsara, keep);
-        retain_by(&mut self.viscosity_alpha, keep);
-        retain_by(&mut self.evaluation_interval, keep);
-        retain_by(&mut self.max_signal_velocity, keep);
-        retain_by(&mut self.neighbour_timesteps, keep);
-        retain_by(&mut self.acceleration, keep);
-        retain_by(&mut self.neighbour_count, keep);
-        retain_by(&mut self.softening_correction, keep);
-    }
 }
 
 impl GravityFields {
@@ -371,28 +344,27 @@ impl GravityFields {
         Self { acceleration: vec![DVec3::ZERO; n], potential: vec![0.0; n], external_potential: vec![0.0; n] }
     }
 
-    fn reorder(&mut self, order: &[u32]) {
-        permute(&mut self.acceleration, order);
-        permute(&mut self.potential, order);
-        permute(&mut self.external_potential, order);
-    }
-
-    fn retain(&mut self, keep: &[bool]) {
-        retain_by(&mut self.acceleration, keep);
-        retain_by(&mut self.potential, keep);
-        retain_by(&mut self.external_potential, keep);
+    fn gathered(&self, idx: &[u32]) -> Self {
+        Self {
+            acceleration: gather(&self.acceleration, idx),
+            potential: gather(&self.potential, idx),
+            external_potential: gather(&self.external_potential, idx),
+        }
     }
 }
 
-/// `v[k] ← v[order[k]]`.
-fn permute<T: Copy>(v: &mut Vec<T>, order: &[u32]) {
+/// `[v[idx[0]], v[idx[1]], …]`: a permutation, or a selection in order. An empty field (one a
+/// checkpoint of an older format did not carry, filled when first computed) stays empty.
+fn gather<T: Copy>(v: &[T], idx: &[u32]) -> Vec<T> {
     if v.is_empty() {
-        // A field a checkpoint of an older format did not carry (filled when first computed).
-        return;
+        return Vec::new();
     }
-    debug_assert_eq!(v.len(), order.len());
-    let permuted: Vec<T> = order.iter().map(|&k| v[k as usize]).collect();
-    *v = permuted;
+    idx.iter().map(|&k| v[k as usize]).collect()
+}
+
+/// The indices `k` with `keep[k]`, in order.
+fn kept_indices(keep: &[bool]) -> Vec<u32> {
+    keep.iter().enumerate().filter(|(_, &k)| k).map(|(i, _)| i as u32).collect()
 }
 
 /// `mine` becomes, kind block by kind block, its own block followed by `theirs`.
@@ -404,19 +376,6 @@ fn splice_blocks<T>(mine: &mut Vec<T>, theirs: Vec<T>, mine_counts: [usize; 3], 
         spliced.extend(b.by_ref().take(t));
     }
     *mine = spliced;
-}
-
-/// Keeps the entries `k` with `keep[k]`, in their order.
-fn retain_by<T>(v: &mut Vec<T>, keep: &[bool]) {
-    if v.is_empty() {
-        return;
-    }
-    debug_assert_eq!(v.len(), keep.len());
-    let mut k = 0;
-    v.retain(|_| {
-        k += 1;
-        keep[k - 1]
-    });
 }
 
 impl Particles {
@@ -509,29 +468,9 @@ impl Particles {
                 "a reordering keeps every particle within its kind block"
             );
         }
-        permute(&mut self.ids, order);
-        permute(&mut self.positions, order);
-        permute(&mut self.velocities, order);
-        permute(&mut self.masses, order);
-        permute(&mut self.accelerations, order);
-        if !self.timesteps.is_empty() {
-            permute(&mut self.timesteps, order);
-        }
-        if let Some(g) = &mut self.gravity {
-            g.reorder(order);
-        }
-        if let Some(s) = &mut self.step_state {
-            s.reorder(order);
-        }
-        let gas = self.range(Kind::Gas);
-        if let Some(g) = &mut self.gas {
-            g.reorder(&order[gas]);
-        }
-        let sinks = self.range(Kind::Sink);
-        if let Some(s) = &mut self.sinks {
-            let local: Vec<u32> = order[sinks.clone()].iter().map(|&k| k - sinks.start as u32).collect();
-            s.reorder(&local);
-        }
+        let next_id = self.next_id;
+        *self = self.gathered(order, self.counts);
+        self.next_id = next_id;
     }
 
     /// Removes the particles `i` with `!keep[i]` (one flag per particle), keeping the order of
@@ -539,44 +478,42 @@ impl Particles {
     /// turned into sinks; the caller's force and timestep state no longer matches afterwards
     /// (the run loop re-evaluates forces when a source term reports a change).
     pub fn retain(&mut self, keep: &[bool]) {
-        assert_eq!(keep.len(), self.len(), "one flag per particle");
-        // The removed particles' identifiers are not to be given again.
-        self.next_id = self.unused_id();
-        // The blocks as they stand, before any count changes.
-        let ranges = Kind::ALL.map(|kind| self.range(kind));
-        for (kind, r) in Kind::ALL.into_iter().zip(ranges) {
-            let kept = keep[r.clone()].iter().filter(|&&k| k).count();
-            if let (Kind::Gas, Some(g)) = (kind, &mut self.gas) {
-                g.retain(&keep[r.clone()]);
-            }
-            if let (Kind::Sink, Some(s)) = (kind, &mut self.sinks) {
-                s.retain(&keep[r.clone()]);
-            }
-            self.counts[kind.index()] = kept;
-        }
-        retain_by(&mut self.ids, keep);
-        retain_by(&mut self.positions, keep);
-        retain_by(&mut self.velocities, keep);
-        retain_by(&mut self.masses, keep);
-        retain_by(&mut self.accelerations, keep);
-        if !self.timesteps.is_empty() {
-            retain_by(&mut self.timesteps, keep);
-        }
-        if let Some(g) = &mut self.gravity {
-            g.retain(keep);
-        }
-        if let Some(s) = &mut self.step_state {
-            s.retain(keep);
+        *self = self.select(keep);
+    }
+
+    /// The store of the particles `idx` (a permutation of all, or a selection in order that
+    /// keeps the kind blocks), whose kind blocks then hold `counts`, with every field.
+    fn gathered(&self, idx: &[u32], counts: [usize; 3]) -> Particles {
+        let gas_end = self.count(Kind::Gas) as u32;
+        let sink_start = self.range(Kind::Sink).start as u32;
+        // The kind fields' own indices: the gas block is first, the sink block last.
+        let gas: Vec<u32> = idx.iter().copied().take_while(|&k| k < gas_end).collect();
+        let sinks: Vec<u32> = idx.iter().filter(|&&k| k >= sink_start).map(|&k| k - sink_start).collect();
+        Particles {
+            ids: gather(&self.ids, idx),
+            positions: gather(&self.positions, idx),
+            velocities: gather(&self.velocities, idx),
+            masses: gather(&self.masses, idx),
+            accelerations: gather(&self.accelerations, idx),
+            timesteps: gather(&self.timesteps, idx),
+            gravity: self.gravity.as_ref().map(|g| g.gathered(idx)),
+            gas: self.gas.as_ref().map(|g| g.gathered(&gas)),
+            sinks: self.sinks.as_ref().map(|s| s.gathered(&sinks)),
+            step_state: self.step_state.as_ref().map(|s| s.gathered(idx)),
+            domain: self.domain,
+            counts,
+            // The left-out particles' identifiers are not to be given again.
+            next_id: self.unused_id(),
         }
     }
 
     /// The particles `i` with `selected[i]` (one flag per particle), in their order, as a store
     /// of their own with every field: what one rank sends another when particles change owner.
-    /// It copies the store once per call (fine for the few destinations of an exchange).
+    /// It copies the selected particles only.
     pub fn select(&self, selected: &[bool]) -> Particles {
-        let mut part = self.clone();
-        part.retain(selected);
-        part
+        assert_eq!(selected.len(), self.len(), "one flag per particle");
+        let counts = Kind::ALL.map(|kind| selected[self.range(kind)].iter().filter(|&&k| k).count());
+        self.gathered(&kept_indices(selected), counts)
     }
 
     /// Appends `other`'s particles to this store, each at the end of its kind block (the

@@ -148,42 +148,51 @@ pub fn gather_halo<C: Communicator + ?Sized>(
 ) -> Result<Halo, CoreError> {
     let gas_range = particles.range(Kind::Gas);
     let is_gas: Vec<bool> = (0..particles.len()).map(|i| gas_range.contains(&i)).collect();
-    let mut store = particles.select(&is_gas);
-    let local = store.len();
+    let source = particles.select(&is_gas);
+    let local = source.len();
     let h = |p: &Particles| p.gas.as_ref().map(|g| g.smoothing_length.clone()).unwrap_or_default();
-    let own_h = h(&store);
+    let own_h = h(&source);
     let reach: Vec<f64> = own_h.iter().map(|h| kappa * h).collect();
     let mut already = vec![vec![false; local]; comm.size()];
     let mut exported = vec![Vec::new(); comm.size()];
-    let mut imported: Vec<Vec<u32>> = vec![Vec::new(); comm.size()];
-    // The positions and guesses of the active particles among `range` of the store.
-    let active_of = |store: &Particles, h: &[f64], range: std::ops::Range<usize>| -> (Vec<DVec3>, Vec<f64>) {
+    // The positions and guesses of a store's active particles.
+    let active_of = |store: &Particles, h: &[f64]| -> (Vec<DVec3>, Vec<f64>) {
         let active = |k: usize| match (now, &store.step_state) {
             (Some(tick), Some(state)) => state.end[k] == tick,
             _ => true,
         };
-        range.filter(|&k| active(k)).map(|k| (store.positions[k], h[k])).unzip()
+        (0..store.len()).filter(|&k| active(k)).map(|k| (store.positions[k], h[k])).unzip()
     };
 
     // Layer 1: around this rank's own (active) gas.
-    let (positions, guesses) = active_of(&store, &own_h, 0..local);
+    let (positions, guesses) = active_of(&source, &own_h);
     let mine = requests(top, &positions, &guesses, kappa);
     let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
-    let source = store.clone();
-    for (from, ghosts) in answer(comm, &source, &reach, &asked, &mut already, &mut exported)? {
-        imported[from].extend(store.len() as u32..(store.len() + ghosts.len()) as u32);
-        store.append(ghosts);
-    }
-    let targets = store.len();
+    let first = answer(comm, &source, &reach, &asked, &mut already, &mut exported)?;
 
     // Layer 2: around the (active) layer-1 ghosts, gathered within their own guesses only.
-    let (positions, guesses) = active_of(&store, &h(&store), local..targets);
+    let (mut positions, mut guesses) = (Vec::new(), Vec::new());
+    for (_, ghosts) in &first {
+        let (p, g) = active_of(ghosts, &h(ghosts));
+        positions.extend(p);
+        guesses.extend(g);
+    }
     let mine = requests(top, &positions, &guesses, kappa);
     let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
     let no_reach = vec![0.0; local];
-    for (from, ghosts) in answer(comm, &source, &no_reach, &asked, &mut already, &mut exported)? {
-        imported[from].extend(store.len() as u32..(store.len() + ghosts.len()) as u32);
-        store.append(ghosts);
+    let second = answer(comm, &source, &no_reach, &asked, &mut already, &mut exported)?;
+
+    let mut store = source;
+    let mut imported: Vec<Vec<u32>> = vec![Vec::new(); comm.size()];
+    let mut targets = 0;
+    for (layer, ghosts) in [first, second].into_iter().enumerate() {
+        for (from, ghosts) in ghosts {
+            imported[from].extend(store.len() as u32..(store.len() + ghosts.len()) as u32);
+            store.append(ghosts);
+        }
+        if layer == 0 {
+            targets = store.len();
+        }
     }
     Ok(Halo { store, local, targets, exported, imported })
 }

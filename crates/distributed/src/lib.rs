@@ -3,9 +3,12 @@
 //! Owns what a run needs to span ranks beyond the tree and the walks: moving particles to the
 //! ranks that own them ([`exchange_particles`], after the Morton decomposition of
 //! `treesph_octree::TopTree`), gas neighbours from other ranks as ghosts for the SPH loops
-//! ([`gather_halo`]), a run over ranks with self-gravity and SPH on the leapfrog's global step
+//! ([`gather_halo`]), a run over ranks with self-gravity, SPH and an external potential
 //! ([`DistributedRun`]: decompose, exchange, build the distributed tree and walk it, import
-//! ghosts and run the hydro scheme, every step), snapshots as one file per rank read back on
+//! ghosts and run the hydro scheme, at every step of the leapfrog's global step or at every
+//! sync point of individual time steps, where `treesph-integrators`' hierarchical integrator
+//! drives a force model whose calls are collective and the timestep limiter reaches other
+//! ranks' particles through the ghosts), snapshots as one file per rank read back on
 //! any rank count ([`write_snapshot`], [`read_share`]), checkpoints likewise
 //! (`DistributedRun::write_checkpoint`, `DistributedRun::resume`), and, with the `mpi` feature, the
 //! MPI implementation of `treesph_core::comm::Communicator` (`mpi::MpiCommunicator`, rsmpi).

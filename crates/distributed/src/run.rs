@@ -62,7 +62,9 @@ pub struct Totals {
 /// Particles under self-gravity and (for gas) SPH, integrated by the kick-drift-kick leapfrog
 /// of `treesph-integrators` (the same operations in the same order: half kick, drift, the
 /// internal-energy limiter, the hydro scheme's prediction, full-step prediction of `v` and `u`
-/// for the forces, closing kick) with a global step, on any number of ranks. Every evaluation
+/// for the forces, closing kick) with a global step ([`DistributedRun::step`]), or by its
+/// hierarchical integrator on individual time steps ([`DistributedRun::macro_step`]), on any
+/// number of ranks, optionally in an external potential. Every evaluation
 /// builds the top tree of the current positions; the ranks keep their key ranges of the Morton
 /// curve while the load imbalance stays within [`DistributedRun::repartition_threshold`], and
 /// are rebalanced by each particle's work in the previous evaluation (gravity interactions plus
