@@ -8,6 +8,31 @@ const SCENE: &str = include_str!("../scenes/evrard_ranks.json");
 const INDIVIDUAL: &str = include_str!("../scenes/evrard_ranks_individual.json");
 const SEDOV: &str = include_str!("../scenes/sedov_16_ranks.json");
 
+type Rows = [treesph::diagnostics::Diagnostics];
+
+/// The largest relative difference of the kinetic, thermal, potential and total energies over
+/// two runs' rows, which must have the same steps (or sync points) and particle-updates row by
+/// row (integers: compared exactly).
+fn worst_energy_difference(a: &Rows, b: &Rows) -> f64 {
+    assert_eq!(a.len(), b.len(), "row counts");
+    let energies = |d: &treesph::diagnostics::Diagnostics| [d.kinetic, d.thermal, d.potential, d.total];
+    let mut worst = 0.0f64;
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!((x.step, x.updates), (y.step, y.updates), "steps and particle-updates at t = {}", x.time);
+        for (p, q) in energies(x).into_iter().zip(energies(y)) {
+            worst = worst.max(((p - q) / q).abs());
+        }
+    }
+    worst
+}
+
+/// A counter's value in a run's `work.txt`.
+fn work_counter(file: &std::path::Path, name: &str) -> u64 {
+    let text = std::fs::read_to_string(file).unwrap();
+    let line = text.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no `{name}` in {text}"));
+    line.split_whitespace().last().unwrap().parse().unwrap()
+}
+
 #[test]
 fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_snapshot_file_per_rank() {
     // The Evrard lattice (1472) to t = 0.1 on 1 and 3 ranks: the same energy curve to 1e-10
@@ -23,20 +48,7 @@ fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_sn
     let one = treesph::ranks::run_on_ranks(&treesph::core::comm::SingleRank, scene.clone(), &dir.join("one")).unwrap();
     let three =
         run_on_threads(3, |comm| treesph::ranks::run_on_ranks(comm, scene.clone(), &dir.join("three")).unwrap());
-    let relative = |a: f64, b: f64| ((a - b) / b).abs();
-    let energies = |d: &treesph::diagnostics::Diagnostics| [d.kinetic, d.thermal, d.potential, d.total];
-    let worst_energy = |a: &[treesph::diagnostics::Diagnostics], b: &[treesph::diagnostics::Diagnostics]| {
-        assert_eq!(a.len(), b.len(), "row counts");
-        let mut worst = 0.0f64;
-        for (x, y) in a.iter().zip(b) {
-            assert_eq!((x.step, x.updates), (y.step, y.updates), "steps and particle-updates at t = {}", x.time);
-            for (p, q) in energies(x).into_iter().zip(energies(y)) {
-                worst = worst.max(relative(p, q));
-            }
-        }
-        worst
-    };
-    let across = worst_energy(&one.rows, &three[0].rows);
+    let across = worst_energy_difference(&one.rows, &three[0].rows);
     eprintln!(
         "1 vs 3 ranks: {} rows, energies differ by {across:.1e}; max |dE/E0| {:.2e}",
         one.rows.len(),
@@ -52,7 +64,7 @@ fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_sn
     // The serial driver on the same scene.
     let mut sim = treesph::Simulation::from_scene(scene).unwrap();
     let summary = sim.run(&dir.join("serial"), &mut |_| {}).unwrap();
-    let serial = worst_energy(&sim.diagnostics, &one.rows);
+    let serial = worst_energy_difference(&sim.diagnostics, &one.rows);
     eprintln!("serial driver: {} steps; one rank {} steps; energies differ by {serial:.1e}", sim.step, one.steps);
     assert!(serial < 1e-12, "serial and distributed energies differ by {serial:e}");
     let (a, b) = (summary.profiles.unwrap(), three[2].profiles.clone().unwrap());
@@ -69,13 +81,9 @@ fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_sn
     }
     let csv = std::fs::read_to_string(dir.join("three/energy.csv")).unwrap();
     assert_eq!(csv.lines().next(), Some(treesph::diagnostics::CSV_HEADER));
-    let counter = |file: &std::path::Path, name: &str| -> u64 {
-        let text = std::fs::read_to_string(file).unwrap();
-        let line = text.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no `{name}` in {text}"));
-        line.split_whitespace().last().unwrap().parse().unwrap()
-    };
     for name in ["particle-updates", "hydro pair interactions"] {
-        let (s, d) = (counter(&dir.join("serial/work.txt"), name), counter(&dir.join("three/work.txt"), name));
+        let (s, d) =
+            (work_counter(&dir.join("serial/work.txt"), name), work_counter(&dir.join("three/work.txt"), name));
         eprintln!("{name}: serial {s}, 3 ranks {d}");
         if name == "particle-updates" {
             assert_eq!(s, d);
@@ -163,19 +171,8 @@ fn individual_time_steps_across_ranks_give_the_serial_drivers_steps_and_energies
         run_on_threads(3, |comm| treesph::ranks::run_on_ranks(comm, scene.clone(), &dir.join("three")).unwrap());
     let mut sim = treesph::Simulation::from_scene(scene).unwrap();
     sim.run(&dir.join("serial"), &mut |_| {}).unwrap();
-    let worst = |a: &[treesph::diagnostics::Diagnostics], b: &[treesph::diagnostics::Diagnostics]| {
-        assert_eq!(a.len(), b.len(), "row counts");
-        let mut worst = 0.0f64;
-        for (x, y) in a.iter().zip(b) {
-            assert_eq!((x.step, x.updates), (y.step, y.updates), "sync points and particle-updates at t = {}", x.time);
-            for (p, q) in [(x.kinetic, y.kinetic), (x.thermal, y.thermal), (x.potential, y.potential)] {
-                worst = worst.max(((p - q) / q).abs());
-            }
-        }
-        worst
-    };
-    let serial = worst(&sim.diagnostics, &one.rows);
-    let across = worst(&one.rows, &three[0].rows);
+    let serial = worst_energy_difference(&sim.diagnostics, &one.rows);
+    let across = worst_energy_difference(&one.rows, &three[0].rows);
     let last = one.rows.last().unwrap();
     eprintln!(
         "individual steps: {} sync points in {} macro steps, {} particle-updates (a global step would take {}); \
@@ -219,23 +216,10 @@ fn the_timestep_limiter_across_ranks_wakes_the_same_particles_as_on_one_rank() {
         run_on_threads(3, |comm| treesph::ranks::run_on_ranks(comm, scene.clone(), &dir.join("three")).unwrap());
     let mut sim = treesph::Simulation::from_scene(scene).unwrap();
     sim.run(&dir.join("serial"), &mut |_| {}).unwrap();
-    let (a, b) = (&sim.diagnostics, &three[0].rows);
-    assert_eq!(a.len(), b.len(), "row counts");
-    let mut worst = 0.0f64;
-    for (x, y) in a.iter().zip(b) {
-        assert_eq!((x.step, x.updates), (y.step, y.updates), "sync points and particle-updates at t = {}", x.time);
-        for (p, q) in [(x.kinetic, y.kinetic), (x.thermal, y.thermal), (x.total, y.total)] {
-            worst = worst.max(((p - q) / q).abs());
-        }
-    }
-    let counter = |file: &std::path::Path, name: &str| -> u64 {
-        let text = std::fs::read_to_string(file).unwrap();
-        let line = text.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no `{name}` in {text}"));
-        line.split_whitespace().last().unwrap().parse().unwrap()
-    };
-    let woken = |d: &str| counter(&dir.join(d).join("work.txt"), "timestep-limiter wake-ups");
+    let worst = worst_energy_difference(&sim.diagnostics, &three[0].rows);
+    let woken = |d: &str| work_counter(&dir.join(d).join("work.txt"), "timestep-limiter wake-ups");
     let (serial_woken, ranks_woken) = (woken("serial"), woken("three"));
-    let last = b.last().unwrap();
+    let last = three[0].rows.last().unwrap();
     eprintln!(
         "Sedov 16^3 with the limiter on 3 ranks: {} sync points, {} updates, {ranks_woken} wake-ups (serial {serial_woken}); \
          energies within {worst:.1e} of the serial driver; max |dE/E0| {:.2e}",
@@ -276,21 +260,8 @@ fn gas_in_an_external_potential_across_ranks_follows_the_serial_run() {
         });
         let mut sim = treesph::Simulation::from_scene(scene).unwrap();
         sim.run(&dir.join(format!("{mode}-serial")), &mut |_| {}).unwrap();
-        let (a, b) = (&sim.diagnostics, &three[0].rows);
-        assert_eq!(a.len(), b.len(), "{mode}: row counts");
-        let mut worst = 0.0f64;
-        for (x, y) in a.iter().zip(b) {
-            assert_eq!(
-                (x.step, x.updates),
-                (y.step, y.updates),
-                "{mode}: steps and particle-updates at t = {}",
-                x.time
-            );
-            for (p, q) in [(x.kinetic, y.kinetic), (x.thermal, y.thermal), (x.potential, y.potential)] {
-                worst = worst.max(((p - q) / q).abs());
-            }
-        }
-        let last = b.last().unwrap();
+        let worst = worst_energy_difference(&sim.diagnostics, &three[0].rows);
+        let last = three[0].rows.last().unwrap();
         eprintln!(
             "gas in an external potential, {mode} steps, 3 ranks: {} steps, {} updates, W = {:.6}; energies within {worst:.1e} of the serial driver",
             last.step, last.updates, last.potential

@@ -384,8 +384,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         let mut ghosts = 0;
         if let Some(hydro) = &mut self.hydro {
             let gas_end = particles.range(Kind::Gas).end;
-            let local_targets: Vec<u32> =
-                (0..target_count).map(|k| targets.get(k) as u32).filter(|&i| (i as usize) < gas_end).collect();
+            let local_targets = gas_targets(targets, n, gas_end);
             let mut kappa = 1.25;
             let halo = loop {
                 let halo_start = Instant::now();
@@ -402,18 +401,12 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 let store = &mut halo.store;
                 let before: Vec<f64> =
                     store.gas.as_ref().map(|g| g.smoothing_length[..halo.targets].to_vec()).unwrap_or_default();
-                let gas = store.gas.as_mut().expect("gas fields");
-                let input = HydroInput {
-                    positions: &store.positions,
-                    velocities: &store.velocities,
-                    masses: &store.masses,
-                    domain: &store.domain,
-                    timesteps: &store.timesteps,
-                };
+                // The gas fields are taken out of the store while the scheme writes them.
+                let mut gas = store.gas.take().expect("gas fields");
                 hydro.particles_rearranged();
                 let result = hydro.compute_with_density_targets(
-                    input,
-                    gas,
+                    store_input(store),
+                    &mut gas,
                     Targets::Only(&density_targets),
                     Targets::Only(&local_targets),
                     work,
@@ -422,6 +415,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                 // layer-2 ghost (possible only when some h outgrew its guess) may have failed
                 // on that ghost's stale fields, and is repeated with wider layers anyway.
                 let complete = all_within_guess(self.comm, &before, &gas.smoothing_length[..halo.targets], kappa);
+                store.gas = Some(gas);
                 if complete {
                     // Every rank fails together, so that none waits in a collective for one
                     // that has returned.
@@ -797,20 +791,11 @@ impl<C: Communicator + ?Sized> ForceModel for RankForces<'_, '_, C> {
             }
         }
         let gas_end = particles.range(Kind::Gas).end;
-        let gas_active: Vec<u32> = (0..active.len(particles.len()))
-            .map(|k| active.get(k) as u32)
-            .filter(|&i| (i as usize) < gas_end)
-            .collect();
+        let gas_active = gas_targets(active, particles.len(), gas_end);
         let store = &halo.store;
         let mut store_requests = Vec::new();
         if let Some(gas) = &store.gas {
-            let input = HydroInput {
-                positions: &store.positions,
-                velocities: &store.velocities,
-                masses: &store.masses,
-                domain: &store.domain,
-                timesteps: &store.timesteps,
-            };
+            let input = store_input(store);
             hydro.limit_neighbour_timesteps(
                 input,
                 gas,
@@ -851,6 +836,22 @@ impl<C: Communicator + ?Sized> ForceModel for RankForces<'_, '_, C> {
         self.top = top;
         Ok(())
     }
+}
+
+/// The hydro scheme's view of a gas-only store (a rank's gas and its ghosts).
+fn store_input(store: &Particles) -> HydroInput<'_> {
+    HydroInput {
+        positions: &store.positions,
+        velocities: &store.velocities,
+        masses: &store.masses,
+        domain: &store.domain,
+        timesteps: &store.timesteps,
+    }
+}
+
+/// The targets (of `n` particles) in the gas block `0..gas_end`, as a list.
+fn gas_targets(targets: Targets<'_>, n: usize, gas_end: usize) -> Vec<u32> {
+    (0..targets.len(n)).map(|k| targets.get(k) as u32).filter(|&i| (i as usize) < gas_end).collect()
 }
 
 /// `u + Δu`, never below `u/2`: the leapfrog's internal-energy limiter.
