@@ -117,7 +117,7 @@ fn answer<C: Communicator + ?Sized>(
                 exported[r].push(j as u32);
             }
         }
-        outgoing[r] = postcard::to_stdvec(&source.select(&wanted))
+        outgoing[r] = postcard::to_stdvec(&ghost_payload(source.select(&wanted)))
             .map_err(|e| CoreError::InvalidInput(format!("ghosts could not be serialized: {e}")))?;
     }
     comm.all_to_all(outgoing)
@@ -126,10 +126,49 @@ fn answer<C: Communicator + ?Sized>(
         .filter(|(from, _)| *from != rank)
         .map(|(from, bytes)| {
             postcard::from_bytes(&bytes)
-                .map(|ghosts| (from, ghosts))
+                .map(|ghosts| (from, ghost_restored(ghosts)))
                 .map_err(|e| CoreError::InvalidInput(format!("ghosts from rank {from} could not be read: {e}")))
         })
         .collect()
+}
+
+/// A ghost as sent: without what the SPH loops only write at their targets (accelerations,
+/// `du/dt`, neighbour counts and steps) or never read (gravity fields, the integrator's state
+/// but the tick its step ends), which is about half of a particle's fields.
+fn ghost_payload(mut ghosts: Particles) -> Particles {
+    ghosts.accelerations = Vec::new();
+    ghosts.gravity = None;
+    if let Some(gas) = &mut ghosts.gas {
+        gas.acceleration = Vec::new();
+        gas.internal_energy_rate = Vec::new();
+        gas.neighbour_count = Vec::new();
+        gas.neighbour_timesteps = Vec::new();
+    }
+    if let Some(state) = &mut ghosts.step_state {
+        state.begin = Vec::new();
+        state.half_velocity = Vec::new();
+        state.half_energy = Vec::new();
+    }
+    ghosts
+}
+
+/// A received ghost with the fields [`ghost_payload`] left out restored as zeros, so that it
+/// joins the store like any particle.
+fn ghost_restored(mut ghosts: Particles) -> Particles {
+    let n = ghosts.len();
+    ghosts.accelerations = vec![DVec3::ZERO; n];
+    if let Some(gas) = &mut ghosts.gas {
+        gas.acceleration = vec![DVec3::ZERO; n];
+        gas.internal_energy_rate = vec![0.0; n];
+        gas.neighbour_count = vec![0; n];
+        gas.neighbour_timesteps = vec![(f64::INFINITY, 0.0); n];
+    }
+    if let Some(state) = &mut ghosts.step_state {
+        state.begin = vec![0; n];
+        state.half_velocity = vec![DVec3::ZERO; n];
+        state.half_energy = vec![0.0; n];
+    }
+    ghosts
 }
 
 /// This rank's gas and the two ghost layers for the smoothing-length guesses in `particles`
@@ -148,7 +187,9 @@ pub fn gather_halo<C: Communicator + ?Sized>(
 ) -> Result<Halo, CoreError> {
     let gas_range = particles.range(Kind::Gas);
     let is_gas: Vec<bool> = (0..particles.len()).map(|i| gas_range.contains(&i)).collect();
-    let source = particles.select(&is_gas);
+    let mut source = particles.select(&is_gas);
+    // The store serves the SPH loops only.
+    source.gravity = None;
     let local = source.len();
     let h = |p: &Particles| p.gas.as_ref().map(|g| g.smoothing_length.clone()).unwrap_or_default();
     let own_h = h(&source);
