@@ -88,7 +88,9 @@ fn a_scene_runs_across_ranks_with_the_serial_drivers_energies_outputs_and_one_sn
         if name == "particle-updates" {
             assert_eq!(s, d);
         } else {
-            // Two ranks solve the densities of their first ghost layer too.
+            // The distributed run makes its first evaluation twice, SPH included (the relative
+            // opening criterion needs a previous acceleration; the serial driver repeats only
+            // the gravity), so it counts one evaluation's pairs more (187,272 here).
             assert!(d >= s, "{name}: serial {s}, 3 ranks {d}");
         }
     }

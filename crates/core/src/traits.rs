@@ -195,6 +195,30 @@ pub trait HydroScheme: Send {
         self.compute(input, gas, density_targets, work)
     }
 
+    /// As [`HydroScheme::compute_with_density_targets`] with `density_targets` = `targets`,
+    /// calling `between` exactly once between the density loop and the force loop (also when
+    /// there is nothing to compute, and when the density loop fails: `between` may be a
+    /// collective over ranks). A rank of a distributed run replaces its ghosts' density-loop
+    /// fields (smoothing length, density, pressure and what the EOS and the switches derive
+    /// from them) with their owners' there, so that no rank solves another's densities. The
+    /// default refuses: a scheme that cannot split its loops runs across ranks through
+    /// `compute_with_density_targets`.
+    fn compute_with_exchange(
+        &mut self,
+        _input: HydroInput<'_>,
+        _gas: &mut GasFields,
+        _targets: Targets<'_>,
+        _work: &mut WorkLog,
+        _between: &mut dyn FnMut(&mut GasFields) -> Result<(), CoreError>,
+    ) -> Result<(), CoreError> {
+        Err(CoreError::InvalidInput(format!("the {} scheme does not split its density and force loops", self.name())))
+    }
+
+    /// Whether [`HydroScheme::compute_with_exchange`] is implemented.
+    fn splits_loops(&self) -> bool {
+        false
+    }
+
     /// Lowers `limits[i]` for the gas particles (the first `gas.len()` entries) to the
     /// scheme's timestep criteria (Courant, acceleration). `accelerations` are the gas
     /// particles' total accelerations.

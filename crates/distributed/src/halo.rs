@@ -22,8 +22,8 @@
 //! particle.
 
 use glam::DVec3;
-use treesph_core::comm::{Collectives, Communicator};
-use treesph_core::{CoreError, Domain, Kind, Particles};
+use treesph_core::comm::{bytes_to_f64s, f64s_to_bytes, Collectives, Communicator};
+use treesph_core::{CoreError, Domain, GasFields, Kind, Particles};
 use treesph_octree::TopTree;
 
 /// A rank's gas with its ghosts: `store` holds this rank's gas particles (`0..local`), then the
@@ -185,6 +185,86 @@ pub fn gather_halo<C: Communicator + ?Sized>(
     kappa: f64,
     now: Option<u64>,
 ) -> Result<Halo, CoreError> {
+    gather_layers(comm, particles, top, kappa, now, true)
+}
+
+/// Layer 1 alone (the ghosts a rank's own particles interact with), for a rank that takes its
+/// ghosts' densities from their owners ([`exchange_density_fields`]) instead of solving them.
+/// Collective.
+pub fn gather_first_layer<C: Communicator + ?Sized>(
+    comm: &C,
+    particles: &Particles,
+    top: &TopTree,
+    kappa: f64,
+    now: Option<u64>,
+) -> Result<Halo, CoreError> {
+    gather_layers(comm, particles, top, kappa, now, false)
+}
+
+/// The density-loop fields of a gas particle: what an owner sends the ranks holding it as a
+/// ghost once it has solved its density.
+const DENSITY_FIELDS: usize = 11;
+
+/// Sends the density-loop fields of this rank's active gas (`store[..local]`, their step ending
+/// at `now`, or all with `None`) to the ranks holding them as ghosts, and writes the fields
+/// received into this rank's active ghosts: afterwards every ghost shows what its owner solved.
+/// Collective.
+pub fn exchange_density_fields<C: Communicator + ?Sized>(comm: &C, halo: &Halo, gas: &mut GasFields, now: Option<u64>) {
+    let active = |k: usize| match (now, &halo.store.step_state) {
+        (Some(tick), Some(state)) => state.end[k] == tick,
+        _ => true,
+    };
+    let outgoing: Vec<Vec<u8>> = halo
+        .exported
+        .iter()
+        .map(|sent| {
+            let mut values = Vec::with_capacity(DENSITY_FIELDS * sent.len());
+            for &j in sent.iter().filter(|&&j| active(j as usize)) {
+                let j = j as usize;
+                values.extend([
+                    gas.smoothing_length[j],
+                    gas.density[j],
+                    gas.grad_h_factor[j],
+                    gas.velocity_divergence[j],
+                    gas.velocity_curl[j],
+                    gas.neighbour_count[j] as f64,
+                    gas.pressure[j],
+                    gas.sound_speed[j],
+                    gas.balsara[j],
+                    gas.viscosity_alpha[j],
+                    gas.softening_correction[j],
+                ]);
+            }
+            f64s_to_bytes(&values)
+        })
+        .collect();
+    for (from, bytes) in comm.all_to_all(outgoing).into_iter().enumerate() {
+        let values = bytes_to_f64s(&bytes);
+        let slots = halo.imported[from].iter().map(|&k| k as usize).filter(|&k| active(k));
+        for (k, v) in slots.zip(values.chunks_exact(DENSITY_FIELDS)) {
+            gas.smoothing_length[k] = v[0];
+            gas.density[k] = v[1];
+            gas.grad_h_factor[k] = v[2];
+            gas.velocity_divergence[k] = v[3];
+            gas.velocity_curl[k] = v[4];
+            gas.neighbour_count[k] = v[5] as u32;
+            gas.pressure[k] = v[6];
+            gas.sound_speed[k] = v[7];
+            gas.balsara[k] = v[8];
+            gas.viscosity_alpha[k] = v[9];
+            gas.softening_correction[k] = v[10];
+        }
+    }
+}
+
+fn gather_layers<C: Communicator + ?Sized>(
+    comm: &C,
+    particles: &Particles,
+    top: &TopTree,
+    kappa: f64,
+    now: Option<u64>,
+    second_layer: bool,
+) -> Result<Halo, CoreError> {
     let gas_range = particles.range(Kind::Gas);
     let is_gas: Vec<bool> = (0..particles.len()).map(|i| gas_range.contains(&i)).collect();
     let mut source = particles.select(&is_gas);
@@ -212,16 +292,19 @@ pub fn gather_halo<C: Communicator + ?Sized>(
     let first = answer(comm, &source, &reach, &asked, &mut already, &mut exported)?;
 
     // Layer 2: around the (active) layer-1 ghosts, gathered within their own guesses only.
-    let (mut positions, mut guesses) = (Vec::new(), Vec::new());
-    for (_, ghosts) in &first {
-        let (p, g) = active_of(ghosts, &h(ghosts));
-        positions.extend(p);
-        guesses.extend(g);
+    let mut second = Vec::new();
+    if second_layer {
+        let (mut positions, mut guesses) = (Vec::new(), Vec::new());
+        for (_, ghosts) in &first {
+            let (p, g) = active_of(ghosts, &h(ghosts));
+            positions.extend(p);
+            guesses.extend(g);
+        }
+        let mine = requests(top, &positions, &guesses, kappa);
+        let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
+        let no_reach = vec![0.0; local];
+        second = answer(comm, &source, &no_reach, &asked, &mut already, &mut exported)?;
     }
-    let mine = requests(top, &positions, &guesses, kappa);
-    let asked: Vec<Vec<f64>> = comm.all_gather_f64(&mine);
-    let no_reach = vec![0.0; local];
-    let second = answer(comm, &source, &no_reach, &asked, &mut already, &mut exported)?;
 
     let mut store = source;
     let mut imported: Vec<Vec<u32>> = vec![Vec::new(); comm.size()];

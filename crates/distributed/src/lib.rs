@@ -34,6 +34,6 @@ pub mod mpi;
 
 pub use checkpoint::checkpoint_path;
 pub use exchange::{exchange_particles, owners};
-pub use halo::{all_within_guess, gather_halo, Halo};
+pub use halo::{all_within_guess, exchange_density_fields, gather_first_layer, gather_halo, Halo};
 pub use run::{DistributedRun, StepReport, Totals};
 pub use snapshot::{read_share, write_snapshot};

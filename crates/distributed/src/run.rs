@@ -2,7 +2,7 @@
 //! pieces composed.
 
 use crate::exchange::exchange_particles;
-use crate::halo::{all_within_guess, gather_halo, Halo};
+use crate::halo::{all_within_guess, exchange_density_fields, gather_first_layer, gather_halo, Halo};
 use glam::DVec3;
 use std::time::Instant;
 use treesph_core::comm::{bytes_to_f64s, f64s_to_bytes, Collectives, Communicator};
@@ -385,37 +385,69 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         if let Some(hydro) = &mut self.hydro {
             let gas_end = particles.range(Kind::Gas).end;
             let local_targets = gas_targets(targets, n, gas_end);
+            // A scheme that splits its loops gets its ghosts' densities from their owners (one
+            // ghost layer, each density solved once); one that cannot solves them itself from a
+            // second layer.
+            let split = hydro.splits_loops();
             let mut kappa = 1.25;
             let halo = loop {
                 let halo_start = Instant::now();
-                let mut halo = gather_halo(self.comm, particles, top, kappa, now)?;
-                self.communication += halo_start.elapsed();
-                // The local targets, then the layer-1 ghosts whose densities this rank solves as
-                // their owners do: all of them with a global step, the active ones otherwise.
-                let ghost_active = |k: usize| match (now, &halo.store.step_state) {
-                    (Some(tick), Some(state)) => state.end[k] == tick,
-                    _ => true,
+                let mut halo = if split {
+                    gather_first_layer(self.comm, particles, top, kappa, now)?
+                } else {
+                    gather_halo(self.comm, particles, top, kappa, now)?
                 };
-                let mut density_targets = local_targets.clone();
-                density_targets.extend((halo.local..halo.targets).filter(|&k| ghost_active(k)).map(|k| k as u32));
-                let store = &mut halo.store;
+                self.communication += halo_start.elapsed();
+                // The particles whose smoothing lengths are solved here, guessed within the
+                // layers' stretch: the local ones, and without the split the layer-1 ghosts.
+                let solved = if split { halo.local } else { halo.targets };
                 let before: Vec<f64> =
-                    store.gas.as_ref().map(|g| g.smoothing_length[..halo.targets].to_vec()).unwrap_or_default();
+                    halo.store.gas.as_ref().map(|g| g.smoothing_length[..solved].to_vec()).unwrap_or_default();
                 // The gas fields are taken out of the store while the scheme writes them.
-                let mut gas = store.gas.take().expect("gas fields");
+                let mut gas = halo.store.gas.take().expect("gas fields");
+                let view = &halo;
+                let store = &view.store;
                 hydro.particles_rearranged();
-                let result = hydro.compute_with_density_targets(
-                    store_input(store),
-                    &mut gas,
-                    Targets::Only(&density_targets),
-                    Targets::Only(&local_targets),
-                    work,
-                );
+                let result = if split {
+                    let comm = self.comm;
+                    let mut exchanged = std::time::Duration::ZERO;
+                    let result = hydro.compute_with_exchange(
+                        store_input(store),
+                        &mut gas,
+                        Targets::Only(&local_targets),
+                        work,
+                        &mut |gas| {
+                            let start = Instant::now();
+                            exchange_density_fields(comm, view, gas, now);
+                            exchanged += start.elapsed();
+                            Ok(())
+                        },
+                    );
+                    self.communication += exchanged;
+                    result
+                } else {
+                    // The local targets, then the layer-1 ghosts whose densities this rank
+                    // solves as their owners do: all of them with a global step, the active
+                    // ones otherwise.
+                    let ghost_active = |k: usize| match (now, &store.step_state) {
+                        (Some(tick), Some(state)) => state.end[k] == tick,
+                        _ => true,
+                    };
+                    let mut density_targets = local_targets.clone();
+                    density_targets.extend((view.local..view.targets).filter(|&k| ghost_active(k)).map(|k| k as u32));
+                    hydro.compute_with_density_targets(
+                        store_input(store),
+                        &mut gas,
+                        Targets::Only(&density_targets),
+                        Targets::Only(&local_targets),
+                        work,
+                    )
+                };
                 // The layers are checked first: a force loop that paired a particle with a
-                // layer-2 ghost (possible only when some h outgrew its guess) may have failed
-                // on that ghost's stale fields, and is repeated with wider layers anyway.
-                let complete = all_within_guess(self.comm, &before, &gas.smoothing_length[..halo.targets], kappa);
-                store.gas = Some(gas);
+                // ghost whose support outgrew its guess may have failed on that ghost's stale
+                // fields, and is repeated with wider layers anyway.
+                let complete = all_within_guess(self.comm, &before, &gas.smoothing_length[..solved], kappa);
+                halo.store.gas = Some(gas);
                 if complete {
                     // Every rank fails together, so that none waits in a collective for one
                     // that has returned.
@@ -620,7 +652,7 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             // Every particle is active at the first sync point: its neighbours on other ranks
             // at the current smoothing lengths (no solve follows, so no stretch is needed).
             let start = Instant::now();
-            self.limiter_halo = Some(gather_halo(self.comm, &self.particles, &top, 1.0, None)?);
+            self.limiter_halo = Some(gather_first_layer(self.comm, &self.particles, &top, 1.0, None)?);
             self.communication += start.elapsed();
         }
         let mut particles = std::mem::take(&mut self.particles);

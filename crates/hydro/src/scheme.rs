@@ -511,6 +511,42 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         targets: Targets<'_>,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
+        self.compute_split_between(input, gas, density_targets, targets, work, &mut |_| Ok(()))
+    }
+
+    /// [`Sph::compute_split`] with `between` called once between the loops, whatever happens
+    /// (it may be a collective over ranks).
+    fn compute_split_between(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        density_targets: Targets<'_>,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+        between: &mut dyn FnMut(&mut GasFields) -> Result<(), CoreError>,
+    ) -> Result<(), CoreError> {
+        let mut called = false;
+        let result = self.split_loops(input, gas, density_targets, targets, work, &mut |gas| {
+            called = true;
+            between(gas)
+        });
+        if !called {
+            between(gas)?;
+        }
+        result
+    }
+
+    /// The loops of [`Sph::compute_split_between`]; returns early (without calling
+    /// `between`) when there is nothing to compute or the density loop fails.
+    fn split_loops(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        density_targets: Targets<'_>,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+        between: &mut dyn FnMut(&mut GasFields) -> Result<(), CoreError>,
+    ) -> Result<(), CoreError> {
         self.params.validate().map_err(|e| CoreError::from(e.within("hydro")))?;
         let n = input.positions.len();
         if gas.len() != n || input.velocities.len() != n || input.masses.len() != n {
@@ -578,6 +614,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
 
         work.count(Counter::NeighbourSearches, walks);
         work.count(Counter::HydroPairs, pairs);
+        between(gas)?;
 
         // Force loop: gather over the symmetric neighbour set r < max(h_i, h_j).
         let start = std::time::Instant::now();
@@ -710,6 +747,21 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
         self.compute_split(input, gas, density_targets, targets, work)
+    }
+
+    fn compute_with_exchange(
+        &mut self,
+        input: HydroInput<'_>,
+        gas: &mut GasFields,
+        targets: Targets<'_>,
+        work: &mut WorkLog,
+        between: &mut dyn FnMut(&mut GasFields) -> Result<(), CoreError>,
+    ) -> Result<(), CoreError> {
+        self.compute_split_between(input, gas, targets, targets, work, between)
+    }
+
+    fn splits_loops(&self) -> bool {
+        true
     }
 
     fn thermal_energy(&self, gas: &GasFields, masses: &[f64]) -> Option<f64> {
