@@ -3,13 +3,17 @@
 //! The hydro scheme computes for explicit targets with every stored gas particle as a
 //! neighbour, so a rank can run it unchanged on a store of its own gas followed by copies of
 //! other ranks' gas ("ghosts"). For the local particles' results to be the serial ones, the
-//! store needs two layers:
+//! store needs every remote particle `j` that a local `i` interacts with, `r_ij < max(h_i, h_j)`
+//! (the density sum gathers within `h_i`, the force loop pairs within either support: layer 1),
+//! and the force loop must read for each ghost the density, pressure and grad-h factor its
+//! owner solves. Two ways:
 //!
-//! 1. every remote particle `j` that a local `i` interacts with: `r_ij < max(h_i, h_j)` (the
-//!    density sum gathers within `h_i`, the force loop pairs within either support);
-//! 2. every remote particle within `h_j` of a layer-1 ghost `j`: the rank solves the ghosts'
-//!    densities itself (they are targets of the scheme too), so that the force loop reads the
-//!    same density, pressure and grad-h factor for them as their owner computes.
+//! * the owner sends them between the density and the force loop
+//!   ([`exchange_density_fields`], with a scheme that splits its loops): layer 1 alone
+//!   ([`gather_first_layer`]), each density solved once;
+//! * the rank solves the ghosts' densities itself (they are targets of the density loop too),
+//!   which needs layer 2, every remote particle within `h_j` of a layer-1 ghost `j`
+//!   ([`gather_halo`]).
 //!
 //! Smoothing lengths are only known after the density solve, so the layers are chosen with the
 //! first guesses `h⁰` stretched by `κ`: particles are requested within `κ max h⁰` of the boxes

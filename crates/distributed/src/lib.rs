@@ -3,7 +3,7 @@
 //! Owns what a run needs to span ranks beyond the tree and the walks: moving particles to the
 //! ranks that own them ([`exchange_particles`], after the Morton decomposition of
 //! `treesph_octree::TopTree`), gas neighbours from other ranks as ghosts for the SPH loops
-//! ([`gather_halo`]), a run over ranks with self-gravity, SPH and an external potential
+//! ([`gather_first_layer`] and [`exchange_density_fields`], or [`gather_halo`]), a run over ranks with self-gravity, SPH and an external potential
 //! ([`DistributedRun`]: decompose, exchange, build the distributed tree and walk it, import
 //! ghosts and run the hydro scheme, at every step of the leapfrog's global step or at every
 //! sync point of individual time steps, where `treesph-integrators`' hierarchical integrator
