@@ -502,20 +502,9 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
 }
 
 impl<K: Kernel, F: PairForce> Sph<K, F> {
-    /// The density loop for `density_targets`, the force loop for `targets` (a subset).
-    fn compute_split(
-        &mut self,
-        input: HydroInput<'_>,
-        gas: &mut GasFields,
-        density_targets: Targets<'_>,
-        targets: Targets<'_>,
-        work: &mut WorkLog,
-    ) -> Result<(), CoreError> {
-        self.compute_split_between(input, gas, density_targets, targets, work, &mut |_| Ok(()))
-    }
-
-    /// [`Sph::compute_split`] with `between` called once between the loops, whatever happens
-    /// (it may be a collective over ranks).
+    /// The density loop for `density_targets`, the force loop for `targets` (a subset), with
+    /// `between` called once between the loops, whatever happens (it may be a collective over
+    /// ranks).
     fn compute_split_between(
         &mut self,
         input: HydroInput<'_>,
@@ -735,7 +724,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         targets: Targets<'_>,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
-        self.compute_split(input, gas, targets, targets, work)
+        self.compute_split_between(input, gas, targets, targets, work, &mut |_| Ok(()))
     }
 
     fn compute_with_density_targets(
@@ -746,7 +735,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         targets: Targets<'_>,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
-        self.compute_split(input, gas, density_targets, targets, work)
+        self.compute_split_between(input, gas, density_targets, targets, work, &mut |_| Ok(()))
     }
 
     fn compute_with_exchange(
