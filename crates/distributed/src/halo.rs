@@ -205,6 +205,15 @@ pub fn gather_first_layer<C: Communicator + ?Sized>(
     gather_layers(comm, particles, top, kappa, now, false)
 }
 
+/// Whether particle `k` of `store` is active at tick `now`: its step (`Particles::step_state`)
+/// ends then; every particle is with a global step (`now` or the state `None`).
+pub(crate) fn is_active(store: &Particles, k: usize, now: Option<u64>) -> bool {
+    match (now, &store.step_state) {
+        (Some(tick), Some(state)) => state.end[k] == tick,
+        _ => true,
+    }
+}
+
 /// The density-loop fields of a gas particle: what an owner sends the ranks holding it as a
 /// ghost once it has solved its density.
 const DENSITY_FIELDS: usize = 11;
@@ -214,10 +223,7 @@ const DENSITY_FIELDS: usize = 11;
 /// received into this rank's active ghosts: afterwards every ghost shows what its owner solved.
 /// Collective.
 pub fn exchange_density_fields<C: Communicator + ?Sized>(comm: &C, halo: &Halo, gas: &mut GasFields, now: Option<u64>) {
-    let active = |k: usize| match (now, &halo.store.step_state) {
-        (Some(tick), Some(state)) => state.end[k] == tick,
-        _ => true,
-    };
+    let active = |k: usize| is_active(&halo.store, k, now);
     let outgoing: Vec<Vec<u8>> = halo
         .exported
         .iter()
@@ -282,11 +288,7 @@ fn gather_layers<C: Communicator + ?Sized>(
     let mut exported = vec![Vec::new(); comm.size()];
     // The positions and guesses of a store's active particles.
     let active_of = |store: &Particles, h: &[f64]| -> (Vec<DVec3>, Vec<f64>) {
-        let active = |k: usize| match (now, &store.step_state) {
-            (Some(tick), Some(state)) => state.end[k] == tick,
-            _ => true,
-        };
-        (0..store.len()).filter(|&k| active(k)).map(|k| (store.positions[k], h[k])).unzip()
+        (0..store.len()).filter(|&k| is_active(store, k, now)).map(|k| (store.positions[k], h[k])).unzip()
     };
 
     // Layer 1: around this rank's own (active) gas.

@@ -2,7 +2,7 @@
 //! pieces composed.
 
 use crate::exchange::exchange_particles;
-use crate::halo::{all_within_guess, exchange_density_fields, gather_first_layer, gather_halo, Halo};
+use crate::halo::{all_within_guess, exchange_density_fields, gather_first_layer, gather_halo, is_active, Halo};
 use glam::DVec3;
 use std::time::Instant;
 use treesph_core::comm::{bytes_to_f64s, f64s_to_bytes, Collectives, Communicator};
@@ -429,12 +429,9 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
                     // The local targets, then the layer-1 ghosts whose densities this rank
                     // solves as their owners do: all of them with a global step, the active
                     // ones otherwise.
-                    let ghost_active = |k: usize| match (now, &store.step_state) {
-                        (Some(tick), Some(state)) => state.end[k] == tick,
-                        _ => true,
-                    };
                     let mut density_targets = local_targets.clone();
-                    density_targets.extend((view.local..view.targets).filter(|&k| ghost_active(k)).map(|k| k as u32));
+                    density_targets
+                        .extend((view.local..view.targets).filter(|&k| is_active(store, k, now)).map(|k| k as u32));
                     hydro.compute_with_density_targets(
                         store_input(store),
                         &mut gas,
@@ -465,16 +462,11 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
             ghosts = halo.store.len() - halo.local;
             let local = halo.local;
             // The store's first `local` particles are this rank's gas block, in order.
-            let mut store = if now.is_some() && self.limiter {
-                let store = halo.store.clone();
+            let keep: Vec<bool> = (0..halo.store.len()).map(|k| k < local).collect();
+            particles.gas = halo.store.select(&keep).gas;
+            if now.is_some() && self.limiter {
                 self.limiter_halo = Some(halo);
-                store
-            } else {
-                halo.store
-            };
-            let keep: Vec<bool> = (0..store.len()).map(|k| k < local).collect();
-            store.retain(&keep);
-            particles.gas = store.gas;
+            }
             let gas = particles.gas.as_ref().expect("gas fields");
             for &i in &local_targets {
                 let i = i as usize;
@@ -767,8 +759,8 @@ impl<C: Communicator + ?Sized> ForceModel for RankForces<'_, '_, C> {
             return Err(CoreError::InvalidInput("a particle on another rank is not valid".into()));
         }
         work.count(Counter::ParticleUpdates, targets.len(particles.len()) as u64);
-        let top = self.top.clone();
-        self.last = self.run.evaluate_on(particles, &top, targets, Some(self.now), work)?;
+        let Self { run, top, now, last } = self;
+        *last = run.evaluate_on(particles, top, targets, Some(*now), work)?;
         Ok(())
     }
 
