@@ -467,7 +467,10 @@ impl TreeGravity for Octree {
                 .map(|s| previous_acceleration.map_or(0.0, |a| a[order[s] as usize].length()))
                 .fold(f64::INFINITY, f64::min);
             // The walk compiled for AVX2 where the CPU has it (same bits: `treesph_core::cpu`).
-            let own_start = treesph_core::cpu::widest(|| walk.collect(group as usize, a_old, scratch));
+            let own_start = treesph_core::cpu::widest(
+                #[inline(always)]
+                || walk.collect(group as usize, a_old, scratch),
+            );
             let interactions = (scratch.particles.len() - 1 + scratch.nodes.len()) as u64;
             for (k, s) in slots.enumerate() {
                 if !targeted(s) {

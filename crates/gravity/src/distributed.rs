@@ -118,18 +118,21 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
             let group_support = walk.group_support(group as usize);
             scratch.clear();
             let mut exports = Vec::new();
-            let own_start = treesph_core::cpu::widest(|| {
-                walk.collect_range(
-                    0..nodes.len(),
-                    group as usize,
-                    node.box_centre,
-                    node.box_half,
-                    group_support,
-                    min_a_old,
-                    scratch,
-                    |n| exports.push(n as u32),
-                )
-            });
+            let own_start = treesph_core::cpu::widest(
+                #[inline(always)]
+                || {
+                    walk.collect_range(
+                        0..nodes.len(),
+                        group as usize,
+                        node.box_centre,
+                        node.box_half,
+                        group_support,
+                        min_a_old,
+                        scratch,
+                        |n| exports.push(n as u32),
+                    )
+                },
+            );
             let interactions = (scratch.particles.len() - 1 + scratch.nodes.len()) as u64;
             let results = slots
                 .enumerate()
@@ -220,18 +223,21 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
                             .local_root(leaf as usize)
                             .expect("an export names a top leaf of the rank it is sent to");
                         let subtree = root..nodes[root].next as usize;
-                        treesph_core::cpu::widest(|| {
-                            walk.collect_range(
-                                subtree,
-                                usize::MAX,
-                                box_centre,
-                                box_half,
-                                group_support,
-                                min_a_old,
-                                scratch,
-                                |_| unreachable!("a rank's own subtrees hold no placeholders"),
-                            )
-                        });
+                        treesph_core::cpu::widest(
+                            #[inline(always)]
+                            || {
+                                walk.collect_range(
+                                    subtree,
+                                    usize::MAX,
+                                    box_centre,
+                                    box_half,
+                                    group_support,
+                                    min_a_old,
+                                    scratch,
+                                    |_| unreachable!("a rank's own subtrees hold no placeholders"),
+                                )
+                            },
+                        );
                     }
                     let interactions = (scratch.particles.len() + scratch.nodes.len()) as f64;
                     let mut answer = Vec::with_capacity(5 * targets);

@@ -469,66 +469,69 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
             .map_init(
                 || Vec::<CachedNeighbour>::with_capacity(256),
                 |cache, k| {
-                    treesph_core::cpu::widest(|| {
-                        let i = targets.get(k);
-                        let sol = density::solve(
-                            &kernel,
-                            &params,
-                            tree,
-                            input.domain,
-                            input.masses,
-                            i,
-                            input.positions[i],
-                            gas.smoothing_length[i],
-                            cache,
-                        )?;
-                        let h = sol.smoothing_length;
-                        let rho = sol.density;
-                        // Pairwise velocity derivatives (Price 2012 eqs. 79 and 101):
-                        // ∇·v_i = −(1/Ω_i ρ_i) Σ m_j v_ij·∇W_ij,  ∇×v_i = (1/Ω_i ρ_i) Σ m_j v_ij×∇W_ij.
-                        let mut div = 0.0;
-                        let mut curl = DVec3::ZERO;
-                        let h2 = h * h;
-                        let inv_h = 1.0 / h;
-                        for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
-                            let grad =
-                                kernel.gradient_factor_inv(nb.distance, 1.0 / nb.distance, inv_h) * nb.separation;
-                            let v_ij = input.velocities[i] - input.velocities[nb.index as usize];
-                            div -= nb.mass * v_ij.dot(grad);
-                            curl += nb.mass * v_ij.cross(grad);
-                        }
-                        // f_i = [1 + (h/dρ) ∂ρ/∂h]⁻¹ (Springel & Hernquist 2002 eq. 8; d = 3). The
-                        // grad-h term exists because h follows ρ; where it does not, f = 1, as
-                        // GADGET-4's density loop sets it: when h is held at the cap, and when the
-                        // bracket falls below 0.2 (a particle nearly alone in its kernel, where
-                        // ∂ρ/∂h ≈ −dρ/h and the factor would blow up). The same f_i enters the
-                        // momentum and energy equations, so the energy identity holds either way.
-                        // Adaptive softening: Σ_j m_j ∂φ(r_ij, h_i)/∂h_i over the particles inside
-                        // h_i (beyond it φ does not depend on h_i), self excluded as in the
-                        // potential energy (Price & Monaghan 2007, ζ_i without ∂h/∂ρ).
-                        let mut softening_sum = 0.0;
-                        if softening_correction {
+                    treesph_core::cpu::widest(
+                        #[inline(always)]
+                        || {
+                            let i = targets.get(k);
+                            let sol = density::solve(
+                                &kernel,
+                                &params,
+                                tree,
+                                input.domain,
+                                input.masses,
+                                i,
+                                input.positions[i],
+                                gas.smoothing_length[i],
+                                cache,
+                            )?;
+                            let h = sol.smoothing_length;
+                            let rho = sol.density;
+                            // Pairwise velocity derivatives (Price 2012 eqs. 79 and 101):
+                            // ∇·v_i = −(1/Ω_i ρ_i) Σ m_j v_ij·∇W_ij,  ∇×v_i = (1/Ω_i ρ_i) Σ m_j v_ij×∇W_ij.
+                            let mut div = 0.0;
+                            let mut curl = DVec3::ZERO;
+                            let h2 = h * h;
+                            let inv_h = 1.0 / h;
                             for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
-                                softening_sum += potential_derivative_wrt_support(nb.mass, nb.distance2, h);
+                                let grad =
+                                    kernel.gradient_factor_inv(nb.distance, 1.0 / nb.distance, inv_h) * nb.separation;
+                                let v_ij = input.velocities[i] - input.velocities[nb.index as usize];
+                                div -= nb.mass * v_ij.dot(grad);
+                                curl += nb.mass * v_ij.cross(grad);
                             }
-                        }
-                        let d = kernel.dimensions() as f64;
-                        let bracket = 1.0 + h / (d * rho) * sol.density_derivative;
-                        let omega = if F::GRAD_H && !sol.capped && bracket >= 0.2 { bracket } else { 1.0 };
-                        Ok(DensityOutput {
-                            smoothing_length: h,
-                            density: rho,
-                            grad_h_factor: 1.0 / omega,
-                            // The same Ω corrects the velocity derivatives (Price 2012 eq. 101):
-                            // with it ∇·v is the continuity equation's −(1/ρ) dρ/dt of the density
-                            // sum with h following ρ, which the drift predicts ρ and h with.
-                            divergence: div / (omega * rho),
-                            curl: curl.length() / (omega * rho),
-                            neighbour_count: sol.neighbour_count,
-                            walks: sol.walks,
-                            softening_sum,
-                        })
-                    })
+                            // f_i = [1 + (h/dρ) ∂ρ/∂h]⁻¹ (Springel & Hernquist 2002 eq. 8; d = 3). The
+                            // grad-h term exists because h follows ρ; where it does not, f = 1, as
+                            // GADGET-4's density loop sets it: when h is held at the cap, and when the
+                            // bracket falls below 0.2 (a particle nearly alone in its kernel, where
+                            // ∂ρ/∂h ≈ −dρ/h and the factor would blow up). The same f_i enters the
+                            // momentum and energy equations, so the energy identity holds either way.
+                            // Adaptive softening: Σ_j m_j ∂φ(r_ij, h_i)/∂h_i over the particles inside
+                            // h_i (beyond it φ does not depend on h_i), self excluded as in the
+                            // potential energy (Price & Monaghan 2007, ζ_i without ∂h/∂ρ).
+                            let mut softening_sum = 0.0;
+                            if softening_correction {
+                                for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
+                                    softening_sum += potential_derivative_wrt_support(nb.mass, nb.distance2, h);
+                                }
+                            }
+                            let d = kernel.dimensions() as f64;
+                            let bracket = 1.0 + h / (d * rho) * sol.density_derivative;
+                            let omega = if F::GRAD_H && !sol.capped && bracket >= 0.2 { bracket } else { 1.0 };
+                            Ok(DensityOutput {
+                                smoothing_length: h,
+                                density: rho,
+                                grad_h_factor: 1.0 / omega,
+                                // The same Ω corrects the velocity derivatives (Price 2012 eq. 101):
+                                // with it ∇·v is the continuity equation's −(1/ρ) dρ/dt of the density
+                                // sum with h following ρ, which the drift predicts ρ and h with.
+                                divergence: div / (omega * rho),
+                                curl: curl.length() / (omega * rho),
+                                neighbour_count: sol.neighbour_count,
+                                walks: sol.walks,
+                                softening_sum,
+                            })
+                        },
+                    )
                 },
             )
             .collect()
@@ -668,39 +671,42 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
             .map_init(
                 || Vec::<(u32, DVec3, f64)>::with_capacity(256),
                 |neighbours, k| {
-                    treesph_core::cpu::widest(|| {
-                        let i = targets.get(k);
-                        let me = &inputs[i];
-                        // The neighbours first, kept without a branch (as the density gather does),
-                        // then the pair sums over them in the walk's order.
-                        neighbours.clear();
-                        tree.for_each_symmetric_candidate(
-                            domain,
-                            input.positions[i],
-                            me.smoothing_length,
-                            |j, dx, r2, inside| {
-                                neighbours.push((j as u32, dx, r2));
-                                neighbours.truncate(neighbours.len() - usize::from(!inside || r2 == 0.0));
-                            },
-                        );
-                        let mut acc = DVec3::ZERO;
-                        let mut du = 0.0;
-                        // A particle alone still has its own signal velocity 2c for the Courant step.
-                        let mut v_sig_max = 2.0 * me.sound_speed;
-                        let mut steps = (f64::INFINITY, 0.0f64);
-                        for &(j, dx, r2) in neighbours.iter() {
-                            let other = &inputs[j as usize];
-                            // One square root and one division per pair; the kernel gradients take the
-                            // reciprocals of r and of both smoothing lengths.
-                            let r = r2.sqrt();
-                            let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
-                            acc += a;
-                            du += d;
-                            v_sig_max = v_sig_max.max(v_sig);
-                            steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
-                        }
-                        (acc, du, v_sig_max, steps, neighbours.len() as u64)
-                    })
+                    treesph_core::cpu::widest(
+                        #[inline(always)]
+                        || {
+                            let i = targets.get(k);
+                            let me = &inputs[i];
+                            // The neighbours first, kept without a branch (as the density gather does),
+                            // then the pair sums over them in the walk's order.
+                            neighbours.clear();
+                            tree.for_each_symmetric_candidate(
+                                domain,
+                                input.positions[i],
+                                me.smoothing_length,
+                                |j, dx, r2, inside| {
+                                    neighbours.push((j as u32, dx, r2));
+                                    neighbours.truncate(neighbours.len() - usize::from(!inside || r2 == 0.0));
+                                },
+                            );
+                            let mut acc = DVec3::ZERO;
+                            let mut du = 0.0;
+                            // A particle alone still has its own signal velocity 2c for the Courant step.
+                            let mut v_sig_max = 2.0 * me.sound_speed;
+                            let mut steps = (f64::INFINITY, 0.0f64);
+                            for &(j, dx, r2) in neighbours.iter() {
+                                let other = &inputs[j as usize];
+                                // One square root and one division per pair; the kernel gradients take the
+                                // reciprocals of r and of both smoothing lengths.
+                                let r = r2.sqrt();
+                                let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
+                                acc += a;
+                                du += d;
+                                v_sig_max = v_sig_max.max(v_sig);
+                                steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
+                            }
+                            (acc, du, v_sig_max, steps, neighbours.len() as u64)
+                        },
+                    )
                 },
             )
             .collect();
