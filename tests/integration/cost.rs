@@ -74,7 +74,7 @@ fn integration_runs_past_the_ppm_time_are_measured_against_the_ppm_core() {
     // compared the profile with itself) and below 1 (an order of magnitude off means the
     // profile was taken at the wrong time or radius).
     use treesph::cost::integration_study;
-    let points = integration_study(0.8, &[0.1], &[], &[]).unwrap();
+    let points = integration_study(0.8, &[0.1], &[], &[], &[0.1]).unwrap();
     let ppm: Vec<_> = points.iter().filter(|p| p.study == "integration_ppm").collect();
     let energy = points.iter().filter(|p| p.study == "integration").count();
     assert_eq!(ppm.len(), energy, "one PPM point per run: {points:?}");

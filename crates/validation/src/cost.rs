@@ -231,11 +231,19 @@ fn gadget_1472() -> Scene {
 /// a global step (`courant`, `gravity_eta`) and with individual steps, limiter on
 /// (`individual_courant`) and off (`individual_no_limiter`), and with individual steps at
 /// Courant 0.15 against the tree rebuild fraction (`individual_rebuild_fraction`: trees kept and
-/// refit until that fraction of the particles was updated; 0 rebuilds at every sync point).
-/// Each point's `interactions` is its particle-update count, the exact measure of what
+/// refit until that fraction of the particles was updated; 0 rebuilds at every sync point),
+/// and with individual steps at Courant 0.15 against the heating factor C_u of the step bound
+/// Δt ≤ C_u u / (du/dt) (`individual_heating`), which holds the energy error of individual steps
+/// through the bounce. Each point's `interactions` is its particle-update count, the exact measure of what
 /// individual steps save. Runs to `end ≥ 0.8` also give an `integration_ppm` point: the median
 /// |log10 ρ/ρ_PPM| in the core at t = 0.8.
-pub fn integration_study(end: f64, courants: &[f64], etas: &[f64], rebuild_fractions: &[f64]) -> Result<Vec<Point>> {
+pub fn integration_study(
+    end: f64,
+    courants: &[f64],
+    etas: &[f64],
+    rebuild_fractions: &[f64],
+    heating_factors: &[f64],
+) -> Result<Vec<Point>> {
     let mut points = Vec::new();
     let mut run = |series: &str, parameter: f64, tweak: &dyn Fn(&mut Scene)| -> Result<()> {
         let mut scene = gadget_1472();
@@ -314,6 +322,14 @@ pub fn integration_study(end: f64, courants: &[f64], etas: &[f64], rebuild_fract
             s.integrator.tree_rebuild_fraction = fraction;
         })?;
     }
+    for &factor in heating_factors {
+        run("individual_heating", factor, &|s: &mut Scene| {
+            let hydro = s.hydro.as_mut().expect("Evrard has hydro");
+            hydro.courant = 0.15;
+            hydro.heating_factor = Some(factor);
+            s.integrator.timesteps = treesph_integrators::TimestepMode::Individual;
+        })?;
+    }
     for &eta in etas {
         run("gravity_eta", eta, &|s: &mut Scene| s.gravity.as_mut().expect("Evrard has gravity").timestep_eta = eta)?;
     }
@@ -330,6 +346,9 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             treesph_driver::scene::InitialConditionsSpec::EvrardLattice(treesph_problems::evrard::EvrardLattice {
                 particles: n,
             });
+        // Cost per step of the whole particle set: one global step updates every particle.
+        scene.integrator.timesteps = treesph_integrators::TimestepMode::Global;
+        scene.hydro.as_mut().expect("Evrard has hydro").heating_factor = None;
         scene.output.snapshot_times.clear();
         scene.output.profile_time = None;
         let mut sim = Simulation::from_scene(scene)?;
@@ -563,12 +582,12 @@ pub fn run(options: &CostOptions, progress: &mut dyn FnMut(&str)) -> Result<Vec<
     progress("sod");
     points.extend(sod_study(if q { 0.04 } else { 0.02 }, if q { &[1.0] } else { &[0.75, 1.0, 1.5] })?);
     progress("integration");
-    let (end, courants, etas, fractions): (f64, &[f64], &[f64], &[f64]) = if q {
-        (0.5, &[0.1, 0.3], &[0.025], &[0.0, 0.05])
+    let (end, courants, etas, fractions, heating): (f64, &[f64], &[f64], &[f64], &[f64]) = if q {
+        (0.5, &[0.1, 0.3], &[0.025], &[0.0, 0.05], &[0.1])
     } else {
-        (3.0, &[0.05, 0.1, 0.15, 0.2, 0.3], &[0.01, 0.025, 0.05, 0.1], &[0.0, 0.01, 0.05, 0.2])
+        (3.0, &[0.05, 0.1, 0.15, 0.2, 0.3], &[0.01, 0.025, 0.05, 0.1], &[0.0, 0.01, 0.05, 0.2], &[0.03, 0.1, 0.3])
     };
-    points.extend(integration_study(end, courants, etas, fractions)?);
+    points.extend(integration_study(end, courants, etas, fractions, heating)?);
     progress("resolution");
     let (evrard, gravity, steps): (&[usize], &[usize], u64) = if q {
         (&[1000, 4000], &[2000, 8000], 2)
