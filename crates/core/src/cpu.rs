@@ -3,7 +3,11 @@
 //! the CPU has them.
 //!
 //! A loop body passed to [`widest`] is compiled into a function with AVX2 enabled (together
-//! with everything it calls that is `#[inline(always)]` or inlined); without FMA enabled the
+//! with everything it calls that is `#[inline(always)]` or inlined) only if the closure itself
+//! is inlined there, so every caller writes it `widest(#[inline(always)] || ...)`: a plain
+//! closure with a large body stays a baseline function of its own that the AVX2 wrapper merely
+//! calls (the SPH loops ran that way, unseen, until `perf annotate` showed no VEX instruction
+//! in them). Without FMA enabled the
 //! compiler fuses no multiply–add, so both paths do the same IEEE operations in the same order
 //! and give the same bits. `TREESPH_SIMD=baseline` (or `reference`) forces the baseline path.
 
@@ -23,7 +27,8 @@ pub fn avx2() -> bool {
     })
 }
 
-/// Runs `f`, compiled for AVX2 when [`avx2`] holds (module documentation).
+/// Runs `f`, compiled for AVX2 when [`avx2`] holds and `f` is an `#[inline(always)]` closure
+/// (module documentation).
 #[inline(always)]
 pub fn widest<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]

@@ -233,9 +233,9 @@ fn gadget_1472() -> Scene {
 /// Courant 0.15 against the tree rebuild fraction (`individual_rebuild_fraction`: trees kept and
 /// refit until that fraction of the particles was updated; 0 rebuilds at every sync point),
 /// and with individual steps at Courant 0.15 against the heating factor C_u of the step bound
-/// Δt ≤ C_u u / (du/dt) (`individual_heating`), which holds the energy error of individual steps
-/// through the bounce. Each point's `interactions` is its particle-update count, the exact measure of what
-/// individual steps save. Runs to `end ≥ 0.8` also give an `integration_ppm` point: the median
+/// Δt ≤ C_u u / (du/dt) (`individual_heating`), which holds the energy error of individual
+/// steps through the bounce. Each point's `interactions` is its particle-update count, the
+/// exact measure of what individual steps save. Runs to `end ≥ 0.8` also give an `integration_ppm` point: the median
 /// |log10 ρ/ρ_PPM| in the core at t = 0.8.
 pub fn integration_study(
     end: f64,
