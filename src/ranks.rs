@@ -59,6 +59,13 @@ pub fn check_supported(scene: &Scene) -> Result<()> {
     if scene.gravity.is_some_and(|g| g.solver != SolverKind::BarnesHut) {
         return Err(unsupported("gravity.solver", "direct summation"));
     }
+    if scene.sinks.is_some_and(|s| s.at_sync_points) && scene.integrator.timesteps == TimestepMode::Individual {
+        return Err(Error::field(
+            "sinks.at_sync_points",
+            "sinks acting at the sync points inside macro steps are not supported across ranks yet: set it to \
+             false (sinks then act at the macro steps' ends, where every particle is synchronised) or run on one rank",
+        ));
+    }
     if scene.gravity.is_none() && scene.hydro.is_none() && scene.external_potential.is_none() {
         return Err(Error::field(
             "gravity",

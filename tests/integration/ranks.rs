@@ -335,6 +335,8 @@ fn sinks_form_and_accrete_across_ranks_as_on_one_rank() {
     let dir = std::env::temp_dir().join(format!("treesph-ranks-sinks-{}", std::process::id()));
     for mode in ["global", "individual"] {
         json["integrator"]["timesteps"] = mode.into();
+        // Across ranks sinks act at the macro steps' ends only.
+        json["sinks"]["at_sync_points"] = false.into();
         let (three, sim, worst) = on_three_ranks_and_serially(&json, "sink_collapse_ranks.json", &dir, mode);
         let removed = |rows: &Rows| rows.last().unwrap().removed_energy;
         let (serial_rows, rank_rows) = (&sim.sink_history, &three[0].sink_rows);

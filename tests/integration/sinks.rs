@@ -75,18 +75,45 @@ fn a_sink_binary_keeps_its_energy_over_a_hundred_orbits() {
 /// monitor must run. The refusal counts are printed.
 #[test]
 fn sinks_form_and_accrete_in_a_collapsing_cold_sphere_conserving_mass() {
+    cold_collapse_with_sinks("global");
+}
+
+/// The same collapse with individual time steps: sinks accrete at the sync points inside the
+/// macro steps (from the gas active at each), not only at the macro steps' ends, with the same
+/// mass conservation (10⁻¹²). (Creation needs the whole clump active, which in this collapse
+/// happens at a macro step's end; creation at a sync point is the sinks crate's unit test.)
+#[test]
+fn with_individual_steps_sinks_accrete_at_sync_points_inside_macro_steps() {
+    let sim = cold_collapse_with_sinks("individual");
+    let source = sim.sources[0].as_any().and_then(|a| a.downcast_ref::<treesph::sinks::SinkParticles>()).unwrap();
+    let inside = events_inside_macro_steps(source, 0.005);
+    eprintln!("{inside} of {} sink events inside macro steps", source.events.len());
+    assert!(
+        inside * 2 > source.events.len(),
+        "most events wait for a macro step's end: {inside} of {}",
+        source.events.len()
+    );
+}
+
+/// Sink events at times that are not a multiple of `max_step` (sync points inside macro steps).
+fn events_inside_macro_steps(source: &treesph::sinks::SinkParticles, max_step: f64) -> usize {
+    source.events.iter().filter(|e| ((e.time / max_step) - (e.time / max_step).round()).abs() > 1e-6).count()
+}
+
+fn cold_collapse_with_sinks(timesteps: &str) -> Simulation {
     let scene = Scene::from_json(
-        r#"{
+        &r#"{
         "name": "sink_collapse",
         "initial_conditions": { "type": "uniform_sphere", "particles": 2000, "mass": 1.0, "radius": 1.0,
                                 "internal_energy": 0.0, "lattice": "cubic" },
         "gravity": { "opening": { "criterion": "relative", "alpha": 0.0025, "theta": 0.5 }, "softening": 0.01 },
         "hydro": { "neighbours": 64, "eos": { "type": "isothermal", "sound_speed": 0.02 }, "courant": 0.15 },
         "sinks": { "density_threshold": 20.0, "accretion_radius": 0.1 },
-        "integrator": { "max_step": 0.005 },
+        "integrator": { "max_step": 0.005, "timesteps": "TIMESTEPS" },
         "end_time": 1.15,
         "output": { "diagnostics_interval": 0.01, "plots": false }
-    }"#,
+    }"#
+        .replace("TIMESTEPS", timesteps),
         "sink_collapse.json",
     )
     .unwrap();
@@ -99,8 +126,9 @@ fn sinks_form_and_accrete_in_a_collapsing_cold_sphere_conserving_mass() {
     let sink_mass: f64 = p.masses[p.range(Kind::Sink)].iter().sum();
     let gas_mass: f64 = p.masses[p.range(Kind::Gas)].iter().sum();
     eprintln!(
-        "sink collapse: {sinks} sinks holding {sink_mass:.4} of the mass, {} gas particles left; {}",
+        "sink collapse ({timesteps} steps): {sinks} sinks holding {sink_mass:.4} of the mass, {} gas particles left, {} steps; {}",
         p.count(Kind::Gas),
+        sim.step,
         treesph::core::SourceTerms::summary(&sim.sources).unwrap_or_default()
     );
     assert!(sinks >= 1, "no sink formed");
@@ -113,6 +141,7 @@ fn sinks_form_and_accrete_in_a_collapsing_cold_sphere_conserving_mass() {
     assert_eq!(last_rows.len(), sinks);
     assert!((last_rows.iter().map(|r| r.mass).sum::<f64>() - sink_mass).abs() < 1e-12);
     assert!(!sim.jeans_history.is_empty(), "the Jeans monitor runs in self-gravitating gas");
+    sim
 }
 
 /// A sink of mass 1 (accretion radius 0.15) in a slowly rotating (Ω = 0.3) cold ideal-gas shell
@@ -127,18 +156,49 @@ fn sinks_form_and_accrete_in_a_collapsing_cold_sphere_conserving_mass() {
 /// (bar 10⁻⁴, measured 1.9×10⁻⁶; the sink's forces are pairwise and exact).
 #[test]
 fn accretion_energy_is_accounted_for_and_angular_momentum_moves_into_spin() {
+    sink_in_shell("global", 5e-4, 1e-4);
+}
+
+/// The same shell with individual time steps: the gas is accreted at its own sync points inside
+/// the macro steps (the sink, alone at the centre, steps with the whole macro step), and
+/// `removed_energy` then comes from the sink module's own measure of each absorption, since
+/// mid-step no synchronised diagnostics exist (that measure equals the direct-summation jump of
+/// K + W to 10⁻¹², the sinks crate's unit tests). Mass to 10⁻¹²; most accretion events must
+/// fall inside macro steps. The conservation bars are wider than the global step's: measured
+/// |Δ(E + removed)/E₀| = 1.47×10⁻³ (bar 2×10⁻³) and |ΔL/L| = 1.2×10⁻⁴ (bar 3×10⁻⁴), against
+/// 6.8×10⁻⁵ and 8.5×10⁻⁶ when the same run accretes at macro steps' ends only. Absorption
+/// conserves L exactly and its energy is measured exactly, so the difference is dynamical: a
+/// particle removed mid-step leaves its inactive neighbours with half kicks (and energy rates)
+/// that include its pair forces, which nothing pays back. (Correcting the sink's own kick for
+/// the absorbed particle's pull changed neither figure in the fourth digit.) Without the removed
+/// energy E drifts by a third of E₀, so the account is still tested.
+#[test]
+fn with_individual_steps_accretion_at_sync_points_keeps_the_energy_account() {
+    let sim = sink_in_shell("individual", 2e-3, 3e-4);
+    let source = sim.sources[0].as_any().and_then(|a| a.downcast_ref::<treesph::sinks::SinkParticles>()).unwrap();
+    let inside = events_inside_macro_steps(source, 0.005);
+    eprintln!("{inside} of {} accretion events inside macro steps", source.events.len());
+    assert!(
+        inside * 2 > source.events.len(),
+        "most events wait for a macro step's end: {inside} of {}",
+        source.events.len()
+    );
+}
+
+fn sink_in_shell(timesteps: &str, energy_bar: f64, angular_bar: f64) -> Simulation {
     let scene = Scene::from_json(
-        r#"{
+        &r#"{
         "name": "sink_in_shell",
         "initial_conditions": { "type": "uniform_sphere", "particles": 2000, "mass": 0.1, "radius": 1.0,
                                 "internal_energy": 0.01, "lattice": "cubic" },
         "gravity": { "opening": { "criterion": "relative", "alpha": 0.0025, "theta": 0.5 }, "softening": 0.02 },
         "hydro": { "neighbours": 50, "eos": { "type": "ideal_gas", "gamma": 1.6666666666666667 }, "courant": 0.15 },
         "sinks": { "density_threshold": 1e30, "accretion_radius": 0.15, "create": false },
-        "integrator": { "max_step": 0.005 },
+        "integrator": { "max_step": 0.005, "timesteps": "TIMESTEPS" },
         "end_time": 0.6,
         "output": { "diagnostics_interval": 0.01, "plots": false }
-    }"#,
+    }"#
+        .replace("TIMESTEPS", timesteps),
         "sink_in_shell.json",
     )
     .unwrap();
@@ -187,18 +247,20 @@ fn accretion_energy_is_accounted_for_and_angular_momentum_moves_into_spin() {
     let p = &sim.particles;
     let sink_mass = p.masses[p.range(Kind::Sink)][0];
     eprintln!(
-        "sink in shell: {} of {gas} gas particles accreted (sink mass {sink_mass:.4}); max |dE/E0| before the first \
+        "sink in shell ({timesteps} steps, {} steps): {} of {gas} gas particles accreted (sink mass {sink_mass:.4}); max |dE/E0| before the first \
          accretion {before_accretion:.3e}, with the removed energy {with_removed:.3e}, without it {without_removed:.3e}; \
          removed {:.4e} of E0 = {e0:.4e}; |dL/L| {angular:.3e}; spin {:?}",
+        sim.step,
         gas - p.count(Kind::Gas),
         last.removed_energy,
         p.sinks.as_ref().unwrap().spin[0]
     );
     assert!(((p.total_mass() - mass0) / mass0).abs() < 1e-12, "mass {mass0} -> {}", p.total_mass());
     assert!(p.count(Kind::Gas) < gas * 4 / 5, "too little accretion to test anything");
-    assert!(with_removed < 5e-4, "E + removed drifts by {with_removed:.3e}");
+    assert!(with_removed < energy_bar, "E + removed drifts by {with_removed:.3e}");
     assert!(without_removed > 10.0 * with_removed, "the removed energy is too small to be tested");
-    assert!(angular < 1e-4, "|dL/L| = {angular:.3e}");
+    assert!(angular < angular_bar, "|dL/L| = {angular:.3e}");
+    sim
 }
 
 /// Sinks share one time step: with individual steps, a sink stepping on a shorter bin than its

@@ -40,7 +40,7 @@ mod work;
 
 pub use domain::Domain;
 pub use error::{non_negative, positive, CoreError, FieldError};
-pub use particles::{GasFields, GravityFields, Kind, Particles, SinkFields, StepState};
+pub use particles::{GasFields, GravityFields, Kind, Particles, SinkFields, StepState, SyncPoint};
 pub use traits::{limit_by_softening, ForceModel, GravitySolver, HydroInput, HydroScheme, SourceTerms, Targets};
 pub use work::{Counter, Module, WorkLog};
 

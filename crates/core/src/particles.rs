@@ -160,6 +160,30 @@ impl StepState {
     }
 }
 
+/// A sync point of individual time steps, as the integrator hands it to the source terms
+/// ([`crate::SourceTerms::at_sync`]): the particles active there (ascending), the time, the
+/// tick on the integrator's timeline (the `end` of every active particle's [`StepState`]) and
+/// the physical length of one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SyncPoint<'a> {
+    /// The particles whose step ends now, ascending.
+    pub active: &'a [u32],
+    /// Physical time.
+    pub time: f64,
+    /// Tick of the timeline.
+    pub now: u64,
+    /// Physical length of one tick.
+    pub tick: f64,
+}
+
+impl SyncPoint<'_> {
+    /// `t − t_mid` for particle `i` by its state: the time since the middle of its current
+    /// step, from which the integrator predicts its velocity, `v = v_½ + a (t − t_mid)`.
+    pub fn since_mid_step(&self, state: &StepState, i: usize) -> f64 {
+        self.tick * ((self.now - state.begin[i]) as f64 - 0.5 * (state.end[i] - state.begin[i]) as f64)
+    }
+}
+
 /// Gravity outputs per particle.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GravityFields {

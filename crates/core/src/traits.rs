@@ -19,7 +19,7 @@
 //! reads no module's fields itself (as SWIFT's `timestep.h` calls each module's
 //! `*_compute_timestep`).
 
-use crate::{CoreError, Domain, GasFields, Particles, WorkLog};
+use crate::{CoreError, Domain, GasFields, Particles, SyncPoint, WorkLog};
 use glam::DVec3;
 
 /// The particles a solver computes results for: all of them, or a sorted list of indices.
@@ -358,10 +358,13 @@ pub trait ForceModel {
 /// 2. [`SourceTerms::kick`] right after each of the two half kicks (Δt/2 each: before the
 ///    drift and after the closing kick), so the sources are applied symmetrically about the
 ///    force evaluation;
-/// 3. [`SourceTerms::after_step`] once the step is complete and every particle is
+/// 3. with individual time steps, [`SourceTerms::at_sync`] at every sync point inside a
+///    macro step, after the closing kick of the particles active there: the place to remove
+///    or add particles among the synchronised ones without waiting for the macro step's end;
+/// 4. [`SourceTerms::after_step`] once the step is complete and every particle is
 ///    synchronised: the place to create, remove or merge particles. If it reports a change,
 ///    the driver re-sorts the particles and re-evaluates the forces before the next step;
-/// 4. [`SourceTerms::summary`] once at the end of the run, for its report.
+/// 5. [`SourceTerms::summary`] once at the end of the run, for its report.
 pub trait SourceTerms: Send {
     /// Short name for reports.
     fn name(&self) -> &str {
@@ -388,8 +391,41 @@ pub trait SourceTerms: Send {
         Ok(false)
     }
 
+    /// At a sync point strictly inside a macro step of individual time steps, after the closing
+    /// kick of `sync.active` (the particles whose step ends now): may remove active particles,
+    /// add new ones, and change inactive ones. Inactive particles are mid-step: drifted to now,
+    /// their velocities predicted, `v = v_½ + a (t − t_mid)`; one whose velocity or
+    /// acceleration is changed must get the `v_½` of the state that predicts its new velocity
+    /// ([`SyncPoint::since_mid_step`]). The integrator lends its state to
+    /// `particles.step_state` for the call, so that removals take their entries with them; a
+    /// particle added here must get an entry whose step ends now (`begin = end = sync.now`),
+    /// its acceleration and its last step, so that the integrator opens its next step with the
+    /// active set. No force is re-evaluated: the others feel the change at their own next
+    /// evaluation, as in any individual-step scheme. Returns `true` if the particle set changed.
+    fn at_sync(
+        &mut self,
+        _particles: &mut Particles,
+        _sync: &SyncPoint<'_>,
+        _work: &mut WorkLog,
+    ) -> Result<bool, CoreError> {
+        Ok(false)
+    }
+
+    /// The energy that changes made by [`SourceTerms::at_sync`] took out of the particles'
+    /// `K + U + W` since the last call (measured by the source, since no synchronised
+    /// diagnostics exist mid-step); the driver adds it to its `removed_energy`.
+    fn take_removed_energy(&mut self) -> f64 {
+        0.0
+    }
+
     /// A report for the end of the run (what the source did, what it refused), if any.
     fn summary(&self) -> Option<String> {
+        None
+    }
+
+    /// The module itself, for a caller that knows its type and wants its records after a run
+    /// (`source.as_any()?.downcast_ref::<T>()`); `None` if it does not offer them.
+    fn as_any(&self) -> Option<&dyn std::any::Any> {
         None
     }
 }
@@ -428,6 +464,30 @@ impl SourceTerms for Vec<Box<dyn SourceTerms>> {
             changed |= s.after_step(particles, time, work)?;
         }
         Ok(changed)
+    }
+
+    fn at_sync(
+        &mut self,
+        particles: &mut Particles,
+        sync: &SyncPoint<'_>,
+        work: &mut WorkLog,
+    ) -> Result<bool, CoreError> {
+        let mut active = sync.active.to_vec();
+        let mut changed = false;
+        for s in self.iter_mut() {
+            if s.at_sync(particles, &SyncPoint { active: &active, ..*sync }, work)? {
+                changed = true;
+                // The next source sees the active set of the changed store.
+                if let Some(state) = &particles.step_state {
+                    active = (0..state.len() as u32).filter(|&i| state.end[i as usize] == sync.now).collect();
+                }
+            }
+        }
+        Ok(changed)
+    }
+
+    fn take_removed_energy(&mut self) -> f64 {
+        self.iter_mut().map(|s| s.take_removed_energy()).sum()
     }
 
     fn summary(&self) -> Option<String> {

@@ -766,10 +766,11 @@ impl<'c, C: Communicator + ?Sized> DistributedRun<'c, C> {
         let mut work = std::mem::take(&mut self.work);
         let mut integrator = std::mem::take(&mut self.integrator);
         integrator.limiter = self.limiter;
+        let start_time = self.time;
         let result = {
             let mut forces = RankForces { run: self, top, now: 0, last: StepReport::default() };
             integrator
-                .macro_step(&mut particles, &mut forces, &mut (), top_step, min_step, &mut work)
+                .macro_step(&mut particles, &mut forces, &mut (), start_time, top_step, min_step, &mut work)
                 .map(|report| (report, forces.last))
         };
         self.integrator = integrator;

@@ -538,6 +538,7 @@ impl Simulation {
                     &mut self.particles,
                     &mut self.physics,
                     &mut self.sources,
+                    self.time,
                     dt,
                     self.criteria.min_step,
                     &mut self.work,
@@ -549,6 +550,8 @@ impl Simulation {
                 .map(|()| (1, dt)),
         };
         let (syncs, shortest) = stepped.map_err(|e| self.physics_error(e))?;
+        // What the source terms took out at the sync points inside the macro step.
+        self.removed_energy += self.sources.take_removed_energy();
         self.time += dt;
         if (until - self.time).abs() < 1e-12 * until.max(1.0) {
             self.time = until;

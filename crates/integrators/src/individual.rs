@@ -41,7 +41,9 @@
 use crate::limited;
 use rayon::prelude::*;
 use std::collections::BTreeMap;
-use treesph_core::{CoreError, Counter, ForceModel, Module, Particles, SourceTerms, StepState, Targets, WorkLog};
+use treesph_core::{
+    CoreError, Counter, ForceModel, Module, Particles, SourceTerms, StepState, SyncPoint, Targets, WorkLog,
+};
 
 /// Depth of the timeline: a macro step holds `2^DEPTH` ticks, so the shortest possible step is
 /// `Δ_top / 2^52`. 52 keeps every tick count exact in an `f64` mantissa.
@@ -148,14 +150,18 @@ impl HierarchicalLeapfrog {
         crate::initial_forces(particles, forces, work)
     }
 
-    /// Advances every particle by one macro step of length `top_step` (forces at the current,
-    /// synchronised state must already be evaluated). A particle whose step would fall below
-    /// `min_step` stops the run with an error.
+    /// Advances every particle by one macro step of length `top_step` from time `start_time`
+    /// (forces at the current, synchronised state must already be evaluated). A particle whose
+    /// step would fall below `min_step` stops the run with an error. The source terms act at
+    /// every sync point inside the macro step ([`SourceTerms::at_sync`]); at its end, where
+    /// every particle is synchronised, the caller applies their `after_step`.
+    #[allow(clippy::too_many_arguments)]
     pub fn macro_step(
         &mut self,
         particles: &mut Particles,
         forces: &mut dyn ForceModel,
         sources: &mut dyn SourceTerms,
+        start_time: f64,
         top_step: f64,
         min_step: f64,
         work: &mut WorkLog,
@@ -225,9 +231,42 @@ impl HierarchicalLeapfrog {
             if now == TOP {
                 break;
             }
+            self.sources_at_sync(particles, sources, &timeline, start_time + timeline.duration(now), now, work)?;
         }
         work.count(Counter::LimiterWakeUps, report.wake_ups);
         Ok(report)
+    }
+
+    /// Lets the source terms act on the synchronised active set at tick `now` (time `time`),
+    /// with the state lent to the particles so that removals and additions keep it aligned;
+    /// after a change the active set is that of the new store.
+    fn sources_at_sync(
+        &mut self,
+        particles: &mut Particles,
+        sources: &mut dyn SourceTerms,
+        timeline: &Timeline,
+        time: f64,
+        now: u64,
+        work: &mut WorkLog,
+    ) -> Result<(), CoreError> {
+        particles.step_state = Some(std::mem::take(&mut self.state));
+        let sync = SyncPoint { active: &self.active, time, now, tick: timeline.tick };
+        let changed = sources.at_sync(particles, &sync, work);
+        self.state = particles.step_state.take().unwrap_or_default();
+        if changed? {
+            let n = particles.len();
+            if self.state.len() != n || particles.timesteps.len() != n {
+                return Err(CoreError::InvalidInput(format!(
+                    "source terms \"{}\" left {} step states and {} steps for {n} particles",
+                    sources.name(),
+                    self.state.len(),
+                    particles.timesteps.len()
+                )));
+            }
+            self.active.clear();
+            self.active.extend((0..n as u32).filter(|&i| self.state.end[i as usize] == now));
+        }
+        Ok(())
     }
 
     /// New steps for the active set (module criteria, growth by one bin at most, alignment,
@@ -525,7 +564,7 @@ mod tests {
         let mut integrator = HierarchicalLeapfrog::new(true);
         let mut work = WorkLog::new();
         integrator.initialise(particles, model, &mut work).unwrap();
-        integrator.macro_step(particles, model, &mut (), 1.0, 1e-15, &mut work).unwrap()
+        integrator.macro_step(particles, model, &mut (), 0.0, 1.0, 1e-15, &mut work).unwrap()
     }
 
     #[test]
@@ -549,7 +588,7 @@ mod tests {
         let mut integrator = HierarchicalLeapfrog::new(false);
         let mut work = WorkLog::new();
         integrator.initialise(&mut p, &mut model, &mut work).unwrap();
-        let report = integrator.macro_step(&mut p, &mut model, &mut (), 0.1, 1e-15, &mut work).unwrap();
+        let report = integrator.macro_step(&mut p, &mut model, &mut (), 0.0, 0.1, 1e-15, &mut work).unwrap();
         assert_eq!(report.syncs, 1 << 20);
         assert_eq!(report.updates, 1 << 20);
         assert_eq!(model.evaluations[0], (1 << 20) + 1);

@@ -85,34 +85,41 @@ pub fn accretion_targets(
     inner_fraction: f64,
     gravitational_constant: f64,
 ) -> Vec<Option<usize>> {
-    let gas = particles.range(Kind::Gas);
+    particles.range(Kind::Gas).map(|j| accretion_target(particles, j, inner_fraction, gravitational_constant)).collect()
+}
+
+/// The sink (by index in the sink block) that accretes gas particle `j` now, if any, by the
+/// tests of [`accretion_targets`].
+pub fn accretion_target(
+    particles: &Particles,
+    j: usize,
+    inner_fraction: f64,
+    gravitational_constant: f64,
+) -> Option<usize> {
     let sinks = particles.range(Kind::Sink);
     let radii = particles.sinks.as_ref().map(|s| s.accretion_radius.as_slice()).unwrap_or_default();
     let domain = &particles.domain;
-    gas.map(|j| {
-        let mut best: Option<usize> = None;
-        let mut best_energy = f64::INFINITY;
-        for (k, s) in sinks.clone().enumerate() {
-            let h_acc = radii[k];
-            let d = domain.separation(particles.positions[j], particles.positions[s]);
-            let r2 = d.length_squared();
-            if r2 >= h_acc * h_acc {
-                continue;
-            }
-            if r2 < (inner_fraction * h_acc).powi(2) {
-                return Some(k);
-            }
-            let u = particles.velocities[j] - particles.velocities[s];
-            let gm = gravitational_constant * particles.masses[s];
-            let energy = 0.5 * u.length_squared() - gm / r2.sqrt();
-            if energy < 0.0 && energy < best_energy {
-                best_energy = energy;
-                // Phantom clears the choice when the most bound sink so far fails the
-                // angular-momentum test, rather than keeping an earlier, less bound one.
-                best = (d.cross(u).length_squared() < gm * h_acc).then_some(k);
-            }
+    let mut best: Option<usize> = None;
+    let mut best_energy = f64::INFINITY;
+    for (k, s) in sinks.clone().enumerate() {
+        let h_acc = radii[k];
+        let d = domain.separation(particles.positions[j], particles.positions[s]);
+        let r2 = d.length_squared();
+        if r2 >= h_acc * h_acc {
+            continue;
         }
-        best
-    })
-    .collect()
+        if r2 < (inner_fraction * h_acc).powi(2) {
+            return Some(k);
+        }
+        let u = particles.velocities[j] - particles.velocities[s];
+        let gm = gravitational_constant * particles.masses[s];
+        let energy = 0.5 * u.length_squared() - gm / r2.sqrt();
+        if energy < 0.0 && energy < best_energy {
+            best_energy = energy;
+            // Phantom clears the choice when the most bound sink so far fails the
+            // angular-momentum test, rather than keeping an earlier, less bound one.
+            best = (d.cross(u).length_squared() < gm * h_acc).then_some(k);
+        }
+    }
+    best
 }

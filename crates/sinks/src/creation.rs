@@ -100,10 +100,22 @@ pub struct Clump {
 /// The densest gas particle above the threshold and farther than r_crit from every sink, if
 /// any. Denser particles that lie within r_crit of a sink are counted in `excluded`.
 pub fn candidate(particles: &Particles, params: &SinkParams, excluded: &mut u64) -> Option<usize> {
-    let gas = particles.gas.as_ref()?;
+    candidate_among(particles, params, excluded, particles.range(Kind::Gas))
+}
+
+/// [`candidate`] among the gas particles `gas` only (global indices, the active ones at a
+/// sync point inside a macro step).
+pub fn candidate_among(
+    particles: &Particles,
+    params: &SinkParams,
+    excluded: &mut u64,
+    gas: impl IntoIterator<Item = usize>,
+) -> Option<usize> {
+    let fields = particles.gas.as_ref()?;
     let sinks = particles.range(Kind::Sink);
     let r_crit2 = params.exclusion_radius().powi(2);
-    let mut order: Vec<usize> = (0..gas.len()).filter(|&i| gas.density[i] > params.density_threshold).collect();
+    let mut order: Vec<usize> = gas.into_iter().filter(|&i| fields.density[i] > params.density_threshold).collect();
+    let gas = fields;
     // Densest first; ties by index, so the choice is deterministic.
     order.sort_by(|&a, &b| gas.density[b].total_cmp(&gas.density[a]).then(a.cmp(&b)));
     for i in order {
@@ -198,9 +210,19 @@ pub fn measure_clump(particles: &Particles, c: usize, physics: &SinkPhysics) -> 
         }
     }
     e.rotational = rotation.length();
+    e.potential = pair_energy(particles, &members, physics);
+    Clump { members, energies: e }
+}
+
+/// The pairwise gravitational energy of the gas particles `members` (global indices; negative),
+/// with the gravity solver's softening as [`SinkPhysics`] describes it: the energy their
+/// mutual forces derive from.
+pub fn pair_energy(particles: &Particles, members: &[usize], physics: &SinkPhysics) -> f64 {
+    let (Some(gas), domain) = (particles.gas.as_ref(), &particles.domain) else { return 0.0 };
     let support = SPLINE_SOFTENING_FACTOR * physics.softening;
     let gas_start = particles.range(Kind::Gas).start;
     let h_of = |i: usize| gas.smoothing_length[i - gas_start];
+    let mut energy = 0.0;
     for (a, &j) in members.iter().enumerate() {
         for &k in &members[a + 1..] {
             let r2 = domain.separation(particles.positions[j], particles.positions[k]).length_squared();
@@ -209,8 +231,8 @@ pub fn measure_clump(particles: &Particles, c: usize, physics: &SinkPhysics) -> 
             } else {
                 softened_interaction(particles.masses[k], r2, support)
             };
-            e.potential += physics.gravitational_constant * particles.masses[j] * phi;
+            energy += physics.gravitational_constant * particles.masses[j] * phi;
         }
     }
-    Clump { members, energies: e }
+    energy
 }

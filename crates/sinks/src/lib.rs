@@ -4,7 +4,10 @@
 //! which has collapsed beyond what the simulation resolves, and that go on accreting the gas
 //! falling into them. It runs as a [`SourceTerms`] after each step (at synchronised times, so
 //! every particle is active there): first accretion onto the existing sinks, then at most one
-//! new sink from the densest gas. It also limits the sinks' own time steps.
+//! new sink from the densest gas. With individual time steps it also acts at every sync point
+//! inside a macro step ([`SourceTerms::at_sync`]), on the gas active there (a sink may be
+//! mid-step: its opening velocity is set to predict its new velocity), and measures what each absorption takes out of the energy itself
+//! ([`SinkParticles::absorption_energy`]). It also limits the sinks' own time steps.
 //!
 //! It reads the particle store only (gas density, smoothing length, `∇·v`, internal energy or
 //! pressure; the gravitational potential per unit mass; positions, velocities, masses) and must
@@ -60,13 +63,18 @@ mod creation;
 #[cfg(test)]
 mod tests;
 
-pub use accretion::{accretion_targets, SinkState};
-pub use creation::{candidate, examine, measure_clump, Clump, ClumpEnergies, Refusal, SinkPhysics, ThermalEnergy};
+pub use accretion::{accretion_target, accretion_targets, SinkState};
+pub use creation::{
+    candidate, candidate_among, examine, measure_clump, pair_energy, Clump, ClumpEnergies, Refusal, SinkPhysics,
+    ThermalEnergy,
+};
 
 use glam::DVec3;
+use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use treesph_core::{non_negative, positive, CoreError, FieldError, Kind, Particles, SourceTerms, WorkLog};
+use treesph_core::{non_negative, positive, CoreError, FieldError, Kind, Particles, SourceTerms, SyncPoint, WorkLog};
+use treesph_gravity::{adaptive_interaction, softened_interaction, SPLINE_SOFTENING_FACTOR};
 
 fn default_inner_fraction() -> f64 {
     // Phantom's default f_acc.
@@ -127,6 +135,13 @@ pub struct SinkParams {
     /// `r_merge_cond`; default 0, never).
     #[serde(default)]
     pub merge_radius_bound: f64,
+    /// With individual time steps, sinks accrete and form at every sync point, from the gas
+    /// active there (default; Phantom likewise tests accretion at every
+    /// step of the gas), instead of only at the macro steps' ends, where every particle is
+    /// synchronised. Mergers happen at macro steps' ends either way. Runs across ranks need
+    /// `false` for now.
+    #[serde(default = "yes")]
+    pub at_sync_points: bool,
 }
 
 impl SinkParams {
@@ -197,12 +212,23 @@ pub struct SinkParticles {
     pub forced: u64,
     /// Creations and accretions, in order.
     pub events: Vec<SinkEvent>,
+    /// Energy taken out of `K + U + W` at sync points inside macro steps, not yet handed to
+    /// the driver ([`SourceTerms::take_removed_energy`]).
+    removed_at_sync: f64,
 }
 
 impl SinkParticles {
     /// Sinks with parameters `params`, energies measured with `physics`.
     pub fn new(params: SinkParams, physics: SinkPhysics) -> Self {
-        Self { params, physics, refusals: [0; Refusal::ALL.len()], excluded: 0, forced: 0, events: Vec::new() }
+        Self {
+            params,
+            physics,
+            refusals: [0; Refusal::ALL.len()],
+            excluded: 0,
+            forced: 0,
+            events: Vec::new(),
+            removed_at_sync: 0.0,
+        }
     }
 
     /// The refusal counts as a table (one line per test), for the end of a run.
@@ -276,23 +302,64 @@ impl SinkParticles {
 
     /// Accretes gas onto the existing sinks; returns how many gas particles were accreted.
     pub fn accrete(&mut self, particles: &mut Particles, time: f64) -> usize {
-        if particles.count(Kind::Sink) == 0 || particles.count(Kind::Gas) == 0 {
-            return 0;
+        let gas: Vec<usize> = particles.range(Kind::Gas).collect();
+        self.accrete_among(particles, &gas, time, None).0
+    }
+
+    /// Accretes those of the gas particles `gas` (global indices) that the tests give to a
+    /// sink. Returns how many were accreted and, at a sync point inside a macro step (`sync`),
+    /// the energy the absorptions took out of `K + U + W` ([`SinkParticles::absorption_energy`];
+    /// 0 otherwise, the driver measuring it). A sink that is synchronised takes the
+    /// mass-weighted acceleration of what it holds ([`combined_acceleration`]); one that is
+    /// mid-step keeps its acceleration less the pull of what it absorbs, `a`, and gets the
+    /// opening velocity `v_½ = V − a (t − t_mid)` that predicts its new velocity `V`.
+    fn accrete_among(
+        &mut self,
+        particles: &mut Particles,
+        gas: &[usize],
+        time: f64,
+        sync: Option<&SyncPoint<'_>>,
+    ) -> (usize, f64) {
+        if particles.count(Kind::Sink) == 0 || gas.is_empty() {
+            return (0, 0.0);
         }
-        let targets = accretion_targets(particles, self.params.inner_fraction, self.physics.gravitational_constant);
+        let (inner, g) = (self.params.inner_fraction, self.physics.gravitational_constant);
         let sinks = particles.range(Kind::Sink);
         let mut members: Vec<Vec<usize>> = vec![Vec::new(); sinks.len()];
-        for (i, t) in targets.iter().enumerate() {
-            if let Some(k) = t {
-                members[*k].push(i);
+        for &j in gas {
+            if let Some(k) = accretion_target(particles, j, inner, g) {
+                members[k].push(j);
             }
         }
         let mut keep = vec![true; particles.len()];
-        let mut accreted = 0;
+        let (mut accreted, mut energy) = (0, 0.0);
         for (k, list) in members.iter().enumerate().filter(|(_, l)| !l.is_empty()) {
             let s = sinks.start + k;
+            if sync.is_some() {
+                energy += self.absorption_energy(particles, Some(s), list);
+            }
+            // A sink mid-step was last evaluated at its step's start, against gas that has
+            // moved since: mixing its acceleration with the gas's fresh ones would not cancel
+            // their mutual pull. It keeps its own less the pull of what it absorbs (now
+            // internal), and takes the opening velocity that predicts its new velocity with it.
+            let mid_step = sync.and_then(|sync| {
+                let state = particles.step_state.as_ref()?;
+                (state.end[s] != sync.now).then(|| sync.since_mid_step(state, s))
+            });
+            let acceleration = combined_acceleration(particles, Some(s), list);
+            let pull = self.pull_on(particles, s, list);
             let state = SinkState::of(particles, s).absorb(particles, list);
             state.store(particles, s);
+            match (mid_step, &mut particles.step_state) {
+                (Some(since_mid), Some(step_state)) => {
+                    particles.accelerations[s] -= pull;
+                    if let Some(g) = &mut particles.gravity {
+                        g.acceleration[s] -= pull;
+                    }
+                    step_state.half_velocity[s] = state.velocity - since_mid * particles.accelerations[s];
+                }
+                _ => set_acceleration(particles, s, acceleration),
+            }
             for &i in list {
                 keep[i] = false;
             }
@@ -302,7 +369,121 @@ impl SinkParticles {
         if accreted > 0 {
             particles.retain(&keep);
         }
-        accreted
+        (accreted, energy)
+    }
+
+    /// The energy that absorbing the gas particles `members` into sink `sink` (`None`: into a
+    /// new sink) takes out of `K + U + W`, what the driver would measure as the jump in the
+    /// diagnostics across the event with every force re-evaluated: the kinetic energy of the
+    /// members and the sink relative to their new centre of mass, the members' heat (`Σ m u`
+    /// when the equation of state evolves `u`; with a barotropic one the driver's compression
+    /// energy is not the sinks' to measure), the gravitational energy of the pairs that become
+    /// internal to the sink (gas–gas with the gravity solver's softening, sink–gas with
+    /// `softening_gas`), and the change of their pull on every other particle now that their
+    /// mass sits at the sink ([`SinkParticles::external_energy_change`]).
+    pub fn absorption_energy(&self, particles: &Particles, sink: Option<usize>, members: &[usize]) -> f64 {
+        let Some(&first) = members.first() else { return 0.0 };
+        let before = sink.map_or_else(|| SinkState::at(particles.positions[first]), |s| SinkState::of(particles, s));
+        let after = before.absorb(particles, members);
+        let mut kinetic = 0.5 * before.mass * (before.velocity - after.velocity).length_squared();
+        let mut thermal = 0.0;
+        let gas_start = particles.range(Kind::Gas).start;
+        for &j in members {
+            kinetic += 0.5 * particles.masses[j] * (particles.velocities[j] - after.velocity).length_squared();
+            if let (ThermalEnergy::Specific, Some(gas)) = (self.physics.thermal, &particles.gas) {
+                thermal += particles.masses[j] * gas.internal_energy[j - gas_start];
+            }
+        }
+        let mut potential = pair_energy(particles, members, &self.physics);
+        if let Some(s) = sink {
+            let support = SPLINE_SOFTENING_FACTOR * self.sink_gas_softening();
+            for &j in members {
+                let r2 = particles.domain.separation(particles.positions[j], particles.positions[s]).length_squared();
+                let (_, phi) = softened_interaction(particles.masses[j], r2, support);
+                potential += self.physics.gravitational_constant * particles.masses[s] * phi;
+            }
+        }
+        kinetic + thermal + potential + self.external_energy_change(particles, sink, members, &after)
+    }
+
+    /// The acceleration of sink `s` due to the particles `members` where they are now.
+    fn pull_on(&self, particles: &Particles, s: usize, members: &[usize]) -> DVec3 {
+        let support = SPLINE_SOFTENING_FACTOR * self.sink_gas_softening();
+        let x = particles.positions[s];
+        let pull: DVec3 = members
+            .iter()
+            .map(|&j| {
+                let d = particles.domain.separation(particles.positions[j], x);
+                softened_interaction(particles.masses[j], d.length_squared(), support).0 * d
+            })
+            .sum();
+        self.physics.gravitational_constant * pull
+    }
+
+    /// Plummer-equivalent softening between a sink and a gas or collisionless particle.
+    fn sink_gas_softening(&self) -> f64 {
+        self.params.softening_gas.unwrap_or(self.physics.softening)
+    }
+
+    /// `W_before − W_after` of the pairs between the particles that stay outside and the
+    /// absorbed ones (`members` and sink `sink`), which after the event are one sink `after`:
+    /// each outside particle's energy in the field of the members and the sink where they
+    /// were, less its energy in the field of the sink where it now is, with each pair's
+    /// softening. A direct sum over every particle, O(N) per absorbed particle: where gas near
+    /// a sink is accreted its neighbours are close, so this is not a small correction to leave
+    /// out (a shell falling onto a sink: E + removed drifts by 1.7×10⁻³ of E₀ without it).
+    /// Summed in particle order, so the result does not depend on the thread count.
+    pub fn external_energy_change(
+        &self,
+        particles: &Particles,
+        sink: Option<usize>,
+        members: &[usize],
+        after: &SinkState,
+    ) -> f64 {
+        let n = particles.len();
+        let mut absorbed = vec![false; n];
+        for &j in members.iter().chain(sink.iter()) {
+            absorbed[j] = true;
+        }
+        let sinks_start = particles.range(Kind::Sink).start;
+        let n_gas = particles.count(Kind::Gas);
+        let smoothing = particles.gas.as_ref().map(|g| g.smoothing_length.as_slice()).unwrap_or_default();
+        let adaptive = self.physics.adaptive_softening;
+        let gas_support = SPLINE_SOFTENING_FACTOR * self.physics.softening;
+        let other_support = SPLINE_SOFTENING_FACTOR * self.sink_gas_softening();
+        let sink_support = SPLINE_SOFTENING_FACTOR * self.params.softening_sinks;
+        let old_sink = sink.map(|s| (particles.positions[s], particles.masses[s]));
+        let domain = &particles.domain;
+        let (positions, masses) = (&particles.positions, &particles.masses);
+        let terms: Vec<f64> = (0..n)
+            .into_par_iter()
+            .with_min_len(256)
+            .map(|i| {
+                if absorbed[i] {
+                    return 0.0;
+                }
+                let x = positions[i];
+                let r2 = |y: DVec3| domain.separation(y, x).length_squared();
+                let is_sink = i >= sinks_start;
+                let to_sink = if is_sink { sink_support } else { other_support };
+                let mut before = 0.0;
+                for &j in members {
+                    before += if is_sink {
+                        softened_interaction(masses[j], r2(positions[j]), other_support).1
+                    } else if adaptive && i < n_gas {
+                        adaptive_interaction(masses[j], r2(positions[j]), smoothing[i], smoothing[j]).1
+                    } else {
+                        softened_interaction(masses[j], r2(positions[j]), gas_support).1
+                    };
+                }
+                if let Some((position, mass)) = old_sink {
+                    before += softened_interaction(mass, r2(position), to_sink).1;
+                }
+                let now = softened_interaction(after.mass, r2(after.position), to_sink).1;
+                masses[i] * (before - now)
+            })
+            .collect();
+        self.physics.gravitational_constant * terms.iter().sum::<f64>()
     }
 
     /// Examines the candidate (if any) and turns its clump into a sink if it passes every test.
@@ -313,33 +494,113 @@ impl SinkParticles {
             return false;
         }
         let Some(c) = candidate(particles, &self.params, &mut self.excluded) else { return false };
+        self.form(particles, c, time, active, false).is_some()
+    }
+
+    /// Puts candidate `c` through the tests (or the override) and, if it passes, turns its
+    /// clump into a sink that takes the clump's mass-weighted acceleration and gravity fields,
+    /// its members' shortest last step and, when the integrator's state is lent, the tick at
+    /// which their steps end. Returns `None` if refused, else the energy the absorption took
+    /// out if `measure` (0 otherwise).
+    fn form(
+        &mut self,
+        particles: &mut Particles,
+        c: usize,
+        time: f64,
+        active: Option<&[bool]>,
+        measure: bool,
+    ) -> Option<f64> {
         let forced = self.params.unconditional_factor > 0.0
             && particles
                 .gas
                 .as_ref()
                 .is_some_and(|g| g.density[c] > self.params.unconditional_factor * self.params.density_threshold);
         let clump = if forced {
+            let clump = measure_clump(particles, c, &self.physics);
+            if active.is_some_and(|active| clump.members.iter().any(|&j| !active[j])) {
+                // Even without the tests, unsynchronised gas is not absorbed: it waits for a
+                // sync point (at the latest the macro step's end) where it is active.
+                self.refusals[Refusal::InactiveNeighbours as usize] += 1;
+                return None;
+            }
             self.forced += 1;
-            measure_clump(particles, c, &self.physics)
+            clump
         } else {
             match examine(particles, c, &self.params, &self.physics, active) {
                 Ok(clump) => clump,
                 Err(refusal) => {
                     self.refusals[refusal as usize] += 1;
-                    return false;
+                    return None;
                 }
             }
         };
-        let state = SinkState::at(particles.positions[c]).absorb(particles, &clump.members);
+        let members = &clump.members;
+        let energy = if measure { self.absorption_energy(particles, None, members) } else { 0.0 };
+        let acceleration = combined_acceleration(particles, None, members);
+        let last_step =
+            members.iter().filter_map(|&j| particles.timesteps.get(j)).copied().fold(f64::INFINITY, f64::min);
+        let tick = particles.step_state.as_ref().map(|s| s.end[c]);
+        let state = SinkState::at(particles.positions[c]).absorb(particles, members);
         let id = particles.unused_id();
         let mut keep = vec![true; particles.len()];
-        for &i in &clump.members {
+        for &i in members {
             keep[i] = false;
         }
         particles.retain(&keep);
-        particles.push_sink(id, state.position, state.velocity, state.mass, self.params.accretion_radius, state.spin);
-        self.events.push(SinkEvent { time, id, absorbed: clump.members.len(), kind: EventKind::Created });
-        true
+        let s = particles.push_sink(
+            id,
+            state.position,
+            state.velocity,
+            state.mass,
+            self.params.accretion_radius,
+            state.spin,
+        );
+        set_acceleration(particles, s, acceleration);
+        if let Some(step) = particles.timesteps.get_mut(s) {
+            *step = last_step;
+        }
+        if let (Some(tick), Some(step_state)) = (tick, &mut particles.step_state) {
+            step_state.begin[s] = tick;
+            step_state.end[s] = tick;
+            step_state.half_velocity[s] = state.velocity;
+        }
+        self.events.push(SinkEvent { time, id, absorbed: members.len(), kind: EventKind::Created });
+        Some(energy)
+    }
+}
+
+/// Accelerations (total and self-gravity) and potential of a sink and the particles it absorbs,
+/// `(a, a_grav, φ)`.
+type AccelerationFields = (DVec3, DVec3, f64);
+
+/// The mass-weighted mean of the accelerations and potentials of sink `sink` (if any) and of
+/// the particles `members`, all evaluated at the same time: the total force on what the sink
+/// holds after absorbing them (their mutual forces cancel in the sum), so that the sink's next
+/// kick, taken before its next force evaluation, conserves momentum.
+fn combined_acceleration(particles: &Particles, sink: Option<usize>, members: &[usize]) -> AccelerationFields {
+    let (mut mass, mut total, mut gravity, mut potential) = (0.0, DVec3::ZERO, DVec3::ZERO, 0.0);
+    for i in sink.into_iter().chain(members.iter().copied()) {
+        let m = particles.masses[i];
+        mass += m;
+        total += m * particles.accelerations[i];
+        if let Some(g) = &particles.gravity {
+            gravity += m * g.acceleration[i];
+            potential += m * g.potential[i];
+        }
+    }
+    if mass > 0.0 {
+        (total / mass, gravity / mass, potential / mass)
+    } else {
+        (DVec3::ZERO, DVec3::ZERO, 0.0)
+    }
+}
+
+/// Stores [`combined_acceleration`]'s fields at particle `i`.
+fn set_acceleration(particles: &mut Particles, i: usize, (total, gravity, potential): AccelerationFields) {
+    particles.accelerations[i] = total;
+    if let Some(g) = &mut particles.gravity {
+        g.acceleration[i] = gravity;
+        g.potential[i] = potential;
     }
 }
 
@@ -378,6 +639,52 @@ impl SourceTerms for SinkParticles {
             particles.validate()?;
         }
         Ok(changed)
+    }
+
+    fn at_sync(
+        &mut self,
+        particles: &mut Particles,
+        sync: &SyncPoint<'_>,
+        _work: &mut WorkLog,
+    ) -> Result<bool, CoreError> {
+        if !self.params.at_sync_points || particles.step_state.is_none() {
+            return Ok(false);
+        }
+        // The active gas (the gas block is first). Only synchronised gas is absorbed: its
+        // velocity is the leapfrog's own, not a prediction; a sink may be mid-step.
+        let n_gas = particles.count(Kind::Gas);
+        let gas: Vec<usize> = sync.active.iter().map(|&i| i as usize).take_while(|&i| i < n_gas).collect();
+        if gas.is_empty() {
+            return Ok(false);
+        }
+        let (accreted, energy) = self.accrete_among(particles, &gas, sync.time, Some(sync));
+        self.removed_at_sync += energy;
+        let mut created = false;
+        if self.params.create && particles.gravity.is_some() && particles.count(Kind::Gas) > 0 {
+            // Accretion shifted the indices: the active set is read again from the state.
+            let state = particles.step_state.as_ref().expect("the state lent by the integrator");
+            let gas = (0..particles.count(Kind::Gas)).filter(|&i| state.end[i] == sync.now);
+            if let Some(c) = candidate_among(particles, &self.params, &mut self.excluded, gas) {
+                let flags: Vec<bool> = state.end.iter().map(|&end| end == sync.now).collect();
+                if let Some(energy) = self.form(particles, c, sync.time, Some(&flags), true) {
+                    self.removed_at_sync += energy;
+                    created = true;
+                }
+            }
+        }
+        let changed = accreted > 0 || created;
+        if changed {
+            particles.validate()?;
+        }
+        Ok(changed)
+    }
+
+    fn take_removed_energy(&mut self) -> f64 {
+        std::mem::take(&mut self.removed_at_sync)
+    }
+
+    fn as_any(&self) -> Option<&dyn std::any::Any> {
+        Some(self)
     }
 
     fn summary(&self) -> Option<String> {

@@ -3,7 +3,9 @@
 
 use crate::*;
 use glam::DVec3;
-use treesph_core::{Domain, GasFields, GravityFields, HydroInput, Kind, Particles, Targets, WorkLog};
+use treesph_core::{
+    Domain, GasFields, GravityFields, HydroInput, Kind, Particles, SourceTerms, SyncPoint, Targets, WorkLog,
+};
 use treesph_hydro::{make_scheme, SphParams};
 use treesph_kernels::KernelKind;
 
@@ -41,6 +43,7 @@ fn params(accretion_radius: f64) -> SinkParams {
         merge_radius: 0.0,
         merge_radius_bound: 0.0,
         unconditional_factor: 0.0,
+        at_sync_points: true,
     }
 }
 
@@ -392,4 +395,129 @@ fn clump_energy_with_adaptive_softening_uses_the_members_smoothing_lengths() {
     let fixed = crate::creation::measure_clump(&particles, 0, &SinkPhysics { adaptive_softening: false, ..adaptive });
     let differs = ((fixed.energies.potential - got) / got).abs();
     assert!(differs > 0.01, "fixed and adaptive softening measure the same energy ({differs:e})");
+}
+
+/// `K + W` of every particle by direct summation (G = 1, Newtonian, as [`NEWTONIAN`]): the
+/// brute-force truth for the energy an absorption takes out.
+fn kinetic_and_potential(p: &Particles) -> f64 {
+    let kinetic: f64 = (0..p.len()).map(|i| 0.5 * p.masses[i] * p.velocities[i].length_squared()).sum();
+    let mut potential = 0.0;
+    for i in 0..p.len() {
+        for j in i + 1..p.len() {
+            potential -= p.masses[i] * p.masses[j] / (p.positions[i] - p.positions[j]).length();
+        }
+    }
+    kinetic + potential
+}
+
+/// A sync point at tick `now` of a timeline of `tick`-long ticks, the active set read from the
+/// state.
+fn sync_at(p: &Particles, now: u64, active: &mut Vec<u32>) {
+    let state = p.step_state.as_ref().unwrap();
+    active.clear();
+    active.extend((0..p.len() as u32).filter(|&i| state.end[i as usize] == now));
+}
+
+/// At a sync point inside a macro step a clump whose members are all active becomes a sink
+/// there: the sink joins the active set (its step state ends now), takes the mass-weighted
+/// acceleration of its members (the total force on them; bar 1e-15 relative, round-off) and
+/// their last step, and the energy the module reports removed equals the jump of `K + W`
+/// summed directly over all particles before and after (bar 1e-12 of `|K + W|`: round-off of
+/// two O(N²) sums), then is handed over once.
+#[test]
+fn at_a_sync_point_an_active_clump_forms_a_sink_that_joins_the_active_set() {
+    let mut p = sphere(collapsing, 0.0);
+    let n = p.len();
+    p.accelerations = p.positions.iter().map(|&x| -3.0 * x + DVec3::new(0.0, 0.1, 0.0)).collect();
+    p.timesteps = (0..n).map(|i| 0.01 + 1e-4 * i as f64).collect();
+    let mut state = treesph_core::StepState::new(n);
+    let c = centre(&p);
+    let h = p.gas.as_ref().unwrap().smoothing_length[c];
+    let members: Vec<usize> = (0..n).filter(|&j| (p.positions[j] - p.positions[c]).length() < h).collect();
+    // Everyone ends a step at tick 8, except one particle outside the clump (tick 16).
+    state.end = vec![8; n];
+    let outsider = (0..n).find(|j| !members.contains(j)).unwrap();
+    state.end[outsider] = 16;
+    p.step_state = Some(state);
+    let mass: f64 = members.iter().map(|&j| p.masses[j]).sum();
+    let expected_acceleration = members.iter().map(|&j| p.masses[j] * p.accelerations[j]).sum::<DVec3>() / mass;
+    let expected_step = members.iter().map(|&j| p.timesteps[j]).fold(f64::INFINITY, f64::min);
+    let energy_before = kinetic_and_potential(&p);
+    let mut sinks = SinkParticles::new(params(0.15), NEWTONIAN);
+    let mut active = Vec::new();
+    sync_at(&p, 8, &mut active);
+    let sync = SyncPoint { active: &active, time: 0.3, now: 8, tick: 1e-3 };
+    assert!(sinks.at_sync(&mut p, &sync, &mut WorkLog::new()).unwrap(), "refusals: {:?}", sinks.refusals);
+    assert_eq!(p.count(Kind::Sink), 1);
+    assert_eq!(p.count(Kind::Gas), n - members.len());
+    let s = p.range(Kind::Sink).start;
+    let state = p.step_state.as_ref().unwrap();
+    assert_eq!((state.begin[s], state.end[s]), (8, 8), "the new sink's step ends now");
+    assert_eq!(state.len(), p.len());
+    let outsider_now = (0..p.len()).filter(|&i| state.end[i] == 16).count();
+    assert_eq!(outsider_now, 1, "the inactive particle keeps its step");
+    assert!((p.accelerations[s] - expected_acceleration).length() <= 1e-15 * expected_acceleration.length() * 10.0);
+    assert_eq!(p.timesteps[s], expected_step);
+    assert_eq!(sinks.events[0].time, 0.3);
+    let jump = energy_before - kinetic_and_potential(&p);
+    let removed = sinks.take_removed_energy();
+    assert!((removed - jump).abs() <= 1e-12 * energy_before.abs(), "removed {removed:e}, K + W jumped by {jump:e}");
+    assert_eq!(sinks.take_removed_energy(), 0.0, "handed over once");
+}
+
+/// A sink in the middle of its step (ticks 0–16, now 12) accretes a gas particle that is
+/// active now: mass, momentum and angular momentum are conserved as by any accretion, the sink
+/// keeps its acceleration less the absorbed particle's pull on it, and its opening velocity is
+/// the one from which the integrator predicts its new velocity (`v_½ + a (t − t_mid) = V`,
+/// round-off); an inactive gas particle inside h_acc waits; the energy reported removed is the
+/// direct-summation jump of `K + W` (bar 1e-12 of `|K + W|`).
+#[test]
+fn a_sink_in_the_middle_of_its_step_accretes_active_gas_and_keeps_its_prediction() {
+    let mut p = Particles::with_kinds(
+        vec![DVec3::new(0.1, 0.0, 0.0), DVec3::new(0.0, -0.12, 0.0), DVec3::new(1.0, 1.0, 0.0), DVec3::ZERO],
+        vec![
+            DVec3::new(0.0, 1.0, 0.0),
+            DVec3::new(0.5, 0.0, 0.0),
+            DVec3::new(0.0, 0.0, 0.1),
+            DVec3::new(0.01, 0.0, 0.0),
+        ],
+        vec![0.01, 0.01, 0.01, 1.0],
+        [3, 0, 1],
+    );
+    p.gas = Some(GasFields::new(vec![0.0; 3], vec![0.05; 3]));
+    p.sinks = Some(treesph_core::SinkFields::new(vec![0.2]));
+    p.gravity = Some(GravityFields::new(4));
+    let sink_acceleration = DVec3::new(0.02, -0.01, 0.0);
+    p.accelerations = vec![DVec3::new(-100.0, 0.0, 0.0), DVec3::new(0.0, 69.0, 0.0), DVec3::ZERO, sink_acceleration];
+    p.timesteps = vec![0.001; 4];
+    let mut state = treesph_core::StepState::new(4);
+    // Gas 0 and the far gas 2 end their steps now (tick 12); gas 1 (inside h_acc) and the
+    // sink are mid-step.
+    state.begin = vec![8, 8, 8, 0];
+    state.end = vec![12, 16, 12, 16];
+    p.step_state = Some(state);
+    let before = totals(&p);
+    let energy_before = kinetic_and_potential(&p);
+    let pull = 0.01 * DVec3::new(0.1, 0.0, 0.0) / 0.1f64.powi(3);
+    let mut sinks = SinkParticles::new(SinkParams { create: false, ..params(0.2) }, NEWTONIAN);
+    let mut active = Vec::new();
+    sync_at(&p, 12, &mut active);
+    assert_eq!(active, [0, 2]);
+    let tick = 1e-3;
+    let sync = SyncPoint { active: &active, time: 0.5, now: 12, tick };
+    assert!(sinks.at_sync(&mut p, &sync, &mut WorkLog::new()).unwrap());
+    assert_eq!(p.counts(), [2, 0, 1], "gas 0 accreted, gas 1 waits for its own sync point");
+    let s = 2;
+    let after = totals(&p);
+    assert!((after.0 - before.0).abs() <= 1e-15);
+    assert!((after.1 - before.1).length() <= 1e-15, "momentum {:?} -> {:?}", before.1, after.1);
+    assert!((after.2 - before.2).length() <= 1e-15, "angular momentum {:?} -> {:?}", before.2, after.2);
+    assert!((p.accelerations[s] - (sink_acceleration - pull)).length() <= 1e-13, "{:?}", p.accelerations[s]);
+    let state = p.step_state.as_ref().unwrap();
+    // t − t_mid = (12 − 0 − 8) ticks.
+    let predicted = state.half_velocity[s] + 4.0 * tick * p.accelerations[s];
+    assert!((predicted - p.velocities[s]).length() <= 1e-15, "{predicted:?} against {:?}", p.velocities[s]);
+    let jump = energy_before - kinetic_and_potential(&p);
+    let removed = sinks.take_removed_energy();
+    assert!((removed - jump).abs() <= 1e-12 * energy_before.abs(), "removed {removed:e}, K + W jumped by {jump:e}");
 }
