@@ -36,7 +36,10 @@
 //! energy errors this causes in a Sedov blast).
 //!
 //! Source terms are kicked with each group of equal step length after the half kicks, as in the
-//! global leapfrog; the shortened kick of a woken particle is not replayed for them.
+//! global leapfrog; the shortened kick of a woken particle is not replayed for them. After the
+//! closing kick of each sync point inside the macro step they may also add or remove particles
+//! ([`SourceTerms::at_sync`]: sinks accreting the gas active there), with the integrator's state
+//! lent to the particles so that it stays aligned; the active set is then read again from it.
 
 use crate::limited;
 use rayon::prelude::*;
