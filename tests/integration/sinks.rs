@@ -156,25 +156,22 @@ fn cold_collapse_with_sinks(timesteps: &str) -> Simulation {
 /// (bar 10⁻⁴, measured 1.9×10⁻⁶; the sink's forces are pairwise and exact).
 #[test]
 fn accretion_energy_is_accounted_for_and_angular_momentum_moves_into_spin() {
-    sink_in_shell("global", 5e-4, 1e-4);
+    sink_in_shell("global");
 }
 
 /// The same shell with individual time steps: the gas is accreted at its own sync points inside
 /// the macro steps (the sink, alone at the centre, steps with the whole macro step), and
 /// `removed_energy` then comes from the sink module's own measure of each absorption, since
 /// mid-step no synchronised diagnostics exist (that measure equals the direct-summation jump of
-/// K + W to 10⁻¹², the sinks crate's unit tests). Mass to 10⁻¹²; most accretion events must
-/// fall inside macro steps. The conservation bars are wider than the global step's: measured
-/// |Δ(E + removed)/E₀| = 1.47×10⁻³ (bar 2×10⁻³) and |ΔL/L| = 1.2×10⁻⁴ (bar 3×10⁻⁴), against
-/// 6.8×10⁻⁵ and 8.5×10⁻⁶ when the same run accretes at macro steps' ends only. Absorption
-/// conserves L exactly and its energy is measured exactly, so the difference is dynamical: a
-/// particle removed mid-step leaves its inactive neighbours with half kicks (and energy rates)
-/// that include its pair forces, which nothing pays back. (Correcting the sink's own kick for
-/// the absorbed particle's pull changed neither figure in the fourth digit.) Without the removed
-/// energy E drifts by a third of E₀, so the account is still tested.
+/// K + W to 10⁻¹², the sinks crate's unit tests). The global step's bars hold (E + removed
+/// within 5×10⁻⁴ of E₀, measured 2.5×10⁻⁵; |ΔL/L| below 10⁻⁴, measured 1.8×10⁻⁵; mass to
+/// 10⁻¹²), and most accretion events must fall inside macro steps. The bars guard the
+/// re-evaluation of the active neighbours of what was absorbed: without it their opening kicks
+/// carry the pair forces of particles that are gone, and the same run drifts by 1.47×10⁻³ in
+/// energy and 1.2×10⁻⁴ in angular momentum.
 #[test]
 fn with_individual_steps_accretion_at_sync_points_keeps_the_energy_account() {
-    let sim = sink_in_shell("individual", 2e-3, 3e-4);
+    let sim = sink_in_shell("individual");
     let source = sim.sources[0].as_any().and_then(|a| a.downcast_ref::<treesph::sinks::SinkParticles>()).unwrap();
     let inside = events_inside_macro_steps(source, 0.005);
     eprintln!("{inside} of {} accretion events inside macro steps", source.events.len());
@@ -185,7 +182,7 @@ fn with_individual_steps_accretion_at_sync_points_keeps_the_energy_account() {
     );
 }
 
-fn sink_in_shell(timesteps: &str, energy_bar: f64, angular_bar: f64) -> Simulation {
+fn sink_in_shell(timesteps: &str) -> Simulation {
     let scene = Scene::from_json(
         &r#"{
         "name": "sink_in_shell",
@@ -257,9 +254,9 @@ fn sink_in_shell(timesteps: &str, energy_bar: f64, angular_bar: f64) -> Simulati
     );
     assert!(((p.total_mass() - mass0) / mass0).abs() < 1e-12, "mass {mass0} -> {}", p.total_mass());
     assert!(p.count(Kind::Gas) < gas * 4 / 5, "too little accretion to test anything");
-    assert!(with_removed < energy_bar, "E + removed drifts by {with_removed:.3e}");
+    assert!(with_removed < 5e-4, "E + removed drifts by {with_removed:.3e}");
     assert!(without_removed > 10.0 * with_removed, "the removed energy is too small to be tested");
-    assert!(angular < angular_bar, "|dL/L| = {angular:.3e}");
+    assert!(angular < 1e-4, "|dL/L| = {angular:.3e}");
     sim
 }
 

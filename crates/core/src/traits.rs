@@ -400,12 +400,17 @@ pub trait SourceTerms: Send {
     /// `particles.step_state` for the call, so that removals take their entries with them; a
     /// particle added here must get an entry whose step ends now (`begin = end = sync.now`),
     /// its acceleration and its last step, so that the integrator opens its next step with the
-    /// active set. No force is re-evaluated: the others feel the change at their own next
-    /// evaluation, as in any individual-step scheme. Returns `true` if the particle set changed.
+    /// active set. The source pushes onto `reevaluate` the active particles (indices in the
+    /// changed store) whose forces included what it removed: the integrator evaluates their
+    /// forces again before their next step opens, so that no opening kick carries the pair
+    /// forces of a particle that is gone (inactive particles keep theirs until their own next
+    /// evaluation, as in any individual-step scheme). Returns `true` if the particle set
+    /// changed.
     fn at_sync(
         &mut self,
         _particles: &mut Particles,
         _sync: &SyncPoint<'_>,
+        _reevaluate: &mut Vec<u32>,
         _work: &mut WorkLog,
     ) -> Result<bool, CoreError> {
         Ok(false)
@@ -470,20 +475,25 @@ impl SourceTerms for Vec<Box<dyn SourceTerms>> {
         &mut self,
         particles: &mut Particles,
         sync: &SyncPoint<'_>,
+        reevaluate: &mut Vec<u32>,
         work: &mut WorkLog,
     ) -> Result<bool, CoreError> {
         let mut active = sync.active.to_vec();
-        let mut changed = false;
+        let mut changes = 0;
         for s in self.iter_mut() {
-            if s.at_sync(particles, &SyncPoint { active: &active, ..*sync }, work)? {
-                changed = true;
+            if s.at_sync(particles, &SyncPoint { active: &active, ..*sync }, reevaluate, work)? {
+                changes += 1;
                 // The next source sees the active set of the changed store.
                 if let Some(state) = &particles.step_state {
                     active = (0..state.len() as u32).filter(|&i| state.end[i as usize] == sync.now).collect();
                 }
             }
         }
-        Ok(changed)
+        if changes > 1 {
+            // A later change moved the indices an earlier source listed: every active particle.
+            reevaluate.clone_from(&active);
+        }
+        Ok(changes > 0)
     }
 
     fn take_removed_energy(&mut self) -> f64 {

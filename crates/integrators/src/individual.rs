@@ -234,7 +234,16 @@ impl HierarchicalLeapfrog {
             if now == TOP {
                 break;
             }
-            self.sources_at_sync(particles, sources, &timeline, start_time + timeline.duration(now), now, work)?;
+            self.sources_at_sync(
+                particles,
+                forces,
+                sources,
+                &timeline,
+                start_time + timeline.duration(now),
+                now,
+                &mut report,
+                work,
+            )?;
         }
         work.count(Counter::LimiterWakeUps, report.wake_ups);
         Ok(report)
@@ -242,19 +251,24 @@ impl HierarchicalLeapfrog {
 
     /// Lets the source terms act on the synchronised active set at tick `now` (time `time`),
     /// with the state lent to the particles so that removals and additions keep it aligned;
-    /// after a change the active set is that of the new store.
+    /// after a change the active set is that of the new store, and the forces of the active
+    /// particles the sources list are evaluated again (counted as particle-updates).
+    #[allow(clippy::too_many_arguments)]
     fn sources_at_sync(
         &mut self,
         particles: &mut Particles,
+        forces: &mut dyn ForceModel,
         sources: &mut dyn SourceTerms,
         timeline: &Timeline,
         time: f64,
         now: u64,
+        report: &mut MacroStep,
         work: &mut WorkLog,
     ) -> Result<(), CoreError> {
         particles.step_state = Some(std::mem::take(&mut self.state));
         let sync = SyncPoint { active: &self.active, time, now, tick: timeline.tick };
-        let changed = sources.at_sync(particles, &sync, work);
+        let mut reevaluate = Vec::new();
+        let changed = sources.at_sync(particles, &sync, &mut reevaluate, work);
         self.state = particles.step_state.take().unwrap_or_default();
         if changed? {
             let n = particles.len();
@@ -268,6 +282,22 @@ impl HierarchicalLeapfrog {
             }
             self.active.clear();
             self.active.extend((0..n as u32).filter(|&i| self.state.end[i as usize] == now));
+            reevaluate.sort_unstable();
+            reevaluate.dedup();
+            if reevaluate.iter().any(|&i| i as usize >= n || self.state.end[i as usize] != now) {
+                return Err(CoreError::InvalidInput(format!(
+                    "source terms \"{}\" asked to re-evaluate a particle that is not active",
+                    sources.name()
+                )));
+            }
+            if !reevaluate.is_empty() {
+                // The opening kicks must not carry the pair forces of what was removed.
+                particles.step_state = Some(std::mem::take(&mut self.state));
+                let evaluated = forces.evaluate(particles, Targets::Only(&reevaluate), work);
+                self.state = particles.step_state.take().unwrap_or_default();
+                evaluated?;
+                report.updates += reevaluate.len() as u64;
+            }
         }
         Ok(())
     }

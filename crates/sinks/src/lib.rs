@@ -6,8 +6,10 @@
 //! every particle is active there): first accretion onto the existing sinks, then at most one
 //! new sink from the densest gas. With individual time steps it also acts at every sync point
 //! inside a macro step ([`SourceTerms::at_sync`]), on the gas active there (a sink may be
-//! mid-step: its opening velocity is set to predict its new velocity), and measures what each absorption takes out of the energy itself
-//! ([`SinkParticles::absorption_energy`]). It also limits the sinks' own time steps.
+//! mid-step: its opening velocity is set to predict its new velocity); it measures what each
+//! absorption takes out of the energy itself ([`SinkParticles::absorption_energy`]) and lists
+//! the active gas within a kernel support of what it absorbed, for the integrator to evaluate
+//! again. It also limits the sinks' own time steps.
 //!
 //! It reads the particle store only (gas density, smoothing length, `∇·v`, internal energy or
 //! pressure; the gravitational potential per unit mass; positions, velocities, masses) and must
@@ -215,6 +217,9 @@ pub struct SinkParticles {
     /// Energy taken out of `K + U + W` at sync points inside macro steps, not yet handed to
     /// the driver ([`SourceTerms::take_removed_energy`]).
     removed_at_sync: f64,
+    /// Position and smoothing length of each gas particle absorbed at the current sync point,
+    /// to find the active gas whose forces included it.
+    absorbed_at_sync: Vec<(DVec3, f64)>,
 }
 
 impl SinkParticles {
@@ -228,6 +233,7 @@ impl SinkParticles {
             forced: 0,
             events: Vec::new(),
             removed_at_sync: 0.0,
+            absorbed_at_sync: Vec::new(),
         }
     }
 
@@ -337,6 +343,7 @@ impl SinkParticles {
             let s = sinks.start + k;
             if sync.is_some() {
                 energy += self.absorption_energy(particles, Some(s), list);
+                self.note_absorbed(particles, list);
             }
             // A sink mid-step was last evaluated at its step's start, against gas that has
             // moved since: mixing its acceleration with the gas's fresh ones would not cancel
@@ -404,6 +411,36 @@ impl SinkParticles {
             }
         }
         kinetic + thermal + potential + self.external_energy_change(particles, sink, members, &after)
+    }
+
+    /// Remembers where the gas particles `members`, about to be absorbed at a sync point, are
+    /// and how far their kernels reach.
+    fn note_absorbed(&mut self, particles: &Particles, members: &[usize]) {
+        let gas_start = particles.range(Kind::Gas).start;
+        let Some(gas) = &particles.gas else { return };
+        self.absorbed_at_sync
+            .extend(members.iter().map(|&j| (particles.positions[j], gas.smoothing_length[j - gas_start])));
+    }
+
+    /// The active particles (at tick `now`) whose last forces included a gas particle absorbed
+    /// at this sync point: the gas within the larger of the two kernel supports of one (an SPH
+    /// pair interacts if either kernel reaches), and the sinks, which absorbed them. The
+    /// gravity of an absorbed particle on farther gas is left as evaluated: its mass moved by
+    /// less than h_acc, into the sink.
+    fn touched_by_absorption(&self, particles: &Particles, now: u64, touched: &mut Vec<u32>) {
+        let (Some(state), Some(gas)) = (&particles.step_state, &particles.gas) else { return };
+        if self.absorbed_at_sync.is_empty() {
+            return;
+        }
+        let domain = &particles.domain;
+        for i in particles.range(Kind::Gas).filter(|&i| state.end[i] == now) {
+            let (x, h) = (particles.positions[i], gas.smoothing_length[i]);
+            let reached = |&(y, h_j): &(DVec3, f64)| domain.separation(x, y).length_squared() < h.max(h_j).powi(2);
+            if self.absorbed_at_sync.iter().any(reached) {
+                touched.push(i as u32);
+            }
+        }
+        touched.extend(particles.range(Kind::Sink).filter(|&s| state.end[s] == now).map(|s| s as u32));
     }
 
     /// The acceleration of sink `s` due to the particles `members` where they are now.
@@ -536,6 +573,9 @@ impl SinkParticles {
         };
         let members = &clump.members;
         let energy = if measure { self.absorption_energy(particles, None, members) } else { 0.0 };
+        if measure {
+            self.note_absorbed(particles, members);
+        }
         let acceleration = combined_acceleration(particles, None, members);
         let last_step =
             members.iter().filter_map(|&j| particles.timesteps.get(j)).copied().fold(f64::INFINITY, f64::min);
@@ -645,11 +685,13 @@ impl SourceTerms for SinkParticles {
         &mut self,
         particles: &mut Particles,
         sync: &SyncPoint<'_>,
+        reevaluate: &mut Vec<u32>,
         _work: &mut WorkLog,
     ) -> Result<bool, CoreError> {
         if !self.params.at_sync_points || particles.step_state.is_none() {
             return Ok(false);
         }
+        self.absorbed_at_sync.clear();
         // The active gas (the gas block is first). Only synchronised gas is absorbed: its
         // velocity is the leapfrog's own, not a prediction; a sink may be mid-step.
         let n_gas = particles.count(Kind::Gas);
@@ -675,6 +717,7 @@ impl SourceTerms for SinkParticles {
         let changed = accreted > 0 || created;
         if changed {
             particles.validate()?;
+            self.touched_by_absorption(particles, sync.now, reevaluate);
         }
         Ok(changed)
     }

@@ -447,7 +447,12 @@ fn at_a_sync_point_an_active_clump_forms_a_sink_that_joins_the_active_set() {
     let mut active = Vec::new();
     sync_at(&p, 8, &mut active);
     let sync = SyncPoint { active: &active, time: 0.3, now: 8, tick: 1e-3 };
-    assert!(sinks.at_sync(&mut p, &sync, &mut WorkLog::new()).unwrap(), "refusals: {:?}", sinks.refusals);
+    let mut reevaluate = Vec::new();
+    assert!(
+        sinks.at_sync(&mut p, &sync, &mut reevaluate, &mut WorkLog::new()).unwrap(),
+        "refusals: {:?}",
+        sinks.refusals
+    );
     assert_eq!(p.count(Kind::Sink), 1);
     assert_eq!(p.count(Kind::Gas), n - members.len());
     let s = p.range(Kind::Sink).start;
@@ -458,6 +463,12 @@ fn at_a_sync_point_an_active_clump_forms_a_sink_that_joins_the_active_set() {
     assert_eq!(outsider_now, 1, "the inactive particle keeps its step");
     assert!((p.accelerations[s] - expected_acceleration).length() <= 1e-15 * expected_acceleration.length() * 10.0);
     assert_eq!(p.timesteps[s], expected_step);
+    // To be evaluated again: the new sink and the active gas within a kernel support of a
+    // member (the remaining gas within 2h of the centre at least), nothing inactive.
+    assert!(reevaluate.contains(&(s as u32)));
+    assert!(reevaluate.iter().all(|&i| state.end[i as usize] == 8));
+    let near = (0..p.count(Kind::Gas)).filter(|&i| p.positions[i].length() < 1.5 * h && state.end[i] == 8).count();
+    assert!(near > 0 && reevaluate.len() > near, "{} listed, {near} active gas within 1.5 h", reevaluate.len());
     assert_eq!(sinks.events[0].time, 0.3);
     let jump = energy_before - kinetic_and_potential(&p);
     let removed = sinks.take_removed_energy();
@@ -505,7 +516,9 @@ fn a_sink_in_the_middle_of_its_step_accretes_active_gas_and_keeps_its_prediction
     assert_eq!(active, [0, 2]);
     let tick = 1e-3;
     let sync = SyncPoint { active: &active, time: 0.5, now: 12, tick };
-    assert!(sinks.at_sync(&mut p, &sync, &mut WorkLog::new()).unwrap());
+    let mut reevaluate = Vec::new();
+    assert!(sinks.at_sync(&mut p, &sync, &mut reevaluate, &mut WorkLog::new()).unwrap());
+    assert!(reevaluate.is_empty(), "nothing active is within a kernel support of gas 0: {reevaluate:?}");
     assert_eq!(p.counts(), [2, 0, 1], "gas 0 accreted, gas 1 waits for its own sync point");
     let s = 2;
     let after = totals(&p);
