@@ -121,11 +121,16 @@ fn a_half_evaluation_does_half_the_work() {
     let mut work_half = treesph::core::WorkLog::new();
     sim.physics.evaluate(&mut partial, Targets::Only(&half), &mut work_half).unwrap();
     use treesph::core::Counter::*;
-    for counter in [GravityInteractions, HydroPairs, NeighbourSearches] {
+    for counter in [GravityInteractions, HydroPairs] {
         let (f, h) = (work_full.get(counter) as f64, work_half.get(counter) as f64);
         eprintln!("{}: full {f}, half {h}", counter.name());
         assert!((0.4..0.6).contains(&(h / f)), "{}: half {h} vs full {f}", counter.name());
     }
+    // Neighbour searches count tree walks: one per group of nearby targets (shared walks), and
+    // every group keeps a target when every other particle is one, so they do not halve; they
+    // must not grow.
+    let (f, h) = (work_full.get(NeighbourSearches), work_half.get(NeighbourSearches));
+    assert!(h > 0 && h <= f, "neighbour searches: half {h} vs full {f}");
 }
 
 #[test]

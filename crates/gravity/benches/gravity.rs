@@ -109,6 +109,41 @@ fn bench_neighbours(c: &mut Criterion) {
                 })
             });
         }
+        // The same queries in groups, one shared walk per tree node of at most `group_size`
+        // particles (`SharedCandidates`; the SPH loops group up to 16 consecutive targets).
+        // TREESPH_BENCH_GROUP sets another size.
+        let group_size: usize = std::env::var("TREESPH_BENCH_GROUP").ok().and_then(|g| g.parse().ok()).unwrap_or(16);
+        let node_groups: Vec<(usize, usize)> = tree
+            .groups(group_size)
+            .iter()
+            .map(|&g| {
+                let node = &tree.nodes()[g as usize];
+                (node.first as usize, (node.first + node.count) as usize)
+            })
+            .collect();
+        group.bench_with_input(BenchmarkId::new("gather_50_shared_walks", n), &n, |b, _| {
+            use rayon::prelude::*;
+            let points = tree.slot_positions();
+            b.iter(|| {
+                node_groups
+                    .par_iter()
+                    .map_init(treesph_octree::SharedCandidates::new, |shared, &(first, end)| {
+                        let (points, radii) = (&points[first..end], &slot_radii[first..end]);
+                        let lower = points.iter().fold(DVec3::INFINITY, |a, p| a.min(*p));
+                        let upper = points.iter().fold(DVec3::NEG_INFINITY, |a, p| a.max(*p));
+                        let reach = radii.iter().fold(0.0, |a: f64, h| a.max(*h));
+                        tree.collect_shared_gather(&domain, lower, upper, reach, shared);
+                        let mut count = 0u64;
+                        for (p, h) in points.iter().zip(radii) {
+                            tree.for_each_candidate_within_shared(shared, &domain, *p, *h, |_, _, _, inside| {
+                                count += inside as u64
+                            });
+                        }
+                        count
+                    })
+                    .sum::<u64>()
+            })
+        });
     }
     group.finish();
 }

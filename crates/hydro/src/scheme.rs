@@ -11,7 +11,7 @@ use treesph_core::{
 };
 use treesph_kernels::softening::potential_derivative_wrt_support;
 use treesph_kernels::{with_kernel, InDimensions, Kernel, KernelKind};
-use treesph_octree::{Octree, ReusedTree, TreeConfig, TreeUpdate};
+use treesph_octree::{NeighbourMode, Octree, ReusedTree, SharedCandidates, TreeConfig, TreeUpdate};
 
 /// Which SPH scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
@@ -439,7 +439,7 @@ pub fn make_scheme(params: SphParams) -> Box<dyn HydroScheme> {
 type ForceOutput = (DVec3, f64, f64, (f64, f64), u64);
 
 /// Per-particle output of the density loop.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct DensityOutput {
     smoothing_length: f64,
     density: f64,
@@ -450,6 +450,78 @@ struct DensityOutput {
     walks: u32,
     /// `Σ_j m_j ∂φ(r_ij, h_i)/∂h_i` (without G) for adaptive softening's ζ_i; 0 without it.
     softening_sum: f64,
+}
+
+/// Most targets per shared neighbour walk: consecutive targets (the driver keeps particles in
+/// Morton order, so these are neighbours in space) walk the internal nodes once and each tests
+/// the collected leaves (GADGET-4 and SWIFT walk per group as well). 16 with the box rule of
+/// [`WalkGroups`] was the fastest of 8, 16, 32 and 64 on the Evrard run (crates/octree/README.md).
+const SHARED_WALK_GROUP: usize = 16;
+
+/// The targets cut into groups for shared walks: group `g` is targets `starts[g]..starts[g + 1]`
+/// (positions in the target list). A group takes up to [`SHARED_WALK_GROUP`] consecutive
+/// targets and ends early where the next target would stretch its box beyond its reach (a
+/// jump along the Morton curve, or a sparse active set): a wider group makes each target test
+/// more leaves than its own walk would save. O(targets), so that a sync point with few active
+/// particles pays for those only.
+struct WalkGroups {
+    starts: Vec<usize>,
+}
+
+impl WalkGroups {
+    fn new(count: usize, query: impl Fn(usize) -> (DVec3, f64)) -> Self {
+        let mut starts = vec![0];
+        let (mut lower, mut upper, mut reach) = (DVec3::INFINITY, DVec3::NEG_INFINITY, 0.0f64);
+        for k in 0..count {
+            let (point, radius) = query(k);
+            let (lo, hi, r) = (lower.min(point), upper.max(point), reach.max(radius));
+            let start = starts[starts.len() - 1];
+            if k > start && (k - start == SHARED_WALK_GROUP || (hi - lo).max_element() > r) {
+                starts.push(k);
+                (lower, upper, reach) = (point, point, radius);
+            } else {
+                (lower, upper, reach) = (lo, hi, r);
+            }
+        }
+        if count > 0 {
+            starts.push(count);
+        }
+        Self { starts }
+    }
+
+    /// `outputs` (one per target) cut into one slice per group, each with the position of its
+    /// first target in the target list.
+    fn split<'a, T>(&self, mut outputs: &'a mut [T]) -> Vec<(usize, &'a mut [T])> {
+        let mut slices = Vec::with_capacity(self.starts.len());
+        for w in self.starts.windows(2) {
+            let (group, rest) = std::mem::take(&mut outputs).split_at_mut(w[1] - w[0]);
+            slices.push((w[0], group));
+            outputs = rest;
+        }
+        slices
+    }
+}
+
+/// Collects into `shared` the leaves that the queries `(point, radius)` of one group (from
+/// [`WalkGroups`]) need: one walk for the group.
+#[inline(always)]
+fn share_walk(
+    tree: &Octree,
+    domain: &Domain,
+    shared: &mut SharedCandidates,
+    mode: NeighbourMode,
+    queries: impl Iterator<Item = (DVec3, f64)>,
+) {
+    let (mut lower, mut upper, mut reach) = (DVec3::INFINITY, DVec3::NEG_INFINITY, 0.0f64);
+    for (point, radius) in queries {
+        lower = lower.min(point);
+        upper = upper.max(point);
+        reach = reach.max(radius);
+    }
+    match mode {
+        NeighbourMode::Gather => tree.collect_shared_gather(domain, lower, upper, reach, shared),
+        NeighbourMode::Symmetric => tree.collect_shared_symmetric(domain, lower, upper, reach, shared),
+    }
 }
 
 impl<K: Kernel, F: PairForce> Sph<K, F> {
@@ -463,20 +535,35 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         let kernel = self.kernel;
         let params = self.params.density();
         let softening_correction = self.params.adaptive_softening_gravity.is_some();
-        (0..targets.len(input.positions.len()))
-            .into_par_iter()
-            .with_min_len(32)
-            .map_init(
-                || Vec::<CachedNeighbour>::with_capacity(256),
-                |cache, k| {
-                    treesph_core::cpu::widest(
-                        #[inline(always)]
-                        || {
+        let n_targets = targets.len(input.positions.len());
+        let first_radius = |k: usize| {
+            let i = targets.get(k);
+            (input.positions[i], density::first_gather_radius(&params, gas.smoothing_length[i]))
+        };
+        let groups = WalkGroups::new(n_targets, first_radius);
+        let mut outputs = vec![DensityOutput::default(); n_targets];
+        // One shared walk per group of targets: every solve of the group gathers from the leaves
+        // it collected, bit for bit what a walk of its own would find.
+        groups.split(&mut outputs).into_par_iter().try_for_each_init(
+            || (Vec::<CachedNeighbour>::with_capacity(256), SharedCandidates::new()),
+            |(cache, shared), (first, outputs)| {
+                treesph_core::cpu::widest(
+                    #[inline(always)]
+                    || {
+                        share_walk(
+                            tree,
+                            input.domain,
+                            shared,
+                            NeighbourMode::Gather,
+                            (first..first + outputs.len()).map(first_radius),
+                        );
+                        for (out, k) in outputs.iter_mut().zip(first..) {
                             let i = targets.get(k);
                             let sol = density::solve(
                                 &kernel,
                                 &params,
                                 tree,
+                                shared,
                                 input.domain,
                                 input.masses,
                                 i,
@@ -517,7 +604,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                             let d = kernel.dimensions() as f64;
                             let bracket = 1.0 + h / (d * rho) * sol.density_derivative;
                             let omega = if F::GRAD_H && !sol.capped && bracket >= 0.2 { bracket } else { 1.0 };
-                            Ok(DensityOutput {
+                            *out = DensityOutput {
                                 smoothing_length: h,
                                 density: rho,
                                 grad_h_factor: 1.0 / omega,
@@ -529,12 +616,16 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                                 neighbour_count: sol.neighbour_count,
                                 walks: sol.walks,
                                 softening_sum,
-                            })
-                        },
-                    )
-                },
-            )
-            .collect()
+                            };
+                        }
+                        // The shared walk, counted with the group's walks of their own.
+                        outputs[0].walks += 1;
+                        Ok::<(), CoreError>(())
+                    },
+                )
+            },
+        )?;
+        Ok(outputs)
     }
 }
 
@@ -665,51 +756,74 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         let kernel = self.kernel;
         let inputs = &self.force_inputs;
         let domain: &Domain = input.domain;
-        let results: Vec<ForceOutput> = (0..targets.len(n))
+        let query = |k: usize| {
+            let i = targets.get(k);
+            (input.positions[i], inputs[i].smoothing_length)
+        };
+        let groups = WalkGroups::new(targets.len(n), query);
+        let mut results = vec![ForceOutput::default(); targets.len(n)];
+        let force_walks: u64 = groups
+            .split(&mut results)
             .into_par_iter()
-            .with_min_len(32)
             .map_init(
-                || Vec::<(u32, DVec3, f64)>::with_capacity(256),
-                |neighbours, k| {
+                || (Vec::<(u32, DVec3, f64)>::with_capacity(256), SharedCandidates::new()),
+                |(neighbours, shared), (first, results)| {
                     treesph_core::cpu::widest(
                         #[inline(always)]
                         || {
-                            let i = targets.get(k);
-                            let me = &inputs[i];
-                            // The neighbours first, kept without a branch (as the density gather does),
-                            // then the pair sums over them in the walk's order.
-                            neighbours.clear();
-                            tree.for_each_symmetric_candidate(
+                            share_walk(
+                                &tree,
                                 domain,
-                                input.positions[i],
-                                me.smoothing_length,
-                                |j, dx, r2, inside| {
-                                    neighbours.push((j as u32, dx, r2));
-                                    neighbours.truncate(neighbours.len() - usize::from(!inside || r2 == 0.0));
-                                },
+                                shared,
+                                NeighbourMode::Symmetric,
+                                (first..first + results.len()).map(query),
                             );
-                            let mut acc = DVec3::ZERO;
-                            let mut du = 0.0;
-                            // A particle alone still has its own signal velocity 2c for the Courant step.
-                            let mut v_sig_max = 2.0 * me.sound_speed;
-                            let mut steps = (f64::INFINITY, 0.0f64);
-                            for &(j, dx, r2) in neighbours.iter() {
-                                let other = &inputs[j as usize];
-                                // One square root and one division per pair; the kernel gradients take the
-                                // reciprocals of r and of both smoothing lengths.
-                                let r = r2.sqrt();
-                                let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
-                                acc += a;
-                                du += d;
-                                v_sig_max = v_sig_max.max(v_sig);
-                                steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
+                            let mut own_walks = 0u64;
+                            for (out, k) in results.iter_mut().zip(first..) {
+                                let i = targets.get(k);
+                                let me = &inputs[i];
+                                own_walks += u64::from(!shared.covers(
+                                    NeighbourMode::Symmetric,
+                                    input.positions[i],
+                                    me.smoothing_length,
+                                ));
+                                // The neighbours first, kept without a branch (as the density gather does),
+                                // then the pair sums over them in the walk's order.
+                                neighbours.clear();
+                                tree.for_each_symmetric_candidate_shared(
+                                    shared,
+                                    domain,
+                                    input.positions[i],
+                                    me.smoothing_length,
+                                    |j, dx, r2, inside| {
+                                        neighbours.push((j as u32, dx, r2));
+                                        neighbours.truncate(neighbours.len() - usize::from(!inside || r2 == 0.0));
+                                    },
+                                );
+                                let mut acc = DVec3::ZERO;
+                                let mut du = 0.0;
+                                // A particle alone still has its own signal velocity 2c for the Courant step.
+                                let mut v_sig_max = 2.0 * me.sound_speed;
+                                let mut steps = (f64::INFINITY, 0.0f64);
+                                for &(j, dx, r2) in neighbours.iter() {
+                                    let other = &inputs[j as usize];
+                                    // One square root and one division per pair; the kernel gradients take the
+                                    // reciprocals of r and of both smoothing lengths.
+                                    let r = r2.sqrt();
+                                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
+                                    acc += a;
+                                    du += d;
+                                    v_sig_max = v_sig_max.max(v_sig);
+                                    steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
+                                }
+                                *out = (acc, du, v_sig_max, steps, neighbours.len() as u64);
                             }
-                            (acc, du, v_sig_max, steps, neighbours.len() as u64)
+                            1 + own_walks
                         },
                     )
                 },
             )
-            .collect();
+            .sum();
         let evolve = eos.evolves_internal_energy();
         // The force loop's pairs alone (the density loop's were counted above).
         let mut pairs = 0u64;
@@ -722,7 +836,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
             pairs += count;
         }
         work.add_time(Module::HydroForces, start.elapsed());
-        work.count(Counter::NeighbourSearches, targets.len(n) as u64);
+        work.count(Counter::NeighbourSearches, force_walks);
         work.count(Counter::HydroPairs, pairs);
         work.count(Counter::HydroForcePairs, pairs);
         self.tree.keep(tree);

@@ -44,6 +44,6 @@ mod tree;
 
 pub use distributed::{Distribution, RemoteNode, TopLeaf, TopTree, TopTreeConfig};
 pub use morton::{bounding_cube, cube_around, morton_key, morton_order, morton_order_in_blocks};
-pub use neighbours::NeighbourMode;
+pub use neighbours::{NeighbourMode, SharedCandidates};
 pub use reuse::{ReusedTree, TreeUpdate};
 pub use tree::{Moments, Node, Octree, TreeConfig};

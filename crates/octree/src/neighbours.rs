@@ -29,7 +29,216 @@ pub enum NeighbourMode {
     Symmetric,
 }
 
+/// The leaves a group of nearby queries may need, collected by one walk
+/// ([`Octree::collect_shared_gather`] or [`Octree::collect_shared_symmetric`]) for every query
+/// of the group to reuse (GADGET-4 and SWIFT walk once per group of targets as well).
+///
+/// It covers the queries from points inside its box with radii up to its reach: for those,
+/// [`Octree::for_each_candidate_within_shared`] and [`Octree::for_each_symmetric_candidate_shared`]
+/// test each collected leaf as a walk of their own would and make exactly that walk's calls,
+/// in the same order, with the same separations, so the results are bit-identical; the walk
+/// through the internal nodes is what the group shares. Any other query walks the tree.
+#[derive(Debug, Clone, Default)]
+pub struct SharedCandidates {
+    /// The collected leaves (node indices), in walk (slot) order.
+    leaves: Vec<u32>,
+    /// The box of the group's query points.
+    lower: DVec3,
+    upper: DVec3,
+    /// The largest radius covered (for gathers) or smoothing length (for symmetric queries).
+    reach: f64,
+    /// Which relation the leaves were collected for.
+    mode: Option<NeighbourMode>,
+}
+
+impl SharedCandidates {
+    /// An empty set, covering no query.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Empties the set: it then covers no query (each walks the tree itself).
+    pub fn clear(&mut self) {
+        self.leaves.clear();
+        self.mode = None;
+    }
+
+    /// The collected leaves (each query of the group tests these).
+    pub fn leaf_count(&self) -> usize {
+        self.leaves.len()
+    }
+
+    /// True when a query of `mode` from `point` with `radius` is answered from the set.
+    #[inline(always)]
+    pub fn covers(&self, mode: NeighbourMode, point: DVec3, radius: f64) -> bool {
+        self.mode == Some(mode)
+            && radius <= self.reach
+            && point.cmpge(self.lower).all()
+            && point.cmple(self.upper).all()
+    }
+}
+
 impl Octree {
+    /// Collects the leaves whose boxes come within `reach` of the box `[lower, upper]`: every leaf
+    /// a gather from a point in the box with a radius up to `reach` can reach. One walk for a
+    /// group of queries instead of one per query.
+    pub fn collect_shared_gather(
+        &self,
+        domain: &Domain,
+        lower: DVec3,
+        upper: DVec3,
+        reach: f64,
+        shared: &mut SharedCandidates,
+    ) {
+        self.collect_shared(domain, lower, upper, |_| reach, shared);
+        shared.reach = reach;
+        shared.mode = Some(NeighbourMode::Gather);
+    }
+
+    /// Collects the leaves every symmetric query from a point in `[lower, upper]` with a
+    /// smoothing length up to `smoothing_length` can reach (a node within
+    /// `max(smoothing_length, its largest h)` of the box). Needs
+    /// [`Octree::set_smoothing_lengths`].
+    pub fn collect_shared_symmetric(
+        &self,
+        domain: &Domain,
+        lower: DVec3,
+        upper: DVec3,
+        smoothing_length: f64,
+        shared: &mut SharedCandidates,
+    ) {
+        assert_eq!(
+            self.smoothing_lengths.len(),
+            self.len(),
+            "set_smoothing_lengths must be called before symmetric queries"
+        );
+        let hmax = &self.max_smoothing_length;
+        self.collect_shared(domain, lower, upper, |n| smoothing_length.max(hmax[n]), shared);
+        shared.reach = smoothing_length;
+        shared.mode = Some(NeighbourMode::Symmetric);
+    }
+
+    /// [`Octree::for_each_candidate_within`], answered from `shared` when it covers the query
+    /// and by a walk of its own otherwise: the same calls in the same order either way.
+    #[inline(always)]
+    pub fn for_each_candidate_within_shared(
+        &self,
+        shared: &SharedCandidates,
+        domain: &Domain,
+        point: DVec3,
+        radius: f64,
+        f: impl FnMut(usize, DVec3, f64, bool),
+    ) {
+        if !shared.covers(NeighbourMode::Gather, point, radius) {
+            return self.for_each_candidate_within(domain, point, radius, f);
+        }
+        let radius2 = radius * radius;
+        self.scan_in(domain, &shared.leaves, point, |_| radius, |_, r2| r2 < radius2, f)
+    }
+
+    /// [`Octree::for_each_symmetric_candidate`], answered from `shared` when it covers the
+    /// query and by a walk of its own otherwise: the same calls in the same order either way.
+    #[inline(always)]
+    pub fn for_each_symmetric_candidate_shared(
+        &self,
+        shared: &SharedCandidates,
+        domain: &Domain,
+        point: DVec3,
+        smoothing_length: f64,
+        f: impl FnMut(usize, DVec3, f64, bool),
+    ) {
+        if !shared.covers(NeighbourMode::Symmetric, point, smoothing_length) {
+            return self.for_each_symmetric_candidate(domain, point, smoothing_length, f);
+        }
+        let hi2 = smoothing_length * smoothing_length;
+        let hs = &self.smoothing_lengths;
+        let hmax = &self.max_smoothing_length;
+        let reach = |n: usize| smoothing_length.max(hmax[n]);
+        self.scan_in(domain, &shared.leaves, point, reach, |s, r2| (r2 < hi2) | (r2 < hs[s] * hs[s]), f)
+    }
+
+    /// The walk of a shared query: a node is skipped when its box is at least `reach(n)` from
+    /// the group's box. Per axis the minimum-image distance from a point in the group's box to
+    /// the node's box is at least the distance between the boxes, so a node a single query
+    /// would open is opened here too.
+    fn collect_shared(
+        &self,
+        domain: &Domain,
+        lower: DVec3,
+        upper: DVec3,
+        reach: impl Fn(usize) -> f64,
+        shared: &mut SharedCandidates,
+    ) {
+        shared.leaves.clear();
+        shared.lower = lower;
+        shared.upper = upper;
+        let centre = 0.5 * (lower + upper);
+        let half = 0.5 * (upper - lower);
+        let mut n = 0;
+        let end = self.nodes.len();
+        while n < end {
+            let node = &self.nodes[n];
+            let d = (domain.separation(centre, node.box_centre).abs() - node.box_half - half).max(DVec3::ZERO);
+            let r = reach(n);
+            if d.length_squared() >= r * r {
+                n = node.next as usize;
+                continue;
+            }
+            if node.leaf {
+                if node.count > 0 {
+                    shared.leaves.push(n as u32);
+                }
+                n = node.next as usize;
+            } else {
+                n += 1;
+            }
+        }
+    }
+
+    /// The leaves of a walk's last level with the separation of `domain`: each leaf is tested
+    /// and its particles passed to `f` as [`Octree::walk`] does.
+    #[inline(always)]
+    fn scan_in(
+        &self,
+        domain: &Domain,
+        leaves: &[u32],
+        point: DVec3,
+        reach: impl Fn(usize) -> f64,
+        accept: impl Fn(usize, f64) -> bool,
+        f: impl FnMut(usize, DVec3, f64, bool),
+    ) {
+        if domain.is_periodic() {
+            self.scan(leaves, point, |a, b| domain.separation(a, b), reach, accept, f)
+        } else {
+            self.scan(leaves, point, |a, b| a - b, reach, accept, f)
+        }
+    }
+
+    #[inline(always)]
+    fn scan(
+        &self,
+        leaves: &[u32],
+        point: DVec3,
+        separation: impl Fn(DVec3, DVec3) -> DVec3,
+        reach: impl Fn(usize) -> f64,
+        accept: impl Fn(usize, f64) -> bool,
+        mut f: impl FnMut(usize, DVec3, f64, bool),
+    ) {
+        for &n in leaves {
+            let node = &self.nodes[n as usize];
+            let d = (separation(point, node.box_centre).abs() - node.box_half).max(DVec3::ZERO);
+            let r = reach(n as usize);
+            if d.length_squared() >= r * r {
+                continue;
+            }
+            for s in node.first as usize..(node.first + node.count) as usize {
+                let dx = separation(point, self.positions[s]);
+                let r2 = dx.length_squared();
+                f(self.order[s] as usize, dx, r2, accept(s, r2));
+            }
+        }
+    }
+
     /// Calls `f(j, r_i − r_j, |r_ij|²)` for every particle `j` with `|r_ij| < radius`.
     #[inline(always)]
     pub fn for_each_within(&self, domain: &Domain, point: DVec3, radius: f64, mut f: impl FnMut(usize, DVec3, f64)) {
@@ -200,5 +409,82 @@ mod tests {
         let mut t = Octree::build(&[DVec3::ONE], None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
         let lists = t.neighbour_lists(&Domain::open(), &[0.5], NeighbourMode::Symmetric);
         assert_eq!(lists, vec![vec![0]]);
+    }
+
+    /// Every call of a shared query, for comparing with the query's own walk.
+    fn calls(query: impl FnOnce(&mut dyn FnMut(usize, DVec3, f64, bool))) -> Vec<(usize, [u64; 3], u64, bool)> {
+        let mut calls = Vec::new();
+        query(&mut |j, dx: DVec3, r2: f64, inside| {
+            calls.push((j, dx.to_array().map(f64::to_bits), r2.to_bits(), inside))
+        });
+        calls
+    }
+
+    #[test]
+    fn shared_queries_make_the_calls_of_their_own_walks() {
+        // Clustered points in an open domain and in a box periodic along x and z, queries from
+        // groups of 16 consecutive slots (as the SPH loops make them) and from points the set
+        // does not cover (outside its box, or with a larger radius): the same calls, rejected
+        // candidates included, bit for bit and in the same order, as each query's own walk.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let positions: Vec<DVec3> = (0..3000)
+            .map(|_| {
+                let p = DVec3::new(rng.gen(), rng.gen(), rng.gen());
+                // Half of them squeezed towards a corner: leaves of very different sizes.
+                if rng.gen::<bool>() {
+                    p * p * p
+                } else {
+                    p
+                }
+            })
+            .collect();
+        let radii: Vec<f64> = positions.iter().map(|p| 0.02 + 0.1 * p.length()).collect();
+        for domain in [Domain::open(), Domain::periodic_box(DVec3::ZERO, DVec3::ONE, [true, false, true])] {
+            let mut tree = Octree::build(&positions, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+            tree.set_smoothing_lengths(&radii);
+            let slots: Vec<usize> = tree.order().iter().map(|&i| i as usize).collect();
+            let mut shared = SharedCandidates::new();
+            let mut collected = 0;
+            for group in slots.chunks(16) {
+                let lower = group.iter().fold(DVec3::INFINITY, |a, &i| a.min(positions[i]));
+                let upper = group.iter().fold(DVec3::NEG_INFINITY, |a, &i| a.max(positions[i]));
+                let reach = group.iter().map(|&i| radii[i]).fold(0.0, f64::max);
+                for symmetric in [false, true] {
+                    if symmetric {
+                        tree.collect_shared_symmetric(&domain, lower, upper, reach, &mut shared);
+                    } else {
+                        tree.collect_shared_gather(&domain, lower, upper, reach, &mut shared);
+                    }
+                    // The group's own points, one beyond the box, and a radius beyond the reach.
+                    let mut queries: Vec<(DVec3, f64)> = group.iter().map(|&i| (positions[i], radii[i])).collect();
+                    queries.push((upper + 0.01, reach));
+                    queries.push((positions[group[0]], 1.5 * reach));
+                    for (k, &(point, radius)) in queries.iter().enumerate() {
+                        let (own, from_shared) = if symmetric {
+                            (
+                                calls(|f| tree.for_each_symmetric_candidate(&domain, point, radius, f)),
+                                calls(|f| tree.for_each_symmetric_candidate_shared(&shared, &domain, point, radius, f)),
+                            )
+                        } else {
+                            (
+                                calls(|f| tree.for_each_candidate_within(&domain, point, radius, f)),
+                                calls(|f| tree.for_each_candidate_within_shared(&shared, &domain, point, radius, f)),
+                            )
+                        };
+                        assert_eq!(own, from_shared, "query {k} of a group, symmetric {symmetric}");
+                        let mode = if symmetric { NeighbourMode::Symmetric } else { NeighbourMode::Gather };
+                        // The group's own queries are answered from the set (and find their
+                        // own particle at least); the two others are not.
+                        assert_eq!(shared.covers(mode, point, radius), k < group.len());
+                        assert!(k >= group.len() || own.iter().any(|c| c.3 && c.2 == 0));
+                        if k < group.len() {
+                            collected += shared.leaf_count();
+                        }
+                    }
+                }
+            }
+            assert!(collected > 0);
+        }
     }
 }
