@@ -10,7 +10,7 @@
 use glam::DVec3;
 use treesph_core::{CoreError, Domain};
 use treesph_kernels::Kernel;
-use treesph_octree::{NeighbourMode, Octree, SharedCandidates};
+use treesph_octree::Octree;
 
 /// Controls of the smoothing-length iteration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,8 +59,7 @@ pub struct DensitySolution {
     pub density_derivative: f64,
     /// Neighbours inside `h` (self included).
     pub neighbour_count: u32,
-    /// Tree walks of its own (0 when a group's shared walk covered every gather; 1 more each
-    /// time the cache had to grow beyond it).
+    /// Tree walks spent (1 unless the cache had to grow).
     pub walks: u32,
     /// True when `h` was held at `max_smoothing_length` (then `h` does not follow `ρ`).
     pub capped: bool,
@@ -70,30 +69,12 @@ pub struct DensitySolution {
 /// step once the integrator predicts h, at a 33 % larger volume than h itself.
 const CACHE_MARGIN: f64 = 1.1;
 
-/// The radius of a solve's first gather from `initial_h`: what a group's shared walk must reach
-/// for the solve to start without a walk of its own.
 #[inline(always)]
-pub fn first_gather_radius(params: &DensityParams, initial_h: f64) -> f64 {
-    let h_cap = params.max_smoothing_length;
-    (CACHE_MARGIN * initial_h.min(h_cap)).min(h_cap)
-}
-
-/// Fills `cache` with the neighbours within `radius`, from the group's `shared` leaves when they
-/// cover the query (the same neighbours in the same order); returns whether the tree was walked.
-#[inline(always)]
-fn gather(
-    tree: &Octree,
-    shared: &SharedCandidates,
-    domain: &Domain,
-    point: DVec3,
-    radius: f64,
-    masses: &[f64],
-    cache: &mut Vec<CachedNeighbour>,
-) -> bool {
+fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f64], cache: &mut Vec<CachedNeighbour>) {
     cache.clear();
     // Branch-free compaction: every candidate is written, and the length then stays advanced
     // only for those inside the radius (the entries are `Copy`, so `truncate` drops nothing).
-    tree.for_each_candidate_within_shared(shared, domain, point, radius, |j, dx, r2, inside| {
+    tree.for_each_candidate_within(domain, point, radius, |j, dx, r2, inside| {
         cache.push(CachedNeighbour {
             index: j as u32,
             separation: dx,
@@ -103,7 +84,6 @@ fn gather(
         });
         cache.truncate(cache.len() - usize::from(!inside));
     });
-    !shared.covers(NeighbourMode::Gather, point, radius)
 }
 
 /// `(ρ, ∂ρ/∂h, count)` over the cached neighbours at smoothing length `h`:
@@ -132,17 +112,14 @@ fn sums<K: Kernel>(kernel: &K, cache: &[CachedNeighbour], h: f64) -> (f64, f64, 
 }
 
 /// Solves `h_i` and `ρ_i` for the particle at `point` with mass `mass`, starting from
-/// `initial_h`, gathering from `shared` where it covers the query (an empty set walks the tree
-/// for every gather; the solution is the same either way). On return `cache` holds every
-/// neighbour within the final `h` (and possibly a few beyond), for the caller's
-/// velocity-derivative sums.
+/// `initial_h`. On return `cache` holds every neighbour within the final `h` (and possibly a
+/// few beyond), for the caller's velocity-derivative sums.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn solve<K: Kernel>(
     kernel: &K,
     params: &DensityParams,
     tree: &Octree,
-    shared: &SharedCandidates,
     domain: &Domain,
     masses: &[f64],
     particle: usize,
@@ -159,13 +136,14 @@ pub fn solve<K: Kernel>(
     let support_limit = domain.largest_support();
     let mut h = initial_h.min(h_cap);
     let mut radius = CACHE_MARGIN * h;
-    let mut walks =
-        u32::from(gather(tree, shared, domain, point, first_gather_radius(params, initial_h), masses, cache));
+    gather(tree, domain, point, radius.min(h_cap), masses, cache);
+    let mut walks = 1;
     let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
     for _ in 0..params.max_iterations {
         if h > radius {
             radius = CACHE_MARGIN * h;
-            walks += u32::from(gather(tree, shared, domain, point, radius.min(h_cap * (1.0 + 1e-12)), masses, cache));
+            gather(tree, domain, point, radius.min(h_cap * (1.0 + 1e-12)), masses, cache);
+            walks += 1;
         }
         let (rho, drho, count) = sums(kernel, cache, h);
         let volume = ball * h.powi(dimensions);
@@ -257,13 +235,11 @@ mod tests {
         let tree = Octree::build(&positions, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
         let (kernel, params, domain) = (treesph_kernels::CubicSpline, DensityParams::default(), Domain::open());
         let mut cache = Vec::new();
-        let shared = SharedCandidates::new();
         let mut worst: f64 = 0.0;
         for (i, p) in positions.iter().enumerate() {
-            let first = solve(&kernel, &params, &tree, &shared, &domain, &masses, i, *p, 0.3, &mut cache).unwrap();
+            let first = solve(&kernel, &params, &tree, &domain, &masses, i, *p, 0.3, &mut cache).unwrap();
             let again =
-                solve(&kernel, &params, &tree, &shared, &domain, &masses, i, *p, first.smoothing_length, &mut cache)
-                    .unwrap();
+                solve(&kernel, &params, &tree, &domain, &masses, i, *p, first.smoothing_length, &mut cache).unwrap();
             worst = worst.max((again.smoothing_length - first.smoothing_length).abs() / first.smoothing_length);
         }
         assert!(worst < 1e-11, "a second solve moved h by {worst:e} of itself");

@@ -439,7 +439,7 @@ pub fn make_scheme(params: SphParams) -> Box<dyn HydroScheme> {
 type ForceOutput = (DVec3, f64, f64, (f64, f64), u64);
 
 /// Per-particle output of the density loop.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy)]
 struct DensityOutput {
     smoothing_length: f64,
     density: f64,
@@ -452,10 +452,12 @@ struct DensityOutput {
     softening_sum: f64,
 }
 
-/// Most targets per shared neighbour walk: consecutive targets (the driver keeps particles in
-/// Morton order, so these are neighbours in space) walk the internal nodes once and each tests
-/// the collected leaves (GADGET-4 and SWIFT walk per group as well). 16 with the box rule of
-/// [`WalkGroups`] was the fastest of 8, 16, 32 and 64 on the Evrard run (crates/octree/README.md).
+/// Most targets per shared neighbour walk of the force loop: consecutive targets (the driver
+/// keeps particles in Morton order, so these are neighbours in space) walk the internal nodes
+/// once and each tests the collected leaves (GADGET-4 and SWIFT walk per group as well). 16
+/// with the box rule of [`WalkGroups`] was the fastest of 8, 16, 32 and 64 on the Evrard run.
+/// The density loop keeps a walk per target: there the shared walk measured neutral to 7 %
+/// slower, the solve's time being in its per-neighbour work (README, hot loops).
 const SHARED_WALK_GROUP: usize = 16;
 
 /// The targets cut into groups for shared walks: group `g` is targets `starts[g]..starts[g + 1]`
@@ -502,14 +504,13 @@ impl WalkGroups {
     }
 }
 
-/// Collects into `shared` the leaves that the queries `(point, radius)` of one group (from
-/// [`WalkGroups`]) need: one walk for the group.
+/// Collects into `shared` the leaves that the symmetric queries `(point, smoothing length)`
+/// of one group (from [`WalkGroups`]) need: one walk for the group.
 #[inline(always)]
 fn share_walk(
     tree: &Octree,
     domain: &Domain,
     shared: &mut SharedCandidates,
-    mode: NeighbourMode,
     queries: impl Iterator<Item = (DVec3, f64)>,
 ) {
     let (mut lower, mut upper, mut reach) = (DVec3::INFINITY, DVec3::NEG_INFINITY, 0.0f64);
@@ -518,10 +519,7 @@ fn share_walk(
         upper = upper.max(point);
         reach = reach.max(radius);
     }
-    match mode {
-        NeighbourMode::Gather => tree.collect_shared_gather(domain, lower, upper, reach, shared),
-        NeighbourMode::Symmetric => tree.collect_shared_symmetric(domain, lower, upper, reach, shared),
-    }
+    tree.collect_shared_symmetric(domain, lower, upper, reach, shared);
 }
 
 impl<K: Kernel, F: PairForce> Sph<K, F> {
@@ -535,35 +533,20 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         let kernel = self.kernel;
         let params = self.params.density();
         let softening_correction = self.params.adaptive_softening_gravity.is_some();
-        let n_targets = targets.len(input.positions.len());
-        let first_radius = |k: usize| {
-            let i = targets.get(k);
-            (input.positions[i], density::first_gather_radius(&params, gas.smoothing_length[i]))
-        };
-        let groups = WalkGroups::new(n_targets, first_radius);
-        let mut outputs = vec![DensityOutput::default(); n_targets];
-        // One shared walk per group of targets: every solve of the group gathers from the leaves
-        // it collected, bit for bit what a walk of its own would find.
-        groups.split(&mut outputs).into_par_iter().try_for_each_init(
-            || (Vec::<CachedNeighbour>::with_capacity(256), SharedCandidates::new()),
-            |(cache, shared), (first, outputs)| {
-                treesph_core::cpu::widest(
-                    #[inline(always)]
-                    || {
-                        share_walk(
-                            tree,
-                            input.domain,
-                            shared,
-                            NeighbourMode::Gather,
-                            (first..first + outputs.len()).map(first_radius),
-                        );
-                        for (out, k) in outputs.iter_mut().zip(first..) {
+        (0..targets.len(input.positions.len()))
+            .into_par_iter()
+            .with_min_len(32)
+            .map_init(
+                || Vec::<CachedNeighbour>::with_capacity(256),
+                |cache, k| {
+                    treesph_core::cpu::widest(
+                        #[inline(always)]
+                        || {
                             let i = targets.get(k);
                             let sol = density::solve(
                                 &kernel,
                                 &params,
                                 tree,
-                                shared,
                                 input.domain,
                                 input.masses,
                                 i,
@@ -604,7 +587,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                             let d = kernel.dimensions() as f64;
                             let bracket = 1.0 + h / (d * rho) * sol.density_derivative;
                             let omega = if F::GRAD_H && !sol.capped && bracket >= 0.2 { bracket } else { 1.0 };
-                            *out = DensityOutput {
+                            Ok(DensityOutput {
                                 smoothing_length: h,
                                 density: rho,
                                 grad_h_factor: 1.0 / omega,
@@ -616,16 +599,12 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                                 neighbour_count: sol.neighbour_count,
                                 walks: sol.walks,
                                 softening_sum,
-                            };
-                        }
-                        // The shared walk, counted with the group's walks of their own.
-                        outputs[0].walks += 1;
-                        Ok::<(), CoreError>(())
-                    },
-                )
-            },
-        )?;
-        Ok(outputs)
+                            })
+                        },
+                    )
+                },
+            )
+            .collect()
     }
 }
 
@@ -771,13 +750,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                     treesph_core::cpu::widest(
                         #[inline(always)]
                         || {
-                            share_walk(
-                                &tree,
-                                domain,
-                                shared,
-                                NeighbourMode::Symmetric,
-                                (first..first + results.len()).map(query),
-                            );
+                            share_walk(&tree, domain, shared, (first..first + results.len()).map(query));
                             let mut own_walks = 0u64;
                             for (out, k) in results.iter_mut().zip(first..) {
                                 let i = targets.get(k);
