@@ -37,7 +37,9 @@ pub enum NeighbourMode {
 /// [`Octree::for_each_candidate_within_shared`] and [`Octree::for_each_symmetric_candidate_shared`]
 /// test each collected leaf as a walk of their own would and make exactly that walk's calls,
 /// in the same order, with the same separations, so the results are bit-identical; the walk
-/// through the internal nodes is what the group shares. Any other query walks the tree.
+/// through the internal nodes is what the group shares. Any other query walks the tree. A set
+/// belongs to the tree state it was collected from: collect again after a refit or after new
+/// smoothing lengths.
 #[derive(Debug, Clone, Default)]
 pub struct SharedCandidates {
     /// The collected leaves (node indices), in walk (slot) order.
