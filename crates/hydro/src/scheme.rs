@@ -11,7 +11,7 @@ use treesph_core::{
 };
 use treesph_kernels::softening::potential_derivative_wrt_support;
 use treesph_kernels::{with_kernel, InDimensions, Kernel, KernelKind};
-use treesph_octree::{NeighbourMode, Octree, ReusedTree, SharedCandidates, TreeConfig, TreeUpdate};
+use treesph_octree::{Octree, ReusedTree, SharedCandidates, TreeConfig, TreeUpdate};
 
 /// Which SPH scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
@@ -460,66 +460,53 @@ struct DensityOutput {
 /// slower, the solve's time being in its per-neighbour work (README, hot loops).
 const SHARED_WALK_GROUP: usize = 16;
 
-/// The targets cut into groups for shared walks: group `g` is targets `starts[g]..starts[g + 1]`
-/// (positions in the target list). A group takes up to [`SHARED_WALK_GROUP`] consecutive
-/// targets and ends early where the next target would stretch its box beyond its reach (a
-/// jump along the Morton curve, or a sparse active set): a wider group makes each target test
-/// more leaves than its own walk would save. O(targets), so that a sync point with few active
-/// particles pays for those only.
+/// The targets cut into groups for shared walks, each with its first target's position in the
+/// target list, the box of its points and its largest smoothing length. A group takes up to
+/// [`SHARED_WALK_GROUP`] consecutive targets and ends early where the next target would stretch
+/// its box beyond its reach (a jump along the Morton curve, or a sparse active set): a wider
+/// group makes each target test more leaves than its own walk would save. O(targets), so that
+/// a sync point with few active particles pays for those only. Every target lies in its group's
+/// box with a smoothing length within its reach, so the group's shared walk answers all of them.
 struct WalkGroups {
-    starts: Vec<usize>,
+    groups: Vec<WalkGroup>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct WalkGroup {
+    first: usize,
+    lower: DVec3,
+    upper: DVec3,
+    reach: f64,
 }
 
 impl WalkGroups {
     fn new(count: usize, query: impl Fn(usize) -> (DVec3, f64)) -> Self {
-        let mut starts = vec![0];
-        let (mut lower, mut upper, mut reach) = (DVec3::INFINITY, DVec3::NEG_INFINITY, 0.0f64);
+        let mut groups: Vec<WalkGroup> = Vec::new();
         for k in 0..count {
             let (point, radius) = query(k);
-            let (lo, hi, r) = (lower.min(point), upper.max(point), reach.max(radius));
-            let start = starts[starts.len() - 1];
-            if k > start && (k - start == SHARED_WALK_GROUP || (hi - lo).max_element() > r) {
-                starts.push(k);
-                (lower, upper, reach) = (point, point, radius);
-            } else {
-                (lower, upper, reach) = (lo, hi, r);
+            if let Some(g) = groups.last_mut() {
+                let (lower, upper, reach) = (g.lower.min(point), g.upper.max(point), g.reach.max(radius));
+                if k - g.first < SHARED_WALK_GROUP && (upper - lower).max_element() <= reach {
+                    (g.lower, g.upper, g.reach) = (lower, upper, reach);
+                    continue;
+                }
             }
+            groups.push(WalkGroup { first: k, lower: point, upper: point, reach: radius });
         }
-        if count > 0 {
-            starts.push(count);
-        }
-        Self { starts }
+        Self { groups }
     }
 
-    /// `outputs` (one per target) cut into one slice per group, each with the position of its
-    /// first target in the target list.
-    fn split<'a, T>(&self, mut outputs: &'a mut [T]) -> Vec<(usize, &'a mut [T])> {
-        let mut slices = Vec::with_capacity(self.starts.len());
-        for w in self.starts.windows(2) {
-            let (group, rest) = std::mem::take(&mut outputs).split_at_mut(w[1] - w[0]);
-            slices.push((w[0], group));
+    /// `outputs` (one per target) cut into one slice per group.
+    fn split<'a, T>(&self, mut outputs: &'a mut [T]) -> Vec<(WalkGroup, &'a mut [T])> {
+        let mut slices = Vec::with_capacity(self.groups.len());
+        for (k, g) in self.groups.iter().enumerate() {
+            let end = self.groups.get(k + 1).map_or(g.first + outputs.len(), |next| next.first);
+            let (group, rest) = std::mem::take(&mut outputs).split_at_mut(end - g.first);
+            slices.push((*g, group));
             outputs = rest;
         }
         slices
     }
-}
-
-/// Collects into `shared` the leaves that the symmetric queries `(point, smoothing length)`
-/// of one group (from [`WalkGroups`]) need: one walk for the group.
-#[inline(always)]
-fn share_walk(
-    tree: &Octree,
-    domain: &Domain,
-    shared: &mut SharedCandidates,
-    queries: impl Iterator<Item = (DVec3, f64)>,
-) {
-    let (mut lower, mut upper, mut reach) = (DVec3::INFINITY, DVec3::NEG_INFINITY, 0.0f64);
-    for (point, radius) in queries {
-        lower = lower.min(point);
-        upper = upper.max(point);
-        reach = reach.max(radius);
-    }
-    tree.collect_shared_symmetric(domain, lower, upper, reach, shared);
 }
 
 impl<K: Kernel, F: PairForce> Sph<K, F> {
@@ -741,62 +728,51 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         };
         let groups = WalkGroups::new(targets.len(n), query);
         let mut results = vec![ForceOutput::default(); targets.len(n)];
-        let force_walks: u64 = groups
-            .split(&mut results)
-            .into_par_iter()
-            .map_init(
-                || (Vec::<(u32, DVec3, f64)>::with_capacity(256), SharedCandidates::new()),
-                |(neighbours, shared), (first, results)| {
-                    treesph_core::cpu::widest(
-                        #[inline(always)]
-                        || {
-                            share_walk(&tree, domain, shared, (first..first + results.len()).map(query));
-                            let mut own_walks = 0u64;
-                            for (out, k) in results.iter_mut().zip(first..) {
-                                let i = targets.get(k);
-                                let me = &inputs[i];
-                                own_walks += u64::from(!shared.covers(
-                                    NeighbourMode::Symmetric,
-                                    input.positions[i],
-                                    me.smoothing_length,
-                                ));
-                                // The neighbours first, kept without a branch (as the density gather does),
-                                // then the pair sums over them in the walk's order.
-                                neighbours.clear();
-                                tree.for_each_symmetric_candidate_shared(
-                                    shared,
-                                    domain,
-                                    input.positions[i],
-                                    me.smoothing_length,
-                                    |j, dx, r2, inside| {
-                                        neighbours.push((j as u32, dx, r2));
-                                        neighbours.truncate(neighbours.len() - usize::from(!inside || r2 == 0.0));
-                                    },
-                                );
-                                let mut acc = DVec3::ZERO;
-                                let mut du = 0.0;
-                                // A particle alone still has its own signal velocity 2c for the Courant step.
-                                let mut v_sig_max = 2.0 * me.sound_speed;
-                                let mut steps = (f64::INFINITY, 0.0f64);
-                                for &(j, dx, r2) in neighbours.iter() {
-                                    let other = &inputs[j as usize];
-                                    // One square root and one division per pair; the kernel gradients take the
-                                    // reciprocals of r and of both smoothing lengths.
-                                    let r = r2.sqrt();
-                                    let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
-                                    acc += a;
-                                    du += d;
-                                    v_sig_max = v_sig_max.max(v_sig);
-                                    steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
-                                }
-                                *out = (acc, du, v_sig_max, steps, neighbours.len() as u64);
+        groups.split(&mut results).into_par_iter().for_each_init(
+            || (Vec::<(u32, DVec3, f64)>::with_capacity(256), SharedCandidates::new()),
+            |(neighbours, shared), (group, results)| {
+                treesph_core::cpu::widest(
+                    #[inline(always)]
+                    || {
+                        tree.collect_shared_symmetric(domain, group.lower, group.upper, group.reach, shared);
+                        for (out, k) in results.iter_mut().zip(group.first..) {
+                            let i = targets.get(k);
+                            let me = &inputs[i];
+                            // The neighbours first, kept without a branch (as the density gather does),
+                            // then the pair sums over them in the walk's order.
+                            neighbours.clear();
+                            tree.for_each_symmetric_candidate_shared(
+                                shared,
+                                domain,
+                                input.positions[i],
+                                me.smoothing_length,
+                                |j, dx, r2, inside| {
+                                    neighbours.push((j as u32, dx, r2));
+                                    neighbours.truncate(neighbours.len() - usize::from(!inside || r2 == 0.0));
+                                },
+                            );
+                            let mut acc = DVec3::ZERO;
+                            let mut du = 0.0;
+                            // A particle alone still has its own signal velocity 2c for the Courant step.
+                            let mut v_sig_max = 2.0 * me.sound_speed;
+                            let mut steps = (f64::INFINITY, 0.0f64);
+                            for &(j, dx, r2) in neighbours.iter() {
+                                let other = &inputs[j as usize];
+                                // One square root and one division per pair; the kernel gradients take the
+                                // reciprocals of r and of both smoothing lengths.
+                                let r = r2.sqrt();
+                                let (a, d, v_sig) = F::pair(&kernel, &viscosity, me, other, dx, r, 1.0 / r);
+                                acc += a;
+                                du += d;
+                                v_sig_max = v_sig_max.max(v_sig);
+                                steps = (steps.0.min(other.timestep), steps.1.max(other.timestep));
                             }
-                            1 + own_walks
-                        },
-                    )
-                },
-            )
-            .sum();
+                            *out = (acc, du, v_sig_max, steps, neighbours.len() as u64);
+                        }
+                    },
+                )
+            },
+        );
         let evolve = eos.evolves_internal_energy();
         // The force loop's pairs alone (the density loop's were counted above).
         let mut pairs = 0u64;
@@ -809,7 +785,8 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
             pairs += count;
         }
         work.add_time(Module::HydroForces, start.elapsed());
-        work.count(Counter::NeighbourSearches, force_walks);
+        // One walk per group: every target lies in its group's box within its reach.
+        work.count(Counter::NeighbourSearches, groups.groups.len() as u64);
         work.count(Counter::HydroPairs, pairs);
         work.count(Counter::HydroForcePairs, pairs);
         self.tree.keep(tree);

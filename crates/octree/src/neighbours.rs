@@ -59,12 +59,6 @@ impl SharedCandidates {
         Self::default()
     }
 
-    /// Empties the set: it then covers no query (each walks the tree itself).
-    pub fn clear(&mut self) {
-        self.leaves.clear();
-        self.mode = None;
-    }
-
     /// The collected leaves (each query of the group tests these).
     pub fn leaf_count(&self) -> usize {
         self.leaves.len()
@@ -114,8 +108,8 @@ impl Octree {
             self.len(),
             "set_smoothing_lengths must be called before symmetric queries"
         );
-        let hmax = &self.max_smoothing_length;
-        self.collect_shared(domain, lower, upper, |n| smoothing_length.max(hmax[n]), shared);
+        let (reach, _) = self.symmetric_tests(smoothing_length);
+        self.collect_shared(domain, lower, upper, reach, shared);
         shared.reach = smoothing_length;
         shared.mode = Some(NeighbourMode::Symmetric);
     }
@@ -152,11 +146,8 @@ impl Octree {
         if !shared.covers(NeighbourMode::Symmetric, point, smoothing_length) {
             return self.for_each_symmetric_candidate(domain, point, smoothing_length, f);
         }
-        let hi2 = smoothing_length * smoothing_length;
-        let hs = &self.smoothing_lengths;
-        let hmax = &self.max_smoothing_length;
-        let reach = |n: usize| smoothing_length.max(hmax[n]);
-        self.scan_in(domain, &shared.leaves, point, reach, |s, r2| (r2 < hi2) | (r2 < hs[s] * hs[s]), f)
+        let (reach, accept) = self.symmetric_tests(smoothing_length);
+        self.scan_in(domain, &shared.leaves, point, reach, accept, f)
     }
 
     /// The walk of a shared query: a node is skipped when its box is at least `reach(n)` from
@@ -301,13 +292,20 @@ impl Octree {
             self.len(),
             "set_smoothing_lengths must be called before symmetric queries"
         );
+        let (reach, accept) = self.symmetric_tests(smoothing_length);
+        self.walk_in(domain, point, reach, accept, f)
+    }
+
+    /// The symmetric relation's tests for a query with `smoothing_length`: a node is reached
+    /// within `max(h_i, its largest h_j)`, a particle in slot `s` accepted when
+    /// `r² < max(h_i, h_s)²`.
+    #[inline(always)]
+    fn symmetric_tests(&self, smoothing_length: f64) -> (impl Fn(usize) -> f64 + '_, impl Fn(usize, f64) -> bool + '_) {
         let hi2 = smoothing_length * smoothing_length;
         let hmax = &self.max_smoothing_length;
         let hs = &self.smoothing_lengths;
-        let reach = |n: usize| smoothing_length.max(hmax[n]);
         // `|` rather than `||`: both sides are cheap, and a short circuit would be a branch.
-        let accept = |s: usize, r2: f64| (r2 < hi2) | (r2 < hs[s] * hs[s]);
-        self.walk_in(domain, point, reach, accept, f)
+        (move |n: usize| smoothing_length.max(hmax[n]), move |s: usize, r2: f64| (r2 < hi2) | (r2 < hs[s] * hs[s]))
     }
 
     /// [`Octree::walk`] with the separation of `domain`: open space skips the minimum-image
