@@ -240,21 +240,20 @@ pub fn solve<K: Kernel>(
         };
         next = next.min(h_cap);
         if (next - h).abs() <= params.tolerance * h {
-            let (rho, drho, count) = if next == h { (rho, drho, count) } else { sums_on_path(kernel, cache, next) };
-            if next > radius {
-                // Only when h sits at the cache edge: re-gather at the top of the loop.
-                h = next;
-                continue;
-            }
-            if next >= support_limit {
+            // Converged: the Newton step says the root lies within the tolerance of h, so h
+            // is kept with the sums just taken at it (ρ, ∂ρ/∂h and Ω belong to the h returned,
+            // which is all the equations of motion need; GADGET-4 and SWIFT also stop at the
+            // h whose residual is within tolerance). Taking the step and summing once more
+            // cost a third of the kernel passes of a solve for a change of h below 10⁻⁶ of it.
+            if h >= support_limit {
                 return Err(CoreError::InvalidInput(format!(
-                    "particle {particle} needs a smoothing length {next:.4e} of at least half the periodic box \
+                    "particle {particle} needs a smoothing length {h:.4e} of at least half the periodic box \
                      ({support_limit:.4e}) for {} neighbours: widen the box or lower hydro.neighbours",
                     params.neighbours
                 )));
             }
             return Ok(DensitySolution {
-                smoothing_length: next,
+                smoothing_length: h,
                 density: rho,
                 density_derivative: drho,
                 neighbour_count: count,
