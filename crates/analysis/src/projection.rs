@@ -85,15 +85,8 @@ pub fn column_density(
                 }
             }
         }
-        let scale = if inside || small {
-            if total > 0.0 {
-                particles.masses[i] / total
-            } else {
-                0.0
-            }
-        } else {
-            1.0
-        };
+        // (A footprint with no weight has deposited only zeros, whatever the scale.)
+        let scale = if (inside || small) && total > 0.0 { particles.masses[i] / total } else { 1.0 };
         for &(k, w) in &deposited {
             grid[k] += w * scale;
         }

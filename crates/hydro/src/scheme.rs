@@ -914,11 +914,15 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
             let step = steps[i].min(4.0 * shortest_seen);
             (step, 4.0 * step < 2.0 * longest_seen)
         };
-        if !(0..active.len(n)).any(|k| bounded(active.get(k), steps).1) {
+        // Every active particle's step bounded by what the force loop saw.
+        let take_bounds = |steps: &mut [f64]| {
             for k in 0..active.len(n) {
                 let i = active.get(k);
                 steps[i] = bounded(i, steps).0;
             }
+        };
+        if !(0..active.len(n)).any(|k| bounded(active.get(k), steps).1) {
+            take_bounds(steps);
             return;
         }
         // The last force loop's tree serves if the particles have not moved or been reordered
@@ -995,10 +999,7 @@ impl<K: Kernel, F: PairForce> HydroScheme for Sph<K, F> {
         );
         // The particles that needed no walk take their bound; the walkers' results follow, in
         // active-list order as before.
-        for k in 0..active.len(n) {
-            let i = active.get(k);
-            steps[i] = bounded(i, steps).0;
-        }
+        take_bounds(steps);
         for ((step, wake), &(k, _)) in walked.into_iter().zip(&walkers) {
             steps[active.get(k)] = step;
             requests.extend(wake);
