@@ -12,9 +12,15 @@ use treesph::{Scene, Simulation};
 /// GADGET's 1472-particle Evrard gas sphere inside 2000 collisionless particles (a Plummer
 /// sphere of 0.5 the gas mass): every kind of work at once.
 fn mixed_simulation() -> Simulation {
-    let scene =
+    mixed_simulation_with(|_| {})
+}
+
+/// [`mixed_simulation`] with the scene changed by `change` first.
+fn mixed_simulation_with(change: impl FnOnce(&mut Scene)) -> Simulation {
+    let mut scene =
         Scene::from_json(include_str!("../../problems/evrard/scene_gadget_1472.json"), "evrard_gadget_1472.json")
             .unwrap();
+    change(&mut scene);
     let halo = plummer_sphere(2000, 0.5, 0.5, 7);
     let ic = evrard_lattice(14).with_collisionless(halo);
     let mut sim = Simulation::with_initial_conditions(scene, ic).unwrap();
@@ -32,7 +38,11 @@ fn forces_for_a_random_half_are_bit_identical_to_the_full_evaluation_and_the_res
     // from the pre-evaluation state with the non-targets' fields set to what the full
     // evaluation gives them; then every target must come out bit for bit as in the full
     // evaluation, and every non-target exactly as it went in.
-    let mut sim = mixed_simulation();
+    //
+    // That holds when both evaluations take the same force loop: the full one would otherwise
+    // visit each pair once (`hydro.pairs_once`), whose sums differ from the gather loop's in
+    // the rounding of their order (bounded in treesph-hydro's tests), so it is switched off.
+    let mut sim = mixed_simulation_with(|scene| scene.hydro.as_mut().unwrap().pairs_once = false);
     let before = sim.particles.clone();
     let n = before.len();
     assert_eq!(before.counts(), [1472, 2000, 0]);

@@ -10,7 +10,9 @@
 //! * the **density loop** ([`density`]) is shared: gather sums with `h_i`, Newton–Raphson on
 //!   `h` with a bracketing fallback, grad-h factor, `∇·v`, `|∇×v|`;
 //! * the **force loop** is written once ([`Sph`], through `HydroScheme::compute`); a scheme is a [`PairForce`]
-//!   (the pair formula of its momentum and energy equations): [`GradH`] or [`Classic`].
+//!   (the pair formula of its momentum and energy equations): [`GradH`] or [`Classic`]. With
+//!   every particle a target it visits each pair once, in cells scheduled in a fixed order
+//!   (`pairs`); for a subset it gathers each target's neighbours.
 //!
 //! ## Conventions
 //! `h` is the kernel support radius; `N_ngb = (4π/3) h³ ρ / m_i` (mass-weighted with the
@@ -28,6 +30,7 @@
 
 pub mod density;
 mod eos;
+mod pairs;
 mod scheme;
 mod viscosity;
 

@@ -1,6 +1,7 @@
 //! The SPH solver, generic over the kernel and the pair formula of the scheme.
 
 use crate::density::{self, CachedNeighbour, DensityParams};
+use crate::pairs::CellPairs;
 use crate::{Eos, Viscosity};
 use glam::DVec3;
 use rayon::prelude::*;
@@ -84,6 +85,14 @@ pub struct SphParams {
     /// global step's). Gas starting cold (u ≈ 0) that is shocked would get very short steps.
     #[serde(default)]
     pub heating_factor: Option<f64>,
+    /// Whether a force loop with every particle a target (each step of a global-step run, and
+    /// the sync points where every bin closes) visits each pair once, in cells whose pairs run
+    /// in a fixed order (bit-identical on any number of threads), instead of gathering from
+    /// both sides: 0.8× the force loop's time on the Evrard sphere. The two differ in the
+    /// rounding of the sums' order; off, a target's forces are the same bits whichever other
+    /// particles are targets.
+    #[serde(default = "default_pairs_once")]
+    pub pairs_once: bool,
     /// The gravitational constant G when self-gravity softens gas by its smoothing length
     /// (the gravity block's `adaptive_softening`, which the driver copies here; not a field of
     /// the hydro block): the force loop then adds Price & Monaghan's (2007) correction for the
@@ -92,6 +101,9 @@ pub struct SphParams {
     pub adaptive_softening_gravity: Option<f64>,
 }
 
+fn default_pairs_once() -> bool {
+    true
+}
 fn default_h_tolerance() -> f64 {
     1e-6
 }
@@ -130,6 +142,7 @@ impl SphParams {
             courant: default_courant(),
             acceleration_factor: default_acceleration_factor(),
             heating_factor: None,
+            pairs_once: default_pairs_once(),
             adaptive_softening_gravity: None,
         }
     }
@@ -303,6 +316,26 @@ pub trait PairForce: Copy + Send + Sync + 'static {
         r: f64,
         inv_r: f64,
     ) -> (DVec3, f64, f64);
+
+    /// The pair's contributions to both particles, `(dv_i/dt, du_i/dt, dv_j/dt, du_j/dt,
+    /// v_sig)`: bit for bit `pair(i, j, dx)` and `pair(j, i, −dx)`, for the loop that visits
+    /// each pair once. A scheme may compute the terms the two share once (every IEEE operation
+    /// they share is symmetric in i and j, or an exact negation).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn pair_both<K: Kernel>(
+        kernel: &K,
+        viscosity: &Viscosity,
+        i: &ForceInput,
+        j: &ForceInput,
+        dx: DVec3,
+        r: f64,
+        inv_r: f64,
+    ) -> (DVec3, f64, DVec3, f64, f64) {
+        let (a_i, du_i, v_sig) = Self::pair(kernel, viscosity, i, j, dx, r, inv_r);
+        let (a_j, du_j, _) = Self::pair(kernel, viscosity, j, i, -dx, r, inv_r);
+        (a_i, du_i, a_j, du_j, v_sig)
+    }
 }
 
 /// `w_ij = v_ij · r̂_ij` and the viscosity of the pair.
@@ -366,6 +399,48 @@ impl PairForce for GradH {
         );
         let du = j.mass * ((i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx + conduction * g_mean * r);
         (acc, du, v_sig)
+    }
+
+    #[inline(always)]
+    fn pair_both<K: Kernel>(
+        kernel: &K,
+        viscosity: &Viscosity,
+        i: &ForceInput,
+        j: &ForceInput,
+        dx: DVec3,
+        r: f64,
+        inv_r: f64,
+    ) -> (DVec3, f64, DVec3, f64, f64) {
+        // `pair` from both sides with what they share computed once. Seen from j, v_ji = −v_ij
+        // and −dx make the same w and v·dx (products of two negations), the viscosity and
+        // signal speed take their arguments in sums that commute, the bracket of the
+        // acceleration is the same two-term sum, and the conduction factor is exactly negated:
+        // the results are `pair(j, i, −dx)`'s bits (checked by a test).
+        let g_i = kernel.gradient_factor_inv(r, inv_r, i.inv_smoothing_length);
+        let g_j = kernel.gradient_factor_inv(r, inv_r, j.inv_smoothing_length);
+        let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, inv_r);
+        let g_mean = 0.5 * (g_i + g_j);
+        let vdx = v_ij.dot(dx);
+        let bracket = (i.pressure_term + i.softening_correction) * g_i
+            + (j.pressure_term + j.softening_correction) * g_j
+            + pi_ij * g_mean;
+        let acc_i = -j.mass * bracket * dx;
+        let acc_j = -i.mass * bracket * -dx;
+        let conduction = viscosity.conduction_factor(
+            i.internal_energy,
+            j.internal_energy,
+            i.pressure,
+            j.pressure,
+            i.density,
+            j.density,
+            v_ij.dot(dx) * inv_r,
+        );
+        let du_i = j.mass * ((i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx + conduction * g_mean * r);
+        // `pair(j, i, −dx)`'s conduction factor is −conduction; 0 − x rather than −x gives +0
+        // where conduction is off, as that call returns.
+        let conduction_j = 0.0 - conduction;
+        let du_j = i.mass * ((j.pressure_term * g_j + 0.5 * pi_ij * g_mean) * vdx + conduction_j * g_mean * r);
+        (acc_i, du_i, acc_j, du_j, v_sig)
     }
 }
 
@@ -442,7 +517,7 @@ pub fn make_scheme(params: SphParams) -> Box<dyn HydroScheme> {
 
 /// Per-target output of the force loop: acceleration, du/dt, the largest signal velocity, the
 /// shortest and longest neighbour step, and the pair count.
-type ForceOutput = (DVec3, f64, f64, (f64, f64), u64);
+pub(crate) type ForceOutput = (DVec3, f64, f64, (f64, f64), u64);
 
 /// Per-particle output of the density loop.
 #[derive(Debug, Clone, Copy)]
@@ -709,7 +784,51 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         let start = std::time::Instant::now();
         tree.set_smoothing_lengths(&gas.smoothing_length);
         self.force_inputs.clear();
-        self.force_inputs.extend((0..n).map(|i| ForceInput {
+        self.force_inputs.extend((0..n).map(|i| Self::force_input(&input, gas, viscosity, i)));
+        let kernel = self.kernel;
+        let inputs = &self.force_inputs;
+        let domain: &Domain = input.domain;
+        let query = |k: usize| {
+            let i = targets.get(k);
+            (input.positions[i], inputs[i].smoothing_length)
+        };
+        // Every particle a target (Targets are ascending and unique): each pair once.
+        let (results, walks) = if self.params.pairs_once && targets.len(n) == n {
+            let pairs = CellPairs::new(&tree, domain);
+            let results = crate::pairs::force_sums::<K, F>(&kernel, &viscosity, &tree, domain, &pairs, inputs);
+            // One walk per cell.
+            (results, pairs.cell_count())
+        } else {
+            self.gather_force_loop(&tree, domain, input.positions, inputs, targets, query)
+        };
+        let evolve = eos.evolves_internal_energy();
+        // The force loop's pairs alone (the density loop's were counted above).
+        let mut pairs = 0u64;
+        for (k, (a, du, v_sig, steps, count)) in results.into_iter().enumerate() {
+            let i = targets.get(k);
+            gas.acceleration[i] = a;
+            gas.internal_energy_rate[i] = if evolve { du } else { 0.0 };
+            gas.max_signal_velocity[i] = v_sig;
+            gas.neighbour_timesteps[i] = steps;
+            pairs += count;
+        }
+        work.add_time(Module::HydroForces, start.elapsed());
+        // One walk per group (or per leaf): every target lies in its group's box within its reach.
+        work.count(Counter::NeighbourSearches, walks as u64);
+        work.count(Counter::HydroPairs, pairs);
+        work.count(Counter::HydroForcePairs, pairs);
+        self.tree.keep(tree);
+        if let Some(k) = (0..targets.len(n)).position(|k| !gas.acceleration[targets.get(k)].is_finite()) {
+            return Err(CoreError::NonFinite { field: "hydro acceleration", particle: targets.get(k) });
+        }
+        Ok(())
+    }
+}
+
+impl<K: Kernel, F: PairForce> Sph<K, F> {
+    /// Particle `i`'s inputs to the force loop, from the density loop's fields.
+    pub(crate) fn force_input(input: &HydroInput<'_>, gas: &GasFields, viscosity: Viscosity, i: usize) -> ForceInput {
+        ForceInput {
             velocity: input.velocities[i],
             mass: input.masses[i],
             smoothing_length: gas.smoothing_length[i],
@@ -724,16 +843,27 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
             pressure: gas.pressure[i],
             softening_correction: gas.softening_correction[i],
             timestep: input.timesteps.get(i).copied().unwrap_or(f64::INFINITY),
-        }));
+        }
+    }
+}
+
+impl<K: Kernel, F: PairForce> Sph<K, F> {
+    /// The gather force loop over `targets`: shared neighbour walks per group of consecutive
+    /// targets, every pair evaluated from the target's side. Returns the outputs (in target
+    /// order) and the number of walks.
+    fn gather_force_loop(
+        &self,
+        tree: &Octree,
+        domain: &Domain,
+        positions: &[DVec3],
+        inputs: &[ForceInput],
+        targets: Targets<'_>,
+        query: impl Fn(usize) -> (DVec3, f64),
+    ) -> (Vec<ForceOutput>, usize) {
         let kernel = self.kernel;
-        let inputs = &self.force_inputs;
-        let domain: &Domain = input.domain;
-        let query = |k: usize| {
-            let i = targets.get(k);
-            (input.positions[i], inputs[i].smoothing_length)
-        };
-        let groups = WalkGroups::new(targets.len(n), query);
-        let mut results = vec![ForceOutput::default(); targets.len(n)];
+        let viscosity = self.params.viscosity;
+        let groups = WalkGroups::new(targets.len(positions.len()), query);
+        let mut results = vec![ForceOutput::default(); targets.len(positions.len())];
         groups.split(&mut results).into_par_iter().for_each_init(
             || (Vec::<(u32, DVec3, f64)>::with_capacity(256), SharedCandidates::new()),
             |(neighbours, shared), (group, results)| {
@@ -750,7 +880,7 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                             tree.for_each_symmetric_candidate_shared(
                                 shared,
                                 domain,
-                                input.positions[i],
+                                positions[i],
                                 me.smoothing_length,
                                 |j, dx, r2, inside| {
                                     neighbours.push((j as u32, dx, r2));
@@ -779,27 +909,8 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                 )
             },
         );
-        let evolve = eos.evolves_internal_energy();
-        // The force loop's pairs alone (the density loop's were counted above).
-        let mut pairs = 0u64;
-        for (k, (a, du, v_sig, steps, count)) in results.into_iter().enumerate() {
-            let i = targets.get(k);
-            gas.acceleration[i] = a;
-            gas.internal_energy_rate[i] = if evolve { du } else { 0.0 };
-            gas.max_signal_velocity[i] = v_sig;
-            gas.neighbour_timesteps[i] = steps;
-            pairs += count;
-        }
-        work.add_time(Module::HydroForces, start.elapsed());
-        // One walk per group: every target lies in its group's box within its reach.
-        work.count(Counter::NeighbourSearches, groups.groups.len() as u64);
-        work.count(Counter::HydroPairs, pairs);
-        work.count(Counter::HydroForcePairs, pairs);
-        self.tree.keep(tree);
-        if let Some(k) = (0..targets.len(n)).position(|k| !gas.acceleration[targets.get(k)].is_finite()) {
-            return Err(CoreError::NonFinite { field: "hydro acceleration", particle: targets.get(k) });
-        }
-        Ok(())
+
+        (results, groups.groups.len())
     }
 }
 

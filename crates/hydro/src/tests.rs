@@ -397,3 +397,158 @@ fn the_heating_step_bounds_the_growth_of_u_and_leaves_cooling_gas_alone() {
     params.eos = crate::Eos::Isothermal { sound_speed: 1.0 };
     assert!(params.validate().unwrap_err().to_string().contains("heating_factor"));
 }
+
+#[test]
+fn a_pair_evaluated_once_gives_the_bits_of_both_sides() {
+    // `pair_both` shares the terms of `pair(i, j, dx)` and `pair(j, i, −dx)`: every shared
+    // operation is symmetric or an exact negation, so the bar is bit equality, with viscosity,
+    // both conduction signals and adaptive-softening corrections acting.
+    use crate::scheme::ForceInput;
+    use crate::{ConductionSignal, GradH, PairForce};
+    use treesph_kernels::CubicSpline;
+    let mut rng = StdRng::seed_from_u64(23);
+    let input = |rng: &mut StdRng| {
+        let h: f64 = rng.gen_range(0.5..1.5);
+        ForceInput {
+            velocity: DVec3::new(rng.gen(), rng.gen(), rng.gen()) - 0.5,
+            mass: rng.gen_range(0.5..1.5),
+            smoothing_length: h,
+            inv_smoothing_length: 1.0 / h,
+            density: rng.gen_range(0.5..2.0),
+            pressure_term: rng.gen_range(0.1..1.0),
+            sound_speed: rng.gen_range(0.5..1.5),
+            viscosity_multiplier: rng.gen_range(0.0..1.0),
+            internal_energy: rng.gen_range(0.5..2.0),
+            pressure: rng.gen_range(0.5..2.0),
+            softening_correction: rng.gen_range(-0.1..0.1),
+            timestep: rng.gen_range(0.1..1.0),
+        }
+    };
+    let bits = |v: DVec3| v.to_array().map(f64::to_bits);
+    let mut checked = 0;
+    for conduction in [0.0, 1.0] {
+        for signal in [ConductionSignal::Pressure, ConductionSignal::Velocity] {
+            let viscosity = Viscosity { alpha: 1.0, conduction, conduction_signal: signal, ..Default::default() };
+            for _ in 0..2000 {
+                let (i, j) = (input(&mut rng), input(&mut rng));
+                let dx = (DVec3::new(rng.gen(), rng.gen(), rng.gen()) - 0.5) * 1.5;
+                let r = dx.length();
+                let (a_i, du_i, a_j, du_j, v_sig) = GradH::pair_both(&CubicSpline, &viscosity, &i, &j, dx, r, 1.0 / r);
+                let (b_i, dv_i, w_i) = GradH::pair(&CubicSpline, &viscosity, &i, &j, dx, r, 1.0 / r);
+                let (b_j, dv_j, w_j) = GradH::pair(&CubicSpline, &viscosity, &j, &i, -dx, r, 1.0 / r);
+                assert_eq!((bits(a_i), du_i.to_bits(), v_sig.to_bits()), (bits(b_i), dv_i.to_bits(), w_i.to_bits()));
+                assert_eq!((bits(a_j), du_j.to_bits(), v_sig.to_bits()), (bits(b_j), dv_j.to_bits(), w_j.to_bits()));
+                checked += usize::from(a_i != DVec3::ZERO);
+            }
+        }
+    }
+    assert!(checked > 1000, "too few pairs inside a kernel: {checked}");
+}
+
+#[test]
+fn the_force_loop_over_pairs_once_equals_the_gather_loop_to_the_rounding_of_its_order() {
+    // A clumpy gas with smoothing lengths that differ threefold, in open space and in a periodic
+    // box, with viscosity and conduction: the loop that visits each pair once against the gather
+    // loop. The pair terms are the same bits and the neighbour sets the same, so the pair
+    // counts, signal velocities and neighbour steps agree exactly, and the sums differ only by
+    // the order of their n_i terms: at most 2 (n_i − 1) ε Σ_j |term_ij| (Higham 2002, eq. 4.4,
+    // for each order), with Σ_j |term_ij| summed here over all pairs by brute force. Then the
+    // pair-once loop is run on one thread and on two: bit-identical.
+    use crate::scheme::ForceInput;
+    use crate::{GradH, PairForce, Sph};
+    use treesph_core::{HydroScheme, Module};
+    use treesph_kernels::CubicSpline;
+    let mut params = SphParams::for_kernel(KernelKind::CubicSpline);
+    params.viscosity = Viscosity { alpha: 1.0, balsara: true, conduction: 1.0, ..Default::default() };
+    for periodic in [false, true] {
+        let mut s = random_gas(1200, 31);
+        if !periodic {
+            s.domain = Domain::open();
+            // Half the particles squeezed towards a corner: a threefold spread of h.
+            for (k, p) in s.positions.iter_mut().enumerate() {
+                if k % 2 == 0 {
+                    *p *= *p;
+                }
+            }
+        }
+        let timesteps: Vec<f64> = (0..s.positions.len()).map(|k| 1.0 / (1 + k % 5) as f64).collect();
+        let run = |s: &Setup, pairs_once: bool, threads: usize| {
+            let mut gas = s.gas.clone();
+            let mut scheme = Sph::<CubicSpline, GradH>::new(CubicSpline, SphParams { pairs_once, ..params });
+            let input = HydroInput {
+                positions: &s.positions,
+                velocities: &s.velocities,
+                masses: &s.masses,
+                domain: &s.domain,
+                timesteps: &timesteps,
+            };
+            let mut work = WorkLog::new();
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            pool.install(|| {
+                // Twice: the second evaluation starts from converged smoothing lengths.
+                scheme.compute(input, &mut gas, Targets::All, &mut work).unwrap();
+                let mut work = WorkLog::new();
+                scheme.compute(input, &mut gas, Targets::All, &mut work).unwrap();
+                (gas, work)
+            })
+        };
+        let (gather, gather_work) = run(&s, false, 2);
+        let (once, once_work) = run(&s, true, 2);
+        let (once_serial, _) = run(&s, true, 1);
+        assert!(once_work.elapsed(Module::HydroForces) > std::time::Duration::ZERO);
+        assert_eq!(
+            once_work.get(treesph_core::Counter::HydroForcePairs),
+            gather_work.get(treesph_core::Counter::HydroForcePairs)
+        );
+        // The density loop is the same code: the force loop's inputs are the same bits.
+        assert_eq!(gather.smoothing_length, once.smoothing_length);
+        assert_eq!(gather.max_signal_velocity, once.max_signal_velocity);
+        assert_eq!(gather.neighbour_timesteps, once.neighbour_timesteps);
+        assert_eq!(once.acceleration, once_serial.acceleration, "pairs once, 1 and 2 threads");
+        assert_eq!(once.internal_energy_rate, once_serial.internal_energy_rate);
+        // Brute-force term magnitudes and counts.
+        let input = HydroInput {
+            positions: &s.positions,
+            velocities: &s.velocities,
+            masses: &s.masses,
+            domain: &s.domain,
+            timesteps: &timesteps,
+        };
+        let inputs: Vec<ForceInput> = (0..s.positions.len())
+            .map(|i| Sph::<CubicSpline, GradH>::force_input(&input, &gather, params.viscosity, i))
+            .collect();
+        let h = &gather.smoothing_length;
+        let mut differing = 0;
+        for i in 0..s.positions.len() {
+            let (mut count, mut acc_scale, mut du_scale) = (0usize, 0.0, 0.0);
+            for j in 0..s.positions.len() {
+                let dx = s.domain.separation(s.positions[i], s.positions[j]);
+                let r2 = dx.length_squared();
+                if j == i || r2 == 0.0 || !(r2 < h[i] * h[i] || r2 < h[j] * h[j]) {
+                    continue;
+                }
+                let r = r2.sqrt();
+                let (a, du, _) = GradH::pair(&CubicSpline, &params.viscosity, &inputs[i], &inputs[j], dx, r, 1.0 / r);
+                count += 1;
+                acc_scale += a.abs().max_element();
+                du_scale += du.abs();
+            }
+            let bound = 2.0 * count.saturating_sub(1) as f64 * f64::EPSILON;
+            let acc_difference = (once.acceleration[i] - gather.acceleration[i]).abs().max_element();
+            let du_difference = (once.internal_energy_rate[i] - gather.internal_energy_rate[i]).abs();
+            assert!(
+                acc_difference <= bound * acc_scale,
+                "particle {i}: |Δa| {acc_difference:e}, bound {:e}",
+                bound * acc_scale
+            );
+            assert!(
+                du_difference <= bound * du_scale,
+                "particle {i}: |Δu̇| {du_difference:e}, bound {:e}",
+                bound * du_scale
+            );
+            differing += usize::from(acc_difference > 0.0);
+        }
+        // The two orders do differ (or the comparison would show nothing).
+        assert!(differing > 0, "periodic {periodic}: the two loops gave the same bits everywhere");
+    }
+}

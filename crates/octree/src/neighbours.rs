@@ -64,6 +64,11 @@ impl SharedCandidates {
         self.leaves.len()
     }
 
+    /// The collected leaves' node indices, in walk order.
+    pub fn leaves(&self) -> &[u32] {
+        &self.leaves
+    }
+
     /// True when a query of `mode` from `point` with `radius` is answered from the set.
     #[inline(always)]
     pub fn covers(&self, mode: NeighbourMode, point: DVec3, radius: f64) -> bool {
