@@ -88,7 +88,8 @@ pub struct SphParams {
     /// Whether a force loop with every particle a target (each step of a global-step run, and
     /// the sync points where every bin closes) visits each pair once, in cells whose pairs run
     /// in a fixed order (bit-identical on any number of threads), instead of gathering from
-    /// both sides: 0.8× the force loop's time on the Evrard sphere. The two differ in the
+    /// both sides: 0.8–0.9× the force loop's time on the 10⁴ Evrard sphere, 0.98× on SWIFT's
+    /// random 10⁵ one (README, "Pairs once"). The two differ in the
     /// rounding of the sums' order; off, a target's forces are the same bits whichever other
     /// particles are targets.
     #[serde(default = "default_pairs_once")]
