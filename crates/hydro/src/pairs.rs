@@ -148,6 +148,19 @@ struct SlotSums {
     pairs: u64,
 }
 
+impl SlotSums {
+    /// One neighbour's contribution: the pair's terms and signal velocity, the neighbour's step.
+    #[inline(always)]
+    fn add(&mut self, acceleration: DVec3, energy_rate: f64, signal_velocity: f64, timestep: f64) {
+        self.acceleration += acceleration;
+        self.energy_rate += energy_rate;
+        self.signal_velocity = self.signal_velocity.max(signal_velocity);
+        self.shortest = self.shortest.min(timestep);
+        self.longest = self.longest.max(timestep);
+        self.pairs += 1;
+    }
+}
+
 /// The sums of every slot, written through a raw pointer by the tasks of a round: each task
 /// owns the slots of its two cells for the round (the colouring's guarantee).
 struct SharedSums(*mut SlotSums);
@@ -256,21 +269,10 @@ fn force_sums_with<K: Kernel, F: PairForce>(
                                 let r = r2.sqrt();
                                 let (a_i, du_i, a_j, du_j, v_sig) =
                                     F::pair_both(kernel, viscosity, me, other, dx, r, 1.0 / r);
-                                mine.acceleration += a_i;
-                                mine.energy_rate += du_i;
-                                mine.signal_velocity = mine.signal_velocity.max(v_sig);
-                                mine.shortest = mine.shortest.min(other.timestep);
-                                mine.longest = mine.longest.max(other.timestep);
-                                mine.pairs += 1;
+                                mine.add(a_i, du_i, v_sig, other.timestep);
                                 // SAFETY: as above; t ≠ s (t > s within one cell, another cell
                                 // otherwise).
-                                let theirs = unsafe { shared.slot(t as usize) };
-                                theirs.acceleration += a_j;
-                                theirs.energy_rate += du_j;
-                                theirs.signal_velocity = theirs.signal_velocity.max(v_sig);
-                                theirs.shortest = theirs.shortest.min(me.timestep);
-                                theirs.longest = theirs.longest.max(me.timestep);
-                                theirs.pairs += 1;
+                                unsafe { shared.slot(t as usize) }.add(a_j, du_j, v_sig, me.timestep);
                             }
                         }
                     },

@@ -377,29 +377,10 @@ impl PairForce for GradH {
         r: f64,
         inv_r: f64,
     ) -> (DVec3, f64, f64) {
-        let g_i = kernel.gradient_factor_inv(r, inv_r, i.inv_smoothing_length);
-        let g_j = kernel.gradient_factor_inv(r, inv_r, j.inv_smoothing_length);
-        let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, inv_r);
-        let g_mean = 0.5 * (g_i + g_j);
-        let vdx = v_ij.dot(dx);
-        // Adaptive softening's correction force (Price & Monaghan 2007) has the form of the
-        // grad-h pressure term and does no thermal work, so it enters the acceleration only.
-        let acc = -j.mass
-            * ((i.pressure_term + i.softening_correction) * g_i
-                + (j.pressure_term + j.softening_correction) * g_j
-                + pi_ij * g_mean)
-            * dx;
-        let conduction = viscosity.conduction_factor(
-            i.internal_energy,
-            j.internal_energy,
-            i.pressure,
-            j.pressure,
-            i.density,
-            j.density,
-            v_ij.dot(dx) * inv_r,
-        );
-        let du = j.mass * ((i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx + conduction * g_mean * r);
-        (acc, du, v_sig)
+        let t = GradHTerms::of(kernel, viscosity, i, j, dx, r, inv_r);
+        let acc = -j.mass * t.bracket * dx;
+        let du = j.mass * ((i.pressure_term * t.g_i + 0.5 * t.pi_ij * t.g_mean) * t.vdx + t.conduction * t.g_mean * r);
+        (acc, du, t.v_sig)
     }
 
     #[inline(always)]
@@ -417,16 +398,56 @@ impl PairForce for GradH {
         // signal speed take their arguments in sums that commute, the bracket of the
         // acceleration is the same two-term sum, and the conduction factor is exactly negated:
         // the results are `pair(j, i, −dx)`'s bits (checked by a test).
+        let t = GradHTerms::of(kernel, viscosity, i, j, dx, r, inv_r);
+        let acc_i = -j.mass * t.bracket * dx;
+        let acc_j = -i.mass * t.bracket * -dx;
+        let du_i =
+            j.mass * ((i.pressure_term * t.g_i + 0.5 * t.pi_ij * t.g_mean) * t.vdx + t.conduction * t.g_mean * r);
+        // `pair(j, i, −dx)`'s conduction factor is −conduction; 0 − x rather than −x gives +0
+        // where conduction is off, as that call returns.
+        let conduction_j = 0.0 - t.conduction;
+        let du_j =
+            i.mass * ((j.pressure_term * t.g_j + 0.5 * t.pi_ij * t.g_mean) * t.vdx + conduction_j * t.g_mean * r);
+        (acc_i, du_i, acc_j, du_j, t.v_sig)
+    }
+}
+
+/// What the grad-h pair terms of i and of j share, computed once per pair.
+struct GradHTerms {
+    g_i: f64,
+    g_j: f64,
+    g_mean: f64,
+    pi_ij: f64,
+    v_sig: f64,
+    /// `v_ij · dx`.
+    vdx: f64,
+    /// `(f_i P_i/ρ_i² + ζ_i) g_i + (f_j P_j/ρ_j² + ζ_j) g_j + Π_ij ḡ`: the acceleration's bracket.
+    bracket: f64,
+    /// The conduction factor seen from i.
+    conduction: f64,
+}
+
+impl GradHTerms {
+    #[inline(always)]
+    fn of<K: Kernel>(
+        kernel: &K,
+        viscosity: &Viscosity,
+        i: &ForceInput,
+        j: &ForceInput,
+        dx: DVec3,
+        r: f64,
+        inv_r: f64,
+    ) -> Self {
         let g_i = kernel.gradient_factor_inv(r, inv_r, i.inv_smoothing_length);
         let g_j = kernel.gradient_factor_inv(r, inv_r, j.inv_smoothing_length);
         let (v_ij, pi_ij, v_sig) = approach(viscosity, i, j, dx, inv_r);
         let g_mean = 0.5 * (g_i + g_j);
         let vdx = v_ij.dot(dx);
+        // Adaptive softening's correction force (Price & Monaghan 2007) has the form of the
+        // grad-h pressure term and does no thermal work, so it enters the acceleration only.
         let bracket = (i.pressure_term + i.softening_correction) * g_i
             + (j.pressure_term + j.softening_correction) * g_j
             + pi_ij * g_mean;
-        let acc_i = -j.mass * bracket * dx;
-        let acc_j = -i.mass * bracket * -dx;
         let conduction = viscosity.conduction_factor(
             i.internal_energy,
             j.internal_energy,
@@ -434,14 +455,9 @@ impl PairForce for GradH {
             j.pressure,
             i.density,
             j.density,
-            v_ij.dot(dx) * inv_r,
+            vdx * inv_r,
         );
-        let du_i = j.mass * ((i.pressure_term * g_i + 0.5 * pi_ij * g_mean) * vdx + conduction * g_mean * r);
-        // `pair(j, i, −dx)`'s conduction factor is −conduction; 0 − x rather than −x gives +0
-        // where conduction is off, as that call returns.
-        let conduction_j = 0.0 - conduction;
-        let du_j = i.mass * ((j.pressure_term * g_j + 0.5 * pi_ij * g_mean) * vdx + conduction_j * g_mean * r);
-        (acc_i, du_i, acc_j, du_j, v_sig)
+        Self { g_i, g_j, g_mean, pi_ij, v_sig, vdx, bracket, conduction }
     }
 }
 

@@ -472,16 +472,16 @@ fn the_force_loop_over_pairs_once_equals_the_gather_loop_to_the_rounding_of_its_
             }
         }
         let timesteps: Vec<f64> = (0..s.positions.len()).map(|k| 1.0 / (1 + k % 5) as f64).collect();
+        let input = HydroInput {
+            positions: &s.positions,
+            velocities: &s.velocities,
+            masses: &s.masses,
+            domain: &s.domain,
+            timesteps: &timesteps,
+        };
         let run = |s: &Setup, pairs_once: bool, threads: usize| {
             let mut gas = s.gas.clone();
             let mut scheme = Sph::<CubicSpline, GradH>::new(CubicSpline, SphParams { pairs_once, ..params });
-            let input = HydroInput {
-                positions: &s.positions,
-                velocities: &s.velocities,
-                masses: &s.masses,
-                domain: &s.domain,
-                timesteps: &timesteps,
-            };
             let mut work = WorkLog::new();
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| {
@@ -507,13 +507,6 @@ fn the_force_loop_over_pairs_once_equals_the_gather_loop_to_the_rounding_of_its_
         assert_eq!(once.acceleration, once_serial.acceleration, "pairs once, 1 and 2 threads");
         assert_eq!(once.internal_energy_rate, once_serial.internal_energy_rate);
         // Brute-force term magnitudes and counts.
-        let input = HydroInput {
-            positions: &s.positions,
-            velocities: &s.velocities,
-            masses: &s.masses,
-            domain: &s.domain,
-            timesteps: &timesteps,
-        };
         let inputs: Vec<ForceInput> = (0..s.positions.len())
             .map(|i| Sph::<CubicSpline, GradH>::force_input(&input, &gather, params.viscosity, i))
             .collect();
