@@ -27,6 +27,21 @@ pub fn avx2() -> bool {
     })
 }
 
+/// Whether the explicit AVX-512 loops run: the CPU reports AVX-512F and `TREESPH_SIMD` does
+/// not ask for a narrower path (`baseline`, `reference` or `avx2`).
+pub fn avx512() -> bool {
+    static AVX512: OnceLock<bool> = OnceLock::new();
+    *AVX512.get_or_init(|| {
+        let forced_off =
+            matches!(std::env::var("TREESPH_SIMD").ok().as_deref(), Some("baseline" | "reference" | "avx2"));
+        #[cfg(target_arch = "x86_64")]
+        let available = std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("popcnt");
+        #[cfg(not(target_arch = "x86_64"))]
+        let available = false;
+        available && !forced_off
+    })
+}
+
 /// Whether `TREESPH_SIMD=reference` asks for the plain sequential loops that the vectorised
 /// ones are tested against (read once).
 pub fn reference() -> bool {

@@ -5,12 +5,14 @@
 //! `h³ W(r, h) = C w(r/h)` grows with `h`), so a bracket `[lo, hi]` with `F(lo) < 0 < F(hi)`
 //! always narrows: Newton–Raphson steps are taken while they stay inside the bracket and
 //! bisection otherwise. Neighbours are gathered once into a per-thread cache within
-//! `1.1 h` and re-gathered only if `h` outgrows it, so iterations cost no tree walk.
+//! `1.1 h` and re-gathered only if `h` outgrows it, so iterations cost no tree walk. The
+//! first gather scans the leaves a group of nearby particles collected in one walk
+//! ([`SolveScratch::shared`]); only a re-gather walks the tree on its own.
 
 use glam::DVec3;
 use treesph_core::{CoreError, Domain};
 use treesph_kernels::Kernel;
-use treesph_octree::Octree;
+use treesph_octree::{Octree, SharedCandidates};
 
 /// Controls of the smoothing-length iteration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,7 +61,8 @@ pub struct DensitySolution {
     pub density_derivative: f64,
     /// Neighbours inside `h` (self included).
     pub neighbour_count: u32,
-    /// Tree walks spent (1 unless the cache had to grow).
+    /// Tree walks spent: 1 for a gather the shared leaves did not cover, plus 1 for each time
+    /// the cache had to grow.
     pub walks: u32,
     /// True when `h` was held at `max_smoothing_length` (then `h` does not follow `ρ`).
     pub capped: bool,
@@ -74,9 +77,56 @@ const _: () = assert!(LANES == 4);
 /// step once the integrator predicts h, at a 33 % larger volume than h itself.
 const CACHE_MARGIN: f64 = 1.1;
 
+/// A solve's scratch: the neighbour cache, and the leaves a group of nearby particles shares
+/// with the slot buffer their scan writes (see [`Octree::for_each_within_shared_scan`]).
+#[derive(Debug, Default)]
+pub struct SolveScratch {
+    /// On return from [`solve`], every neighbour within the final `h` (and possibly a few
+    /// beyond), for the caller's velocity-derivative sums.
+    pub cache: Vec<CachedNeighbour>,
+    /// The group's leaves; the gathers they cover scan them instead of walking the tree.
+    pub shared: SharedCandidates,
+    slots: Vec<u32>,
+}
+
+impl SolveScratch {
+    /// Empty scratch, covering no query (every gather walks the tree).
+    pub fn new() -> Self {
+        Self { cache: Vec::with_capacity(256), ..Default::default() }
+    }
+}
+
+/// The radius of a solve's first gather from the guess `initial_h`: what a group's shared
+/// leaves must cover for the solve not to walk the tree.
+pub fn first_gather_radius(params: &DensityParams, initial_h: f64) -> f64 {
+    (CACHE_MARGIN * initial_h.min(params.max_smoothing_length)).min(params.max_smoothing_length)
+}
+
+/// Fills the cache with the neighbours within `radius`; returns whether the tree was walked
+/// (false when the shared leaves covered the gather).
 #[inline(always)]
-fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f64], cache: &mut Vec<CachedNeighbour>) {
+fn gather(
+    tree: &Octree,
+    domain: &Domain,
+    point: DVec3,
+    radius: f64,
+    masses: &[f64],
+    scratch: &mut SolveScratch,
+) -> bool {
+    let SolveScratch { cache, shared, slots } = scratch;
     cache.clear();
+    let covered = tree.for_each_within_shared_scan(shared, domain, point, radius, slots, |j, dx, r2| {
+        cache.push(CachedNeighbour {
+            index: j as u32,
+            separation: dx,
+            distance2: r2,
+            distance: r2.sqrt(),
+            mass: masses[j],
+        });
+    });
+    if covered {
+        return false;
+    }
     // Branch-free compaction: every candidate is written, and the length then stays advanced
     // only for those inside the radius (the entries are `Copy`, so `truncate` drops nothing).
     tree.for_each_candidate_within(domain, point, radius, |j, dx, r2, inside| {
@@ -89,6 +139,7 @@ fn gather(tree: &Octree, domain: &Domain, point: DVec3, radius: f64, masses: &[f
         });
         cache.truncate(cache.len() - usize::from(!inside));
     });
+    true
 }
 
 /// `(ρ, ∂ρ/∂h, count)` over the cached neighbours at smoothing length `h`:
@@ -173,8 +224,10 @@ fn sums_on_path<K: Kernel>(kernel: &K, cache: &[CachedNeighbour], h: f64) -> (f6
 }
 
 /// Solves `h_i` and `ρ_i` for the particle at `point` with mass `mass`, starting from
-/// `initial_h`. On return `cache` holds every neighbour within the final `h` (and possibly a
-/// few beyond), for the caller's velocity-derivative sums.
+/// `initial_h`. On return `scratch.cache` holds every neighbour within the final `h` (and
+/// possibly a few beyond), for the caller's velocity-derivative sums. Gathers that
+/// `scratch.shared` covers scan its leaves, the others walk the tree: the same neighbours in
+/// the same order either way.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub fn solve<K: Kernel>(
@@ -186,7 +239,7 @@ pub fn solve<K: Kernel>(
     particle: usize,
     point: DVec3,
     initial_h: f64,
-    cache: &mut Vec<CachedNeighbour>,
+    scratch: &mut SolveScratch,
 ) -> Result<DensitySolution, CoreError> {
     let mass = masses[particle];
     let target = params.neighbours * mass;
@@ -197,16 +250,14 @@ pub fn solve<K: Kernel>(
     let support_limit = domain.largest_support();
     let mut h = initial_h.min(h_cap);
     let mut radius = CACHE_MARGIN * h;
-    gather(tree, domain, point, radius.min(h_cap), masses, cache);
-    let mut walks = 1;
+    let mut walks = u32::from(gather(tree, domain, point, first_gather_radius(params, initial_h), masses, scratch));
     let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
     for _ in 0..params.max_iterations {
         if h > radius {
             radius = CACHE_MARGIN * h;
-            gather(tree, domain, point, radius.min(h_cap * (1.0 + 1e-12)), masses, cache);
-            walks += 1;
+            walks += u32::from(gather(tree, domain, point, radius.min(h_cap * (1.0 + 1e-12)), masses, scratch));
         }
-        let (rho, drho, count) = sums_on_path(kernel, cache, h);
+        let (rho, drho, count) = sums_on_path(kernel, &scratch.cache, h);
         let volume = ball * h.powi(dimensions);
         let f = volume * rho - target;
         if f < 0.0 {
@@ -347,7 +398,7 @@ mod tests {
         let masses = vec![1.0 / positions.len() as f64; positions.len()];
         let tree = Octree::build(&positions, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
         let (kernel, params, domain) = (treesph_kernels::CubicSpline, DensityParams::default(), Domain::open());
-        let mut cache = Vec::new();
+        let mut cache = SolveScratch::new();
         let mut worst: f64 = 0.0;
         for (i, p) in positions.iter().enumerate() {
             let first = solve(&kernel, &params, &tree, &domain, &masses, i, *p, 0.3, &mut cache).unwrap();

@@ -1,6 +1,6 @@
 //! The SPH solver, generic over the kernel and the pair formula of the scheme.
 
-use crate::density::{self, CachedNeighbour, DensityParams};
+use crate::density::{self, DensityParams};
 use crate::pairs::CellPairs;
 use crate::{Eos, Viscosity};
 use glam::DVec3;
@@ -614,17 +614,24 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         input: &HydroInput<'_>,
         gas: &GasFields,
         targets: Targets<'_>,
-    ) -> Result<Vec<DensityOutput>, CoreError> {
+    ) -> Result<(Vec<DensityOutput>, usize), CoreError> {
         let kernel = self.kernel;
         let params = self.params.density();
         let softening_correction = self.params.adaptive_softening_gravity.is_some();
-        (0..targets.len(input.positions.len()))
-            .into_par_iter()
-            .with_min_len(32)
-            .map_init(
-                || Vec::<CachedNeighbour>::with_capacity(256),
-                |cache, k| {
-                    treesph_core::cpu::widest(
+        // One walk per group of nearby targets: its leaves cover each target's first gather,
+        // which scans them (`density::solve`); a gather that outgrows them walks on its own.
+        let count = targets.len(input.positions.len());
+        let groups = WalkGroups::new(count, |k| {
+            let i = targets.get(k);
+            (input.positions[i], density::first_gather_radius(&params, gas.smoothing_length[i]))
+        });
+        let mut results: Vec<Option<Result<DensityOutput, CoreError>>> = vec![None; count];
+        groups.split(&mut results).into_par_iter().for_each_init(
+            density::SolveScratch::new,
+            |scratch, (group, outs)| {
+                tree.collect_shared_gather(input.domain, group.lower, group.upper, group.reach, &mut scratch.shared);
+                for (out, k) in outs.iter_mut().zip(group.first..) {
+                    *out = Some(treesph_core::cpu::widest(
                         #[inline(always)]
                         || {
                             let i = targets.get(k);
@@ -637,8 +644,9 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                                 i,
                                 input.positions[i],
                                 gas.smoothing_length[i],
-                                cache,
+                                scratch,
                             )?;
+                            let cache = &scratch.cache;
                             let h = sol.smoothing_length;
                             let rho = sol.density;
                             // Pairwise velocity derivatives (Price 2012 eqs. 79 and 101):
@@ -686,10 +694,16 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                                 softening_sum,
                             })
                         },
-                    )
-                },
-            )
-            .collect()
+                    ));
+                }
+            },
+        );
+        // The first failure in target order (whatever the thread count).
+        let outputs = results
+            .into_iter()
+            .map(|r| r.expect("every target of every group is solved"))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok((outputs, groups.groups.len()))
     }
 }
 
@@ -756,10 +770,11 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
 
         // Density loop.
         let start = std::time::Instant::now();
-        let dens = self.density_loop(&tree, &input, gas, density_targets)?;
+        let (dens, group_walks) = self.density_loop(&tree, &input, gas, density_targets)?;
         let eos = self.params.eos;
         let viscosity = self.params.viscosity;
-        let mut walks = 0u64;
+        // A walk per group, and the walks of solves whose cache outgrew the group's leaves.
+        let mut walks = group_walks as u64;
         let mut pairs = 0u64;
         for (k, d) in dens.iter().enumerate() {
             let i = density_targets.get(k);

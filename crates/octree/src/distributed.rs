@@ -394,6 +394,7 @@ impl Octree {
             moments,
             max_smoothing_length: Vec::new(),
             order,
+            columns: crate::tree::slot_columns(&sorted_positions),
             positions: sorted_positions,
             masses: sorted_masses,
             smoothing_lengths: Vec::new(),

@@ -44,6 +44,8 @@ pub enum NeighbourMode {
 pub struct SharedCandidates {
     /// The collected leaves (node indices), in walk (slot) order.
     leaves: Vec<u32>,
+    /// The particles of those leaves.
+    candidates: usize,
     /// The box of the group's query points.
     lower: DVec3,
     upper: DVec3,
@@ -137,6 +139,158 @@ impl Octree {
         self.scan_in(domain, &shared.leaves, point, |_| radius, |_, r2| r2 < radius2, f)
     }
 
+    /// [`Octree::for_each_within`] answered by a scan of every particle of `shared`'s leaves,
+    /// without testing the leaves' boxes: a branch-free pass writes each particle's slot to
+    /// `slots` and keeps it there only if it lies within `radius`, then `f` is called for the
+    /// kept ones. The same particles in the same (slot) order with the same separations as the
+    /// walk, so the same calls; returns false, calling nothing, when `shared` does not cover
+    /// the query.
+    ///
+    /// Why: on a clustered 10⁵-particle sphere (leaves of at most 16) a density gather's own
+    /// walk tests about 160 nodes and 200 candidates to keep 74, and writing every candidate
+    /// whole cost a third as much again; a group of 8–9 nearby particles shares one walk, and
+    /// its leaves' 515 particles are scanned eight at a time with AVX-512 (one compressed store
+    /// of slot numbers per eight; a scalar branch-free loop without it or in a periodic box).
+    /// The density loop's benchmark took 0.73 of its time with the per-particle walks.
+    #[inline(always)]
+    pub fn for_each_within_shared_scan(
+        &self,
+        shared: &SharedCandidates,
+        domain: &Domain,
+        point: DVec3,
+        radius: f64,
+        slots: &mut Vec<u32>,
+        f: impl FnMut(usize, DVec3, f64),
+    ) -> bool {
+        if !shared.covers(NeighbourMode::Gather, point, radius) {
+            return false;
+        }
+        if domain.is_periodic() {
+            self.scan_all(
+                &shared.leaves,
+                shared.candidates,
+                point,
+                radius,
+                true,
+                |a, b| domain.separation(a, b),
+                slots,
+                f,
+            )
+        } else {
+            self.scan_all(&shared.leaves, shared.candidates, point, radius, false, |a, b| a - b, slots, f)
+        }
+        true
+    }
+
+    /// The slots of `leaves` within `radius2` (squared) of `point`, written in slot order to
+    /// the front of `slots` without a branch on the data; returns how many.
+    #[inline(always)]
+    fn keep_within_scalar(
+        &self,
+        leaves: &[u32],
+        point: DVec3,
+        radius2: f64,
+        separation: impl Fn(DVec3, DVec3) -> DVec3,
+        slots: &mut [u32],
+    ) -> usize {
+        let mut kept = 0;
+        for &n in leaves {
+            let node = &self.nodes[n as usize];
+            for s in node.first as usize..(node.first + node.count) as usize {
+                let r2 = separation(point, self.positions[s]).length_squared();
+                slots[kept] = s as u32;
+                kept += usize::from(r2 < radius2);
+            }
+        }
+        kept
+    }
+
+    /// [`Octree::keep_within_scalar`] in open space, eight slots per step: the leaves' slots
+    /// (merged into runs where consecutive leaves' slots are contiguous) are read from the
+    /// coordinate columns, `r² = (dx² + dy²) + dz²` is formed with the scalar path's operations
+    /// in its order (no fused multiply–add), so the same slots are kept, and the kept slot
+    /// numbers are compressed in a register and stored whole (compressing straight to memory
+    /// is slow on AMD's cores).
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F and POPCNT, and `slots` room for 16 entries past the count
+    /// of the leaves' slots.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,popcnt")]
+    unsafe fn keep_within_avx512(&self, leaves: &[u32], point: DVec3, radius2: f64, slots: &mut [u32]) -> usize {
+        use std::arch::x86_64::*;
+        let [x, y, z] = &self.columns;
+        let (px, py, pz) = (_mm512_set1_pd(point.x), _mm512_set1_pd(point.y), _mm512_set1_pd(point.z));
+        let limit = _mm512_set1_pd(radius2);
+        let lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 0, 0, 0, 0, 0, 0);
+        let mut kept = 0usize;
+        let mut k = 0;
+        while k < leaves.len() {
+            let node = &self.nodes[leaves[k] as usize];
+            let start = node.first as usize;
+            let mut end = start + node.count as usize;
+            k += 1;
+            while k < leaves.len() && self.nodes[leaves[k] as usize].first as usize == end {
+                end += self.nodes[leaves[k] as usize].count as usize;
+                k += 1;
+            }
+            let mut s = start;
+            while s < end {
+                let valid = (0xffu16 >> (8 - (end - s).min(8))) as u8;
+                // Masked loads read only the run's slots.
+                let dx = _mm512_sub_pd(px, _mm512_maskz_loadu_pd(valid, x.as_ptr().add(s)));
+                let dy = _mm512_sub_pd(py, _mm512_maskz_loadu_pd(valid, y.as_ptr().add(s)));
+                let dz = _mm512_sub_pd(pz, _mm512_maskz_loadu_pd(valid, z.as_ptr().add(s)));
+                let r2 =
+                    _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+                let keep = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(valid, r2, limit);
+                let numbers = _mm512_add_epi32(_mm512_set1_epi32(s as i32), lane);
+                // SAFETY (store): `kept` ≤ the slots scanned so far, so 16 entries fit.
+                _mm512_storeu_si512(
+                    slots.as_mut_ptr().add(kept) as *mut __m512i,
+                    _mm512_maskz_compress_epi32(u16::from(keep), numbers),
+                );
+                kept += keep.count_ones() as usize;
+                s += 8;
+            }
+        }
+        kept
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn scan_all(
+        &self,
+        leaves: &[u32],
+        candidates: usize,
+        point: DVec3,
+        radius: f64,
+        periodic: bool,
+        separation: impl Fn(DVec3, DVec3) -> DVec3,
+        slots: &mut Vec<u32>,
+        mut f: impl FnMut(usize, DVec3, f64),
+    ) {
+        let radius2 = radius * radius;
+        // Room for a whole vector register stored past the last kept slot.
+        if slots.len() < candidates + 16 {
+            slots.resize(candidates + 16, 0);
+        }
+        #[cfg(target_arch = "x86_64")]
+        let kept = if periodic || !treesph_core::cpu::avx512() {
+            self.keep_within_scalar(leaves, point, radius2, &separation, slots)
+        } else {
+            // SAFETY: `avx512()` holds only when the CPU has AVX-512F and POPCNT, and `slots`
+            // has room for `candidates + 16` entries.
+            unsafe { self.keep_within_avx512(leaves, point, radius2, slots) }
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let kept = self.keep_within_scalar(leaves, point, radius2, &separation, slots);
+        for &s in &slots[..kept] {
+            let dx = separation(point, self.positions[s as usize]);
+            f(self.order[s as usize] as usize, dx, dx.length_squared());
+        }
+    }
+
     /// [`Octree::for_each_symmetric_candidate`], answered from `shared` when it covers the
     /// query and by a walk of its own otherwise: the same calls in the same order either way.
     #[inline(always)]
@@ -168,6 +322,7 @@ impl Octree {
         shared: &mut SharedCandidates,
     ) {
         shared.leaves.clear();
+        shared.candidates = 0;
         shared.lower = lower;
         shared.upper = upper;
         let centre = 0.5 * (lower + upper);
@@ -185,6 +340,7 @@ impl Octree {
             if node.leaf {
                 if node.count > 0 {
                     shared.leaves.push(n as u32);
+                    shared.candidates += node.count as usize;
                 }
                 n = node.next as usize;
             } else {
@@ -490,6 +646,115 @@ mod tests {
                 }
             }
             assert!(collected > 0);
+        }
+    }
+
+    #[test]
+    fn the_scan_of_shared_leaves_makes_the_calls_of_the_walk_on_every_path() {
+        // Clustered points, open and periodic along x and z; groups of 16 consecutive slots,
+        // each point queried with its radius: the scan of the group's leaves calls back with the
+        // walk's accepted neighbours, bit for bit and in order; the scalar and the AVX-512 slot
+        // selections (where the CPU has it) keep the same slots; and after a refit to moved
+        // positions and after removing particles the columns follow (the same checks pass).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let mut positions: Vec<DVec3> = (0..2500)
+            .map(|_| {
+                let p = DVec3::new(rng.gen(), rng.gen(), rng.gen());
+                if rng.gen::<bool>() {
+                    p * p * p
+                } else {
+                    p
+                }
+            })
+            .collect();
+        let radii: Vec<f64> = positions.iter().map(|p| 0.03 + 0.1 * p.length()).collect();
+        let accepted = |calls: Vec<(usize, [u64; 3], u64, bool)>| -> Vec<(usize, [u64; 3], u64)> {
+            calls.into_iter().filter(|c| c.3).map(|c| (c.0, c.1, c.2)).collect()
+        };
+        for domain in [Domain::open(), Domain::periodic_box(DVec3::ZERO, DVec3::ONE, [true, false, true])] {
+            let mut tree = Octree::build(&positions, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+            for stage in 0..3 {
+                if stage == 1 {
+                    // Moved a little: the refit keeps the slots and rewrites the coordinates.
+                    for p in positions.iter_mut() {
+                        *p = (*p + 0.003 * DVec3::new(rng.gen(), rng.gen(), rng.gen())).min(DVec3::splat(0.999));
+                    }
+                    assert!(tree.refit(&positions, None).unwrap());
+                } else if stage == 2 {
+                    // Every seventh particle removed.
+                    let mut next = 0;
+                    let new_index: Vec<u32> = (0..positions.len())
+                        .map(|i| {
+                            if i % 7 == 3 {
+                                u32::MAX
+                            } else {
+                                next += 1;
+                                next - 1
+                            }
+                        })
+                        .collect();
+                    tree.remove_particles(&new_index).unwrap();
+                    positions = (0..positions.len()).filter(|i| i % 7 != 3).map(|i| positions[i]).collect();
+                }
+                let point_of: Vec<DVec3> = tree.order().iter().map(|&i| positions[i as usize]).collect();
+                let radius_of: Vec<f64> = tree.order().iter().map(|&i| radii[i as usize]).collect();
+                let (mut shared, mut slots) = (SharedCandidates::new(), Vec::new());
+                let mut scanned = 0;
+                for (points, group_radii) in point_of.chunks(16).zip(radius_of.chunks(16)) {
+                    let lower = points.iter().fold(DVec3::INFINITY, |a, &p| a.min(p));
+                    let upper = points.iter().fold(DVec3::NEG_INFINITY, |a, &p| a.max(p));
+                    let reach = group_radii.iter().copied().fold(0.0, f64::max);
+                    tree.collect_shared_gather(&domain, lower, upper, reach, &mut shared);
+                    for (&point, &radius) in points.iter().zip(group_radii) {
+                        let walk = accepted(calls(|f| tree.for_each_candidate_within(&domain, point, radius, f)));
+                        let mut scan = Vec::new();
+                        let covered = tree.for_each_within_shared_scan(
+                            &shared,
+                            &domain,
+                            point,
+                            radius,
+                            &mut slots,
+                            |j, dx, r2| scan.push((j, dx.to_array().map(f64::to_bits), r2.to_bits())),
+                        );
+                        assert!(covered);
+                        assert_eq!(walk, scan, "stage {stage}");
+                        assert!(!scan.is_empty(), "a point finds itself");
+                        #[cfg(target_arch = "x86_64")]
+                        if !domain.is_periodic() && std::arch::is_x86_feature_detected!("avx512f") {
+                            let mut scalar = vec![0; shared.candidates + 16];
+                            let mut vector = vec![0; shared.candidates + 16];
+                            let n = tree.keep_within_scalar(
+                                &shared.leaves,
+                                point,
+                                radius * radius,
+                                |a, b| a - b,
+                                &mut scalar,
+                            );
+                            // SAFETY: the CPU has AVX-512F (checked above); room for 16 past the candidates.
+                            let m =
+                                unsafe { tree.keep_within_avx512(&shared.leaves, point, radius * radius, &mut vector) };
+                            assert_eq!(scalar[..n], vector[..m], "stage {stage}");
+                            scanned += 1;
+                        }
+                    }
+                    // A radius beyond the reach is not covered and calls nothing.
+                    let mut called = false;
+                    assert!(!tree.for_each_within_shared_scan(
+                        &shared,
+                        &domain,
+                        points[0],
+                        1.5 * reach,
+                        &mut slots,
+                        |_, _, _| called = true
+                    ));
+                    assert!(!called);
+                }
+                #[cfg(target_arch = "x86_64")]
+                if !domain.is_periodic() && std::arch::is_x86_feature_detected!("avx512f") {
+                    assert!(scanned > 1000);
+                }
+            }
         }
     }
 }

@@ -69,6 +69,10 @@ pub struct Octree {
     pub(crate) order: Vec<u32>,
     /// Positions in slot (Morton) order.
     pub(crate) positions: Vec<DVec3>,
+    /// The same positions as three columns (x, y, z), for the vector scan of shared leaves
+    /// (`Octree::for_each_within_shared_scan`); every method that moves or drops slots keeps
+    /// them equal to `positions`.
+    pub(crate) columns: [Vec<f64>; 3],
     /// Masses in slot order (empty without multipoles).
     pub(crate) masses: Vec<f64>,
     /// Smoothing lengths in slot order (empty until set).
@@ -110,6 +114,7 @@ impl Octree {
             moments: Vec::new(),
             max_smoothing_length: Vec::new(),
             order,
+            columns: slot_columns(&sorted_positions),
             positions: sorted_positions,
             masses: sorted_masses,
             smoothing_lengths: Vec::new(),
@@ -283,6 +288,7 @@ impl Octree {
         }
         let order = &self.order;
         self.positions.par_iter_mut().zip(order.par_iter()).for_each(|(p, &i)| *p = positions[i as usize]);
+        update_slot_columns(&mut self.columns, &self.positions);
         if let Some(m) = masses {
             self.masses.par_iter_mut().zip(order.par_iter()).for_each(|(slot, &i)| *slot = m[i as usize]);
         }
@@ -402,6 +408,7 @@ impl Octree {
         kept_before.push(written as u32);
         self.order.truncate(written);
         self.positions.truncate(written);
+        update_slot_columns(&mut self.columns, &self.positions);
         self.masses.truncate(written);
         self.smoothing_lengths.truncate(written);
         // Nodes: a node's slots are contiguous, so its new range follows from the counts;
@@ -744,6 +751,21 @@ pub(crate) fn combine_moments(children: impl Iterator<Item = Moments>) -> Moment
         add_point_quadrupole(&mut q, *m, *c - com);
     }
     Moments { mass, centre_of_mass: com, quadrupole: q, ..Default::default() }
+}
+
+/// Slot positions as three coordinate columns.
+pub(crate) fn slot_columns(positions: &[DVec3]) -> [Vec<f64>; 3] {
+    let mut columns = Default::default();
+    update_slot_columns(&mut columns, positions);
+    columns
+}
+
+/// Refills the coordinate columns from `positions`, reusing their storage.
+pub(crate) fn update_slot_columns(columns: &mut [Vec<f64>; 3], positions: &[DVec3]) {
+    for (axis, column) in columns.iter_mut().enumerate() {
+        column.clear();
+        column.extend(positions.iter().map(|p| p[axis]));
+    }
 }
 
 #[cfg(test)]
