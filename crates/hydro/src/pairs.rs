@@ -191,9 +191,9 @@ pub(crate) fn force_sums<K: Kernel, F: PairForce>(
     inputs: &[ForceInput],
 ) -> Vec<ForceOutput> {
     if domain.is_periodic() {
-        force_sums_with::<K, F>(kernel, viscosity, tree, pairs, inputs, |a, b| domain.separation(a, b))
+        force_sums_with::<K, F>(kernel, viscosity, tree, domain, pairs, inputs, |a, b| domain.separation(a, b))
     } else {
-        force_sums_with::<K, F>(kernel, viscosity, tree, pairs, inputs, |a, b| a - b)
+        force_sums_with::<K, F>(kernel, viscosity, tree, domain, pairs, inputs, |a, b| a - b)
     }
 }
 
@@ -202,6 +202,7 @@ fn force_sums_with<K: Kernel, F: PairForce>(
     kernel: &K,
     viscosity: &Viscosity,
     tree: &Octree,
+    domain: &Domain,
     pairs: &CellPairs,
     inputs: &[ForceInput],
     separation: impl Fn(DVec3, DVec3) -> DVec3 + Sync,
@@ -228,7 +229,7 @@ fn force_sums_with<K: Kernel, F: PairForce>(
     let largest_h = tree.node_max_smoothing_lengths();
     for round in &pairs.rounds {
         round.par_iter().with_min_len(2).for_each_init(
-            || Vec::<(u32, DVec3, f64)>::with_capacity(128),
+            || Vec::<u32>::with_capacity(128),
             |accepted, &(a, b)| {
                 let cell_a = &nodes[pairs.cells[a as usize] as usize];
                 let cell_b = &nodes[pairs.cells[b as usize] as usize];
@@ -247,24 +248,17 @@ fn force_sums_with<K: Kernel, F: PairForce>(
                             if gap.length_squared() >= reach * reach {
                                 continue;
                             }
-                            let h2 = h * h;
                             // Within one cell each pair once: the slots after this one.
                             let start = if a == b { s + 1 } else { first_b };
-                            // The accepted partners first, kept without a branch, as the gather
-                            // loop keeps its neighbours (about half the candidates fail).
-                            accepted.clear();
-                            for t in start..end_b {
-                                let dx = separation(point, positions[t]);
-                                let r2 = dx.length_squared();
-                                let h_t = smoothing_lengths[t];
-                                accepted.push((t as u32, dx, r2));
-                                let inside = (r2 < h2) | (r2 < h_t * h_t);
-                                accepted.truncate(accepted.len() - usize::from(!inside || r2 == 0.0));
-                            }
+                            // The partners first, selected without a branch (eight at a time with
+                            // AVX-512; about half the candidates fail), then the pairs.
+                            let kept = tree.keep_symmetric_in_run(domain, point, h, start..end_b, accepted);
                             let me = &slot_inputs[s];
                             // SAFETY: this task owns the slots of cells a and b in this round.
                             let mine = unsafe { shared.slot(s) };
-                            for &(t, dx, r2) in accepted.iter() {
+                            for &t in &accepted[..kept] {
+                                let dx = separation(point, positions[t as usize]);
+                                let r2 = dx.length_squared();
                                 let other = &slot_inputs[t as usize];
                                 let r = r2.sqrt();
                                 let (a_i, du_i, a_j, du_j, v_sig) =

@@ -196,21 +196,14 @@ impl Octree {
         let mut kept = 0;
         for &n in leaves {
             let node = &self.nodes[n as usize];
-            for s in node.first as usize..(node.first + node.count) as usize {
-                let r2 = separation(point, self.positions[s]).length_squared();
-                slots[kept] = s as u32;
-                kept += usize::from(r2 < radius2);
-            }
+            let run = node.first as usize..(node.first + node.count) as usize;
+            kept = self.keep_run_scalar::<false>(run, point, radius2, &separation, slots, kept);
         }
         kept
     }
 
-    /// [`Octree::keep_within_scalar`] in open space, eight slots per step: the leaves' slots
-    /// (merged into runs where consecutive leaves' slots are contiguous) are read from the
-    /// coordinate columns, `r² = (dx² + dy²) + dz²` is formed with the scalar path's operations
-    /// in its order (no fused multiply–add), so the same slots are kept, and the kept slot
-    /// numbers are compressed in a register and stored whole (compressing straight to memory
-    /// is slow on AMD's cores).
+    /// [`Octree::keep_within_scalar`] in open space, eight slots per step
+    /// ([`Octree::keep_run_avx512`]), over runs of consecutive leaves whose slots are contiguous.
     ///
     /// # Safety
     /// The CPU must have AVX-512F and POPCNT, and `slots` room for 16 entries past the count
@@ -218,11 +211,6 @@ impl Octree {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,popcnt")]
     unsafe fn keep_within_avx512(&self, leaves: &[u32], point: DVec3, radius2: f64, slots: &mut [u32]) -> usize {
-        use std::arch::x86_64::*;
-        let [x, y, z] = &self.columns;
-        let (px, py, pz) = (_mm512_set1_pd(point.x), _mm512_set1_pd(point.y), _mm512_set1_pd(point.z));
-        let limit = _mm512_set1_pd(radius2);
-        let lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 0, 0, 0, 0, 0, 0);
         let mut kept = 0usize;
         let mut k = 0;
         while k < leaves.len() {
@@ -234,27 +222,125 @@ impl Octree {
                 end += self.nodes[leaves[k] as usize].count as usize;
                 k += 1;
             }
-            let mut s = start;
-            while s < end {
-                let valid = (0xffu16 >> (8 - (end - s).min(8))) as u8;
-                // Masked loads read only the run's slots.
-                let dx = _mm512_sub_pd(px, _mm512_maskz_loadu_pd(valid, x.as_ptr().add(s)));
-                let dy = _mm512_sub_pd(py, _mm512_maskz_loadu_pd(valid, y.as_ptr().add(s)));
-                let dz = _mm512_sub_pd(pz, _mm512_maskz_loadu_pd(valid, z.as_ptr().add(s)));
-                let r2 =
-                    _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
-                let keep = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(valid, r2, limit);
-                let numbers = _mm512_add_epi32(_mm512_set1_epi32(s as i32), lane);
-                // SAFETY (store): `kept` ≤ the slots scanned so far, so 16 entries fit.
-                _mm512_storeu_si512(
-                    slots.as_mut_ptr().add(kept) as *mut __m512i,
-                    _mm512_maskz_compress_epi32(u16::from(keep), numbers),
-                );
-                kept += keep.count_ones() as usize;
-                s += 8;
-            }
+            kept = self.keep_run_avx512::<false>(start..end, point, radius2, slots, kept);
         }
         kept
+    }
+
+    /// Appends to `slots[kept..]` the slots `s` of `run` with `r² < radius2` (gathers) or, when
+    /// `SYMMETRIC`, with `0 < r² < max(radius2, h_s²)` (`h_s` from
+    /// [`Octree::set_smoothing_lengths`]), `r` the separation from `point`, in slot order and
+    /// without a branch on the data; returns the new count.
+    #[inline(always)]
+    fn keep_run_scalar<const SYMMETRIC: bool>(
+        &self,
+        run: std::ops::Range<usize>,
+        point: DVec3,
+        radius2: f64,
+        separation: impl Fn(DVec3, DVec3) -> DVec3,
+        slots: &mut [u32],
+        mut kept: usize,
+    ) -> usize {
+        for s in run {
+            let r2 = separation(point, self.positions[s]).length_squared();
+            slots[kept] = s as u32;
+            let keep = if SYMMETRIC {
+                let h = self.smoothing_lengths[s];
+                ((r2 < radius2) | (r2 < h * h)) & (r2 != 0.0)
+            } else {
+                r2 < radius2
+            };
+            kept += usize::from(keep);
+        }
+        kept
+    }
+
+    /// [`Octree::keep_run_scalar`] in open space, eight slots per step: the coordinates are
+    /// read from the tree's columns and `r² = (dx² + dy²) + dz²` is formed with the scalar
+    /// path's operations in its order (no fused multiply–add), so the same slots are kept; the
+    /// kept slot numbers are compressed in a register and stored whole (compressing straight to
+    /// memory is slow on AMD's cores).
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F and POPCNT, and `slots` room for 16 entries past
+    /// `kept + run.len()`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,popcnt")]
+    #[inline]
+    unsafe fn keep_run_avx512<const SYMMETRIC: bool>(
+        &self,
+        run: std::ops::Range<usize>,
+        point: DVec3,
+        radius2: f64,
+        slots: &mut [u32],
+        mut kept: usize,
+    ) -> usize {
+        use std::arch::x86_64::*;
+        let [x, y, z] = &self.columns;
+        let (px, py, pz) = (_mm512_set1_pd(point.x), _mm512_set1_pd(point.y), _mm512_set1_pd(point.z));
+        let limit = _mm512_set1_pd(radius2);
+        let lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 0, 0, 0, 0, 0, 0);
+        let mut s = run.start;
+        while s < run.end {
+            let valid = (0xffu16 >> (8 - (run.end - s).min(8))) as u8;
+            // Masked loads read only the run's slots.
+            let dx = _mm512_sub_pd(px, _mm512_maskz_loadu_pd(valid, x.as_ptr().add(s)));
+            let dy = _mm512_sub_pd(py, _mm512_maskz_loadu_pd(valid, y.as_ptr().add(s)));
+            let dz = _mm512_sub_pd(pz, _mm512_maskz_loadu_pd(valid, z.as_ptr().add(s)));
+            let r2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+            let mut keep = _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(valid, r2, limit);
+            if SYMMETRIC {
+                let h = _mm512_maskz_loadu_pd(valid, self.smoothing_lengths.as_ptr().add(s));
+                keep |= _mm512_mask_cmp_pd_mask::<_CMP_LT_OQ>(valid, r2, _mm512_mul_pd(h, h));
+                keep &= _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(r2, _mm512_setzero_pd());
+            }
+            let numbers = _mm512_add_epi32(_mm512_set1_epi32(s as i32), lane);
+            // SAFETY (store): `kept` ≤ the slots scanned so far, so 16 entries fit.
+            _mm512_storeu_si512(
+                slots.as_mut_ptr().add(kept) as *mut __m512i,
+                _mm512_maskz_compress_epi32(u16::from(keep), numbers),
+            );
+            kept += keep.count_ones() as usize;
+            s += 8;
+        }
+        kept
+    }
+
+    /// The slots `t` of `run` (slot numbers, in order) that pair with a particle at `point`
+    /// with smoothing length `smoothing_length`: `0 < |r_t − point| < max(h, h_t)` (minimum
+    /// image), the pairs of [`Octree::for_each_symmetric`] without the particle itself or one
+    /// coincident with it. Written to the front of `slots` (grown as needed) in slot order;
+    /// returns how many. Eight slots per step with AVX-512 in open space, a branch-free scalar
+    /// loop otherwise; the same slots either way. Needs [`Octree::set_smoothing_lengths`].
+    #[inline(always)]
+    pub fn keep_symmetric_in_run(
+        &self,
+        domain: &Domain,
+        point: DVec3,
+        smoothing_length: f64,
+        run: std::ops::Range<usize>,
+        slots: &mut Vec<u32>,
+    ) -> usize {
+        assert_eq!(
+            self.smoothing_lengths.len(),
+            self.len(),
+            "set_smoothing_lengths must be called before symmetric queries"
+        );
+        assert!(run.end <= self.len());
+        if slots.len() < run.len() + 16 {
+            slots.resize(run.len() + 16, 0);
+        }
+        let radius2 = smoothing_length * smoothing_length;
+        if domain.is_periodic() {
+            return self.keep_run_scalar::<true>(run, point, radius2, |a, b| domain.separation(a, b), slots, 0);
+        }
+        #[cfg(target_arch = "x86_64")]
+        if treesph_core::cpu::avx512() {
+            // SAFETY: `avx512()` holds only when the CPU has AVX-512F and POPCNT; `slots` has
+            // room for 16 past the run, which ends within the tree.
+            return unsafe { self.keep_run_avx512::<true>(run, point, radius2, slots, 0) };
+        }
+        self.keep_run_scalar::<true>(run, point, radius2, |a, b| a - b, slots, 0)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -755,6 +841,60 @@ mod tests {
                     assert!(scanned > 1000);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_run_keeps_the_symmetric_partners_found_by_brute_force_on_every_path() {
+        // Random runs of slots of a uniform set with a threefold spread of h, open and
+        // periodic along x and z, with coincident particles: the kept slots are exactly those
+        // with 0 < r < max(h, h_t) by brute force over the run, in slot order; the scalar and
+        // AVX-512 selections agree (where the CPU has AVX-512).
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let mut positions: Vec<DVec3> = (0..2000).map(|_| DVec3::new(rng.gen(), rng.gen(), rng.gen())).collect();
+        for k in 0..20 {
+            positions[2 * k + 1] = positions[2 * k];
+        }
+        let radii: Vec<f64> = (0..positions.len()).map(|_| rng.gen_range(0.05..0.15)).collect();
+        for domain in [Domain::open(), Domain::periodic_box(DVec3::ZERO, DVec3::ONE, [true, false, true])] {
+            let mut tree = Octree::build(&positions, None, TreeConfig { leaf_size: 8, multipoles: false }).unwrap();
+            tree.set_smoothing_lengths(&radii);
+            let (slot_positions, slot_h) = (tree.slot_positions().to_vec(), tree.slot_smoothing_lengths().to_vec());
+            let mut slots = Vec::new();
+            let mut kept_total = 0;
+            for _ in 0..400 {
+                let s = rng.gen_range(0..tree.len());
+                // Runs around the particle's own slot (where its partners are), some far off.
+                let start = if rng.gen::<f64>() < 0.8 {
+                    s.saturating_sub(rng.gen_range(0..100))
+                } else {
+                    rng.gen_range(0..tree.len())
+                };
+                let run = start..(start + rng.gen_range(0..200)).min(tree.len());
+                let (point, h) = (slot_positions[s], slot_h[s]);
+                let expected: Vec<u32> = run
+                    .clone()
+                    .filter(|&t| {
+                        let r2 = domain.separation(point, slot_positions[t]).length_squared();
+                        r2 > 0.0 && (r2 < h * h || r2 < slot_h[t] * slot_h[t])
+                    })
+                    .map(|t| t as u32)
+                    .collect();
+                let kept = tree.keep_symmetric_in_run(&domain, point, h, run.clone(), &mut slots);
+                assert_eq!(slots[..kept], expected[..]);
+                kept_total += kept;
+                #[cfg(target_arch = "x86_64")]
+                if !domain.is_periodic() && std::arch::is_x86_feature_detected!("avx512f") {
+                    let mut scalar = vec![0; run.len() + 16];
+                    let n = tree.keep_run_scalar::<true>(run.clone(), point, h * h, |a, b| a - b, &mut scalar, 0);
+                    let mut vector = vec![0; run.len() + 16];
+                    // SAFETY: the CPU has AVX-512F (checked above); room for 16 past the run.
+                    let m = unsafe { tree.keep_run_avx512::<true>(run.clone(), point, h * h, &mut vector, 0) };
+                    assert_eq!(scalar[..n], vector[..m]);
+                }
+            }
+            assert!(kept_total > 1000);
         }
     }
 }
