@@ -897,8 +897,8 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
         let groups = WalkGroups::new(targets.len(positions.len()), query);
         let mut results = vec![ForceOutput::default(); targets.len(positions.len())];
         groups.split(&mut results).into_par_iter().for_each_init(
-            || (Vec::<(u32, DVec3, f64)>::with_capacity(256), SharedCandidates::new()),
-            |(neighbours, shared), (group, results)| {
+            || (Vec::<(u32, DVec3, f64)>::with_capacity(256), SharedCandidates::new(), Vec::<u32>::new()),
+            |(neighbours, shared, slots), (group, results)| {
                 treesph_core::cpu::widest(
                     #[inline(always)]
                     || {
@@ -906,19 +906,22 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                         for (out, k) in results.iter_mut().zip(group.first..) {
                             let i = targets.get(k);
                             let me = &inputs[i];
-                            // The neighbours first, kept without a branch (as the density gather does),
-                            // then the pair sums over them in the walk's order.
+                            // The neighbours first, selected without a branch from the group's
+                            // leaves (as the density gather does), then the pair sums over them in
+                            // the walk's order.
                             neighbours.clear();
-                            tree.for_each_symmetric_candidate_shared(
-                                shared,
-                                domain,
-                                positions[i],
-                                me.smoothing_length,
-                                |j, dx, r2, inside| {
-                                    neighbours.push((j as u32, dx, r2));
-                                    neighbours.truncate(neighbours.len() - usize::from(!inside || r2 == 0.0));
-                                },
-                            );
+                            let (point, h) = (positions[i], me.smoothing_length);
+                            let covered =
+                                tree.for_each_symmetric_shared_scan(shared, domain, point, h, slots, |j, dx, r2| {
+                                    neighbours.push((j as u32, dx, r2))
+                                });
+                            if !covered {
+                                tree.for_each_symmetric(domain, point, h, |j, dx, r2| {
+                                    if r2 > 0.0 {
+                                        neighbours.push((j as u32, dx, r2))
+                                    }
+                                });
+                            }
                             let mut acc = DVec3::ZERO;
                             let mut du = 0.0;
                             // A particle alone still has its own signal velocity 2c for the Courant step.

@@ -165,27 +165,20 @@ impl Octree {
         if !shared.covers(NeighbourMode::Gather, point, radius) {
             return false;
         }
+        let (leaves, candidates) = (&shared.leaves, shared.candidates);
         if domain.is_periodic() {
-            self.scan_all(
-                &shared.leaves,
-                shared.candidates,
-                point,
-                radius,
-                true,
-                |a, b| domain.separation(a, b),
-                slots,
-                f,
-            )
+            self.scan_all::<false>(leaves, candidates, point, radius, true, |a, b| domain.separation(a, b), slots, f)
         } else {
-            self.scan_all(&shared.leaves, shared.candidates, point, radius, false, |a, b| a - b, slots, f)
+            self.scan_all::<false>(leaves, candidates, point, radius, false, |a, b| a - b, slots, f)
         }
         true
     }
 
-    /// The slots of `leaves` within `radius2` (squared) of `point`, written in slot order to
-    /// the front of `slots` without a branch on the data; returns how many.
+    /// The slots of `leaves` within `radius2` (squared) of `point` (or, when `SYMMETRIC`, the
+    /// partners of [`Octree::keep_run_scalar`]), written in slot order to the front of `slots`
+    /// without a branch on the data; returns how many.
     #[inline(always)]
-    fn keep_within_scalar(
+    fn keep_within_scalar<const SYMMETRIC: bool>(
         &self,
         leaves: &[u32],
         point: DVec3,
@@ -197,7 +190,7 @@ impl Octree {
         for &n in leaves {
             let node = &self.nodes[n as usize];
             let run = node.first as usize..(node.first + node.count) as usize;
-            kept = self.keep_run_scalar::<false>(run, point, radius2, &separation, slots, kept);
+            kept = self.keep_run_scalar::<SYMMETRIC>(run, point, radius2, &separation, slots, kept);
         }
         kept
     }
@@ -210,7 +203,13 @@ impl Octree {
     /// of the leaves' slots.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,popcnt")]
-    unsafe fn keep_within_avx512(&self, leaves: &[u32], point: DVec3, radius2: f64, slots: &mut [u32]) -> usize {
+    unsafe fn keep_within_avx512<const SYMMETRIC: bool>(
+        &self,
+        leaves: &[u32],
+        point: DVec3,
+        radius2: f64,
+        slots: &mut [u32],
+    ) -> usize {
         let mut kept = 0usize;
         let mut k = 0;
         while k < leaves.len() {
@@ -222,7 +221,7 @@ impl Octree {
                 end += self.nodes[leaves[k] as usize].count as usize;
                 k += 1;
             }
-            kept = self.keep_run_avx512::<false>(start..end, point, radius2, slots, kept);
+            kept = self.keep_run_avx512::<SYMMETRIC>(start..end, point, radius2, slots, kept);
         }
         kept
     }
@@ -345,7 +344,7 @@ impl Octree {
 
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn scan_all(
+    fn scan_all<const SYMMETRIC: bool>(
         &self,
         leaves: &[u32],
         candidates: usize,
@@ -363,18 +362,46 @@ impl Octree {
         }
         #[cfg(target_arch = "x86_64")]
         let kept = if periodic || !treesph_core::cpu::avx512() {
-            self.keep_within_scalar(leaves, point, radius2, &separation, slots)
+            self.keep_within_scalar::<SYMMETRIC>(leaves, point, radius2, &separation, slots)
         } else {
             // SAFETY: `avx512()` holds only when the CPU has AVX-512F and POPCNT, and `slots`
             // has room for `candidates + 16` entries.
-            unsafe { self.keep_within_avx512(leaves, point, radius2, slots) }
+            unsafe { self.keep_within_avx512::<SYMMETRIC>(leaves, point, radius2, slots) }
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let kept = self.keep_within_scalar(leaves, point, radius2, &separation, slots);
+        let kept = self.keep_within_scalar::<SYMMETRIC>(leaves, point, radius2, &separation, slots);
         for &s in &slots[..kept] {
             let dx = separation(point, self.positions[s as usize]);
             f(self.order[s as usize] as usize, dx, dx.length_squared());
         }
+    }
+
+    /// [`Octree::for_each_symmetric`] without the particle itself and those coincident with it
+    /// (`r = 0`), answered by a scan of every particle of `shared`'s leaves as
+    /// [`Octree::for_each_within_shared_scan`] answers gathers: the walk's accepted pairs at
+    /// `r > 0`, in its order, with its separations. Returns false, calling nothing, when
+    /// `shared` (collected for symmetric queries) does not cover the query. Needs
+    /// [`Octree::set_smoothing_lengths`].
+    #[inline(always)]
+    pub fn for_each_symmetric_shared_scan(
+        &self,
+        shared: &SharedCandidates,
+        domain: &Domain,
+        point: DVec3,
+        smoothing_length: f64,
+        slots: &mut Vec<u32>,
+        f: impl FnMut(usize, DVec3, f64),
+    ) -> bool {
+        if !shared.covers(NeighbourMode::Symmetric, point, smoothing_length) {
+            return false;
+        }
+        let (leaves, candidates, h) = (&shared.leaves, shared.candidates, smoothing_length);
+        if domain.is_periodic() {
+            self.scan_all::<true>(leaves, candidates, point, h, true, |a, b| domain.separation(a, b), slots, f)
+        } else {
+            self.scan_all::<true>(leaves, candidates, point, h, false, |a, b| a - b, slots, f)
+        }
+        true
     }
 
     /// [`Octree::for_each_symmetric_candidate`], answered from `shared` when it covers the
@@ -739,7 +766,8 @@ mod tests {
     fn the_scan_of_shared_leaves_makes_the_calls_of_the_walk_on_every_path() {
         // Clustered points, open and periodic along x and z; groups of 16 consecutive slots,
         // each point queried with its radius: the scan of the group's leaves calls back with the
-        // walk's accepted neighbours, bit for bit and in order; the scalar and the AVX-512 slot
+        // walk's accepted neighbours, bit for bit and in order (gathers, and symmetric queries
+        // without r = 0); the scalar and the AVX-512 slot
         // selections (where the CPU has it) keep the same slots; and after a refit to moved
         // positions and after removing particles the columns follow (the same checks pass).
         use rand::{Rng, SeedableRng};
@@ -785,6 +813,7 @@ mod tests {
                 }
                 let point_of: Vec<DVec3> = tree.order().iter().map(|&i| positions[i as usize]).collect();
                 let radius_of: Vec<f64> = tree.order().iter().map(|&i| radii[i as usize]).collect();
+                tree.set_smoothing_lengths(&radii[..positions.len()]);
                 let (mut shared, mut slots) = (SharedCandidates::new(), Vec::new());
                 let mut scanned = 0;
                 for (points, group_radii) in point_of.chunks(16).zip(radius_of.chunks(16)) {
@@ -810,7 +839,7 @@ mod tests {
                         if !domain.is_periodic() && std::arch::is_x86_feature_detected!("avx512f") {
                             let mut scalar = vec![0; shared.candidates + 16];
                             let mut vector = vec![0; shared.candidates + 16];
-                            let n = tree.keep_within_scalar(
+                            let n = tree.keep_within_scalar::<false>(
                                 &shared.leaves,
                                 point,
                                 radius * radius,
@@ -818,12 +847,29 @@ mod tests {
                                 &mut scalar,
                             );
                             // SAFETY: the CPU has AVX-512F (checked above); room for 16 past the candidates.
-                            let m =
-                                unsafe { tree.keep_within_avx512(&shared.leaves, point, radius * radius, &mut vector) };
+                            let m = unsafe {
+                                tree.keep_within_avx512::<false>(&shared.leaves, point, radius * radius, &mut vector)
+                            };
                             assert_eq!(scalar[..n], vector[..m], "stage {stage}");
                             scanned += 1;
                         }
                     }
+                    // Symmetric queries: the walk's accepted pairs at r > 0.
+                    tree.collect_shared_symmetric(&domain, lower, upper, reach, &mut shared);
+                    for (&point, &h) in points.iter().zip(group_radii) {
+                        let walk: Vec<_> = accepted(calls(|f| tree.for_each_symmetric_candidate(&domain, point, h, f)))
+                            .into_iter()
+                            .filter(|c| c.2 != 0)
+                            .collect();
+                        let mut scan = Vec::new();
+                        let covered =
+                            tree.for_each_symmetric_shared_scan(&shared, &domain, point, h, &mut slots, |j, dx, r2| {
+                                scan.push((j, dx.to_array().map(f64::to_bits), r2.to_bits()))
+                            });
+                        assert!(covered);
+                        assert_eq!(walk, scan, "symmetric, stage {stage}");
+                    }
+                    tree.collect_shared_gather(&domain, lower, upper, reach, &mut shared);
                     // A radius beyond the reach is not covered and calls nothing.
                     let mut called = false;
                     assert!(!tree.for_each_within_shared_scan(
