@@ -136,11 +136,14 @@ fn a_half_evaluation_does_half_the_work() {
         eprintln!("{}: full {f}, half {h}", counter.name());
         assert!((0.4..0.6).contains(&(h / f)), "{}: half {h} vs full {f}", counter.name());
     }
-    // Neighbour searches count tree walks: one per group of nearby targets (shared walks), and
-    // every group keeps a target when every other particle is one, so they do not halve; they
-    // must not grow.
+    // Neighbour searches count tree walks: one per group of nearby targets (shared walks) in
+    // the density loop and in the force loop (per cell when every particle is a target), and
+    // every group keeps a target when every other particle is one, so they do not halve. Every
+    // other particle spreads a group of 16 targets over twice the space, so the rule that ends a
+    // group where its box outgrows its reach cuts a few more groups (190 against 184 here);
+    // walks per target would far exceed the bound.
     let (f, h) = (work_full.get(NeighbourSearches), work_half.get(NeighbourSearches));
-    assert!(h > 0 && h <= f, "neighbour searches: half {h} vs full {f}");
+    assert!(h > 0 && (h as f64) <= 1.1 * f as f64, "neighbour searches: half {h} vs full {f}");
 }
 
 #[test]
