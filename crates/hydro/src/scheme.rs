@@ -554,8 +554,12 @@ struct DensityOutput {
 /// keeps particles in Morton order, so these are neighbours in space) walk the internal nodes
 /// once and each tests the collected leaves (GADGET-4 and SWIFT walk per group as well). 16
 /// with the box rule of [`WalkGroups`] was the fastest of 8, 16, 32 and 64 on the Evrard run.
-/// The density loop keeps a walk per target: there the shared walk measured neutral to 7 %
-/// slower, the solve's time being in its per-neighbour work (README, hot loops).
+/// The density loop groups its targets the same way since its gathers scan the group's
+/// leaves with vector instructions (`Octree::for_each_within_shared_scan`); before that, with
+/// each target testing the collected leaves one by one, the shared walk measured neutral to
+/// 7 % slower there (README, hot loops). On the SPH loops' benchmark at 10⁵ the box rule ends
+/// most groups before 16 (8.5 targets per group on average), and 8 or 32 measured the same
+/// within its noise (69–79 ms).
 const SHARED_WALK_GROUP: usize = 16;
 
 /// The targets cut into groups for shared walks, each with its first target's position in the
