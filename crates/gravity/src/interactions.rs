@@ -80,7 +80,7 @@ impl NodeList {
     }
 
     /// Appends a node: its centre of mass, mass and traceless quadrupole (xx, yy, zz, xy, xz, yz).
-    #[inline]
+    #[inline(always)]
     pub fn push(&mut self, centre_of_mass: DVec3, mass: f64, quadrupole: &[f64; 6]) {
         self.monopoles.push(centre_of_mass, mass);
         for (list, &q) in self.quadrupole.iter_mut().zip(quadrupole) {
