@@ -50,6 +50,14 @@ pub struct CachedNeighbour {
     pub mass: f64,
 }
 
+impl CachedNeighbour {
+    /// The entry for neighbour `j` at separation `dx` with `|dx|² = r2`.
+    #[inline(always)]
+    fn new(j: usize, dx: DVec3, r2: f64, masses: &[f64]) -> Self {
+        Self { index: j as u32, separation: dx, distance2: r2, distance: r2.sqrt(), mass: masses[j] }
+    }
+}
+
 /// Result of the solve for one particle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DensitySolution {
@@ -116,13 +124,7 @@ fn gather(
     let SolveScratch { cache, shared, slots } = scratch;
     cache.clear();
     let covered = tree.for_each_within_shared_scan(shared, domain, point, radius, slots, |j, dx, r2| {
-        cache.push(CachedNeighbour {
-            index: j as u32,
-            separation: dx,
-            distance2: r2,
-            distance: r2.sqrt(),
-            mass: masses[j],
-        });
+        cache.push(CachedNeighbour::new(j, dx, r2, masses))
     });
     if covered {
         return false;
@@ -130,13 +132,7 @@ fn gather(
     // Branch-free compaction: every candidate is written, and the length then stays advanced
     // only for those inside the radius (the entries are `Copy`, so `truncate` drops nothing).
     tree.for_each_candidate_within(domain, point, radius, |j, dx, r2, inside| {
-        cache.push(CachedNeighbour {
-            index: j as u32,
-            separation: dx,
-            distance2: r2,
-            distance: r2.sqrt(),
-            mass: masses[j],
-        });
+        cache.push(CachedNeighbour::new(j, dx, r2, masses));
         cache.truncate(cache.len() - usize::from(!inside));
     });
     true

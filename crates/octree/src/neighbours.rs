@@ -162,14 +162,39 @@ impl Octree {
         slots: &mut Vec<u32>,
         f: impl FnMut(usize, DVec3, f64),
     ) -> bool {
-        if !shared.covers(NeighbourMode::Gather, point, radius) {
+        self.shared_scan::<false>(shared, domain, point, radius, slots, f)
+    }
+
+    /// The shared scans' common part: false when `shared` does not cover the query (of the
+    /// mode `SYMMETRIC` says), else the scan with the separation of `domain`.
+    #[inline(always)]
+    fn shared_scan<const SYMMETRIC: bool>(
+        &self,
+        shared: &SharedCandidates,
+        domain: &Domain,
+        point: DVec3,
+        radius: f64,
+        slots: &mut Vec<u32>,
+        f: impl FnMut(usize, DVec3, f64),
+    ) -> bool {
+        let mode = if SYMMETRIC { NeighbourMode::Symmetric } else { NeighbourMode::Gather };
+        if !shared.covers(mode, point, radius) {
             return false;
         }
         let (leaves, candidates) = (&shared.leaves, shared.candidates);
         if domain.is_periodic() {
-            self.scan_all::<false>(leaves, candidates, point, radius, true, |a, b| domain.separation(a, b), slots, f)
+            self.scan_all::<SYMMETRIC>(
+                leaves,
+                candidates,
+                point,
+                radius,
+                true,
+                |a, b| domain.separation(a, b),
+                slots,
+                f,
+            )
         } else {
-            self.scan_all::<false>(leaves, candidates, point, radius, false, |a, b| a - b, slots, f)
+            self.scan_all::<SYMMETRIC>(leaves, candidates, point, radius, false, |a, b| a - b, slots, f)
         }
         true
     }
@@ -392,16 +417,7 @@ impl Octree {
         slots: &mut Vec<u32>,
         f: impl FnMut(usize, DVec3, f64),
     ) -> bool {
-        if !shared.covers(NeighbourMode::Symmetric, point, smoothing_length) {
-            return false;
-        }
-        let (leaves, candidates, h) = (&shared.leaves, shared.candidates, smoothing_length);
-        if domain.is_periodic() {
-            self.scan_all::<true>(leaves, candidates, point, h, true, |a, b| domain.separation(a, b), slots, f)
-        } else {
-            self.scan_all::<true>(leaves, candidates, point, h, false, |a, b| a - b, slots, f)
-        }
-        true
+        self.shared_scan::<true>(shared, domain, point, smoothing_length, slots, f)
     }
 
     /// [`Octree::for_each_symmetric_candidate`], answered from `shared` when it covers the
