@@ -655,17 +655,9 @@ impl<K: Kernel, F: PairForce> Sph<K, F> {
                             let rho = sol.density;
                             // Pairwise velocity derivatives (Price 2012 eqs. 79 and 101):
                             // ∇·v_i = −(1/Ω_i ρ_i) Σ m_j v_ij·∇W_ij,  ∇×v_i = (1/Ω_i ρ_i) Σ m_j v_ij×∇W_ij.
-                            let mut div = 0.0;
-                            let mut curl = DVec3::ZERO;
+                            let (div, curl) =
+                                density::velocity_derivatives(&kernel, cache, h, input.velocities[i], input.velocities);
                             let h2 = h * h;
-                            let inv_h = 1.0 / h;
-                            for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
-                                let grad =
-                                    kernel.gradient_factor_inv(nb.distance, 1.0 / nb.distance, inv_h) * nb.separation;
-                                let v_ij = input.velocities[i] - input.velocities[nb.index as usize];
-                                div -= nb.mass * v_ij.dot(grad);
-                                curl += nb.mass * v_ij.cross(grad);
-                            }
                             // f_i = [1 + (h/dρ) ∂ρ/∂h]⁻¹ (Springel & Hernquist 2002 eq. 8; d = 3). The
                             // grad-h term exists because h follows ρ; where it does not, f = 1, as
                             // GADGET-4's density loop sets it: when h is held at the cap, and when the

@@ -2,7 +2,9 @@
 //!
 //! Owns the SPH smoothing kernels and nothing else: no particles, no vectors, no neighbour
 //! search. Every function is a scalar function of the separation `r` and the smoothing length
-//! `h`, so this crate depends on nothing and can be tested in isolation.
+//! `h` (one, [`Kernel::shape_and_derivative_avx512`], takes eight of them in a vector register
+//! for the AVX-512 loops, with the scalar bits), so this crate depends on nothing and can be
+//! tested in isolation.
 //!
 //! ## The one convention: `h` is the kernel support radius
 //!
@@ -65,6 +67,28 @@ pub trait Kernel: Copy + Send + Sync + 'static {
     #[inline(always)]
     fn shape_derivative_selected(&self, q: f64) -> f64 {
         self.shape_and_derivative_selected(q).1
+    }
+    /// [`Kernel::shape_and_derivative_selected`] in the eight lanes of `q` at once, for the
+    /// AVX-512 loops: bit for bit the scalar values, lane by lane. The default goes through the
+    /// scalar function one lane at a time; kernels with a few cheap pieces override it with the
+    /// same operations in the same order on whole registers.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F: callers are compiled for it and check it at run time.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn shape_and_derivative_avx512(
+        &self,
+        q: std::arch::x86_64::__m512d,
+    ) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+        use std::arch::x86_64::*;
+        let mut lanes = [0.0; 8];
+        _mm512_storeu_pd(lanes.as_mut_ptr(), q);
+        let (mut w, mut dw) = ([0.0; 8], [0.0; 8]);
+        for l in 0..8 {
+            (w[l], dw[l]) = self.shape_and_derivative_selected(lanes[l]);
+        }
+        (_mm512_loadu_pd(w.as_ptr()), _mm512_loadu_pd(dw.as_ptr()))
     }
     /// The neighbour number `N_ngb = (4π/3) h³ n` the kernel is designed for.
     fn default_neighbours(&self) -> f64;
@@ -205,6 +229,14 @@ impl<K: Kernel> Kernel for InDimensions<K> {
     fn shape_and_derivative_selected(&self, q: f64) -> (f64, f64) {
         self.kernel.shape_and_derivative_selected(q)
     }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn shape_and_derivative_avx512(
+        &self,
+        q: std::arch::x86_64::__m512d,
+    ) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+        self.kernel.shape_and_derivative_avx512(q)
+    }
     fn default_neighbours(&self) -> f64 {
         equivalent_neighbours(self.kernel.default_neighbours(), self.dimensions)
     }
@@ -260,6 +292,29 @@ impl Kernel for CubicSpline {
         } else {
             (outer_w, outer_dw)
         }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn shape_and_derivative_avx512(
+        &self,
+        q: std::arch::x86_64::__m512d,
+    ) -> (std::arch::x86_64::__m512d, std::arch::x86_64::__m512d) {
+        // `shape_and_derivative_selected`'s operations in its order (Rust evaluates
+        // `1 − 6q² + 6q³` as `(1 − (6q)q) + ((6q)q)q`), so every lane has the scalar bits.
+        use std::arch::x86_64::*;
+        let one = _mm512_set1_pd(1.0);
+        let t = _mm512_sub_pd(one, q);
+        let six_q2 = _mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(6.0), q), q);
+        let inner_w = _mm512_add_pd(_mm512_sub_pd(one, six_q2), _mm512_mul_pd(six_q2, q));
+        let inner_dw = _mm512_mul_pd(q, _mm512_add_pd(_mm512_set1_pd(-12.0), _mm512_mul_pd(_mm512_set1_pd(18.0), q)));
+        let outer_w = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(2.0), t), t), t);
+        let outer_dw = _mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(-6.0), t), t);
+        let support = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(q, one);
+        let inner = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(q, _mm512_set1_pd(0.5));
+        (
+            _mm512_mask_blend_pd(inner, _mm512_maskz_mov_pd(support, outer_w), inner_w),
+            _mm512_mask_blend_pd(inner, _mm512_maskz_mov_pd(support, outer_dw), inner_dw),
+        )
     }
     fn default_neighbours(&self) -> f64 {
         64.0
@@ -567,6 +622,49 @@ mod tests {
                 }
             });
         }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_eight_lane_shape_is_the_selected_one_bit_for_bit() {
+        // The same grid (and the padding lanes' q = ∞) eight at a time, for every kernel in one
+        // and three dimensions; fails if an override reorders an operation. Skipped where the
+        // CPU has no AVX-512 (the loops then never call it).
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("no AVX-512F: nothing to check");
+            return;
+        }
+        let mut qs: Vec<f64> = (0..=3000).map(|i| i as f64 / 2000.0).collect();
+        for b in [1.0_f64 / 3.0, 0.5, 2.0 / 3.0, 1.0] {
+            qs.extend([b, f64::from_bits(b.to_bits() - 1), f64::from_bits(b.to_bits() + 1)]);
+        }
+        qs.extend([f64::INFINITY; 9]);
+        #[target_feature(enable = "avx512f")]
+        unsafe fn check<K: Kernel>(k: &K, qs: &[f64]) -> usize {
+            use std::arch::x86_64::*;
+            let mut checked = 0;
+            for lanes in qs.chunks_exact(8) {
+                let (w, dw) = k.shape_and_derivative_avx512(_mm512_loadu_pd(lanes.as_ptr()));
+                let (mut ws, mut dws) = ([0.0; 8], [0.0; 8]);
+                _mm512_storeu_pd(ws.as_mut_ptr(), w);
+                _mm512_storeu_pd(dws.as_mut_ptr(), dw);
+                for l in 0..8 {
+                    let (sw, sdw) = k.shape_and_derivative_selected(lanes[l]);
+                    assert_eq!(ws[l].to_bits(), sw.to_bits(), "{} w({})", k.name(), lanes[l]);
+                    assert_eq!(dws[l].to_bits(), sdw.to_bits(), "{} dw({})", k.name(), lanes[l]);
+                    checked += 1;
+                }
+            }
+            checked
+        }
+        let mut checked = 0;
+        for kind in KernelKind::ALL {
+            with_kernel!(kind, |k| {
+                // SAFETY: the CPU has AVX-512F (checked above).
+                checked += unsafe { check(&k, &qs) + check(&InDimensions::new(k, 1), &qs) };
+            });
+        }
+        assert!(checked >= 2 * KernelKind::ALL.len() * 3000);
     }
 
     #[test]
