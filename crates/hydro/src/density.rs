@@ -400,11 +400,18 @@ fn velocity_derivatives_scalar<K: Kernel>(
     let (mut div, mut curl) = (0.0, DVec3::ZERO);
     let h2 = h * h;
     let inv_h = 1.0 / h;
-    for nb in cache.iter().filter(|nb| nb.distance2 < h2 && nb.distance2 > 0.0) {
-        let grad = kernel.gradient_factor_inv(nb.distance, 1.0 / nb.distance, inv_h) * nb.separation;
-        let v_ij = v_i - velocities[nb.index as usize];
-        div -= nb.mass * v_ij.dot(grad);
-        curl += nb.mass * v_ij.cross(grad);
+    for chunk in cache.chunks() {
+        for l in 0..CHUNK {
+            let r2 = chunk.distance2[l];
+            if r2 < h2 && r2 > 0.0 {
+                let r = chunk.distance[l];
+                let separation = DVec3::new(chunk.dx[l], chunk.dy[l], chunk.dz[l]);
+                let grad = kernel.gradient_factor_inv(r, 1.0 / r, inv_h) * separation;
+                let v_ij = v_i - velocities[chunk.index[l] as usize];
+                div -= chunk.mass[l] * v_ij.dot(grad);
+                curl += chunk.mass[l] * v_ij.cross(grad);
+            }
+        }
     }
     (div, curl)
 }
