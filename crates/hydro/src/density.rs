@@ -54,10 +54,10 @@ pub struct CachedNeighbour {
 /// Neighbours per [`NeighbourChunk`]: eight f64 fill one AVX-512 register.
 pub const CHUNK: usize = 8;
 
-/// Eight consecutive neighbours of the cache, each quantity in a column of its own, so that a
-/// loop over the chunk's lanes reads every quantity contiguously and the compiler gives it whole
-/// vector registers (the entry of the scalar loops, [`CachedNeighbour`], is 56 bytes apart from
-/// the next). Lanes past the cache's length are padding: `|r_ij|² = |r_ij| = ∞` (beyond every
+/// Eight consecutive neighbours of the cache, each quantity in a column of its own, so that the
+/// AVX-512 loops load a quantity of eight neighbours with one instruction (an array of
+/// [`CachedNeighbour`] records puts them 56 bytes apart; the compiler did not vectorise the
+/// lane loops over these columns by itself, so the vector loops are written out). Lanes past the cache's length are padding: `|r_ij|² = |r_ij| = ∞` (beyond every
 /// `h`, so every sum selects zero for them), zero mass and separation, and index 0.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(64))]
