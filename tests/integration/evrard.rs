@@ -88,6 +88,29 @@ fn evrard_1472_energy_curves_match_the_stored_reference() {
     assert!(dev.iter().all(|&d| d < REGRESSION_TOLERANCE), "energies left the stored curve: {dev:?}");
 }
 
+/// Mixed-precision gravity (each interaction in f32, `gravity.precision = "mixed"`) keeps the
+/// f64 run's bars on the same scene: its energies stay within the stored curve's tolerance,
+/// its energy error within 10 % (or 1e-5) of the f64 run's, and it is bit-identical on 1 and
+/// 2 threads. Its energies must differ from the f64 run's, or f32 is not in use.
+#[test]
+fn mixed_precision_gravity_keeps_the_energy_bars() {
+    let mixed = |s: &mut Scene| s.gravity.as_mut().unwrap().precision = treesph::gravity::Precision::Mixed;
+    let rows = run_1472(REGRESSION_END, mixed);
+    let double = run_1472(REGRESSION_END, |_| {});
+    let dev = deviation_from_stored(&rows);
+    let energy_error =
+        |rows: &[[f64; 5]]| rows.iter().map(|r| ((r[4] - rows[0][4]) / rows[0][4]).abs()).fold(0.0, f64::max);
+    let (e_mixed, e_double) = (energy_error(&rows), energy_error(&double));
+    eprintln!("mixed precision: deviation from stored curve {dev:?}, max |dE/E0| {e_mixed:.3e} (f64 {e_double:.3e})");
+    assert!(dev.iter().all(|&d| d < REGRESSION_TOLERANCE), "energies left the stored curve: {dev:?}");
+    assert!(e_mixed <= (1.1 * e_double).max(e_double + 1e-5), "max |dE/E0| {e_mixed:e} against f64's {e_double:e}");
+    assert_ne!(rows, double, "mixed precision gave the f64 energies");
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| run_1472(0.1, mixed))
+    };
+    assert_eq!(run(1), run(2));
+}
+
 #[test]
 fn regression_check_fails_without_viscosity_or_with_other_softening() {
     // The regression test must be able to fail: switching viscosity off or changing the

@@ -2,7 +2,7 @@
 
 use treesph::analysis::errors::{relative_force_errors, ErrorPercentiles};
 use treesph::core::DVec3;
-use treesph::gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, TreeGravity};
+use treesph::gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, Precision, TreeGravity};
 use treesph::ics::{plummer_sphere, InitialConditions};
 use treesph::octree::{Octree, TreeConfig};
 use treesph::problems::evrard::evrard_random;
@@ -85,6 +85,72 @@ fn tree_gravity_matches_direct_summation_on_evrard_initial_conditions() {
     let ic = evrard_random(12_000, 5);
     check_table(&table(&ic, 0.01), "Evrard N=12000");
     check_relative(&ic, 0.01, "Evrard N=12000");
+}
+
+/// Mixed precision (each interaction in f32) against the f64 walk on the same tree, both
+/// against direct summation: the f32 round-off (relative ~1e-6 per force) is two to three
+/// orders below the tree's truncation error, so the errors' percentiles may move by at most
+/// 1 % and must stay under the same bars as f64's (`check_table`, `check_relative`). The
+/// forces themselves must differ (else f32 is not in use) by at most 1e-5 relative at the 99th
+/// percentile, and the potentials likewise.
+fn check_mixed(ic: &InitialConditions, label: &str) {
+    let softening = 0.01;
+    let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
+    let first = tree_accelerations(ic, &geometric(0.5, MultipoleOrder::Quadrupole, softening), None);
+    let relative = GravityParams { opening: Opening::relative(0.005, 0.5), softening, ..Default::default() };
+    let bars = [
+        (geometric(0.5, MultipoleOrder::Quadrupole, softening), 1e-3, 4e-3),
+        (geometric(0.7, MultipoleOrder::Quadrupole, softening), 1.0, 1.5e-2),
+        (geometric(0.5, MultipoleOrder::Monopole, softening), 1.0, 1.0),
+        (relative, 1.0, 4e-3),
+    ];
+    for (double, p50_bar, p99_bar) in bars {
+        let mixed = GravityParams { precision: Precision::Mixed, ..double };
+        let tree =
+            Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: 4, multipoles: true }).unwrap();
+        let evaluate = |params: &GravityParams| {
+            let mut acc = vec![DVec3::ZERO; ic.len()];
+            let mut pot = vec![0.0; ic.len()];
+            let previous = matches!(params.opening, Opening::Relative { .. }).then_some(&first[..]);
+            tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
+            (acc, pot)
+        };
+        let ((acc_double, pot_double), (acc_mixed, pot_mixed)) = (evaluate(&double), evaluate(&mixed));
+        let (e_double, e_mixed) =
+            (relative_force_errors(&acc_double, &exact), relative_force_errors(&acc_mixed, &exact));
+        let rounding = relative_force_errors(&acc_mixed, &acc_double);
+        let potential = pot_mixed.iter().zip(&pot_double).map(|(m, d)| (m - d).abs() / d.abs()).fold(0.0, f64::max);
+        eprintln!(
+            "{label} {:?} {:?}: f64 p50 {:.3e} p99 {:.3e}; mixed p50 {:.3e} p99 {:.3e}; mixed vs f64 p99 {:.1e} max {:.1e}, potential max {:.1e}",
+            double.opening, double.order, e_double.p50, e_double.p99, e_mixed.p50, e_mixed.p99, rounding.p99, rounding.max, potential
+        );
+        assert!(rounding.max > 0.0, "{label}: mixed precision gave the f64 forces: is f32 in use?");
+        assert!(
+            rounding.p99 < 1e-5 && potential < 1e-5,
+            "{label}: f32 round-off {rounding:?}, potential {potential:e}"
+        );
+        assert!(
+            e_mixed.p50 <= 1.01 * e_double.p50 && e_mixed.p99 <= 1.01 * e_double.p99,
+            "{label}: {e_mixed:?} against {e_double:?}"
+        );
+        assert!(e_mixed.p50 < p50_bar && e_mixed.p99 < p99_bar, "{label}: mixed errors {e_mixed:?} above the f64 bars");
+    }
+}
+
+#[test]
+fn mixed_precision_keeps_the_tree_error_bars_on_plummer_and_evrard_spheres() {
+    check_mixed(&plummer_sphere(12_000, 1.0, 1.0, 11), "Plummer N=12000");
+    check_mixed(&evrard_random(12_000, 5), "Evrard N=12000");
+}
+
+#[test]
+fn mixed_precision_is_refused_where_it_does_not_apply() {
+    let mixed = GravityParams { precision: Precision::Mixed, softening: 0.01, ..Default::default() };
+    assert!(mixed.validate().is_ok());
+    let adaptive = GravityParams { adaptive_softening: true, ..mixed };
+    assert!(adaptive.validate().unwrap_err().to_string().contains("precision"));
+    let direct = GravityParams { solver: treesph::gravity::SolverKind::Direct, ..mixed };
+    assert!(direct.validate().unwrap_err().to_string().contains("precision"));
 }
 
 #[test]

@@ -151,7 +151,7 @@ fn bench_neighbours(c: &mut Criterion) {
 /// The interaction sums alone, on lists that stay in cache (one target against 4,096 entries):
 /// the hot loop's cost per entry without the walk, for the README's table of hot loops.
 fn bench_interaction_lists(c: &mut Criterion) {
-    use treesph_gravity::interactions::{evaluate, NodeList, ParticleList, SimdLevel};
+    use treesph_gravity::interactions::{evaluate, evaluate_mixed, MixedLists, NodeList, ParticleList, SimdLevel};
     let mut group = c.benchmark_group("interaction_lists");
     group.sample_size(20).measurement_time(Duration::from_secs(3));
     let n = 4096;
@@ -178,6 +178,18 @@ fn bench_interaction_lists(c: &mut Criterion) {
             b.iter(|| evaluate(level, point, None, 1e-3, &empty_particles, &nodes, true))
         });
     }
+    // The same sums in mixed precision (lists rounded to f32 once, as a group walk does).
+    let (mut mixed_particles, mut mixed_nodes) = (MixedLists::default(), MixedLists::default());
+    mixed_particles.set(&particles, &empty_nodes, DVec3::ZERO, 4.0, 1.0);
+    mixed_nodes.set(&empty_particles, &nodes, DVec3::ZERO, 4.0, 1.0);
+    let level = SimdLevel::detected();
+    let unused = || unreachable!("finite sums");
+    group.bench_function(BenchmarkId::new(format!("particles_mixed_{level:?}"), n), |b| {
+        b.iter(|| evaluate_mixed(level, point, None, 1e-3, &mixed_particles, true, unused))
+    });
+    group.bench_function(BenchmarkId::new(format!("quadrupole_nodes_mixed_{level:?}"), n), |b| {
+        b.iter(|| evaluate_mixed(level, point, None, 1e-3, &mixed_nodes, true, unused))
+    });
     group.finish();
 }
 

@@ -1,7 +1,7 @@
 //! Barnes–Hut tree gravity (Barnes & Hut 1986) with monopole or quadrupole nodes, the
 //! geometric and the GADGET relative opening criteria, and GADGET-2 spline softening.
 
-use crate::interactions::{evaluate, evaluate_adaptive, NodeList, ParticleList, SimdLevel};
+use crate::interactions::{evaluate, evaluate_adaptive, evaluate_mixed, MixedLists, NodeList, ParticleList, SimdLevel};
 use crate::softening::SPLINE_SOFTENING_FACTOR;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -21,6 +21,20 @@ pub enum MultipoleOrder {
     /// Monopole plus traceless quadrupole (the dipole vanishes about the centre of mass).
     #[default]
     Quadrupole,
+}
+
+/// Floating-point precision of the tree walks' interaction sums.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Precision {
+    /// Every interaction in f64.
+    #[default]
+    Double,
+    /// The walk, positions and final sums in f64, each interaction and the lanes' partial sums
+    /// in f32 (SWIFT's choice), about twice as many per instruction
+    /// ([`crate::interactions::evaluate_mixed`]); its round-off stays far below the tree's
+    /// truncation error. Fixed softening only.
+    Mixed,
 }
 
 /// Which self-gravity solver.
@@ -161,6 +175,9 @@ pub struct GravityParams {
     /// particles. Needs the grad-h SPH scheme.
     #[serde(default)]
     pub adaptive_softening: bool,
+    /// Precision of the interaction sums (Barnes–Hut only): `double` or `mixed`.
+    #[serde(default)]
+    pub precision: Precision,
 }
 
 impl Default for GravityParams {
@@ -175,6 +192,7 @@ impl Default for GravityParams {
             group_size: default_group_size(),
             timestep_eta: default_eta(),
             adaptive_softening: false,
+            precision: Precision::Double,
         }
     }
 }
@@ -202,6 +220,18 @@ impl GravityParams {
         positive("timestep_eta", self.timestep_eta)?;
         if self.solver == SolverKind::Direct && self.opening != Opening::default() {
             return Err(FieldError::new("opening", "direct summation opens nothing: remove the opening block"));
+        }
+        if self.precision == Precision::Mixed && self.solver == SolverKind::Direct {
+            return Err(FieldError::new(
+                "precision",
+                "mixed precision is a tree-walk option: direct summation is the f64 reference",
+            ));
+        }
+        if self.precision == Precision::Mixed && self.adaptive_softening {
+            return Err(FieldError::new(
+                "precision",
+                "mixed precision needs fixed softening (adaptive softening sums in f64)",
+            ));
         }
         Ok(())
     }
@@ -256,6 +286,9 @@ pub(crate) struct GroupWalk<'a> {
     /// length ([`Octree::set_smoothing_lengths`]), and nodes are opened within the larger of
     /// the group's and the node's largest support.
     pub(crate) adaptive: bool,
+    /// Mixed precision: the units of the f32 lists (the root cube's edge and the total mass),
+    /// else `None`.
+    pub(crate) mixed_units: Option<(f64, f64)>,
 }
 
 /// Per-thread scratch lists of a group walk (reused, so the walks allocate nothing once warm).
@@ -265,6 +298,8 @@ pub(crate) struct Scratch {
     pub(crate) nodes: NodeList,
     /// The particle list's supports (adaptive softening only).
     pub(crate) supports: Vec<f64>,
+    /// The lists in f32 (mixed precision only).
+    pub(crate) mixed: MixedLists,
 }
 
 impl Scratch {
@@ -276,7 +311,47 @@ impl Scratch {
     }
 }
 
-impl GroupWalk<'_> {
+impl<'a> GroupWalk<'a> {
+    /// The walk for `tree` with `params` on the widest instruction set of this CPU.
+    pub(crate) fn new(tree: &'a Octree, params: &'a GravityParams) -> Self {
+        let mixed_units = (params.precision == Precision::Mixed).then(|| {
+            let root = tree.moments().first().copied().unwrap_or_default();
+            (root.cube_side, root.mass)
+        });
+        GroupWalk { tree, params, level: SimdLevel::detected(), adaptive: params.adaptive_softening, mixed_units }
+    }
+
+    /// Readies the collected lists for evaluation: in mixed precision, rounds them to f32
+    /// about the group's box centre `origin`.
+    #[inline]
+    pub(crate) fn prepare(&self, origin: DVec3, scratch: &mut Scratch) {
+        if let Some((length, mass)) = self.mixed_units {
+            scratch.mixed.set(&scratch.particles, &scratch.nodes, origin, length, mass);
+        }
+    }
+
+    /// One target's acceleration and potential (without G) from the prepared lists: `skip` is
+    /// its index in the particle list (if it is there), `support` its spline support.
+    #[inline]
+    pub(crate) fn evaluate_target(
+        &self,
+        point: DVec3,
+        skip: Option<usize>,
+        support: f64,
+        scratch: &Scratch,
+    ) -> (DVec3, f64) {
+        let quadrupole = self.params.order == MultipoleOrder::Quadrupole;
+        let (particles, nodes) = (&scratch.particles, &scratch.nodes);
+        if self.adaptive {
+            evaluate_adaptive(self.level, point, skip, support, particles, &scratch.supports, nodes, quadrupole)
+        } else if self.mixed_units.is_some() {
+            let double = || evaluate(self.level, point, skip, support, particles, nodes, quadrupole);
+            evaluate_mixed(self.level, point, skip, support, &scratch.mixed, quadrupole, double)
+        } else {
+            evaluate(self.level, point, skip, support, particles, nodes, quadrupole)
+        }
+    }
+
     /// Builds group `group`'s lists; returns the index in the particle list at which the
     /// group's own particles start.
     #[inline(always)]
@@ -450,9 +525,8 @@ impl TreeGravity for Octree {
             !adaptive || self.slot_smoothing_lengths().len() == self.len(),
             "adaptive softening needs the supports set on the tree"
         );
-        let walk = GroupWalk { tree: self, params, level: SimdLevel::detected(), adaptive };
+        let walk = GroupWalk::new(self, params);
         let support = SPLINE_SOFTENING_FACTOR * params.softening;
-        let quadrupole = params.order == MultipoleOrder::Quadrupole;
         // Results in slot order, one contiguous range per group.
         let mut results: Vec<TargetResult> = vec![(DVec3::ZERO, 0.0, 0u64); self.len()];
         let mut ranges: Vec<(u32, &mut [TargetResult])> = Vec::new();
@@ -480,33 +554,14 @@ impl TreeGravity for Octree {
                 || walk.collect(group as usize, a_old, scratch),
             );
             let interactions = (scratch.particles.len() - 1 + scratch.nodes.len()) as u64;
+            walk.prepare(node.box_centre, scratch);
             for (k, s) in slots.enumerate() {
                 if !targeted(s) {
                     continue;
                 }
                 let point = self.slot_positions()[s];
-                let (a, p) = if adaptive {
-                    evaluate_adaptive(
-                        walk.level,
-                        point,
-                        Some(own_start + k),
-                        self.slot_smoothing_lengths()[s],
-                        &scratch.particles,
-                        &scratch.supports,
-                        &scratch.nodes,
-                        quadrupole,
-                    )
-                } else {
-                    evaluate(
-                        walk.level,
-                        point,
-                        Some(own_start + k),
-                        support,
-                        &scratch.particles,
-                        &scratch.nodes,
-                        quadrupole,
-                    )
-                };
+                let target_support = if adaptive { self.slot_smoothing_lengths()[s] } else { support };
+                let (a, p) = walk.evaluate_target(point, Some(own_start + k), target_support, scratch);
                 out[k] = (a, p, interactions);
             }
         });

@@ -20,8 +20,7 @@
 //! 9 f64 per exported group and owner (10 with adaptive softening), 1 per placeholder it opens
 //! and 3 per target out (4 with adaptive softening), and 5 per target back ([`treesph_core::comm::Communicator::bytes_sent`] measures it).
 
-use crate::barnes_hut::{target_slots, GravityParams, GroupWalk, MultipoleOrder, Scratch};
-use crate::interactions::{evaluate, evaluate_adaptive, SimdLevel};
+use crate::barnes_hut::{target_slots, GravityParams, GroupWalk, Scratch};
 use crate::softening::SPLINE_SOFTENING_FACTOR;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -67,30 +66,12 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
         !adaptive || tree.slot_smoothing_lengths().len() == tree.len(),
         "adaptive softening needs the supports set on the tree"
     );
-    let walk = GroupWalk { tree, params, level: SimdLevel::detected(), adaptive };
+    let walk = GroupWalk::new(tree, params);
     let support = SPLINE_SOFTENING_FACTOR * params.softening;
-    let quadrupole = params.order == MultipoleOrder::Quadrupole;
     // A target's own support: its smoothing length with adaptive softening, else the fixed one.
     let support_of = |s: usize| if adaptive { tree.slot_smoothing_lengths()[s] } else { support };
     // Each exported target: its position, and with adaptive softening its support.
     let per_target = if adaptive { 4 } else { 3 };
-    // Evaluates one target on the scratch lists (`skip`: its own index in the particle list).
-    let evaluate_at = |point: DVec3, skip: Option<usize>, target_support: f64, scratch: &Scratch| {
-        if adaptive {
-            evaluate_adaptive(
-                walk.level,
-                point,
-                skip,
-                target_support,
-                &scratch.particles,
-                &scratch.supports,
-                &scratch.nodes,
-                quadrupole,
-            )
-        } else {
-            evaluate(walk.level, point, skip, target_support, &scratch.particles, &scratch.nodes, quadrupole)
-        }
-    };
     let a_old = |s: usize| previous_acceleration.map_or(0.0, |a| a[order[s] as usize].length());
 
     // Local walks: each group's own interactions, and the placeholders it must export to.
@@ -134,6 +115,7 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
                 },
             );
             let interactions = (scratch.particles.len() - 1 + scratch.nodes.len()) as u64;
+            walk.prepare(node.box_centre, scratch);
             let results = slots
                 .enumerate()
                 .map(|(k, s)| {
@@ -141,7 +123,7 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
                         return (DVec3::ZERO, 0.0, 0);
                     }
                     let point = tree.slot_positions()[s];
-                    let (a, p) = evaluate_at(point, Some(own_start + k), support_of(s), scratch);
+                    let (a, p) = walk.evaluate_target(point, Some(own_start + k), support_of(s), scratch);
                     (a, p, interactions)
                 })
                 .collect();
@@ -240,12 +222,13 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
                         );
                     }
                     let interactions = (scratch.particles.len() + scratch.nodes.len()) as f64;
+                    walk.prepare(box_centre, scratch);
                     let mut answer = Vec::with_capacity(5 * targets);
                     for t in 0..targets {
                         let p = &record[start + leaves + per_target * t..];
                         let point = DVec3::new(p[0], p[1], p[2]);
                         let target_support = if adaptive { p[3] } else { support };
-                        let (a, phi) = evaluate_at(point, None, target_support, scratch);
+                        let (a, phi) = walk.evaluate_target(point, None, target_support, scratch);
                         answer.extend([a.x, a.y, a.z, phi, interactions]);
                     }
                     answer

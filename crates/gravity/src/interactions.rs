@@ -17,6 +17,17 @@
 //!
 //! `TREESPH_SIMD=reference|baseline|avx2|avx512` in the environment forces a path (for
 //! benchmarks); a path the CPU lacks falls back to the widest it has.
+//!
+//! ## Mixed precision
+//! [`evaluate_mixed`] sums the same interactions in f32 (sixteen lanes per AVX-512 register
+//! against eight f64), as SWIFT computes its gravity interactions: the walk, the lists' f64
+//! positions and the final sums stay in double precision, and each group's lists are rounded
+//! once to f32 relative to the group's centre ([`MixedLists`]), in units of the root cube and
+//! the total mass (powers of two, so the scaling is exact and f32's range holds every term of
+//! a tree at most 21 levels deep). The lanes' partial sums are widened to f64 before they are
+//! added. A target whose f32 sum is not finite is summed again in f64. Each f32 term carries
+//! a few f32 round-offs (ε = 6×10⁻⁸), far below the tree's truncation error (≳ 10⁻⁴ at the
+//! usual opening angles); the tests bound both.
 
 use crate::softening::{adaptive_interaction, softened_interaction};
 use glam::DVec3;
@@ -25,25 +36,22 @@ use std::sync::OnceLock;
 /// Entries per chunk of the evaluation loops (eight f64 fill one AVX-512 register).
 pub const LANES: usize = 8;
 
+/// Entries per chunk of the mixed-precision loops (sixteen f32 fill one AVX-512 register).
+pub const MIXED_LANES: usize = 16;
+
 /// Point masses in structure-of-arrays form: positions and masses (the sources seen one by
 /// one, and the monopole part of [`NodeList`]).
+/// In f32 ([`MixedLists`]) the positions are relative to the group's centre and both are in
+/// the mixed units.
 #[derive(Debug, Default, Clone)]
-pub struct ParticleList {
-    pub(crate) x: Vec<f64>,
-    pub(crate) y: Vec<f64>,
-    pub(crate) z: Vec<f64>,
-    pub(crate) mass: Vec<f64>,
+pub struct ParticleList<T = f64> {
+    pub(crate) x: Vec<T>,
+    pub(crate) y: Vec<T>,
+    pub(crate) z: Vec<T>,
+    pub(crate) mass: Vec<T>,
 }
 
 impl ParticleList {
-    /// Empties the list (keeping its capacity).
-    pub fn clear(&mut self) {
-        self.x.clear();
-        self.y.clear();
-        self.z.clear();
-        self.mass.clear();
-    }
-
     /// Appends a point mass.
     #[inline]
     pub fn push(&mut self, position: DVec3, mass: f64) {
@@ -51,6 +59,32 @@ impl ParticleList {
         self.y.push(position.y);
         self.z.push(position.z);
         self.mass.push(mass);
+    }
+}
+
+impl ParticleList<f32> {
+    /// `source` rounded to f32: positions relative to `origin` times `inverse_length`, masses
+    /// times `inverse_mass`.
+    fn set_scaled(&mut self, source: &ParticleList, origin: DVec3, inverse_length: f64, inverse_mass: f64) {
+        let scaled = |v: &[f64], o: f64, into: &mut Vec<f32>| {
+            into.clear();
+            into.extend(v.iter().map(|&x| ((x - o) * inverse_length) as f32));
+        };
+        scaled(&source.x, origin.x, &mut self.x);
+        scaled(&source.y, origin.y, &mut self.y);
+        scaled(&source.z, origin.z, &mut self.z);
+        self.mass.clear();
+        self.mass.extend(source.mass.iter().map(|&m| (m * inverse_mass) as f32));
+    }
+}
+
+impl<T> ParticleList<T> {
+    /// Empties the list (keeping its capacity).
+    pub fn clear(&mut self) {
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+        self.mass.clear();
     }
 
     /// Number of entries.
@@ -67,25 +101,16 @@ impl ParticleList {
 /// Nodes seen as multipoles: centres of mass with masses, and traceless quadrupoles (xx, yy,
 /// zz, xy, xz, yz; ignored by monopole walks).
 #[derive(Debug, Default, Clone)]
-pub struct NodeList {
-    pub(crate) monopoles: ParticleList,
-    pub(crate) quadrupole: [Vec<f64>; 6],
+pub struct NodeList<T = f64> {
+    pub(crate) monopoles: ParticleList<T>,
+    pub(crate) quadrupole: [Vec<T>; 6],
 }
 
-impl NodeList {
+impl<T> NodeList<T> {
     /// Empties the list (keeping its capacity).
     pub fn clear(&mut self) {
         self.monopoles.clear();
         self.quadrupole.iter_mut().for_each(Vec::clear);
-    }
-
-    /// Appends a node: its centre of mass, mass and traceless quadrupole (xx, yy, zz, xy, xz, yz).
-    #[inline(always)]
-    pub fn push(&mut self, centre_of_mass: DVec3, mass: f64, quadrupole: &[f64; 6]) {
-        self.monopoles.push(centre_of_mass, mass);
-        for (list, &q) in self.quadrupole.iter_mut().zip(quadrupole) {
-            list.push(q);
-        }
     }
 
     /// Number of entries.
@@ -96,6 +121,57 @@ impl NodeList {
     /// Whether the list is empty.
     pub fn is_empty(&self) -> bool {
         self.monopoles.is_empty()
+    }
+}
+
+impl NodeList {
+    /// Appends a node: its centre of mass, mass and traceless quadrupole (xx, yy, zz, xy, xz, yz).
+    #[inline(always)]
+    pub fn push(&mut self, centre_of_mass: DVec3, mass: f64, quadrupole: &[f64; 6]) {
+        self.monopoles.push(centre_of_mass, mass);
+        for (list, &q) in self.quadrupole.iter_mut().zip(quadrupole) {
+            list.push(q);
+        }
+    }
+}
+
+/// One group's lists in f32 for [`evaluate_mixed`]: positions relative to the group's centre,
+/// in units of a length `L` and a mass `M` (powers of two), quadrupoles in `M L²`.
+#[derive(Debug, Default, Clone)]
+pub struct MixedLists {
+    particles: ParticleList<f32>,
+    nodes: NodeList<f32>,
+    origin: DVec3,
+    length_unit: f64,
+    mass_unit: f64,
+}
+
+impl MixedLists {
+    /// Rounds the f64 lists of a group to f32 about `origin` (the group's centre), in units of
+    /// the smallest powers of two at least `length_scale` (the root cube's edge) and
+    /// `mass_scale` (the total mass); a scale that is not positive and finite counts as 1.
+    pub fn set(
+        &mut self,
+        particles: &ParticleList,
+        nodes: &NodeList,
+        origin: DVec3,
+        length_scale: f64,
+        mass_scale: f64,
+    ) {
+        let unit =
+            |scale: f64| if scale > 0.0 && scale.is_finite() { 2f64.powi(scale.log2().ceil() as i32) } else { 1.0 };
+        let (length_unit, mass_unit) = (unit(length_scale), unit(mass_scale));
+        let (inverse_length, inverse_mass) = (1.0 / length_unit, 1.0 / mass_unit);
+        self.particles.set_scaled(particles, origin, inverse_length, inverse_mass);
+        self.nodes.monopoles.set_scaled(&nodes.monopoles, origin, inverse_length, inverse_mass);
+        let inverse_quadrupole = inverse_mass * inverse_length * inverse_length;
+        for (into, from) in self.nodes.quadrupole.iter_mut().zip(&nodes.quadrupole) {
+            into.clear();
+            into.extend(from.iter().map(|&q| (q * inverse_quadrupole) as f32));
+        }
+        self.origin = origin;
+        self.length_unit = length_unit;
+        self.mass_unit = mass_unit;
     }
 }
 
@@ -163,7 +239,7 @@ pub fn evaluate(
     let skip = skip.unwrap_or(usize::MAX);
     match level {
         SimdLevel::Reference => reference(point, skip, support, particles, nodes, quadrupole),
-        SimdLevel::Baseline => lanes(point, skip, support, particles, nodes, quadrupole),
+        SimdLevel::Baseline => double::lanes(point.to_array(), skip, support, particles, nodes, quadrupole),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `SimdLevel::Avx2` is only chosen (by `detected` or by a caller iterating
         // `available`) when the CPU reports AVX2.
@@ -172,8 +248,46 @@ pub fn evaluate(
         // SAFETY: as above, for AVX-512F.
         SimdLevel::Avx512 => unsafe { lanes_avx512(point, skip, support, particles, nodes, quadrupole) },
         #[cfg(not(target_arch = "x86_64"))]
-        _ => lanes(point, skip, support, particles, nodes, quadrupole),
+        _ => double::lanes(point.to_array(), skip, support, particles, nodes, quadrupole),
     }
+}
+
+/// [`evaluate`] in mixed precision on a group's [`MixedLists`]: the terms and the lanes' sums
+/// in f32, the lanes added in f64 (module documentation). `Reference` runs the baseline path
+/// (the f64 [`evaluate`] is the reference). A target whose f32 sum is not finite (a term beyond
+/// f32's range) is summed again by `fallback`, the f64 lists' [`evaluate`].
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn evaluate_mixed(
+    level: SimdLevel,
+    point: DVec3,
+    skip: Option<usize>,
+    support: f64,
+    lists: &MixedLists,
+    quadrupole: bool,
+    fallback: impl FnOnce() -> (DVec3, f64),
+) -> (DVec3, f64) {
+    let skip_index = skip.unwrap_or(usize::MAX);
+    let inverse_length = 1.0 / lists.length_unit;
+    let relative = ((point - lists.origin) * inverse_length).to_array().map(|x| x as f32);
+    let inputs = (relative, skip_index, (support * inverse_length) as f32, &lists.particles, &lists.nodes, quadrupole);
+    let (acc, pot) = match level {
+        SimdLevel::Reference | SimdLevel::Baseline => mixed_lanes(inputs),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as in `evaluate`: chosen only when the CPU reports AVX2.
+        SimdLevel::Avx2 => unsafe { mixed_lanes_avx2(inputs) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above, for AVX-512F.
+        SimdLevel::Avx512 => unsafe { mixed_lanes_avx512(inputs) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => mixed_lanes(inputs),
+    };
+    if !(acc.is_finite() && pot.is_finite()) {
+        return fallback();
+    }
+    // Back to the caller's units: a ∝ M/L², φ ∝ M/L (powers of two: exact).
+    let mass_per_length = lists.mass_unit * inverse_length;
+    (acc * (mass_per_length * inverse_length), pot * mass_per_length)
 }
 
 /// [`evaluate`] with adaptive softening: source `k` of `particles` has its own spline support
@@ -299,7 +413,7 @@ fn adaptive_lanes(point: DVec3, skip: usize, h: f64, s: &ParticleList, supports:
                 for l in 0..LANES {
                     let support = side[l];
                     let inv_support = if support > 0.0 { 1.0 / support } else { 0.0 };
-                    let (gs, ps) = softened_lane(m[l], r[l], inv_r[l], support, inv_support);
+                    let (gs, ps) = double::softened_lane(m[l], r[l], inv_r[l], support, inv_support);
                     let inside = r2[l] < support * support;
                     g[l] += if inside { gs } else { newton[l] };
                     phi[l] += if inside { ps } else { newton_phi[l] };
@@ -332,13 +446,33 @@ fn adaptive_lanes(point: DVec3, skip: usize, h: f64, s: &ParticleList, supports:
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn lanes_avx2(p: DVec3, skip: usize, h: f64, s: &ParticleList, n: &NodeList, q: bool) -> (DVec3, f64) {
-    lanes(p, skip, h, s, n, q)
+    double::lanes(p.to_array(), skip, h, s, n, q)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn lanes_avx512(p: DVec3, skip: usize, h: f64, s: &ParticleList, n: &NodeList, q: bool) -> (DVec3, f64) {
-    lanes(p, skip, h, s, n, q)
+    double::lanes(p.to_array(), skip, h, s, n, q)
+}
+
+/// The mixed-precision lanes with the inputs in f32 and mixed units ([`MixedLists`]).
+type MixedInputs<'a> = ([f32; 3], usize, f32, &'a ParticleList<f32>, &'a NodeList<f32>, bool);
+
+#[inline(always)]
+fn mixed_lanes((p, skip, h, s, n, q): MixedInputs<'_>) -> (DVec3, f64) {
+    single::lanes(p, skip, h, s, n, q)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn mixed_lanes_avx2(inputs: MixedInputs<'_>) -> (DVec3, f64) {
+    mixed_lanes(inputs)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn mixed_lanes_avx512(inputs: MixedInputs<'_>) -> (DVec3, f64) {
+    mixed_lanes(inputs)
 }
 
 /// The reference: each entry in turn, with the scalar softened interaction.
@@ -360,208 +494,265 @@ fn reference(point: DVec3, skip: usize, support: f64, s: &ParticleList, n: &Node
     for k in 0..n.len() {
         let c = &n.monopoles;
         let dx = point - DVec3::new(c.x[k], c.y[k], c.z[k]);
-        let q = [
-            n.quadrupole[0][k],
-            n.quadrupole[1][k],
-            n.quadrupole[2][k],
-            n.quadrupole[3][k],
-            n.quadrupole[4][k],
-            n.quadrupole[5][k],
-        ];
-        let (a, phi) = multipole(dx.x, dx.y, dx.z, c.mass[k], &q, quad);
-        node_acc += a;
+        let q = std::array::from_fn(|c| n.quadrupole[c][k]);
+        let (ax, ay, az, phi) = double::multipole(dx.x, dx.y, dx.z, c.mass[k], &q, quad);
+        node_acc += DVec3::new(ax, ay, az);
         node_pot += phi;
     }
     (acc + node_acc, pot + node_pot)
 }
 
-/// Monopole plus (optionally) quadrupole field of one node at separation `dx` from its centre of
-/// mass, without G: `φ = −M/r − (xᵀQx)/(2r⁵)`, `a = −M x/r³ + Qx/r⁵ − (5/2)(xᵀQx) x/r⁷`
-/// (Springel, Yoshida & White 2001, eq. 3; the Taylor expansion of −GM/|x|).
-#[inline(always)]
-fn multipole(dx: f64, dy: f64, dz: f64, mass: f64, q: &[f64; 6], quad: bool) -> (DVec3, f64) {
-    let r2 = dx * dx + dy * dy + dz * dz;
-    let inv_r = 1.0 / r2.sqrt();
-    let inv_r2 = inv_r * inv_r;
-    let inv_r3 = inv_r * inv_r2;
-    let mut ax = -mass * inv_r3 * dx;
-    let mut ay = -mass * inv_r3 * dy;
-    let mut az = -mass * inv_r3 * dz;
-    let mut phi = -mass * inv_r;
-    if quad {
-        let qx = q[0] * dx + q[3] * dy + q[4] * dz;
-        let qy = q[3] * dx + q[1] * dy + q[5] * dz;
-        let qz = q[4] * dx + q[5] * dy + q[2] * dz;
-        let xqx = dx * qx + dy * qy + dz * qz;
-        let inv_r5 = inv_r3 * inv_r2;
-        let radial = 2.5 * xqx * inv_r5 * inv_r2;
-        ax += inv_r5 * qx - radial * dx;
-        ay += inv_r5 * qy - radial * dy;
-        az += inv_r5 * qz - radial * dz;
-        phi -= 0.5 * xqx * inv_r5;
-    }
-    (DVec3::new(ax, ay, az), phi)
-}
+/// The lane loops, written once and instantiated for f64 ([`double`]) and f32 ([`single`]).
+///
+/// A macro rather than a generic over a float trait: with the arithmetic going through the
+/// operator traits of a generic type the node loop did not vectorise (5–8× slower at f64).
+macro_rules! lane_loops {
+    ($(#[$doc:meta])* $module:ident, $real:ty, $lanes:expr) => {
+        $(#[$doc])*
+        mod $module {
+            use super::{DVec3, NodeList, ParticleList};
 
-/// The GADGET-2 spline-softened pair interaction without branches on the data (both branches
-/// computed and selected), for lanes that may lie inside the support: `(g, φ)` as
-/// [`softened_interaction`], from `r² < h²`, `r = √r²`, `1/r`.
-#[inline(always)]
-fn softened_lane(m: f64, r: f64, inv_r: f64, h: f64, inv_h: f64) -> (f64, f64) {
-    let inv_h3 = inv_h * inv_h * inv_h;
-    let u = r * inv_h;
-    let u2 = u * u;
-    // 1/u = h/r and 1/u³ from the 1/r already computed (no further division).
-    let inv_u = h * inv_r;
-    let inv_u3 = inv_u * inv_u * inv_u;
-    let g_inner = m * inv_h3 * (32.0 / 3.0 + u2 * (32.0 * u - 38.4));
-    let phi_inner = m * inv_h * (-2.8 + u2 * (16.0 / 3.0 + u2 * (6.4 * u - 9.6)));
-    let g_outer = m * inv_h3 * (64.0 / 3.0 - 48.0 * u + 38.4 * u2 - 32.0 / 3.0 * u2 * u - inv_u3 / 15.0);
-    let phi_outer = m * inv_h * (-3.2 + inv_u / 15.0 + u2 * (32.0 / 3.0 + u * (-16.0 + u * (9.6 - 32.0 / 15.0 * u))));
-    let inner = u < 0.5;
-    (if inner { g_inner } else { g_outer }, if inner { phi_inner } else { phi_outer })
-}
+            /// The lanes' floating-point type.
+            type Real = $real;
+            /// Entries per chunk.
+            const L: usize = $lanes;
 
-/// One source particle's contribution `(a_x, a_y, a_z, φ)` at separation `(dx, dy, dz)` in a
-/// chunk with a lane inside the softening support: the spline where `r² < h²`, Newtonian
-/// elsewhere, zero for excluded entries (the target itself, coincident without softening).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn softened_pair(dx: f64, dy: f64, dz: f64, m: f64, h: f64, inv_h: f64, excluded: bool) -> [f64; 4] {
-    let r2 = dx * dx + dy * dy + dz * dz;
-    let r = r2.sqrt();
-    let inv_r = 1.0 / r;
-    let (gs, phis) = softened_lane(m, r, inv_r, h, inv_h);
-    let inside = r2 < h * h;
-    let mut g = if inside { gs } else { m * inv_r * inv_r * inv_r };
-    let mut phi = if inside { phis } else { -m * inv_r };
-    let excluded = excluded || (r2 == 0.0 && h == 0.0);
-    g = if excluded { 0.0 } else { g };
-    phi = if excluded { 0.0 } else { phi };
-    [-g * dx, -g * dy, -g * dz, phi]
-}
+        /// Monopole plus (optionally) quadrupole field `(a_x, a_y, a_z, φ)` of one node at separation
+        /// `dx` from its centre of mass, without G: `φ = −M/r − (xᵀQx)/(2r⁵)`,
+        /// `a = −M x/r³ + Qx/r⁵ − (5/2)(xᵀQx) x/r⁷` (Springel, Yoshida & White 2001, eq. 3; the Taylor
+        /// expansion of −GM/|x|).
+        #[inline(always)]
+        pub(super) fn multipole(dx: Real, dy: Real, dz: Real, mass: Real, q: &[Real; 6], quad: bool) -> (Real, Real, Real, Real) {
+            let r2 = dx * dx + dy * dy + dz * dz;
+            let inv_r = 1.0 / r2.sqrt();
+            let inv_r2 = inv_r * inv_r;
+            let inv_r3 = inv_r * inv_r2;
+            let mut ax = -mass * inv_r3 * dx;
+            let mut ay = -mass * inv_r3 * dy;
+            let mut az = -mass * inv_r3 * dz;
+            let mut phi = -mass * inv_r;
+            if quad {
+                let qx = q[0] * dx + q[3] * dy + q[4] * dz;
+                let qy = q[3] * dx + q[1] * dy + q[5] * dz;
+                let qz = q[4] * dx + q[5] * dy + q[2] * dz;
+                let xqx = dx * qx + dy * qy + dz * qz;
+                let inv_r5 = inv_r3 * inv_r2;
+                // Left to right, so that no factor beyond r⁻⁵ is formed alone (f32's range).
+                let radial = 2.5 * xqx * inv_r5 * inv_r2;
+                ax += inv_r5 * qx - radial * dx;
+                ay += inv_r5 * qy - radial * dy;
+                az += inv_r5 * qz - radial * dz;
+                phi -= 0.5 * xqx * inv_r5;
+            }
+            (ax, ay, az, phi)
+        }
 
-/// Sums of one chunk of [`LANES`] source particles into the lane accumulators.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn particle_chunk(
-    point: DVec3,
-    x: &[f64; LANES],
-    y: &[f64; LANES],
-    z: &[f64; LANES],
-    m: &[f64; LANES],
-    h: f64,
-    inv_h: f64,
-    skip_lane: usize,
-    acc: &mut [[f64; LANES]; 4],
-) {
-    let mut dx = [0.0; LANES];
-    let mut dy = [0.0; LANES];
-    let mut dz = [0.0; LANES];
-    let mut r2 = [0.0; LANES];
-    for l in 0..LANES {
-        dx[l] = point.x - x[l];
-        dy[l] = point.y - y[l];
-        dz[l] = point.z - z[l];
-        r2[l] = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
-    }
-    // The nearest lane decides: a min reduction stays in vector registers, where a running
-    // `or` of per-lane comparisons went through scalar flags.
-    let nearest = r2.iter().fold(f64::INFINITY, |a, &b| a.min(b));
-    let near = skip_lane < LANES || nearest < h * h || nearest == 0.0;
-    // The spline only where a lane is inside the support, is the target itself or coincides.
-    if near {
-        for l in 0..LANES {
-            let t = softened_pair(dx[l], dy[l], dz[l], m[l], h, inv_h, l == skip_lane);
-            for (a, v) in acc.iter_mut().zip(t) {
-                a[l] += v;
+        /// The GADGET-2 spline-softened pair interaction without branches on the data (both branches
+        /// computed and selected), for lanes that may lie inside the support: `(g, φ)` as
+        /// [`super::softened_interaction`], from `r² < h²`, `r = √r²`, `1/r`.
+        #[inline(always)]
+        pub(super) fn softened_lane(m: Real, r: Real, inv_r: Real, h: Real, inv_h: Real) -> (Real, Real) {
+            let inv_h3 = inv_h * inv_h * inv_h;
+            let u = r * inv_h;
+            let u2 = u * u;
+            // 1/u = h/r and 1/u³ from the 1/r already computed (no further division).
+            let inv_u = h * inv_r;
+            let inv_u3 = inv_u * inv_u * inv_u;
+            let g_inner = m * inv_h3 * (32.0 / 3.0 + u2 * (32.0 * u - 38.4));
+            let phi_inner = m * inv_h * (-2.8 + u2 * (16.0 / 3.0 + u2 * (6.4 * u - 9.6)));
+            let g_outer =
+                m * inv_h3 * (64.0 / 3.0 - 48.0 * u + 38.4 * u2 - 32.0 / 3.0 * u2 * u - inv_u3 / 15.0);
+            let phi_outer =
+                m * inv_h * (-3.2 + inv_u / 15.0 + u2 * (32.0 / 3.0 + u * (-16.0 + u * (9.6 - 32.0 / 15.0 * u))));
+            let inner = u < 0.5;
+            (if inner { g_inner } else { g_outer }, if inner { phi_inner } else { phi_outer })
+        }
+
+        /// One source particle's contribution `(a_x, a_y, a_z, φ)` at separation `(dx, dy, dz)` in a
+        /// chunk with a lane inside the softening support: the spline where `r² < h²`, Newtonian
+        /// elsewhere, zero for excluded entries (the target itself, coincident without softening).
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        fn softened_pair(dx: Real, dy: Real, dz: Real, m: Real, h: Real, inv_h: Real, excluded: bool) -> [Real; 4] {
+            let r2 = dx * dx + dy * dy + dz * dz;
+            let r = r2.sqrt();
+            let inv_r = 1.0 / r;
+            let (gs, phis) = softened_lane(m, r, inv_r, h, inv_h);
+            let inside = r2 < h * h;
+            let mut g = if inside { gs } else { m * inv_r * inv_r * inv_r };
+            let mut phi = if inside { phis } else { -m * inv_r };
+            let excluded = excluded || (r2 == 0.0 && h == 0.0);
+            g = if excluded { 0.0 } else { g };
+            phi = if excluded { 0.0 } else { phi };
+            [-g * dx, -g * dy, -g * dz, phi]
+        }
+
+        /// Sums of one chunk of `L` source particles into the lane accumulators.
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        fn particle_chunk(
+            point: [Real; 3],
+            x: &[Real; L],
+            y: &[Real; L],
+            z: &[Real; L],
+            m: &[Real; L],
+            h: Real,
+            inv_h: Real,
+            skip_lane: usize,
+            acc: &mut [[Real; L]; 4],
+        ) {
+            let mut dx = [0.0; L];
+            let mut dy = [0.0; L];
+            let mut dz = [0.0; L];
+            let mut r2 = [0.0; L];
+            for l in 0..L {
+                dx[l] = point[0] - x[l];
+                dy[l] = point[1] - y[l];
+                dz[l] = point[2] - z[l];
+                r2[l] = dx[l] * dx[l] + dy[l] * dy[l] + dz[l] * dz[l];
+            }
+            // The nearest lane decides, found by halving (`a < b ? a : b`, the x86 `min`): it
+            // stays in vector registers, where a running `or` of per-lane comparisons went
+            // through scalar flags and a fold of `f64::min` (which must order NaNs) ran one
+            // scalar `min` per lane. Which path a chunk takes changes no bits of lanes outside
+            // the support (both compute them alike), only the time.
+            let mut nearest = r2;
+            let mut width = L / 2;
+            while width > 0 {
+                for l in 0..width {
+                    nearest[l] = if nearest[l] < nearest[l + width] { nearest[l] } else { nearest[l + width] };
+                }
+                width /= 2;
+            }
+            let nearest = nearest[0];
+            let near = skip_lane < L || nearest < h * h || nearest == 0.0;
+            // The spline only where a lane is inside the support, is the target itself or coincides.
+            if near {
+                for l in 0..L {
+                    let t = softened_pair(dx[l], dy[l], dz[l], m[l], h, inv_h, l == skip_lane);
+                    for (a, v) in acc.iter_mut().zip(t) {
+                        a[l] += v;
+                    }
+                }
+            } else {
+                // Newtonian lanes, written out per component: through `pair`'s per-lane array the
+                // compiler transposed lanes one by one and the loop ran half scalar (13 cycles per
+                // entry on Zen 3). The same operations in the same order, so the same bits.
+                for l in 0..L {
+                    let inv_r = 1.0 / r2[l].sqrt();
+                    let g = m[l] * inv_r * inv_r * inv_r;
+                    acc[0][l] -= g * dx[l];
+                    acc[1][l] -= g * dy[l];
+                    acc[2][l] -= g * dz[l];
+                    acc[3][l] -= m[l] * inv_r;
+                }
             }
         }
-    } else {
-        // Newtonian lanes, written out per component: through `pair`'s per-lane array the
-        // compiler transposed lanes one by one and the loop ran half scalar (13 cycles per
-        // entry on Zen 3). The same operations in the same order, so the same bits.
-        for l in 0..LANES {
-            let inv_r = 1.0 / r2[l].sqrt();
-            let g = m[l] * inv_r * inv_r * inv_r;
-            acc[0][l] -= g * dx[l];
-            acc[1][l] -= g * dy[l];
-            acc[2][l] -= g * dz[l];
-            acc[3][l] -= m[l] * inv_r;
+
+        /// Sums of one chunk of `L` nodes into the lane accumulators.
+        #[inline(always)]
+        fn node_chunk(point: [Real; 3], n: &NodeList<Real>, base: usize, quad: bool, acc: &mut [[Real; L]; 4]) {
+            let c = &n.monopoles;
+            let x: &[Real; L] = c.x[base..base + L].try_into().unwrap();
+            let y: &[Real; L] = c.y[base..base + L].try_into().unwrap();
+            let z: &[Real; L] = c.z[base..base + L].try_into().unwrap();
+            let m: &[Real; L] = c.mass[base..base + L].try_into().unwrap();
+            let q: [&[Real; L]; 6] = std::array::from_fn(|c| n.quadrupole[c][base..base + L].try_into().unwrap());
+            let mut dx = [0.0; L];
+            let mut dy = [0.0; L];
+            let mut dz = [0.0; L];
+            for l in 0..L {
+                dx[l] = point[0] - x[l];
+                dy[l] = point[1] - y[l];
+                dz[l] = point[2] - z[l];
+            }
+            for l in 0..L {
+                let quadrupole = [q[0][l], q[1][l], q[2][l], q[3][l], q[4][l], q[5][l]];
+                let (ax, ay, az, phi) = multipole(dx[l], dy[l], dz[l], m[l], &quadrupole, quad);
+                acc[0][l] += ax;
+                acc[1][l] += ay;
+                acc[2][l] += az;
+                acc[3][l] += phi;
+            }
         }
-    }
+
+        /// Lane-structured sums (module documentation) in chunks of `L` entries of type `Real`;
+        /// compiled once per instruction set. The lanes' sums are widened to f64 and added in lane
+        /// order.
+        #[inline(always)]
+        pub(super) fn lanes(
+            point: [Real; 3],
+            skip: usize,
+            h: Real,
+            s: &ParticleList<Real>,
+            n: &NodeList<Real>,
+            quad: bool,
+        ) -> (DVec3, f64) {
+            let inv_h = if h > 0.0 { 1.0 / h } else { 0.0 };
+            let mut particle_acc = [[0.0; L]; 4];
+            let len = s.len();
+            let full = len - len % L;
+            let mut base = 0;
+            while base < full {
+                let x: &[Real; L] = s.x[base..base + L].try_into().unwrap();
+                let y: &[Real; L] = s.y[base..base + L].try_into().unwrap();
+                let z: &[Real; L] = s.z[base..base + L].try_into().unwrap();
+                let m: &[Real; L] = s.mass[base..base + L].try_into().unwrap();
+                let skip_lane = skip.wrapping_sub(base);
+                particle_chunk(point, x, y, z, m, h, inv_h, skip_lane, &mut particle_acc);
+                base += L;
+            }
+            if full < len {
+                // The tail as one chunk whose missing lanes sit at the target with no mass: r² = 0
+                // sends the chunk through the spline path, which gives them exactly zero (or excludes
+                // them as coincident without softening).
+                let fill = |v: &[Real], pad: Real| -> [Real; L] {
+                    let mut out = [pad; L];
+                    out[..len - full].copy_from_slice(&v[full..len]);
+                    out
+                };
+                let (x, y, z, m) = (fill(&s.x, point[0]), fill(&s.y, point[1]), fill(&s.z, point[2]), fill(&s.mass, 0.0));
+                particle_chunk(point, &x, &y, &z, &m, h, inv_h, skip.wrapping_sub(full), &mut particle_acc);
+            }
+            let mut node_acc = [[0.0; L]; 4];
+            let len = n.len();
+            let full = len - len % L;
+            let mut base = 0;
+            while base < full {
+                node_chunk(point, n, base, quad, &mut node_acc);
+                base += L;
+            }
+            for (l, k) in (full..len).enumerate() {
+                let quadrupole = std::array::from_fn(|c| n.quadrupole[c][k]);
+                let c = &n.monopoles;
+                let (ax, ay, az, phi) =
+                    multipole(point[0] - c.x[k], point[1] - c.y[k], point[2] - c.z[k], c.mass[k], &quadrupole, quad);
+                node_acc[0][l] += ax;
+                node_acc[1][l] += ay;
+                node_acc[2][l] += az;
+                node_acc[3][l] += phi;
+            }
+            let sum = |v: &[Real; L]| v.iter().fold(0.0, |t, &x| t + x as f64);
+            let particles = DVec3::new(sum(&particle_acc[0]), sum(&particle_acc[1]), sum(&particle_acc[2]));
+            let nodes = DVec3::new(sum(&node_acc[0]), sum(&node_acc[1]), sum(&node_acc[2]));
+            (particles + nodes, sum(&particle_acc[3]) + sum(&node_acc[3]))
+        }
+        }
+    };
 }
 
-/// Sums of one chunk of [`LANES`] nodes into the lane accumulators.
-#[inline(always)]
-fn node_chunk(point: DVec3, n: &NodeList, base: usize, quad: bool, acc: &mut [[f64; LANES]; 4]) {
-    let c = &n.monopoles;
-    let x: &[f64; LANES] = c.x[base..base + LANES].try_into().unwrap();
-    let y: &[f64; LANES] = c.y[base..base + LANES].try_into().unwrap();
-    let z: &[f64; LANES] = c.z[base..base + LANES].try_into().unwrap();
-    let m: &[f64; LANES] = c.mass[base..base + LANES].try_into().unwrap();
-    let q: [&[f64; LANES]; 6] = std::array::from_fn(|c| n.quadrupole[c][base..base + LANES].try_into().unwrap());
-    for l in 0..LANES {
-        let quadrupole = [q[0][l], q[1][l], q[2][l], q[3][l], q[4][l], q[5][l]];
-        let (a, phi) = multipole(point.x - x[l], point.y - y[l], point.z - z[l], m[l], &quadrupole, quad);
-        acc[0][l] += a.x;
-        acc[1][l] += a.y;
-        acc[2][l] += a.z;
-        acc[3][l] += phi;
-    }
-}
-
-/// Lane-structured sums (module documentation); compiled once per instruction set.
-#[inline(always)]
-fn lanes(point: DVec3, skip: usize, h: f64, s: &ParticleList, n: &NodeList, quad: bool) -> (DVec3, f64) {
-    let inv_h = if h > 0.0 { 1.0 / h } else { 0.0 };
-    let mut particle_acc = [[0.0f64; LANES]; 4];
-    let len = s.len();
-    let full = len - len % LANES;
-    let mut base = 0;
-    while base < full {
-        let x: &[f64; LANES] = s.x[base..base + LANES].try_into().unwrap();
-        let y: &[f64; LANES] = s.y[base..base + LANES].try_into().unwrap();
-        let z: &[f64; LANES] = s.z[base..base + LANES].try_into().unwrap();
-        let m: &[f64; LANES] = s.mass[base..base + LANES].try_into().unwrap();
-        let skip_lane = skip.wrapping_sub(base);
-        particle_chunk(point, x, y, z, m, h, inv_h, skip_lane, &mut particle_acc);
-        base += LANES;
-    }
-    if full < len {
-        // The tail as one chunk whose missing lanes sit at the target with no mass: r² = 0
-        // sends the chunk through the spline path, which gives them exactly zero (or excludes
-        // them as coincident without softening).
-        let fill = |v: &[f64], pad: f64| -> [f64; LANES] {
-            let mut out = [pad; LANES];
-            out[..len - full].copy_from_slice(&v[full..len]);
-            out
-        };
-        let (x, y, z, m) = (fill(&s.x, point.x), fill(&s.y, point.y), fill(&s.z, point.z), fill(&s.mass, 0.0));
-        particle_chunk(point, &x, &y, &z, &m, h, inv_h, skip.wrapping_sub(full), &mut particle_acc);
-    }
-    let mut node_acc = [[0.0f64; LANES]; 4];
-    let len = n.len();
-    let full = len - len % LANES;
-    let mut base = 0;
-    while base < full {
-        node_chunk(point, n, base, quad, &mut node_acc);
-        base += LANES;
-    }
-    for (l, k) in (full..len).enumerate() {
-        let quadrupole = std::array::from_fn(|c| n.quadrupole[c][k]);
-        let c = &n.monopoles;
-        let (a, phi) = multipole(point.x - c.x[k], point.y - c.y[k], point.z - c.z[k], c.mass[k], &quadrupole, quad);
-        node_acc[0][l] += a.x;
-        node_acc[1][l] += a.y;
-        node_acc[2][l] += a.z;
-        node_acc[3][l] += phi;
-    }
-    let sum = |v: &[f64; LANES]| v.iter().fold(0.0, |t, &x| t + x);
-    let particles = DVec3::new(sum(&particle_acc[0]), sum(&particle_acc[1]), sum(&particle_acc[2]));
-    let nodes = DVec3::new(sum(&node_acc[0]), sum(&node_acc[1]), sum(&node_acc[2]));
-    (particles + nodes, sum(&particle_acc[3]) + sum(&node_acc[3]))
-}
+lane_loops!(
+    /// The f64 lane loops: the default path, and the reference's pair and multipole terms.
+    double,
+    f64,
+    super::LANES
+);
+lane_loops!(
+    /// The f32 lane loops of the mixed-precision path ([`super::evaluate_mixed`]).
+    single,
+    f32,
+    super::MIXED_LANES
+);
 
 #[cfg(test)]
 mod tests {
@@ -680,6 +871,74 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+    #[test]
+    fn every_mixed_precision_path_agrees_with_the_f64_reference_to_f32_round_off_and_with_each_other_exactly() {
+        // The lists of the f64 test, rounded to f32 about an origin off the sources (a group's
+        // centre is near, not on, its particles) and at a length scale 40× the sources' spread
+        // (the root cube of a run). Each f32 term carries ~10 roundings of ε = 6e-8 and at
+        // most ~50× more where the outer spline cancels (its terms sum to 1 from 48u at u ≈ 1),
+        // and each lane adds at most ~10 terms: a few 1e-6 of the sum of magnitudes at worst.
+        // 1e-5 bounds it and is still 10× below the tree's truncation error at θ = 0.5 (the
+        // gravity tests' median 1e-3 and below); a wrong term, unit or origin is ≳ 1e-3.
+        let levels = SimdLevel::available();
+        let mut worst: f64 = 0.0;
+        for (seed, n_particles, n_nodes) in [(1, 0, 0), (2, 1, 3), (3, 15, 16), (4, 16, 17), (5, 33, 31), (6, 160, 100)]
+        {
+            let (mut particles, nodes) = lists(seed, n_particles, n_nodes);
+            let point = target_with_a_coincident_source(&mut particles);
+            let mut mixed = MixedLists::default();
+            mixed.set(&particles, &nodes, DVec3::new(0.013, -0.021, 0.007), 4.0, 0.3 * n_nodes as f64 + 1.0);
+            for support in [0.0, 0.028, 0.2] {
+                for quad in [false, true] {
+                    let skip = (n_particles > 0).then_some(0);
+                    let (a_ref, p_ref) = evaluate(SimdLevel::Reference, point, skip, support, &particles, &nodes, quad);
+                    let scale = magnitude(point, &particles, |_| support, &nodes);
+                    let potential_scale = (0..n_particles)
+                        .map(|k| particles.mass[k] / (0.36 * support).max(1e-300))
+                        .chain((0..n_nodes).map(|k| nodes.monopoles.mass[k]))
+                        .sum::<f64>()
+                        .max(1e-300);
+                    let mut first: Option<(DVec3, f64)> = None;
+                    for &level in &levels {
+                        let fallback = || panic!("the f32 sums are finite here");
+                        let (a, p) = evaluate_mixed(level, point, skip, support, &mixed, quad, fallback);
+                        let da = (a - a_ref).length() / scale;
+                        let dp = (p - p_ref).abs() / potential_scale;
+                        worst = worst.max(da);
+                        assert!(da < 1e-5, "{level:?}, n = {n_particles}/{n_nodes}, support {support}: {da:e}");
+                        assert!(dp < 1e-5, "{level:?}, potential {p} against {p_ref}: {dp:e}");
+                        match first {
+                            None => first = Some((a, p)),
+                            Some(f) => assert_eq!(f, (a, p), "{level:?} differs from the baseline path"),
+                        }
+                    }
+                }
+            }
+        }
+        // And f32 is really in use: f64 would agree to ~1e-15.
+        assert!(worst > 1e-9, "the mixed sums agree with f64 to {worst:e}: are they f32?");
+    }
+
+    #[test]
+    fn a_mixed_precision_sum_beyond_f32_range_falls_back_to_f64() {
+        // Sources 1e-15 apart in units of the mixed length: 1/r³ overflows f32 (3.4e38).
+        let mut particles = ParticleList::default();
+        particles.push(DVec3::ZERO, 1.0);
+        particles.push(DVec3::new(1e-15, 0.0, 0.0), 1.0);
+        let nodes = NodeList::default();
+        let mut mixed = MixedLists::default();
+        mixed.set(&particles, &nodes, DVec3::ZERO, 1.0, 1.0);
+        let exact = evaluate(SimdLevel::Reference, DVec3::ZERO, Some(0), 0.0, &particles, &nodes, true);
+        for level in SimdLevel::available() {
+            let mut fell_back = false;
+            let got = evaluate_mixed(level, DVec3::ZERO, Some(0), 0.0, &mixed, true, || {
+                fell_back = true;
+                evaluate(level, DVec3::ZERO, Some(0), 0.0, &particles, &nodes, true)
+            });
+            assert!(fell_back, "{level:?}: an overflowing f32 sum was kept");
+            assert!(got.0.is_finite() && (got.0 - exact.0).length() <= 1e-12 * exact.0.length(), "{level:?}");
         }
     }
 }

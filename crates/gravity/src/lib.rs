@@ -32,7 +32,7 @@ pub mod interactions;
 mod point_masses;
 mod softening;
 
-pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, SolverKind, TreeGravity};
+pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, Precision, SolverKind, TreeGravity};
 pub use direct::DirectSummation;
 pub use distributed::add_gravity_distributed;
 pub use external::{ExternalField, ExternalPotential};
