@@ -175,7 +175,9 @@ pub struct GravityParams {
     /// particles. Needs the grad-h SPH scheme.
     #[serde(default)]
     pub adaptive_softening: bool,
-    /// Precision of the interaction sums (Barnes–Hut only): `double` or `mixed`.
+    /// Precision of the interaction sums (Barnes–Hut only): `double`, or `mixed` (each
+    /// interaction in f32 as SWIFT does, the walk and the sums in f64; its round-off, ~10⁻⁶
+    /// of a force, is far below the tree's error; fixed softening only).
     #[serde(default)]
     pub precision: Precision,
 }
