@@ -467,7 +467,9 @@ impl<'a> GroupWalk<'a> {
                 && match relative_bound {
                     None => true,
                     // The first neglected term: M l²/r⁴ (monopole), M l³/r⁵ (quadrupole).
-                    Some(bound) if quadrupole => moments.mass * side * side * side <= bound * r2 * r2 * r2.sqrt(),
+                    Some(bound) if quadrupole => {
+                        quadrupole_bound_holds(moments.mass * side * side * side, bound * r2 * r2, r2)
+                    }
                     Some(bound) => moments.mass * side * side <= bound * r2 * r2,
                 };
             if accept {
@@ -482,6 +484,29 @@ impl<'a> GroupWalk<'a> {
         }
         own_start
     }
+}
+
+/// The relative criterion's quadrupole test `M l³ ≤ (α |a_old| / G) r⁴ · √r²` as the walk has
+/// always taken it (`lhs <= rhs * r2.sqrt()`), with `lhs = M l³` and `rhs = bound r⁴`, but
+/// decided from the squares (`lhs²` against `rhs² r²`) wherever they differ by more than their
+/// round-off, so that the square root, a few per cent of a run's time in the walk, is taken only
+/// within 10⁻¹² of the boundary. Each square carries at most a few ulps of relative error, and
+/// the product `rhs · √r²` squared lies within a few ulps of `rhs² r²`, so outside the 10⁻¹²
+/// band both decide alike; squares that are not normal numbers (overflow, underflow, zero)
+/// (an intermediate too) take the square root. The same decisions, so the same bits.
+#[inline(always)]
+fn quadrupole_bound_holds(lhs: f64, rhs: f64, r2: f64) -> bool {
+    let (lhs2, rhs_squared) = (lhs * lhs, rhs * rhs);
+    let rhs2 = rhs_squared * r2;
+    if lhs2.is_normal() && rhs_squared.is_normal() && rhs2.is_normal() {
+        if lhs2 < rhs2 * (1.0 - 1e-12) {
+            return true;
+        }
+        if lhs2 > rhs2 * (1.0 + 1e-12) {
+            return false;
+        }
+    }
+    lhs <= rhs * r2.sqrt()
 }
 
 /// Which of the tree's slots hold targets: `None` for every particle, else one flag per slot
@@ -667,5 +692,38 @@ impl GravitySolver for BarnesHut {
 
     fn set_softening_supports(&mut self, supports: Option<&[f64]>) -> Result<(), CoreError> {
         crate::direct::store_supports(&mut self.supports, supports)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::quadrupole_bound_holds;
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    #[test]
+    fn the_squared_quadrupole_test_decides_as_the_square_root_does() {
+        // Random magnitudes over the whole f64 range, and points a few ulps either side of the
+        // boundary (where squares alone would decide some cases wrongly), plus zeros.
+        let exact = |lhs: f64, rhs: f64, r2: f64| lhs <= rhs * r2.sqrt();
+        let mut rng = StdRng::seed_from_u64(3);
+        let mut near = 0;
+        for _ in 0..200_000 {
+            let r2 = 10f64.powf(rng.gen_range(-300.0..300.0));
+            let rhs = 10f64.powf(rng.gen_range(-300.0..300.0));
+            let boundary = rhs * r2.sqrt();
+            let lhs = if rng.gen_bool(0.5) {
+                // Within ±4 ulps of the boundary.
+                let bits = boundary.to_bits() as i64 + rng.gen_range(-4..=4);
+                near += 1;
+                f64::from_bits(bits.max(0) as u64)
+            } else {
+                boundary * 10f64.powf(rng.gen_range(-3.0..3.0))
+            };
+            assert_eq!(quadrupole_bound_holds(lhs, rhs, r2), exact(lhs, rhs, r2), "{lhs:e} {rhs:e} {r2:e}");
+        }
+        assert!(near > 90_000);
+        for (lhs, rhs, r2) in [(0.0, 1.0, 1.0), (1.0, 0.0, 1.0), (0.0, 0.0, 1.0), (1e-320, 1e-170, 1e-300)] {
+            assert_eq!(quadrupole_bound_holds(lhs, rhs, r2), exact(lhs, rhs, r2));
+        }
     }
 }
