@@ -402,7 +402,7 @@ impl<'a> GroupWalk<'a> {
         let params = self.params;
         let nodes = tree.nodes();
         let all_moments = tree.moments();
-        let columns = tree.slot_position_columns();
+        let positions = tree.slot_positions();
         let masses = tree.slot_masses();
         let (slot_supports, node_supports) = if self.adaptive {
             (tree.slot_smoothing_lengths(), tree.node_max_smoothing_lengths())
@@ -434,13 +434,13 @@ impl<'a> GroupWalk<'a> {
                     // Only a placeholder of another rank's leaf is a leaf without particles.
                     remote(n);
                 }
-                // Whole columns: a copy per coordinate, not a push (and capacity check) per
-                // particle and column.
-                let slots = node.first as usize..(node.first + node.count) as usize;
-                let [x, y, z] = columns.each_ref().map(|c| &c[slots.clone()]);
-                scratch.particles.extend_from_columns([x, y, z], &masses[slots.clone()]);
+                for s in node.first as usize..(node.first + node.count) as usize {
+                    scratch.particles.push(positions[s], masses[s]);
+                }
                 if self.adaptive {
-                    scratch.supports.extend_from_slice(&slot_supports[slots]);
+                    scratch
+                        .supports
+                        .extend_from_slice(&slot_supports[node.first as usize..(node.first + node.count) as usize]);
                 }
                 n = node.next as usize;
                 continue;

@@ -60,15 +60,6 @@ impl ParticleList {
         self.z.push(position.z);
         self.mass.push(mass);
     }
-
-    /// Appends point masses given as columns of equal length (a leaf's slots).
-    #[inline]
-    pub fn extend_from_columns(&mut self, [x, y, z]: [&[f64]; 3], mass: &[f64]) {
-        self.x.extend_from_slice(x);
-        self.y.extend_from_slice(y);
-        self.z.extend_from_slice(z);
-        self.mass.extend_from_slice(mass);
-    }
 }
 
 impl ParticleList<f32> {

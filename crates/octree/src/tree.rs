@@ -208,12 +208,6 @@ impl Octree {
         &self.positions
     }
 
-    /// The slot positions as three coordinate columns (x, y, z), equal to
-    /// [`Octree::slot_positions`].
-    pub fn slot_position_columns(&self) -> &[Vec<f64>; 3] {
-        &self.columns
-    }
-
     /// Masses in slot order (empty without multipoles).
     pub fn slot_masses(&self) -> &[f64] {
         &self.masses
