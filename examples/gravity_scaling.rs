@@ -1,0 +1,44 @@
+//! Cost of one tree-gravity evaluation (tree build included) of a Plummer sphere against N, in
+//! f64 and in mixed precision: the cost study's resolution case, per particle and per
+//! interaction, for the growth from 10⁵ to 10⁶ (best of three repetitions per size).
+//!
+//! `cargo run --release --example gravity_scaling -- 100000 1000000`
+use std::time::Instant;
+use treesph::core::{DVec3, Targets};
+use treesph::gravity::{GravityParams, Precision, TreeGravity};
+use treesph::ics::plummer_sphere;
+use treesph::octree::{Octree, TreeConfig};
+
+fn main() {
+    let sizes: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("particle counts")).collect();
+    let threads = rayon::current_num_threads() as f64;
+    for n in sizes {
+        let ic = plummer_sphere(n, 1.0, 1.0, 5);
+        for precision in [Precision::Double, Precision::Mixed] {
+            let params = GravityParams { softening: 0.01, precision, ..Default::default() };
+            // (build seconds, walk-and-sum seconds, interactions) of the fastest repetition.
+            let mut best = (f64::INFINITY, f64::INFINITY, 0);
+            for _ in 0..3 {
+                let start = Instant::now();
+                let config = TreeConfig { leaf_size: params.leaf_size, multipoles: true };
+                let tree = Octree::build(&ic.positions, Some(&ic.masses), config).expect("finite positions");
+                let built = Instant::now();
+                let mut acc = vec![DVec3::ZERO; n];
+                let mut pot = vec![0.0; n];
+                let count = tree.add_gravity(&params, Targets::All, None, &mut acc, &mut pot);
+                let (build, walk) = ((built - start).as_secs_f64(), built.elapsed().as_secs_f64());
+                if build + walk < best.0 + best.1 {
+                    best = (build, walk, count);
+                }
+            }
+            let (build, walk, count) = best;
+            println!(
+                "N = {n} {precision:?}: build {build:.3} s, walks and sums {walk:.3} s, {:.3} µs per particle, \
+                 {:.0} interactions per particle, {:.2} ns of core time per interaction",
+                1e6 * (build + walk) / n as f64,
+                count as f64 / n as f64,
+                1e9 * threads * walk / count as f64
+            );
+        }
+    }
+}
