@@ -19,7 +19,7 @@ use std::time::Instant;
 use treesph_core::{Domain, GasFields, HydroInput, Targets, WorkLog};
 use treesph_driver::error::{write_atomically, Result};
 use treesph_driver::{Scene, Simulation};
-use treesph_gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, TreeGravity};
+use treesph_gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, Precision, TreeGravity};
 use treesph_hydro::{make_scheme, SphParams};
 use treesph_ics::{glass::glass_tile, plummer_sphere};
 use treesph_kernels::KernelKind;
@@ -127,11 +127,16 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
     }
     // The relative criterion needs |a_old|: the exact accelerations stand in for the previous
     // step's, which isolates the criterion from the history of a run.
-    for &alpha in alphas {
-        let params = GravityParams { opening: Opening::relative(alpha, 0.5), softening, ..Default::default() };
-        let (seconds, (acc, interactions)) = time_best(3, || evaluate(&params, Some(&exact)));
-        let e = treesph_analysis::errors::relative_force_errors(&acc, &exact);
-        points.push(Point { interactions, ..force_point("relative", alpha, &e, seconds, n) });
+    // The same in mixed precision (f32 interactions): its round-off, ~1e-6, stays under the
+    // tree's error, so the series shows what the precision saves at the same accuracy.
+    for (precision, name) in [(Precision::Double, "relative"), (Precision::Mixed, "relative mixed")] {
+        for &alpha in alphas {
+            let opening = Opening::relative(alpha, 0.5);
+            let params = GravityParams { opening, softening, precision, ..Default::default() };
+            let (seconds, (acc, interactions)) = time_best(3, || evaluate(&params, Some(&exact)));
+            let e = treesph_analysis::errors::relative_force_errors(&acc, &exact);
+            points.push(Point { interactions, ..force_point(name, alpha, &e, seconds, n) });
+        }
     }
     points
 }
