@@ -438,4 +438,25 @@ mod tests {
             assert!(worst < 1e-12, "{ranks} ranks: worst relative difference {worst:e}");
         }
     }
+
+    #[test]
+    fn mixed_precision_across_ranks_matches_the_serial_walk_to_f32_round_off() {
+        // Each rank rounds its share of a group's lists to f32 about the same group centre, so
+        // the ranks' sums differ from the serial mixed walk's by f32 round-off (the integration
+        // test measures up to 6e-6 for one force against f64), not by 1e-12 as in f64. 5e-5 is
+        // that with margin, and 20× below a lost or doubled node (1e-3 of a force and more).
+        let (positions, masses) = plummer(4000, 10);
+        let params = GravityParams { softening: 0.01, precision: crate::Precision::Mixed, ..Default::default() };
+        let (a, phi) = serial(&params, &positions, &masses, None, None);
+        let double = GravityParams { precision: crate::Precision::Double, ..params };
+        let (a64, _) = serial(&double, &positions, &masses, None, None);
+        let rounding = a.iter().zip(&a64).map(|(x, y)| (*x - *y).length() / y.length()).fold(0.0, f64::max);
+        assert!(rounding > 0.0 && rounding < 5e-5, "mixed against f64, serial: {rounding:e}");
+        for ranks in [2, 3] {
+            let result = distributed(ranks, &params, &positions, &masses, None, None, ranks == 3);
+            let worst = worst_relative_difference(&result, &a, &phi, ranks == 3);
+            eprintln!("mixed precision, {ranks} ranks: {worst:.1e} from the serial walk ({rounding:.1e} serial f64)");
+            assert!(worst < 5e-5, "{ranks} ranks: worst relative difference {worst:e}");
+        }
+    }
 }
