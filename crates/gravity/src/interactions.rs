@@ -429,14 +429,7 @@ fn adaptive_lanes(point: DVec3, skip: usize, h: f64, s: &ParticleList, supports:
                 acc[3][l] += phi;
             }
         } else {
-            for l in 0..LANES {
-                let inv_r = 1.0 / r2[l].sqrt();
-                let g = m[l] * inv_r * inv_r * inv_r;
-                acc[0][l] -= g * dx[l];
-                acc[1][l] -= g * dy[l];
-                acc[2][l] -= g * dz[l];
-                acc[3][l] -= m[l] * inv_r;
-            }
+            double::newtonian_chunk(&dx, &dy, &dz, &r2, &m, &mut acc);
         }
     }
     let sum = |v: &[f64; LANES]| v.iter().fold(0.0, |t, &x| t + x);
@@ -635,17 +628,30 @@ macro_rules! lane_loops {
                     }
                 }
             } else {
-                // Newtonian lanes, written out per component: through `pair`'s per-lane array the
-                // compiler transposed lanes one by one and the loop ran half scalar (13 cycles per
-                // entry on Zen 3). The same operations in the same order, so the same bits.
-                for l in 0..L {
-                    let inv_r = 1.0 / r2[l].sqrt();
-                    let g = m[l] * inv_r * inv_r * inv_r;
-                    acc[0][l] -= g * dx[l];
-                    acc[1][l] -= g * dy[l];
-                    acc[2][l] -= g * dz[l];
-                    acc[3][l] -= m[l] * inv_r;
-                }
+                newtonian_chunk(&dx, &dy, &dz, &r2, m, acc);
+            }
+        }
+
+        /// Sums of a chunk of `L` sources none of which is softened, excluded or coincident.
+        /// Written out per component: through `pair`'s per-lane array the compiler transposed
+        /// lanes one by one and the loop ran half scalar (13 cycles per entry on Zen 3). The
+        /// same operations in the same order as the softened path's Newtonian branch.
+        #[inline(always)]
+        pub(super) fn newtonian_chunk(
+            dx: &[Real; L],
+            dy: &[Real; L],
+            dz: &[Real; L],
+            r2: &[Real; L],
+            m: &[Real; L],
+            acc: &mut [[Real; L]; 4],
+        ) {
+            for l in 0..L {
+                let inv_r = 1.0 / r2[l].sqrt();
+                let g = m[l] * inv_r * inv_r * inv_r;
+                acc[0][l] -= g * dx[l];
+                acc[1][l] -= g * dy[l];
+                acc[2][l] -= g * dz[l];
+                acc[3][l] -= m[l] * inv_r;
             }
         }
 
