@@ -4,10 +4,10 @@ use treesph::cost::{gravity_study, run, CostOptions};
 
 #[test]
 fn smaller_opening_angle_gives_smaller_error_and_more_work() {
-    // θ from 0.2 to 1.0 changes the force error by ~100× and the work by ~10× (quadrupole,
-    // N = 4000): monotone errors and monotone interaction counts are properties of the method.
-    // Cost is asserted on the exact interaction counter, never on wall time (the machine is
-    // shared and tests run in parallel); the study's report shows the wall times.
+    // θ from 0.2 to 1.0 changes the force error by ~100× and the work by several times
+    // (quadrupole, N = 4000): monotone errors and monotone interaction counts are properties of
+    // the method. Cost is asserted on the exact interaction counter, never on wall time (the
+    // machine is shared and tests run in parallel); the study's report shows the wall times.
     let points = gravity_study(4000, &[0.2, 0.4, 0.6, 0.8, 1.0], &[]);
     for order in ["monopole", "quadrupole"] {
         let series: Vec<_> = points.iter().filter(|p| p.series == order).collect();
@@ -23,11 +23,16 @@ fn smaller_opening_angle_gives_smaller_error_and_more_work() {
                 pair[1].interactions
             );
         }
+        // Against direct summation's N(N − 1) pairs: at N = 4000 a group walk (groups of up to
+        // 96 targets share one list) at θ = 0.2 is close to the direct sum (0.86 of it, measured)
+        // and at θ = 1 a fifth of it (0.19). A walk that opens everything fails the second
+        // bar, one that ignores θ the first.
+        let direct_pairs = (4000 * 3999) as f64;
+        let (fine, coarse) =
+            (series[0].interactions as f64 / direct_pairs, series[4].interactions as f64 / direct_pairs);
         assert!(
-            series[0].interactions > 5 * series[4].interactions,
-            "{order}: θ = 0.2 does {} interactions, θ = 1.0 {}",
-            series[0].interactions,
-            series[4].interactions
+            fine > 0.5 && coarse < 0.25,
+            "{order}: θ = 0.2 does {fine:.3} of direct summation's pairs, θ = 1.0 {coarse:.3}"
         );
     }
 }

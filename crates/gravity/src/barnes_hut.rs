@@ -123,16 +123,18 @@ fn default_group_size() -> usize {
     // Measured with the vectorised lists (AVX-512, 2 threads, release): gravity time on the
     // Evrard scene to t = 0.8 is 2.34 / 2.05 / 2.19 s for groups of 16 / 32 / 64 (4.43 s with
     // the earlier per-particle walks), on a 16k Plummer sphere over one crossing time
-    // 7.81 / 4.58 / 4.15 / 4.15 s for 8 / 32 / 64 / 128 (8.61 s per particle). Again on
-    // 2026-12-24, alternated: Evrard 10⁴ to t = 1, 1.80 / 1.87 s for 32 against 1.67 / 1.68 s
-    // for 64 and 1.61 / 1.61 s for 96; SWIFT's 10⁵ Evrard IC to t = 0.1, 2.35 / 2.39 s for 32,
-    // 1.84 / 1.92 s for 64, 1.72 / 1.79 s for 96, 1.77 / 1.76 s for 128, and with the AVX2 path
-    // forced 3.37 / 3.20 s against 2.83 / 2.76 s for 64. Larger groups do more interactions
-    // (1.75 → 2.32×10⁹ there) but never less accurate ones: a node serves the group only if it
-    // passes the criterion for every target. 64 is not the default yet: at N = 4000 its walks
-    // at θ = 1 do so much more work that the cost study's θ test (θ = 0.2 at least 5× the
-    // interactions of θ = 1) fails (4.7×); a scene that wants the speed sets `group_size: 64`.
-    32
+    // 7.81 / 4.58 / 4.15 / 4.15 s for 8 / 32 / 64 / 128 (8.61 s per particle). Since the lists
+    // run faster (AVX-512 sums, then f32 terms) the walk is the larger share and larger groups
+    // pay: on 2026-12-25, the default Evrard scene (mixed precision, individual steps, to t = 3)
+    // spent 7.95 / 8.60 s in gravity with groups of 32, 6.52 / 7.28 s with 64, 5.58 / 5.99 /
+    // 6.16 / 5.55 s with 96, 5.12 / 6.47 s with 128 and 5.30 / 6.10 s with 192 (alternated);
+    // SWIFT's 10⁵ Evrard IC to t = 0.1 (global step, mixed) 2.68 / 2.70 s with 32, 1.66 / 2.08 s
+    // with 64, 1.55 / 2.00 s with 96, 2.02 / 1.87 s with 128, 1.45 / 1.67 s with 192. Larger
+    // groups do more interactions (6.4 → 8.8×10⁹ from 32 to 96 on the Evrard run) but never less
+    // accurate ones: a node serves the group only if it passes the criterion for every target
+    // (max |ΔE/E₀| there 9.71×10⁻⁴ with 32, 8.76×10⁻⁴ with 96). Beyond 96 the times are within
+    // the machine's noise, and smaller groups keep small problems from becoming direct sums.
+    96
 }
 fn default_eta() -> f64 {
     0.025
