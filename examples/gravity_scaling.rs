@@ -2,7 +2,8 @@
 //! f64 and in mixed precision: the cost study's resolution case, per particle and per
 //! interaction, for the growth from 10⁵ to 10⁶ (best of three repetitions per size).
 //!
-//! `cargo run --release --example gravity_scaling -- 100000 1000000`
+//! `cargo run --release --example gravity_scaling -- 100000 1000000` (`TREESPH_GROUP_SIZE=32` in the
+//! environment sets the targets per shared walk, default the solver's).
 use std::time::Instant;
 use treesph::core::{DVec3, Targets};
 use treesph::gravity::{GravityParams, Precision, TreeGravity};
@@ -12,10 +13,12 @@ use treesph::octree::{Octree, TreeConfig};
 fn main() {
     let sizes: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("particle counts")).collect();
     let threads = rayon::current_num_threads() as f64;
+    let group_size = std::env::var("TREESPH_GROUP_SIZE").ok().map(|g| g.parse::<usize>().expect("a group size"));
     for n in sizes {
         let ic = plummer_sphere(n, 1.0, 1.0, 5);
         for precision in [Precision::Double, Precision::Mixed] {
-            let params = GravityParams { softening: 0.01, precision, ..Default::default() };
+            let mut params = GravityParams { softening: 0.01, precision, ..Default::default() };
+            params.group_size = group_size.unwrap_or(params.group_size);
             // (build seconds, walk-and-sum seconds, interactions) of the fastest repetition.
             let mut best = (f64::INFINITY, f64::INFINITY, 0);
             for _ in 0..3 {
@@ -33,8 +36,9 @@ fn main() {
             }
             let (build, walk, count) = best;
             println!(
-                "N = {n} {precision:?}: build {build:.3} s, walks and sums {walk:.3} s, {:.3} µs per particle, \
+                "N = {n} {precision:?}, groups of {}: build {build:.3} s, walks and sums {walk:.3} s, {:.3} µs per particle, \
                  {:.0} interactions per particle, {:.2} ns of core time per interaction",
+                params.group_size,
                 1e6 * (build + walk) / n as f64,
                 count as f64 / n as f64,
                 1e9 * threads * walk / count as f64
