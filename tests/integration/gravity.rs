@@ -143,6 +143,56 @@ fn mixed_precision_keeps_the_tree_error_bars_on_plummer_and_evrard_spheres() {
     check_mixed(&evrard_random(12_000, 5), "Evrard N=12000");
 }
 
+/// Far nodes through each group's local expansion (`local_expansion`) against the plain walk on
+/// the same tree, both against direct summation. A node is expanded only when it is at least
+/// four times the group's half-diagonal, where the expansion's remainder is a small part of the
+/// node's own truncation error, so the percentiles may grow by at most 5 % (1–2 % measured at
+/// 10⁶) and must stay under the plain walk's bars; the forces must differ (else nothing was
+/// expanded), and the result must not depend on the thread count.
+fn check_local(ic: &InitialConditions, label: &str) {
+    let softening = 0.01;
+    let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
+    let first = tree_accelerations(ic, &geometric(0.5, MultipoleOrder::Quadrupole, softening), None);
+    let relative = GravityParams { opening: Opening::relative(0.005, 0.5), softening, ..Default::default() };
+    let bars = [
+        (geometric(0.5, MultipoleOrder::Quadrupole, softening), 1e-3, 4e-3),
+        (geometric(0.5, MultipoleOrder::Monopole, softening), 1.0, 1.0),
+        (relative, 1.0, 4e-3),
+        (GravityParams { precision: Precision::Mixed, ..relative }, 1.0, 4e-3),
+    ];
+    let tree = Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: 4, multipoles: true }).unwrap();
+    let evaluate = |params: &GravityParams| {
+        let mut acc = vec![DVec3::ZERO; ic.len()];
+        let mut pot = vec![0.0; ic.len()];
+        let previous = matches!(params.opening, Opening::Relative { .. }).then_some(&first[..]);
+        tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
+        acc
+    };
+    for (plain, p50_bar, p99_bar) in bars {
+        let local = GravityParams { local_expansion: true, ..plain };
+        let (acc_plain, acc_local) = (evaluate(&plain), evaluate(&local));
+        let (e_plain, e_local) = (relative_force_errors(&acc_plain, &exact), relative_force_errors(&acc_local, &exact));
+        eprintln!(
+            "{label} {:?} {:?} {:?}: plain p50 {:.3e} p99 {:.3e}; local p50 {:.3e} p99 {:.3e}",
+            plain.opening, plain.order, plain.precision, e_plain.p50, e_plain.p99, e_local.p50, e_local.p99
+        );
+        assert!(acc_local != acc_plain, "{label}: no node was expanded");
+        assert!(
+            e_local.p50 <= 1.05 * e_plain.p50 && e_local.p99 <= 1.05 * e_plain.p99,
+            "{label}: {e_local:?} against {e_plain:?}"
+        );
+        assert!(e_local.p50 < p50_bar && e_local.p99 < p99_bar, "{label}: errors {e_local:?} above the bars");
+        let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| evaluate(&local));
+        assert!(one_thread == acc_local, "{label}: local expansions depend on the thread count");
+    }
+}
+
+#[test]
+fn local_expansions_keep_the_tree_error_bars_on_plummer_and_evrard_spheres() {
+    check_local(&plummer_sphere(12_000, 1.0, 1.0, 11), "Plummer N=12000");
+    check_local(&evrard_random(12_000, 5), "Evrard N=12000");
+}
+
 #[test]
 fn mixed_precision_is_refused_where_it_does_not_apply() {
     let mixed = GravityParams { precision: Precision::Mixed, softening: 0.01, ..Default::default() };
@@ -151,6 +201,13 @@ fn mixed_precision_is_refused_where_it_does_not_apply() {
     assert!(adaptive.validate().unwrap_err().to_string().contains("precision"));
     let direct = GravityParams { solver: treesph::gravity::SolverKind::Direct, ..mixed };
     assert!(direct.validate().unwrap_err().to_string().contains("precision"));
+    let local = GravityParams {
+        solver: treesph::gravity::SolverKind::Direct,
+        local_expansion: true,
+        softening: 0.01,
+        ..Default::default()
+    };
+    assert!(local.validate().unwrap_err().to_string().contains("local_expansion"));
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! geometric and the GADGET relative opening criteria, and GADGET-2 spline softening.
 
 use crate::interactions::{evaluate, evaluate_adaptive, evaluate_mixed, MixedLists, NodeList, ParticleList, SimdLevel};
+use crate::local::{LocalExpansion, EXPANSION_SIDE_RATIO};
 use crate::softening::SPLINE_SOFTENING_FACTOR;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -182,6 +183,14 @@ pub struct GravityParams {
     /// of a force, is far below the tree's error; fixed softening only).
     #[serde(default)]
     pub precision: Precision,
+    /// Far nodes through one local expansion per group (Barnes–Hut only; [`crate::local`]): a
+    /// node the group accepts whose cube side is at least [`crate::local::EXPANSION_SIDE_RATIO`]
+    /// times the half-diagonal of the group's box enters a Taylor expansion of the potential
+    /// about the box's centre, evaluated once per target, instead of every target's list (the
+    /// cell–group half of a fast multipole method). Off by default: measured, it saves a few
+    /// per cent at 10⁶ in f64 and nothing in mixed precision (README).
+    #[serde(default)]
+    pub local_expansion: bool,
 }
 
 impl Default for GravityParams {
@@ -197,6 +206,7 @@ impl Default for GravityParams {
             timestep_eta: default_eta(),
             adaptive_softening: false,
             precision: Precision::Double,
+            local_expansion: false,
         }
     }
 }
@@ -229,6 +239,12 @@ impl GravityParams {
             return Err(FieldError::new(
                 "precision",
                 "mixed precision is a tree-walk option: direct summation is the f64 reference",
+            ));
+        }
+        if self.local_expansion && self.solver == SolverKind::Direct {
+            return Err(FieldError::new(
+                "local_expansion",
+                "local expansions are a tree-walk option: direct summation sums every pair",
             ));
         }
         if self.precision == Precision::Mixed && self.adaptive_softening {
@@ -293,6 +309,8 @@ pub(crate) struct GroupWalk<'a> {
     /// Mixed precision: the units of the f32 lists (the root cube's edge and the total mass),
     /// else `None`.
     pub(crate) mixed_units: Option<(f64, f64)>,
+    /// Far nodes go into the group's local expansion ([`GravityParams::local_expansion`]).
+    pub(crate) local: bool,
 }
 
 /// Per-thread scratch lists of a group walk (reused, so the walks allocate nothing once warm).
@@ -304,6 +322,10 @@ pub(crate) struct Scratch {
     pub(crate) supports: Vec<f64>,
     /// The lists in f32 (mixed precision only).
     pub(crate) mixed: MixedLists,
+    /// The nodes for the local expansion (with [`GravityParams::local_expansion`]).
+    pub(crate) far: NodeList,
+    /// Their local expansion about the group's centre.
+    pub(crate) local: LocalExpansion,
 }
 
 impl Scratch {
@@ -312,6 +334,13 @@ impl Scratch {
         self.particles.clear();
         self.nodes.clear();
         self.supports.clear();
+        self.far.clear();
+    }
+
+    /// The sources the lists and the local expansion hold (each an interaction of every
+    /// target): particles, nodes and expanded nodes.
+    pub(crate) fn sources(&self) -> usize {
+        self.particles.len() + self.nodes.len() + self.far.len()
     }
 }
 
@@ -322,7 +351,14 @@ impl<'a> GroupWalk<'a> {
             let root = tree.moments().first().copied().unwrap_or_default();
             (root.cube_side, root.mass)
         });
-        GroupWalk { tree, params, level: SimdLevel::detected(), adaptive: params.adaptive_softening, mixed_units }
+        GroupWalk {
+            tree,
+            params,
+            level: SimdLevel::detected(),
+            adaptive: params.adaptive_softening,
+            mixed_units,
+            local: params.local_expansion,
+        }
     }
 
     /// Readies the collected lists for evaluation: in mixed precision, rounds them to f32
@@ -331,6 +367,14 @@ impl<'a> GroupWalk<'a> {
     pub(crate) fn prepare(&self, origin: DVec3, scratch: &mut Scratch) {
         if let Some((length, mass)) = self.mixed_units {
             scratch.mixed.set(&scratch.particles, &scratch.nodes, origin, length, mass);
+        }
+        if self.local {
+            let quadrupole = self.params.order == MultipoleOrder::Quadrupole;
+            scratch.local.reset(origin);
+            treesph_core::cpu::widest(
+                #[inline(always)]
+                || scratch.local.add_nodes(&scratch.far, quadrupole),
+            );
         }
     }
 
@@ -346,13 +390,19 @@ impl<'a> GroupWalk<'a> {
     ) -> (DVec3, f64) {
         let quadrupole = self.params.order == MultipoleOrder::Quadrupole;
         let (particles, nodes) = (&scratch.particles, &scratch.nodes);
-        if self.adaptive {
+        let (acceleration, potential) = if self.adaptive {
             evaluate_adaptive(self.level, point, skip, support, particles, &scratch.supports, nodes, quadrupole)
         } else if self.mixed_units.is_some() {
             let double = || evaluate(self.level, point, skip, support, particles, nodes, quadrupole);
             evaluate_mixed(self.level, point, skip, support, &scratch.mixed, quadrupole, double)
         } else {
             evaluate(self.level, point, skip, support, particles, nodes, quadrupole)
+        };
+        if self.local {
+            let (far_acceleration, far_potential) = scratch.local.evaluate(point);
+            (acceleration + far_acceleration, potential + far_potential)
+        } else {
+            (acceleration, potential)
         }
     }
 
@@ -423,6 +473,13 @@ impl<'a> GroupWalk<'a> {
                 }
             }
         };
+        // A node much larger than the group goes into the local expansion about the box's
+        // centre (`crate::local`: its error then stays below the node's own truncation error).
+        let expand_side2 = if self.local {
+            EXPANSION_SIDE_RATIO * EXPANSION_SIDE_RATIO * box_half.length_squared()
+        } else {
+            f64::INFINITY
+        };
         let mut own_start = 0;
         let mut n = range.start;
         let end = range.end;
@@ -474,7 +531,10 @@ impl<'a> GroupWalk<'a> {
                     }
                     Some(bound) => moments.mass * side * side <= bound * r2 * r2,
                 };
-            if accept {
+            if accept && side * side >= expand_side2 {
+                scratch.far.push(moments.centre_of_mass, moments.mass, &moments.quadrupole);
+                n = node.next as usize;
+            } else if accept {
                 scratch.nodes.push(moments.centre_of_mass, moments.mass, &moments.quadrupole);
                 n = node.next as usize;
             } else if node.count == 0 && tree.distribution().is_some_and(|d| d.remote_node(n).is_some()) {
@@ -582,7 +642,7 @@ impl TreeGravity for Octree {
                 #[inline(always)]
                 || walk.collect(group as usize, a_old, scratch),
             );
-            let interactions = (scratch.particles.len() - 1 + scratch.nodes.len()) as u64;
+            let interactions = (scratch.sources() - 1) as u64;
             walk.prepare(node.box_centre, scratch);
             for (k, s) in slots.enumerate() {
                 if !targeted(s) {

@@ -114,7 +114,7 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
                     )
                 },
             );
-            let interactions = (scratch.particles.len() - 1 + scratch.nodes.len()) as u64;
+            let interactions = (scratch.sources() - 1) as u64;
             walk.prepare(node.box_centre, scratch);
             let results = slots
                 .enumerate()
@@ -221,7 +221,7 @@ pub fn add_gravity_distributed<C: Communicator + ?Sized>(
                             },
                         );
                     }
-                    let interactions = (scratch.particles.len() + scratch.nodes.len()) as f64;
+                    let interactions = scratch.sources() as f64;
                     walk.prepare(box_centre, scratch);
                     let mut answer = Vec::with_capacity(5 * targets);
                     for t in 0..targets {

@@ -29,6 +29,7 @@ mod direct;
 mod distributed;
 mod external;
 pub mod interactions;
+pub mod local;
 mod point_masses;
 mod softening;
 

@@ -129,10 +129,18 @@ pub fn gravity_study(n: usize, thetas: &[f64], alphas: &[f64]) -> Vec<Point> {
     // step's, which isolates the criterion from the history of a run.
     // The same in mixed precision (f32 interactions): its round-off, ~1e-6, stays under the
     // tree's error, so the series shows what the precision saves at the same accuracy.
-    for (precision, name) in [(Precision::Double, "relative"), (Precision::Mixed, "relative mixed")] {
+    // And with the far nodes through each group's local expansion (`gravity.local_expansion`),
+    // the cell–group half of a fast multipole method, in both precisions.
+    let series = [
+        (Precision::Double, false, "relative"),
+        (Precision::Mixed, false, "relative mixed"),
+        (Precision::Double, true, "relative local"),
+        (Precision::Mixed, true, "relative mixed local"),
+    ];
+    for (precision, local_expansion, name) in series {
         for &alpha in alphas {
             let opening = Opening::relative(alpha, 0.5);
-            let params = GravityParams { opening, softening, precision, ..Default::default() };
+            let params = GravityParams { opening, softening, precision, local_expansion, ..Default::default() };
             let (seconds, (acc, interactions)) = time_best(3, || evaluate(&params, Some(&exact)));
             let e = treesph_analysis::errors::relative_force_errors(&acc, &exact);
             points.push(Point { interactions, ..force_point(name, alpha, &e, seconds, n) });
