@@ -8,7 +8,9 @@
 //! a set of target particles with all particles as sources, and limits their timesteps by
 //! GADGET's `√(2 η ε / |a|)`. Tree walks are shared by groups of nearby targets and their
 //! interaction lists summed by vectorised loops with runtime instruction-set dispatch
-//! ([`interactions`]), in f64 or, with [`Precision::Mixed`], each interaction in f32.
+//! ([`interactions`]), in f64 or, with [`Precision::Mixed`], each interaction in f32; with
+//! `local_expansion` the nodes far from a group enter one Taylor expansion about its centre
+//! instead ([`local`]).
 //!
 //! Across ranks, [`add_gravity_distributed`] walks a tree from
 //! `Octree::build_distributed`, exporting the groups whose walks reach other ranks' subtrees
