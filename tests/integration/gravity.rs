@@ -87,6 +87,39 @@ fn tree_gravity_matches_direct_summation_on_evrard_initial_conditions() {
     check_relative(&ic, 0.01, "Evrard N=12000");
 }
 
+/// What the tree-option checks share: direct summation's accelerations (softening 0.01), a
+/// θ = 0.5 tree evaluation standing in for the previous step's `|a|` of the relative criterion,
+/// that criterion at α = 0.005, and the tree (leaves of 4).
+struct TreeOptionCase {
+    softening: f64,
+    exact: Vec<DVec3>,
+    first: Vec<DVec3>,
+    relative: GravityParams,
+    tree: Octree,
+}
+
+impl TreeOptionCase {
+    fn new(ic: &InitialConditions) -> Self {
+        let softening = 0.01;
+        let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
+        let first = tree_accelerations(ic, &geometric(0.5, MultipoleOrder::Quadrupole, softening), None);
+        let relative = GravityParams { opening: Opening::relative(0.005, 0.5), softening, ..Default::default() };
+        let tree =
+            Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: 4, multipoles: true }).unwrap();
+        Self { softening, exact, first, relative, tree }
+    }
+
+    /// Accelerations and potentials of every particle with `params` (the relative criterion
+    /// fed the θ = 0.5 evaluation).
+    fn evaluate(&self, params: &GravityParams) -> (Vec<DVec3>, Vec<f64>) {
+        let n = self.tree.len();
+        let (mut acc, mut pot) = (vec![DVec3::ZERO; n], vec![0.0; n]);
+        let previous = matches!(params.opening, Opening::Relative { .. }).then_some(&self.first[..]);
+        self.tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
+        (acc, pot)
+    }
+}
+
 /// Mixed precision (each interaction in f32) against the f64 walk on the same tree, both
 /// against direct summation: the f32 round-off (relative ~1e-6 per force) is two to three
 /// orders below the tree's truncation error, so the errors' percentiles may move by at most
@@ -94,10 +127,8 @@ fn tree_gravity_matches_direct_summation_on_evrard_initial_conditions() {
 /// forces themselves must differ (else f32 is not in use) by at most 1e-5 relative at the 99th
 /// percentile, and the potentials likewise.
 fn check_mixed(ic: &InitialConditions, label: &str) {
-    let softening = 0.01;
-    let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
-    let first = tree_accelerations(ic, &geometric(0.5, MultipoleOrder::Quadrupole, softening), None);
-    let relative = GravityParams { opening: Opening::relative(0.005, 0.5), softening, ..Default::default() };
+    let case = TreeOptionCase::new(ic);
+    let (softening, exact, relative) = (case.softening, &case.exact, case.relative);
     let bars = [
         (geometric(0.5, MultipoleOrder::Quadrupole, softening), 1e-3, 4e-3),
         (geometric(0.7, MultipoleOrder::Quadrupole, softening), 1.0, 1.5e-2),
@@ -106,18 +137,8 @@ fn check_mixed(ic: &InitialConditions, label: &str) {
     ];
     for (double, p50_bar, p99_bar) in bars {
         let mixed = GravityParams { precision: Precision::Mixed, ..double };
-        let tree =
-            Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: 4, multipoles: true }).unwrap();
-        let evaluate = |params: &GravityParams| {
-            let mut acc = vec![DVec3::ZERO; ic.len()];
-            let mut pot = vec![0.0; ic.len()];
-            let previous = matches!(params.opening, Opening::Relative { .. }).then_some(&first[..]);
-            tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
-            (acc, pot)
-        };
-        let ((acc_double, pot_double), (acc_mixed, pot_mixed)) = (evaluate(&double), evaluate(&mixed));
-        let (e_double, e_mixed) =
-            (relative_force_errors(&acc_double, &exact), relative_force_errors(&acc_mixed, &exact));
+        let ((acc_double, pot_double), (acc_mixed, pot_mixed)) = (case.evaluate(&double), case.evaluate(&mixed));
+        let (e_double, e_mixed) = (relative_force_errors(&acc_double, exact), relative_force_errors(&acc_mixed, exact));
         let rounding = relative_force_errors(&acc_mixed, &acc_double);
         let potential = pot_mixed.iter().zip(&pot_double).map(|(m, d)| (m - d).abs() / d.abs()).fold(0.0, f64::max);
         eprintln!(
@@ -150,28 +171,19 @@ fn mixed_precision_keeps_the_tree_error_bars_on_plummer_and_evrard_spheres() {
 /// 10⁶) and must stay under the plain walk's bars; the forces must differ (else nothing was
 /// expanded), and the result must not depend on the thread count.
 fn check_local(ic: &InitialConditions, label: &str) {
-    let softening = 0.01;
-    let (exact, _) = DirectSummation::new(1.0, softening).evaluate(&ic.positions, &ic.masses);
-    let first = tree_accelerations(ic, &geometric(0.5, MultipoleOrder::Quadrupole, softening), None);
-    let relative = GravityParams { opening: Opening::relative(0.005, 0.5), softening, ..Default::default() };
+    let case = TreeOptionCase::new(ic);
+    let (softening, exact, relative) = (case.softening, &case.exact, case.relative);
     let bars = [
         (geometric(0.5, MultipoleOrder::Quadrupole, softening), 1e-3, 4e-3),
         (geometric(0.5, MultipoleOrder::Monopole, softening), 1.0, 1.0),
         (relative, 1.0, 4e-3),
         (GravityParams { precision: Precision::Mixed, ..relative }, 1.0, 4e-3),
     ];
-    let tree = Octree::build(&ic.positions, Some(&ic.masses), TreeConfig { leaf_size: 4, multipoles: true }).unwrap();
-    let evaluate = |params: &GravityParams| {
-        let mut acc = vec![DVec3::ZERO; ic.len()];
-        let mut pot = vec![0.0; ic.len()];
-        let previous = matches!(params.opening, Opening::Relative { .. }).then_some(&first[..]);
-        tree.add_gravity(params, treesph::core::Targets::All, previous, &mut acc, &mut pot);
-        acc
-    };
+    let evaluate = |params: &GravityParams| case.evaluate(params).0;
     for (plain, p50_bar, p99_bar) in bars {
         let local = GravityParams { local_expansion: true, ..plain };
         let (acc_plain, acc_local) = (evaluate(&plain), evaluate(&local));
-        let (e_plain, e_local) = (relative_force_errors(&acc_plain, &exact), relative_force_errors(&acc_local, &exact));
+        let (e_plain, e_local) = (relative_force_errors(&acc_plain, exact), relative_force_errors(&acc_local, exact));
         eprintln!(
             "{label} {:?} {:?} {:?}: plain p50 {:.3e} p99 {:.3e}; local p50 {:.3e} p99 {:.3e}",
             plain.opening, plain.order, plain.precision, e_plain.p50, e_plain.p99, e_local.p50, e_local.p99
