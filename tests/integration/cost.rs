@@ -48,6 +48,9 @@ fn quick_study_writes_csv_plots_and_report() {
     assert!(points.iter().all(|p| p.error.is_finite() && p.seconds > 0.0), "{points:?}");
     let report = std::fs::read_to_string(out_dir.join("report.md")).unwrap();
     assert!(report.contains("Fitted cost exponent"));
+    for series in ["gravity evaluation", "gravity evaluation mixed"] {
+        assert!(report.contains(&format!("Cost per particle of {series} from N = 2000 to 8000")), "{series}");
+    }
     // Every Markdown table row has as many cells as its header: a `|` inside a cell (the
     // integration metric `max |dE/E0|`) must be escaped, or the table breaks on rendering.
     let cells = |line: &str| line.replace("\\|", "").matches('|').count();

@@ -301,6 +301,8 @@ pub trait TreeGravity {
 pub(crate) struct GroupWalk<'a> {
     pub(crate) tree: &'a Octree,
     pub(crate) params: &'a GravityParams,
+    /// What the walk reads of every node it visits, one cache line per node ([`WalkRecord`]).
+    records: Vec<WalkRecord>,
     pub(crate) level: SimdLevel,
     /// Adaptive softening: the tree carries each particle's spline support as its smoothing
     /// length ([`Octree::set_smoothing_lengths`]), and nodes are opened within the larger of
@@ -311,6 +313,47 @@ pub(crate) struct GroupWalk<'a> {
     pub(crate) mixed_units: Option<(f64, f64)>,
     /// Far nodes go into the group's local expansion ([`GravityParams::local_expansion`]).
     pub(crate) local: bool,
+}
+
+/// What a walk reads of each node it visits, in one 64-byte line: the opening test's centre of
+/// mass, cube and (rounded) mass, and where the node's subtree ends. The tree keeps these in two
+/// arrays (its nodes and their moments), so every visit touched two or three lines; at
+/// N = 10⁶ (70 MB of nodes and moments, beyond the last-level cache) the loads of those lines
+/// were half of the walk's time. A node's full entries are read only where it is used: its
+/// particles (leaves and the group), its quadrupole (accepted), its exact mass (the rare test
+/// the rounded mass cannot decide).
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct WalkRecord {
+    centre_of_mass: DVec3,
+    cube_centre: DVec3,
+    cube_side: f64,
+    /// The mass rounded to f32: the relative criterion decides on it wherever the rounding
+    /// (a relative 2⁻²⁴) cannot change the decision ([`rounded_mass_decides`]).
+    rounded_mass: f32,
+    /// [`treesph_octree::Node::next`].
+    next: u32,
+    // Second line: what an accepted node adds to the lists.
+    mass: f64,
+    quadrupole: [f64; 6],
+}
+
+impl WalkRecord {
+    fn of(tree: &Octree) -> Vec<Self> {
+        tree.nodes()
+            .par_iter()
+            .zip(tree.moments())
+            .map(|(node, moments)| WalkRecord {
+                centre_of_mass: moments.centre_of_mass,
+                cube_centre: moments.cube_centre,
+                cube_side: moments.cube_side,
+                rounded_mass: moments.mass as f32,
+                next: node.next,
+                mass: moments.mass,
+                quadrupole: moments.quadrupole,
+            })
+            .collect()
+    }
 }
 
 /// Per-thread scratch lists of a group walk (reused, so the walks allocate nothing once warm).
@@ -354,6 +397,7 @@ impl<'a> GroupWalk<'a> {
         GroupWalk {
             tree,
             params,
+            records: WalkRecord::of(tree),
             level: SimdLevel::detected(),
             adaptive: params.adaptive_softening,
             mixed_units,
@@ -453,7 +497,6 @@ impl<'a> GroupWalk<'a> {
         let tree = self.tree;
         let params = self.params;
         let nodes = tree.nodes();
-        let all_moments = tree.moments();
         let positions = tree.slot_positions();
         let masses = tree.slot_masses();
         let (slot_supports, node_supports) = if self.adaptive {
@@ -480,42 +523,50 @@ impl<'a> GroupWalk<'a> {
         } else {
             f64::INFINITY
         };
+        let records = &self.records;
+        let distributed = tree.distribution().is_some();
         let mut own_start = 0;
         let mut n = range.start;
         let end = range.end;
         while n < end {
-            let node = &nodes[n];
+            let record = &records[n];
+            let next = record.next as usize;
+            prefetch(records, next);
             if n == group {
                 own_start = scratch.particles.len();
             }
-            if node.leaf || n == group {
-                if node.count == 0 {
-                    // Only a placeholder of another rank's leaf is a leaf without particles.
-                    remote(n);
+            // A leaf's subtree is itself (and so is a childless placeholder of another rank's
+            // node): only there is the node's full entry needed to tell which it is.
+            if n == group || next == n + 1 {
+                let node = &nodes[n];
+                if node.leaf || n == group {
+                    if node.count == 0 {
+                        // Only a placeholder of another rank's leaf is a leaf without particles.
+                        remote(n);
+                    }
+                    for s in node.first as usize..(node.first + node.count) as usize {
+                        scratch.particles.push(positions[s], masses[s]);
+                    }
+                    if self.adaptive {
+                        scratch
+                            .supports
+                            .extend_from_slice(&slot_supports[node.first as usize..(node.first + node.count) as usize]);
+                    }
+                    n = next;
+                    continue;
                 }
-                for s in node.first as usize..(node.first + node.count) as usize {
-                    scratch.particles.push(positions[s], masses[s]);
-                }
-                if self.adaptive {
-                    scratch
-                        .supports
-                        .extend_from_slice(&slot_supports[node.first as usize..(node.first + node.count) as usize]);
-                }
-                n = node.next as usize;
-                continue;
             }
-            if n < group && group < node.next as usize {
+            if n < group && group < next {
                 // An ancestor of the group: it holds the targets, so it is opened.
                 n += 1;
                 continue;
             }
-            let moments = &all_moments[n];
             // Nearest point of the group's box to the centre of mass.
-            let gap = ((moments.centre_of_mass - box_centre).abs() - box_half).max(DVec3::ZERO);
+            let gap = ((record.centre_of_mass - box_centre).abs() - box_half).max(DVec3::ZERO);
             let r2 = gap.length_squared();
-            let side = moments.cube_side;
+            let side = record.cube_side;
             // GADGET-2's guard: open if any target may lie within 1.2× the node's cube.
-            let inside = ((box_centre - moments.cube_centre).abs() - box_half).max_element() < 0.6 * side;
+            let inside = ((box_centre - record.cube_centre).abs() - box_half).max_element() < 0.6 * side;
             // Softened pairs are summed particle by particle: a node is used whole only beyond
             // the softening of the group's targets and of its own particles.
             let softened_reach2 =
@@ -525,21 +576,39 @@ impl<'a> GroupWalk<'a> {
                 && side * side < theta2 * r2
                 && match relative_bound {
                     None => true,
-                    // The first neglected term: M l²/r⁴ (monopole), M l³/r⁵ (quadrupole).
-                    Some(bound) if quadrupole => {
-                        quadrupole_bound_holds(moments.mass * side * side * side, bound * r2 * r2, r2)
+                    // The first neglected term: M l²/r⁴ (monopole), M l³/r⁵ (quadrupole),
+                    // decided on the rounded mass where it can be, else on the exact one.
+                    Some(bound) => {
+                        let (power, rhs) = if quadrupole {
+                            (side * side * side, bound * r2 * r2)
+                        } else {
+                            (side * side, bound * r2 * r2)
+                        };
+                        rounded_mass_decides(record.rounded_mass as f64 * power, rhs, r2, quadrupole).unwrap_or_else(
+                            || {
+                                let mass = record.mass;
+                                if quadrupole {
+                                    quadrupole_bound_holds(mass * side * side * side, rhs, r2)
+                                } else {
+                                    mass * side * side <= rhs
+                                }
+                            },
+                        )
                     }
-                    Some(bound) => moments.mass * side * side <= bound * r2 * r2,
                 };
-            if accept && side * side >= expand_side2 {
-                scratch.far.push(moments.centre_of_mass, moments.mass, &moments.quadrupole);
-                n = node.next as usize;
-            } else if accept {
-                scratch.nodes.push(moments.centre_of_mass, moments.mass, &moments.quadrupole);
-                n = node.next as usize;
-            } else if node.count == 0 && tree.distribution().is_some_and(|d| d.remote_node(n).is_some()) {
+            if accept {
+                if side * side >= expand_side2 {
+                    scratch.far.push(record.centre_of_mass, record.mass, &record.quadrupole);
+                } else {
+                    scratch.nodes.push(record.centre_of_mass, record.mass, &record.quadrupole);
+                }
+                n = next;
+            } else if distributed
+                && nodes[n].count == 0
+                && tree.distribution().is_some_and(|d| d.remote_node(n).is_some())
+            {
                 remote(n);
-                n = node.next as usize;
+                n = next;
             } else {
                 n += 1;
             }
@@ -569,6 +638,43 @@ fn quadrupole_bound_holds(lhs: f64, rhs: f64, r2: f64) -> bool {
         }
     }
     lhs <= rhs * r2.sqrt()
+}
+
+/// Asks for `records[n]`'s first line ahead of its use: the walk goes on either at the next node
+/// in the array, which the hardware fetches ahead, or past the subtree (`next`), which it does
+/// not.
+#[inline(always)]
+fn prefetch(records: &[WalkRecord], n: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(record) = records.get(n) {
+        // SAFETY: a prefetch is a hint; it reads nothing and cannot fault.
+        unsafe {
+            std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>((record as *const WalkRecord).cast())
+        };
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (records, n);
+}
+
+/// The relative criterion's test (`lhs ≤ rhs · √r²` for quadrupoles, `lhs ≤ rhs` for
+/// monopoles) with `lhs` formed from the f32-rounded mass: decided where `lhs` is more than
+/// 10⁻⁶ (relative) from the boundary, which the rounding (2⁻²⁴ ≈ 6×10⁻⁸) and the products'
+/// round-off (a few 10⁻¹⁶) cannot cross, so the decision is the exact mass's; `None` inside
+/// that band or where a square is not a normal number (a zero or subnormal mass among them).
+#[inline(always)]
+fn rounded_mass_decides(lhs: f64, rhs: f64, r2: f64, quadrupole: bool) -> Option<bool> {
+    const BAND: f64 = 1e-6;
+    let (lhs, rhs) = if quadrupole { (lhs * lhs, rhs * rhs * r2) } else { (lhs, rhs) };
+    if !(lhs.is_normal() && rhs.is_normal()) {
+        return None;
+    }
+    if lhs < rhs * (1.0 - 2.0 * BAND) {
+        Some(true)
+    } else if lhs > rhs * (1.0 + 2.0 * BAND) {
+        Some(false)
+    } else {
+        None
+    }
 }
 
 /// Which of the tree's slots hold targets: `None` for every particle, else one flag per slot
@@ -759,7 +865,7 @@ impl GravitySolver for BarnesHut {
 
 #[cfg(test)]
 mod tests {
-    use super::quadrupole_bound_holds;
+    use super::{quadrupole_bound_holds, rounded_mass_decides};
     use rand::{rngs::StdRng, Rng, SeedableRng};
 
     #[test]
@@ -787,5 +893,49 @@ mod tests {
         for (lhs, rhs, r2) in [(0.0, 1.0, 1.0), (1.0, 0.0, 1.0), (0.0, 0.0, 1.0), (1e-320, 1e-170, 1e-300)] {
             assert_eq!(quadrupole_bound_holds(lhs, rhs, r2), exact(lhs, rhs, r2));
         }
+    }
+
+    #[test]
+    fn the_rounded_mass_decides_only_where_the_exact_mass_decides_alike() {
+        // Masses over a wide range, each criterion (quadrupole and monopole) placed so that the
+        // exact mass's lhs lies within 10⁻⁵ of the boundary or within a factor 10 of it: every
+        // decision the f32-rounded mass makes must be the exact mass's; near the boundary some
+        // must be left to the exact mass (the band is exercised), far from it none.
+        let mut rng = StdRng::seed_from_u64(5);
+        let (mut undecided_near, mut decided_far, mut far) = (0, 0, 0);
+        for k in 0..200_000 {
+            let quadrupole = k % 2 == 0;
+            let mass = 10f64.powf(rng.gen_range(-30.0..30.0));
+            let side = 10f64.powf(rng.gen_range(-5.0..5.0));
+            let r2 = 10f64.powf(rng.gen_range(-8.0..8.0));
+            let power = if quadrupole { side * side * side } else { side * side };
+            let exact_lhs = if quadrupole { mass * side * side * side } else { mass * side * side };
+            let is_near = rng.gen_bool(0.5);
+            let offset = if is_near { 1.0 + rng.gen_range(-1e-5..1e-5) } else { 10f64.powf(rng.gen_range(-1.0..1.0)) };
+            // rhs such that lhs / boundary = offset.
+            let rhs = if quadrupole { exact_lhs / offset / r2.sqrt() } else { exact_lhs / offset };
+            let exact = if quadrupole { quadrupole_bound_holds(exact_lhs, rhs, r2) } else { exact_lhs <= rhs };
+            match rounded_mass_decides((mass as f32) as f64 * power, rhs, r2, quadrupole) {
+                Some(decision) => {
+                    assert_eq!(
+                        decision, exact,
+                        "mass {mass:e} side {side:e} r2 {r2:e} rhs {rhs:e} quadrupole {quadrupole}"
+                    );
+                    if !is_near {
+                        decided_far += 1;
+                    }
+                }
+                None if is_near => undecided_near += 1,
+                None => {}
+            }
+            if !is_near {
+                far += 1;
+            }
+        }
+        assert!(undecided_near > 10_000, "the band is exercised: {undecided_near}");
+        assert_eq!(decided_far, far, "outside the band every case is decided");
+        // A zero or subnormal mass is left to the exact test.
+        assert_eq!(rounded_mass_decides(0.0, 1.0, 1.0, true), None);
+        assert_eq!(rounded_mass_decides(1e-310, 1.0, 1.0, false), None);
     }
 }

@@ -349,8 +349,12 @@ pub fn integration_study(
     Ok(points)
 }
 
+/// Interleaved timing rounds of each gravity size in the resolution study.
+const RESOLUTION_ROUNDS: usize = 3;
+
 /// Resolution: seconds per step of the default Evrard scene (gravity + hydro) and seconds per
-/// gravity evaluation (Plummer, θ = 0.5 quadrupole) against N.
+/// gravity evaluation (Plummer, the default opening, tree build included; f64 and mixed
+/// precision) against N.
 pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: u64) -> Result<Vec<Point>> {
     let mut points = Vec::new();
     for &n in evrard_sizes {
@@ -386,32 +390,47 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             interactions: 0,
         });
     }
-    for &n in gravity_sizes {
-        let ic = plummer_sphere(n, 1.0, 1.0, 5);
-        let params = GravityParams { softening: 0.01, ..Default::default() };
-        let (seconds, interactions) = time_best(2, || {
-            let tree = Octree::build(
-                &ic.positions,
-                Some(&ic.masses),
-                TreeConfig { leaf_size: params.leaf_size, multipoles: true },
-            )
-            .expect("finite");
-            let mut acc = vec![DVec3::ZERO; n];
-            let mut pot = vec![0.0; n];
-            tree.add_gravity(&params, Targets::All, None, &mut acc, &mut pot)
-        });
-        points.push(Point {
-            study: "resolution",
-            series: "gravity evaluation".into(),
-            parameter: n as f64,
-            metric: "interactions per particle",
-            error: interactions as f64 / n as f64,
-            error_p50: f64::NAN,
-            error_max: f64::NAN,
-            seconds,
-            particles: n,
-            interactions: 0,
-        });
+    // The gravity sizes are timed in interleaved rounds (every size once per round, the
+    // fastest round kept): on a shared machine a slow spell then hits every size alike instead
+    // of one size's repetitions, which is what the growth from one size to the next needs.
+    let ics: Vec<_> = gravity_sizes.iter().map(|&n| plummer_sphere(n, 1.0, 1.0, 5)).collect();
+    for (series, precision) in
+        [("gravity evaluation", Precision::Double), ("gravity evaluation mixed", Precision::Mixed)]
+    {
+        let params = GravityParams { softening: 0.01, precision, ..Default::default() };
+        let mut best = vec![(f64::INFINITY, 0u64); ics.len()];
+        for _round in 0..RESOLUTION_ROUNDS {
+            for (ic, best) in ics.iter().zip(best.iter_mut()) {
+                let (seconds, interactions) = time_best(1, || {
+                    let tree = Octree::build(
+                        &ic.positions,
+                        Some(&ic.masses),
+                        TreeConfig { leaf_size: params.leaf_size, multipoles: true },
+                    )
+                    .expect("finite");
+                    let mut acc = vec![DVec3::ZERO; ic.positions.len()];
+                    let mut pot = vec![0.0; ic.positions.len()];
+                    tree.add_gravity(&params, Targets::All, None, &mut acc, &mut pot)
+                });
+                if seconds < best.0 {
+                    *best = (seconds, interactions);
+                }
+            }
+        }
+        for (&n, &(seconds, interactions)) in gravity_sizes.iter().zip(&best) {
+            points.push(Point {
+                study: "resolution",
+                series: series.into(),
+                parameter: n as f64,
+                metric: "interactions per particle",
+                error: interactions as f64 / n as f64,
+                error_p50: f64::NAN,
+                error_max: f64::NAN,
+                seconds,
+                particles: n,
+                interactions,
+            });
+        }
     }
     Ok(points)
 }
@@ -524,14 +543,30 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
         s.push_str(&format!("\n![](pareto_{study}.png)\n\n"));
     }
     s.push_str(&recommendations(points));
-    for series in ["evrard step", "gravity evaluation"] {
+    for series in ["evrard step", "gravity evaluation", "gravity evaluation mixed"] {
         if let Some(p) = fitted_exponent(points, series) {
             s.push_str(&format!(
                 "Fitted cost exponent for {series}: t ∝ N^{p:.2} (N log N over this range gives ≈ 1.1).\n\n"
             ));
         }
+        if let Some((small, large, growth)) = per_particle_growth(points, series) {
+            s.push_str(&format!(
+                "Cost per particle of {series} from N = {small} to {large}: {growth:.2}× (N log N gives {:.2}×).\n\n",
+                (large as f64).ln() / (small as f64).ln()
+            ));
+        }
     }
     s
+}
+
+/// Growth of the cost per particle between the two largest sizes of a resolution series:
+/// `(smaller N, larger N, (t/N at the larger) / (t/N at the smaller))`.
+pub fn per_particle_growth(points: &[Point], series: &str) -> Option<(usize, usize, f64)> {
+    let mut sizes: Vec<&Point> = points.iter().filter(|p| p.study == "resolution" && p.series == series).collect();
+    sizes.sort_by_key(|p| p.particles);
+    let [.., small, large] = sizes.as_slice() else { return None };
+    let per_particle = |p: &Point| p.seconds / p.particles as f64;
+    Some((small.particles, large.particles, per_particle(large) / per_particle(small)))
 }
 
 /// A table cell: `|` (as in `max |dE/E0|`) would end the cell in Markdown, so it is escaped.
@@ -613,4 +648,41 @@ pub fn run(options: &CostOptions, progress: &mut dyn FnMut(&str)) -> Result<Vec<
     pareto_plots(&points, &options.out_dir)?;
     write_atomically(&options.out_dir.join("report.md"), report(&points, options, total).as_bytes())?;
     Ok(points)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn resolution_point(series: &str, particles: usize, seconds: f64) -> Point {
+        Point {
+            study: "resolution",
+            series: series.into(),
+            parameter: particles as f64,
+            metric: "interactions per particle",
+            error: 1.0,
+            error_p50: f64::NAN,
+            error_max: f64::NAN,
+            seconds,
+            particles,
+            interactions: 0,
+        }
+    }
+
+    #[test]
+    fn per_particle_growth_compares_the_two_largest_sizes_of_one_series() {
+        // t = N ln N: the cost per particle grows as ln N, so from 10⁵ to 10⁶ by ln 10⁶ / ln 10⁵
+        // = 1.2 exactly; the smallest size and the other series must not enter.
+        let cost = |n: usize| 1e-9 * n as f64 * (n as f64).ln();
+        let points = vec![
+            resolution_point("gravity evaluation", 1_000_000, cost(1_000_000)),
+            resolution_point("gravity evaluation", 1_000, 1.0),
+            resolution_point("gravity evaluation", 100_000, cost(100_000)),
+            resolution_point("gravity evaluation mixed", 1_000_000, 1e3),
+        ];
+        let (small, large, growth) = per_particle_growth(&points, "gravity evaluation").unwrap();
+        assert_eq!((small, large), (100_000, 1_000_000));
+        assert!((growth - 1.2).abs() < 1e-12, "{growth}");
+        assert!(per_particle_growth(&points, "gravity evaluation mixed").is_none(), "one size gives no growth");
+    }
 }
