@@ -391,9 +391,13 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
         });
     }
     // The gravity sizes are timed in interleaved rounds (every size once per round, the
-    // fastest round kept): on a shared machine a slow spell then hits every size alike instead
-    // of one size's repetitions, which is what the growth from one size to the next needs.
+    // fastest round kept), and each timing of a size repeats its evaluation until it covers as
+    // many particles as one evaluation of the largest size: on a shared machine a slow spell
+    // then hits every size alike, and a small size cannot be timed in a quiet instant that a
+    // large one, a hundred times longer, never gets. The growth from one size to the next needs
+    // both.
     let ics: Vec<_> = gravity_sizes.iter().map(|&n| plummer_sphere(n, 1.0, 1.0, 5)).collect();
+    let largest = gravity_sizes.iter().copied().max().unwrap_or(1);
     for (series, precision) in
         [("gravity evaluation", Precision::Double), ("gravity evaluation mixed", Precision::Mixed)]
     {
@@ -401,17 +405,23 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
         let mut best = vec![(f64::INFINITY, 0u64); ics.len()];
         for _round in 0..RESOLUTION_ROUNDS {
             for (ic, best) in ics.iter().zip(best.iter_mut()) {
+                let evaluations = largest.div_ceil(ic.positions.len().max(1));
                 let (seconds, interactions) = time_best(1, || {
-                    let tree = Octree::build(
-                        &ic.positions,
-                        Some(&ic.masses),
-                        TreeConfig { leaf_size: params.leaf_size, multipoles: true },
-                    )
-                    .expect("finite");
-                    let mut acc = vec![DVec3::ZERO; ic.positions.len()];
-                    let mut pot = vec![0.0; ic.positions.len()];
-                    tree.add_gravity(&params, Targets::All, None, &mut acc, &mut pot)
+                    let mut interactions = 0;
+                    for _ in 0..evaluations {
+                        let tree = Octree::build(
+                            &ic.positions,
+                            Some(&ic.masses),
+                            TreeConfig { leaf_size: params.leaf_size, multipoles: true },
+                        )
+                        .expect("finite");
+                        let mut acc = vec![DVec3::ZERO; ic.positions.len()];
+                        let mut pot = vec![0.0; ic.positions.len()];
+                        interactions = tree.add_gravity(&params, Targets::All, None, &mut acc, &mut pot);
+                    }
+                    interactions
                 });
+                let seconds = seconds / evaluations as f64;
                 if seconds < best.0 {
                     *best = (seconds, interactions);
                 }
