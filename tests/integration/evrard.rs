@@ -141,10 +141,14 @@ fn results_do_not_depend_on_the_thread_count() {
 fn the_avx2_and_baseline_builds_of_the_hot_loops_give_the_same_bits() {
     // The density, force and gravity-walk loops are compiled for the x86-64 baseline and for
     // AVX2 and chosen at start-up (`treesph_core::cpu`; the gravity list sums likewise); with no
-    // fused multiply-adds both do the same operations in the same order. The binary run twice
-    // on the 1,472-particle Evrard sphere, once forced to the baseline (`TREESPH_SIMD=baseline`),
-    // must write the same energy.csv but for its wall-time column. (On a CPU without AVX2 both
-    // runs take the baseline, and the test says so.)
+    // fused multiply-adds both do the same operations in the same order. The binary run on the
+    // 1,472-particle Evrard sphere forced to AVX2 (`TREESPH_SIMD=avx2`) and to the baseline
+    // must write the same energy.csv but for its wall-time column. The explicit AVX-512 loops
+    // (density sums, candidate scans, gravity lists) keep the scalar order too, so the widest
+    // path must match the baseline as well with the pair-once force loop off: that loop's
+    // AVX-512 form (`pair_lanes`) adds its terms in another order and is bounded against the
+    // scalar sums by the hydro test of the pair-once loop instead. (On a CPU without AVX2 or
+    // AVX-512 the runs take the baseline, and the test says so.)
     let dir = std::env::temp_dir().join(format!("treesph-simd-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let mut scene =
@@ -156,10 +160,13 @@ fn the_avx2_and_baseline_builds_of_the_hot_loops_give_the_same_bits() {
     scene.output.profile_time = None;
     let scene_path = dir.join("scene.json");
     std::fs::write(&scene_path, serde_json::to_string(&scene).unwrap()).unwrap();
-    let run = |name: &str, simd: Option<&str>| {
+    scene.hydro.as_mut().expect("Evrard has hydro").pairs_once = false;
+    let gather_path = dir.join("scene_gather.json");
+    std::fs::write(&gather_path, serde_json::to_string(&scene).unwrap()).unwrap();
+    let run = |name: &str, scene: &std::path::Path, simd: Option<&str>| {
         let out = dir.join(name);
         let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_treesph"));
-        command.args(["run", scene_path.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        command.args(["run", scene.to_str().unwrap(), "--out", out.to_str().unwrap()]);
         command.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
         match simd {
             Some(level) => command.env("TREESPH_SIMD", level),
@@ -170,11 +177,18 @@ fn the_avx2_and_baseline_builds_of_the_hot_loops_give_the_same_bits() {
         // Every column but the last (wall seconds).
         text.lines().map(|l| l.rsplit_once(',').map_or(l, |(physics, _)| physics).to_string()).collect::<Vec<_>>()
     };
-    let widest = run("widest", None);
-    let baseline = run("baseline", Some("baseline"));
-    eprintln!("AVX2 path taken by the first run: {}", treesph::core::cpu::avx2());
-    assert!(widest.len() > 10, "the run must take steps for the comparison to mean anything");
-    assert_eq!(widest, baseline);
+    let avx2 = run("avx2", &scene_path, Some("avx2"));
+    let baseline = run("baseline", &scene_path, Some("baseline"));
+    eprintln!(
+        "AVX2 path available: {}, AVX-512 path taken by the widest run: {}",
+        treesph::core::cpu::avx2(),
+        treesph::core::cpu::avx512()
+    );
+    assert!(avx2.len() > 10, "the run must take steps for the comparison to mean anything");
+    assert_eq!(avx2, baseline);
+    let widest_gather = run("widest_gather", &gather_path, None);
+    let baseline_gather = run("baseline_gather", &gather_path, Some("baseline"));
+    assert_eq!(widest_gather, baseline_gather);
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -30,6 +30,8 @@
 
 pub mod density;
 mod eos;
+#[cfg(target_arch = "x86_64")]
+mod pair_lanes;
 mod pairs;
 mod scheme;
 mod viscosity;

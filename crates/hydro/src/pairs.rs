@@ -134,6 +134,18 @@ impl CellPairs {
     pub(crate) fn cell_count(&self) -> usize {
         self.cells.len()
     }
+
+    /// The pairs `(a, b)` of cell numbers of each round, rounds in their order.
+    #[cfg(target_arch = "x86_64")]
+    pub(crate) fn rounds(&self) -> &[Vec<(u32, u32)>] {
+        &self.rounds
+    }
+
+    /// The tree node of cell number `cell`.
+    #[cfg(target_arch = "x86_64")]
+    pub(crate) fn cell_node(&self, cell: u32) -> usize {
+        self.cells[cell as usize] as usize
+    }
 }
 
 /// One particle's running sums: acceleration, du/dt, largest signal velocity, shortest and
@@ -190,6 +202,14 @@ pub(crate) fn force_sums<K: Kernel, F: PairForce>(
     pairs: &CellPairs,
     inputs: &[ForceInput],
 ) -> Vec<ForceOutput> {
+    // The grad-h pair terms eight partners at a time where the CPU has AVX-512 (`pair_lanes`).
+    #[cfg(target_arch = "x86_64")]
+    if !domain.is_periodic()
+        && treesph_core::cpu::avx512()
+        && std::any::TypeId::of::<F>() == std::any::TypeId::of::<crate::GradH>()
+    {
+        return crate::pair_lanes::force_sums(kernel, viscosity, tree, pairs, inputs);
+    }
     if domain.is_periodic() {
         force_sums_with::<K, F>(kernel, viscosity, tree, domain, pairs, inputs, |a, b| domain.separation(a, b))
     } else {

@@ -455,12 +455,17 @@ fn the_force_loop_over_pairs_once_equals_the_gather_loop_to_the_rounding_of_its_
     // for each order), with Σ_j |term_ij| summed here over all pairs by brute force. Then the
     // pair-once loop is run on one thread and on two: bit-identical.
     use crate::scheme::ForceInput;
-    use crate::{GradH, PairForce, Sph};
+    use crate::{ConductionSignal, GradH, PairForce, Sph};
     use treesph_core::{HydroScheme, Module};
     use treesph_kernels::CubicSpline;
     let mut params = SphParams::for_kernel(KernelKind::CubicSpline);
     params.viscosity = Viscosity { alpha: 1.0, balsara: true, conduction: 1.0, ..Default::default() };
-    for periodic in [false, true] {
+    // Open space takes the vector pair terms where the CPU has AVX-512 (`pair_lanes`): there
+    // both conduction signals are checked.
+    for (periodic, signal) in
+        [(false, ConductionSignal::Pressure), (false, ConductionSignal::Velocity), (true, ConductionSignal::Pressure)]
+    {
+        params.viscosity.conduction_signal = signal;
         let mut s = random_gas(1200, 31);
         if !periodic {
             s.domain = Domain::open();
