@@ -16,7 +16,7 @@
 //!
 //! Open space only (a periodic box needs the minimum image per lane; it takes the scalar loop).
 
-use crate::pairs::CellPairs;
+use crate::pairs::{CellPairs, SlotSums};
 use crate::scheme::{ForceInput, ForceOutput};
 use crate::{ConductionSignal, Viscosity};
 use glam::DVec3;
@@ -258,7 +258,7 @@ unsafe fn cell_pair<K: Kernel>(
     box_centre: DVec3,
     box_half: DVec3,
     reach_b: f64,
-    own: &mut Vec<(usize, RowSums)>,
+    own: &mut Vec<(usize, SlotSums)>,
 ) {
     for s in rows {
         let point = DVec3::new(c.x[s], c.y[s], c.z[s]);
@@ -305,7 +305,7 @@ unsafe fn row<K: Kernel>(
     sums: SharedSums,
     s: usize,
     run: std::ops::Range<usize>,
-) -> RowSums {
+) -> SlotSums {
     let (px, py, pz) = (_mm512_set1_pd(c.x[s]), _mm512_set1_pd(c.y[s]), _mm512_set1_pd(c.z[s]));
     let h_i = c.smoothing_length[s];
     let limit_i = _mm512_set1_pd(h_i * h_i);
@@ -446,7 +446,7 @@ unsafe fn row<K: Kernel>(
         _mm512_mask_storeu_epi64(pairs, keep, _mm512_add_epi64(old, _mm512_set1_epi64(1)));
         t += 8;
     }
-    RowSums {
+    SlotSums {
         acceleration: DVec3::new(_mm512_reduce_add_pd(ax), _mm512_reduce_add_pd(ay), _mm512_reduce_add_pd(az)),
         energy_rate: _mm512_reduce_add_pd(du),
         signal_velocity: _mm512_reduce_max_pd(signal),
@@ -454,15 +454,4 @@ unsafe fn row<K: Kernel>(
         longest: _mm512_reduce_max_pd(longest),
         pairs: count,
     }
-}
-
-/// A row's own sums over its partners in one cell pair.
-#[derive(Clone, Copy, Default)]
-pub(crate) struct RowSums {
-    acceleration: DVec3,
-    energy_rate: f64,
-    signal_velocity: f64,
-    shortest: f64,
-    longest: f64,
-    pairs: u64,
 }

@@ -149,15 +149,16 @@ impl CellPairs {
 }
 
 /// One particle's running sums: acceleration, du/dt, largest signal velocity, shortest and
-/// longest neighbour step, pairs.
+/// longest neighbour step, pairs (the vector loop, `crate::pair_lanes`, returns a row's own
+/// sums in it too).
 #[derive(Clone, Copy)]
-struct SlotSums {
-    acceleration: DVec3,
-    energy_rate: f64,
-    signal_velocity: f64,
-    shortest: f64,
-    longest: f64,
-    pairs: u64,
+pub(crate) struct SlotSums {
+    pub(crate) acceleration: DVec3,
+    pub(crate) energy_rate: f64,
+    pub(crate) signal_velocity: f64,
+    pub(crate) shortest: f64,
+    pub(crate) longest: f64,
+    pub(crate) pairs: u64,
 }
 
 impl SlotSums {
