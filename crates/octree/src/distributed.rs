@@ -332,19 +332,10 @@ impl Octree {
             .par_iter()
             .map(|(leaf, range)| {
                 let (centre, half) = cell_geometry(&top.leaves[*leaf], top.corner, top.size);
-                let (mut nodes, mut moments) = (Vec::new(), Vec::new());
-                if !range.is_empty() {
-                    builder.build_node(
-                        &mut nodes,
-                        &mut moments,
-                        range.start,
-                        range.end,
-                        top.leaves[*leaf].level as u32,
-                        centre,
-                        half,
-                    );
+                if range.is_empty() {
+                    return (Vec::new(), Vec::new());
                 }
-                (nodes, moments)
+                builder.build_subtree(range.start, range.end, top.leaves[*leaf].level as u32, centre, half)
             })
             .collect();
 

@@ -125,10 +125,7 @@ impl Octree {
         if n > 0 {
             let builder = Builder { keys: &keys, positions: &tree.positions, masses: &tree.masses, config };
             let half = 0.5 * size;
-            let estimate = 2 * n / config.leaf_size + 16;
-            let mut nodes = Vec::with_capacity(estimate);
-            let mut moments = Vec::with_capacity(if config.multipoles { estimate } else { 0 });
-            builder.build_node(&mut nodes, &mut moments, 0, n, 0, corner + DVec3::splat(half), half);
+            let (nodes, moments) = builder.build_subtree(0, n, 0, corner + DVec3::splat(half), half);
             tree.nodes = nodes;
             tree.moments = moments;
         }
@@ -515,52 +512,138 @@ pub(crate) struct Builder<'a> {
     pub(crate) config: TreeConfig,
 }
 
+/// A run of consecutive nodes of the depth-first array (with their moments, if any), built on
+/// one rayon task; its nodes' `next` indices count from the run's first node.
+struct Piece {
+    nodes: Vec<Node>,
+    moments: Vec<Moments>,
+}
+
 impl Builder<'_> {
-    /// Appends the subtree over slots `first..end` at `level` (cube `centre`, `half_size`) to
-    /// `nodes`/`moments` in depth-first order. Large subtrees build their children on rayon
-    /// tasks into separate arrays that are then appended (shifting their `next` indices).
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn build_node(
+    /// The subtree over slots `first..end` at `level` (cube `centre`, `half_size`) in
+    /// depth-first order, `next` indices counting from its root. Subtrees of more than
+    /// `PARALLEL_BUILD_THRESHOLD` particles build their children on rayon tasks, each into its
+    /// own runs of nodes ([`Piece`]), which are copied once into the result in parallel. (They
+    /// were appended level by level, so at N = 10⁶ every node was copied three times, on one
+    /// thread at the root, into freshly grown arrays: half of the build's time.)
+    pub(crate) fn build_subtree(
         &self,
-        nodes: &mut Vec<Node>,
-        moments: &mut Vec<Moments>,
         first: usize,
         end: usize,
         level: u32,
         centre: DVec3,
         half_size: f64,
-    ) {
+    ) -> (Vec<Node>, Vec<Moments>) {
+        let mut pieces = self.pieces(first, end, level, centre, half_size);
+        if pieces.len() == 1 {
+            let piece = pieces.pop().expect("one piece");
+            return (piece.nodes, piece.moments);
+        }
+        // Where each piece starts in the whole array.
+        let mut starts = Vec::with_capacity(pieces.len());
+        let mut total = 0;
+        for piece in &pieces {
+            starts.push(total);
+            total += piece.nodes.len();
+        }
+        let piece_of = |k: usize| {
+            let p = starts.partition_point(|&start| start <= k) - 1;
+            (p, k - starts[p])
+        };
+        let nodes = (0..total)
+            .into_par_iter()
+            .map(|k| {
+                let (p, offset) = piece_of(k);
+                let mut node = pieces[p].nodes[offset];
+                node.next += starts[p] as u32;
+                node
+            })
+            .collect();
+        let moments = if self.config.multipoles {
+            (0..total)
+                .into_par_iter()
+                .map(|k| {
+                    let (p, offset) = piece_of(k);
+                    pieces[p].moments[offset]
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        (nodes, moments)
+    }
+
+    /// The subtree of [`Builder::build_subtree`] as runs of nodes in depth-first order: one run
+    /// for a subtree of at most `PARALLEL_BUILD_THRESHOLD` particles (or a leaf), else the
+    /// root alone followed by its children's runs, built on rayon tasks.
+    fn pieces(&self, first: usize, end: usize, level: u32, centre: DVec3, half_size: f64) -> Vec<Piece> {
         let count = end - first;
-        let index = nodes.len();
-        let leaf = count <= self.config.leaf_size || level >= BITS_PER_AXIS;
-        let mut node = Node {
+        if count <= PARALLEL_BUILD_THRESHOLD || self.is_leaf(count, level) {
+            // Internal nodes are a small fraction of the leaves, which hold a few particles each.
+            let estimate = 2 * count / self.config.leaf_size + 16;
+            let mut nodes = Vec::with_capacity(estimate);
+            let mut moments = Vec::with_capacity(if self.config.multipoles { estimate } else { 0 });
+            self.build_node(&mut nodes, &mut moments, first, end, level, centre, half_size);
+            return vec![Piece { nodes, moments }];
+        }
+        let (children, child_count) = self.octants(first, end, level, centre, half_size);
+        let children = &children[..child_count];
+        let built: Vec<Vec<Piece>> =
+            children.par_iter().map(|&(a, b, c)| self.pieces(a, b, level + 1, c, 0.5 * half_size)).collect();
+        // Each child's root is its first run's first node; the subtree ends after them all.
+        let size: usize = built.iter().flatten().map(|piece| piece.nodes.len()).sum();
+        let mut root = self.internal_node(first, count, level, 0);
+        root.next = 1 + size as u32;
+        (root.box_centre, root.box_half) = union_box(built.iter().map(|runs| &runs[0].nodes[0]));
+        let moments = if self.config.multipoles {
+            let combined = combine_moments(built.iter().map(|runs| runs[0].moments[0]));
+            vec![self.with_geometry(combined, centre, half_size)]
+        } else {
+            Vec::new()
+        };
+        let mut pieces = Vec::with_capacity(1 + built.iter().map(Vec::len).sum::<usize>());
+        pieces.push(Piece { nodes: vec![root], moments });
+        pieces.extend(built.into_iter().flatten());
+        pieces
+    }
+
+    /// Whether the node over `count` particles at `level` is a leaf.
+    fn is_leaf(&self, count: usize, level: u32) -> bool {
+        count <= self.config.leaf_size || level >= BITS_PER_AXIS
+    }
+
+    /// A node over slots `first..first + count` at `level`, stored at `index`, before its box
+    /// and the end of its subtree are known.
+    fn internal_node(&self, first: usize, count: usize, level: u32, index: usize) -> Node {
+        Node {
             box_centre: DVec3::ZERO,
             box_half: DVec3::ZERO,
             first: first as u32,
             count: count as u32,
             next: index as u32 + 1,
-            leaf,
+            leaf: self.is_leaf(count, level),
             level: level as u8,
-        };
-        let geometry = |mut m: Moments| {
-            m.cube_centre = centre;
-            m.cube_side = 2.0 * half_size;
-            m
-        };
-        if leaf {
-            (node.box_centre, node.box_half) = points_box(&self.positions[first..end]);
-            nodes.push(node);
-            if self.config.multipoles {
-                moments.push(geometry(leaf_moments(&self.positions[first..end], &self.masses[first..end])));
-            }
-            return;
         }
-        nodes.push(node);
-        if self.config.multipoles {
-            moments.push(Moments::default());
-        }
+    }
 
-        // Split the (sorted) key range into the eight octants of this level.
+    /// `moments` with the node's cube (centre `centre`, half edge `half_size`).
+    fn with_geometry(&self, mut moments: Moments, centre: DVec3, half_size: f64) -> Moments {
+        moments.cube_centre = centre;
+        moments.cube_side = 2.0 * half_size;
+        moments
+    }
+
+    /// The non-empty octants of the (sorted) key range `first..end` at `level`: each child's
+    /// slot range and cube centre, and how many there are.
+    fn octants(
+        &self,
+        first: usize,
+        end: usize,
+        level: u32,
+        centre: DVec3,
+        half_size: f64,
+    ) -> ([(usize, usize, DVec3); 8], usize) {
+        let count = end - first;
         let shift = 3 * (BITS_PER_AXIS - 1 - level);
         let keys = &self.keys[first..end];
         let mut bounds = [0usize; 9];
@@ -585,31 +668,43 @@ impl Builder<'_> {
                 child_count += 1;
             }
         }
-        let children = &children[..child_count];
+        (children, child_count)
+    }
+
+    /// Appends the subtree over slots `first..end` at `level` (cube `centre`, `half_size`) to
+    /// `nodes`/`moments` in depth-first order, on this thread.
+    #[allow(clippy::too_many_arguments)]
+    fn build_node(
+        &self,
+        nodes: &mut Vec<Node>,
+        moments: &mut Vec<Moments>,
+        first: usize,
+        end: usize,
+        level: u32,
+        centre: DVec3,
+        half_size: f64,
+    ) {
+        let count = end - first;
+        let index = nodes.len();
+        let mut node = self.internal_node(first, count, level, index);
+        if node.leaf {
+            (node.box_centre, node.box_half) = points_box(&self.positions[first..end]);
+            nodes.push(node);
+            if self.config.multipoles {
+                let leaf = leaf_moments(&self.positions[first..end], &self.masses[first..end]);
+                moments.push(self.with_geometry(leaf, centre, half_size));
+            }
+            return;
+        }
+        nodes.push(node);
+        if self.config.multipoles {
+            moments.push(Moments::default());
+        }
+        let (children, child_count) = self.octants(first, end, level, centre, half_size);
         let mut child_roots = [0usize; 8];
-        if count > PARALLEL_BUILD_THRESHOLD {
-            let built: Vec<(Vec<Node>, Vec<Moments>)> = children
-                .par_iter()
-                .map(|&(a, b, c)| {
-                    let (mut n, mut m) = (Vec::new(), Vec::new());
-                    self.build_node(&mut n, &mut m, a, b, level + 1, c, quarter);
-                    (n, m)
-                })
-                .collect();
-            for (k, (child_nodes, child_moments)) in built.into_iter().enumerate() {
-                let base = nodes.len() as u32;
-                child_roots[k] = base as usize;
-                nodes.extend(child_nodes.into_iter().map(|mut c| {
-                    c.next += base;
-                    c
-                }));
-                moments.extend(child_moments);
-            }
-        } else {
-            for (k, &(a, b, c)) in children.iter().enumerate() {
-                child_roots[k] = nodes.len();
-                self.build_node(nodes, moments, a, b, level + 1, c, quarter);
-            }
+        for (k, &(a, b, c)) in children[..child_count].iter().enumerate() {
+            child_roots[k] = nodes.len();
+            self.build_node(nodes, moments, a, b, level + 1, c, 0.5 * half_size);
         }
         let child_roots = &child_roots[..child_count];
         let mut root = nodes[index];
@@ -617,7 +712,8 @@ impl Builder<'_> {
         (root.box_centre, root.box_half) = union_box(child_roots.iter().map(|&c| &nodes[c]));
         nodes[index] = root;
         if self.config.multipoles {
-            moments[index] = geometry(combine_moments(child_roots.iter().map(|&c| moments[c])));
+            let combined = combine_moments(child_roots.iter().map(|&c| moments[c]));
+            moments[index] = self.with_geometry(combined, centre, half_size);
         }
     }
 }
@@ -861,6 +957,32 @@ mod tests {
         let moved = positions.iter().map(|p| *p + (point(2.0) - DVec3::ONE) * step).collect();
         let masses = (0..n).map(|i| 0.5 + (i % 7) as f64 * 0.1).collect();
         (positions, masses, moved)
+    }
+
+    #[test]
+    fn the_parallel_build_equals_the_one_thread_recursion() {
+        // 100,000 points, a third of them in a dense clump: subtrees above
+        // `PARALLEL_BUILD_THRESHOLD` particles on several levels, so runs of nodes built on separate tasks are joined from several depths.
+        // The joined array must be the one-thread depth-first build, bit for bit (the same
+        // operations on the same values), with every `next` pointing past its subtree.
+        let (mut positions, masses, _) = cloud_and_moved(100_000, 0.0, 11);
+        for p in positions.iter_mut().step_by(3) {
+            *p = DVec3::splat(0.5) + (*p - DVec3::splat(0.5)) * 0.01;
+        }
+        let config = TreeConfig::default();
+        let tree = Octree::build(&positions, Some(&masses), config).unwrap();
+        let (corner, size) = bounding_cube(&positions);
+        let sorted = sort_slots(&positions, Some(&masses), corner, size);
+        let builder = Builder { keys: &sorted.keys, positions: &sorted.positions, masses: &sorted.masses, config };
+        let (mut nodes, mut moments) = (Vec::new(), Vec::new());
+        let half = 0.5 * size;
+        builder.build_node(&mut nodes, &mut moments, 0, positions.len(), 0, corner + DVec3::splat(half), half);
+        // Nodes built on their own tasks, and the deepest of them.
+        let split = tree.nodes.iter().filter(|n| n.count as usize > PARALLEL_BUILD_THRESHOLD);
+        let (count, depth) = split.fold((0, 0), |(c, d), n| (c + 1, d.max(n.level)));
+        assert!(count >= 10 && depth >= 2, "the parallel branches are exercised: {count} nodes, depth {depth}");
+        assert_eq!(tree.nodes, nodes);
+        assert_eq!(tree.moments, moments);
     }
 
     #[test]
