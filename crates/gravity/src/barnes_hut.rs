@@ -316,7 +316,8 @@ pub(crate) struct GroupWalk<'a> {
 }
 
 /// What a walk reads of each node it visits, in one 64-byte line: the opening test's centre of
-/// mass, cube and (rounded) mass, and where the node's subtree ends. The tree keeps these in two
+/// mass, cube and (rounded) mass, and where the node's subtree ends; a second line holds what a
+/// used node gives the lists (its moments, or a leaf's particles). The tree keeps these in two
 /// arrays (its nodes and their moments), so every visit touched two or three lines; at
 /// N = 10⁶ (70 MB of nodes and moments, beyond the last-level cache) the loads of those lines
 /// were half of the walk's time. A node's full entries are read only where it is used: its
@@ -333,9 +334,13 @@ struct WalkRecord {
     rounded_mass: f32,
     /// [`treesph_octree::Node::next`].
     next: u32,
-    // Second line: what an accepted node adds to the lists.
+    // Second line: what an accepted node adds to the lists, and a leaf's particles.
     mass: f64,
     quadrupole: [f64; 6],
+    /// [`treesph_octree::Node::first`].
+    first: u32,
+    /// [`treesph_octree::Node::count`].
+    count: u32,
 }
 
 impl WalkRecord {
@@ -351,6 +356,8 @@ impl WalkRecord {
                 next: node.next,
                 mass: moments.mass,
                 quadrupole: moments.quadrupole,
+                first: node.first,
+                count: node.count,
             })
             .collect()
     }
@@ -535,26 +542,25 @@ impl<'a> GroupWalk<'a> {
             if n == group {
                 own_start = scratch.particles.len();
             }
-            // A leaf's subtree is itself (and so is a childless placeholder of another rank's
-            // node): only there is the node's full entry needed to tell which it is.
-            if n == group || next == n + 1 {
-                let node = &nodes[n];
-                if node.leaf || n == group {
-                    if node.count == 0 {
-                        // Only a placeholder of another rank's leaf is a leaf without particles.
-                        remote(n);
-                    }
-                    for s in node.first as usize..(node.first + node.count) as usize {
-                        scratch.particles.push(positions[s], masses[s]);
-                    }
-                    if self.adaptive {
-                        scratch
-                            .supports
-                            .extend_from_slice(&slot_supports[node.first as usize..(node.first + node.count) as usize]);
-                    }
-                    n = next;
-                    continue;
+            // A leaf's subtree is itself, and so is a childless placeholder of another rank's
+            // node (no particles here); a node with particles whose subtree is itself is a
+            // leaf. So the node array (another line, at N = 10⁶ mostly a miss) is read only
+            // for placeholders, and a leaf's particles come from the record's second line.
+            if n == group || (next == n + 1 && (record.count > 0 || nodes[n].leaf)) {
+                debug_assert!(n == group || nodes[n].leaf);
+                let particles = record.first as usize..(record.first + record.count) as usize;
+                if record.count == 0 {
+                    // Only a placeholder of another rank's leaf is a leaf without particles.
+                    remote(n);
                 }
+                for s in particles.clone() {
+                    scratch.particles.push(positions[s], masses[s]);
+                }
+                if self.adaptive {
+                    scratch.supports.extend_from_slice(&slot_supports[particles]);
+                }
+                n = next;
+                continue;
             }
             if n < group && group < next {
                 // An ancestor of the group: it holds the targets, so it is opened.
