@@ -1,12 +1,13 @@
 //! Cost of one tree-gravity evaluation (tree build included) of a Plummer sphere against N, in
 //! f64 and in mixed precision: the cost study's resolution case, per particle and per
-//! interaction, for the growth from 10⁵ to 10⁶ (best of three repetitions per size).
+//! interaction, for the growth from 10⁵ to 10⁶ (best of three repetitions per size), and the
+//! work counted: node visits of the walks and the multipole and particle terms summed.
 //!
 //! `cargo run --release --example gravity_scaling -- 100000 1000000` (`TREESPH_GROUP_SIZE=32` in the
 //! environment sets the targets per shared walk, default the solver's).
 use std::time::Instant;
 use treesph::core::{DVec3, Targets};
-use treesph::gravity::{GravityParams, Precision, TreeGravity};
+use treesph::gravity::{walk_statistics, GravityParams, Precision, TreeGravity};
 use treesph::ics::plummer_sphere;
 use treesph::octree::{Octree, TreeConfig};
 
@@ -35,13 +36,23 @@ fn main() {
                 }
             }
             let (build, walk, count) = best;
+            // The work itself, counted: visits per particle, and the terms each target sums.
+            let config = TreeConfig { leaf_size: params.leaf_size, multipoles: true };
+            let tree = Octree::build(&ic.positions, Some(&ic.masses), config).expect("finite positions");
+            let counted = walk_statistics(&tree, &params);
+            assert_eq!(counted.node_terms + counted.particle_terms, count, "the counted terms are the interactions");
             println!(
                 "N = {n} {precision:?}, groups of {}: build {build:.3} s, walks and sums {walk:.3} s, {:.3} µs per particle, \
-                 {:.0} interactions per particle, {:.2} ns of core time per interaction",
+                 {:.0} interactions per particle, {:.2} ns of core time per interaction; {:.1} particles per group, \
+                 {:.1} node visits, {:.0} multipole and {:.0} particle terms per particle",
                 params.group_size,
                 1e6 * (build + walk) / n as f64,
                 count as f64 / n as f64,
-                1e9 * threads * walk / count as f64
+                1e9 * threads * walk / count as f64,
+                counted.targets as f64 / counted.groups as f64,
+                counted.visits as f64 / n as f64,
+                counted.node_terms as f64 / n as f64,
+                counted.particle_terms as f64 / n as f64,
             );
         }
     }

@@ -376,6 +376,8 @@ pub(crate) struct Scratch {
     pub(crate) far: NodeList,
     /// Their local expansion about the group's centre.
     pub(crate) local: LocalExpansion,
+    /// Nodes the walks visited since the last [`Scratch::clear`] ([`walk_statistics`]).
+    pub(crate) visits: usize,
 }
 
 impl Scratch {
@@ -385,6 +387,7 @@ impl Scratch {
         self.nodes.clear();
         self.supports.clear();
         self.far.clear();
+        self.visits = 0;
     }
 
     /// The sources the lists and the local expansion hold (each an interaction of every
@@ -535,7 +538,9 @@ impl<'a> GroupWalk<'a> {
         let mut own_start = 0;
         let mut n = range.start;
         let end = range.end;
+        let mut visits = 0;
         while n < end {
+            visits += 1;
             let record = &records[n];
             let next = record.next as usize;
             prefetch(records, next);
@@ -619,8 +624,52 @@ impl<'a> GroupWalk<'a> {
                 n += 1;
             }
         }
+        scratch.visits += visits;
         own_start
     }
+}
+
+/// What the group walks of one evaluation do, counted ([`walk_statistics`]): how the work of
+/// a gravity evaluation grows with N, apart from how fast each step of it runs.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WalkStatistics {
+    /// Groups (one walk each).
+    pub groups: u64,
+    /// Targets (every particle).
+    pub targets: u64,
+    /// Nodes the walks visited (tested, opened or used).
+    pub visits: u64,
+    /// Multipole terms summed: each target's node-list entries.
+    pub node_terms: u64,
+    /// Particle terms summed: each target's particle-list entries, itself excluded.
+    pub particle_terms: u64,
+}
+
+/// Counts the group walks of one evaluation of every particle of `tree` with `params` (as
+/// [`TreeGravity::add_gravity`] with no previous accelerations walks them), without the sums.
+pub fn walk_statistics(tree: &Octree, params: &GravityParams) -> WalkStatistics {
+    assert!(tree.has_multipoles(), "gravity needs a tree built with multipoles");
+    let walk = GroupWalk::new(tree, params);
+    tree.groups(params.group_size)
+        .into_par_iter()
+        .map_init(Scratch::default, |scratch, group| {
+            walk.collect(group as usize, 0.0, scratch);
+            let targets = tree.nodes()[group as usize].count as u64;
+            WalkStatistics {
+                groups: 1,
+                targets,
+                visits: scratch.visits as u64,
+                node_terms: targets * (scratch.nodes.len() + scratch.far.len()) as u64,
+                particle_terms: targets * (scratch.particles.len() as u64 - 1),
+            }
+        })
+        .reduce(WalkStatistics::default, |a, b| WalkStatistics {
+            groups: a.groups + b.groups,
+            targets: a.targets + b.targets,
+            visits: a.visits + b.visits,
+            node_terms: a.node_terms + b.node_terms,
+            particle_terms: a.particle_terms + b.particle_terms,
+        })
 }
 
 /// The relative criterion's quadrupole test `M l³ ≤ (α |a_old| / G) r⁴ · √r²` as the walk has
@@ -871,8 +920,38 @@ impl GravitySolver for BarnesHut {
 
 #[cfg(test)]
 mod tests {
-    use super::{quadrupole_bound_holds, rounded_mass_decides};
+    use super::{quadrupole_bound_holds, rounded_mass_decides, walk_statistics, GravityParams, TreeGravity};
     use rand::{rngs::StdRng, Rng, SeedableRng};
+    use treesph_core::{DVec3, Targets};
+    use treesph_octree::{Octree, TreeConfig};
+
+    #[test]
+    fn the_counted_walk_terms_are_the_evaluations_interactions() {
+        // A clustered cloud of 20,000 points (groups of several sizes, multipoles and
+        // particles in every list): the terms the statistics count are those the evaluation
+        // sums, every particle is a target of exactly one group, and a walk visits at least
+        // the root and its own group's leaves.
+        let mut rng = StdRng::seed_from_u64(9);
+        let positions: Vec<DVec3> = (0..20_000)
+            .map(|_| {
+                let p = DVec3::new(rng.gen(), rng.gen(), rng.gen());
+                p * p * p
+            })
+            .collect();
+        let masses = vec![1.0 / 20_000.0; positions.len()];
+        let params = GravityParams { softening: 0.001, ..Default::default() };
+        let tree =
+            Octree::build(&positions, Some(&masses), TreeConfig { leaf_size: params.leaf_size, multipoles: true })
+                .unwrap();
+        let (mut acceleration, mut potential) = (vec![DVec3::ZERO; positions.len()], vec![0.0; positions.len()]);
+        let interactions = tree.add_gravity(&params, Targets::All, None, &mut acceleration, &mut potential);
+        let counted = walk_statistics(&tree, &params);
+        assert_eq!(counted.node_terms + counted.particle_terms, interactions);
+        assert_eq!(counted.targets, positions.len() as u64);
+        assert_eq!(counted.groups, tree.groups(params.group_size).len() as u64);
+        assert!(counted.node_terms > 0 && counted.particle_terms > 0);
+        assert!(counted.visits >= 2 * counted.groups, "{counted:?}");
+    }
 
     #[test]
     fn the_squared_quadrupole_test_decides_as_the_square_root_does() {

@@ -35,7 +35,10 @@ pub mod local;
 mod point_masses;
 mod softening;
 
-pub use barnes_hut::{BarnesHut, GravityParams, MultipoleOrder, Opening, Precision, SolverKind, TreeGravity};
+pub use barnes_hut::{
+    walk_statistics, BarnesHut, GravityParams, MultipoleOrder, Opening, Precision, SolverKind, TreeGravity,
+    WalkStatistics,
+};
 pub use direct::DirectSummation;
 pub use distributed::add_gravity_distributed;
 pub use external::{ExternalField, ExternalPotential};
