@@ -12,6 +12,8 @@ use treesph::ics::plummer_sphere;
 use treesph::octree::{Octree, TreeConfig};
 
 fn main() {
+    // As the command line does (`treesph::memory`).
+    treesph::memory::retain_freed_memory();
     let sizes: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("particle counts")).collect();
     let threads = rayon::current_num_threads() as f64;
     let group_size = std::env::var("TREESPH_GROUP_SIZE").ok().map(|g| g.parse::<usize>().expect("a group size"));

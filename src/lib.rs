@@ -11,10 +11,12 @@
 //! * [`ics`], [`io`] (with [`snapshot`]), [`analysis`], [`plots`]: around the physics;
 //! * [`scene`], [`simulation`], [`physics`], [`error`]: the driver;
 //! * [`validation`], [`validate`], [`cost`]: the long checks;
-//! * [`distributed`] and [`ranks`]: runs across ranks (MPI with the `mpi` feature).
+//! * [`distributed`] and [`ranks`]: runs across ranks (MPI with the `mpi` feature);
+//! * [`memory`]: the allocator setting the command line starts with.
 #![warn(missing_docs)]
 
 pub mod cli;
+pub mod memory;
 pub mod ranks;
 
 pub use treesph_driver::{

@@ -77,6 +77,8 @@ fn mpi_ranks() -> Option<treesph::distributed::mpi::MpiCommunicator> {
 }
 
 fn main() -> ExitCode {
+    // Before any thread allocates: large arrays are recycled, not faulted in afresh each step.
+    treesph::memory::retain_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run { scene, out } => (|| {
