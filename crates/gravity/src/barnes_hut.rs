@@ -319,7 +319,7 @@ pub(crate) struct GroupWalk<'a> {
 /// mass, cube and (rounded) mass, and where the node's subtree ends; a second line holds what a
 /// used node gives the lists (its moments, or a leaf's particles). The tree keeps these in two
 /// arrays (its nodes and their moments), so every visit touched two or three lines; at
-/// N = 10⁶ (70 MB of nodes and moments, beyond the last-level cache) the loads of those lines
+/// N = 10⁶ (122 MB of nodes and moments, beyond the last-level cache) the loads of those lines
 /// were half of the walk's time. A node's full entries are read only where it is used: its
 /// particles (leaves and the group), its quadrupole (accepted), its exact mass (the rare test
 /// the rounded mass cannot decide).

@@ -579,7 +579,9 @@ impl Builder<'_> {
     fn pieces(&self, first: usize, end: usize, level: u32, centre: DVec3, half_size: f64) -> Vec<Piece> {
         let count = end - first;
         if count <= PARALLEL_BUILD_THRESHOLD || self.is_leaf(count, level) {
-            // Internal nodes are a small fraction of the leaves, which hold a few particles each.
+            // Room for two nodes per leaf's worth of particles. Clustered sets need more (a
+            // Plummer sphere of 10⁶ has 0.69 nodes per particle with leaves of 4) and grow the
+            // run once; reserving a node per particle measured no faster.
             let estimate = 2 * count / self.config.leaf_size + 16;
             let mut nodes = Vec::with_capacity(estimate);
             let mut moments = Vec::with_capacity(if self.config.multipoles { estimate } else { 0 });
@@ -592,7 +594,7 @@ impl Builder<'_> {
             children.par_iter().map(|&(a, b, c)| self.pieces(a, b, level + 1, c, 0.5 * half_size)).collect();
         // Each child's root is its first run's first node; the subtree ends after them all.
         let size: usize = built.iter().flatten().map(|piece| piece.nodes.len()).sum();
-        let mut root = self.internal_node(first, count, level, 0);
+        let mut root = self.new_node(first, count, level, 0);
         root.next = 1 + size as u32;
         (root.box_centre, root.box_half) = union_box(built.iter().map(|runs| &runs[0].nodes[0]));
         let moments = if self.config.multipoles {
@@ -614,7 +616,7 @@ impl Builder<'_> {
 
     /// A node over slots `first..first + count` at `level`, stored at `index`, before its box
     /// and the end of its subtree are known.
-    fn internal_node(&self, first: usize, count: usize, level: u32, index: usize) -> Node {
+    fn new_node(&self, first: usize, count: usize, level: u32, index: usize) -> Node {
         Node {
             box_centre: DVec3::ZERO,
             box_half: DVec3::ZERO,
@@ -686,7 +688,7 @@ impl Builder<'_> {
     ) {
         let count = end - first;
         let index = nodes.len();
-        let mut node = self.internal_node(first, count, level, index);
+        let mut node = self.new_node(first, count, level, index);
         if node.leaf {
             (node.box_centre, node.box_half) = points_box(&self.positions[first..end]);
             nodes.push(node);
