@@ -51,6 +51,15 @@ fn quick_study_writes_csv_plots_and_report() {
     for series in ["gravity evaluation", "gravity evaluation mixed"] {
         assert!(report.contains(&format!("Cost per particle of {series} from N = 2000 to 8000")), "{series}");
     }
+    // The counted work beside the times: every size's visits and terms, their growth reported.
+    for series in ["node visits", "multipole terms", "particle terms"] {
+        let counted: Vec<&treesph::cost::Point> =
+            points.iter().filter(|p| p.study == "resolution_work" && p.series == series).collect();
+        assert!(counted.len() >= 2 && counted.iter().all(|p| p.error > 0.0), "{series}: {counted:?}");
+    }
+    assert!(
+        report.contains("Work per particle of gravity evaluation from N = 2000 to 8000 (counted walks): node visits")
+    );
     // Every Markdown table row has as many cells as its header: a `|` inside a cell (the
     // integration metric `max |dE/E0|`) must be escaped, or the table breaks on rendering.
     let cells = |line: &str| line.replace("\\|", "").matches('|').count();

@@ -19,7 +19,9 @@ use std::time::Instant;
 use treesph_core::{Domain, GasFields, HydroInput, Targets, WorkLog};
 use treesph_driver::error::{write_atomically, Result};
 use treesph_driver::{Scene, Simulation};
-use treesph_gravity::{DirectSummation, GravityParams, MultipoleOrder, Opening, Precision, TreeGravity};
+use treesph_gravity::{
+    walk_statistics, DirectSummation, GravityParams, MultipoleOrder, Opening, Precision, TreeGravity,
+};
 use treesph_hydro::{make_scheme, SphParams};
 use treesph_ics::{glass::glass_tile, plummer_sphere};
 use treesph_kernels::KernelKind;
@@ -442,7 +444,56 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             });
         }
     }
+    // The work of those evaluations, counted (the walks without the sums): how much of the
+    // growth in time per particle is growth in work. `seconds` is the f64 evaluation's.
+    let params = GravityParams { softening: 0.01, ..Default::default() };
+    for ic in &ics {
+        let n = ic.positions.len();
+        let config = TreeConfig { leaf_size: params.leaf_size, multipoles: true };
+        let tree = Octree::build(&ic.positions, Some(&ic.masses), config).expect("finite");
+        let work = walk_statistics(&tree, &params);
+        let seconds = points
+            .iter()
+            .find(|p| p.study == "resolution" && p.series == "gravity evaluation" && p.particles == n)
+            .map_or(f64::NAN, |p| p.seconds);
+        for (series, count) in [
+            ("node visits", work.visits),
+            ("multipole terms", work.node_terms),
+            ("particle terms", work.particle_terms),
+        ] {
+            points.push(Point {
+                study: "resolution_work",
+                series: series.into(),
+                parameter: n as f64,
+                metric: "per particle",
+                error: count as f64 / n as f64,
+                error_p50: f64::NAN,
+                error_max: f64::NAN,
+                seconds,
+                particles: n,
+                interactions: work.node_terms + work.particle_terms,
+            });
+        }
+    }
     Ok(points)
+}
+
+/// Growth per particle of the counted work of the gravity evaluation between the two largest
+/// sizes: `(smaller N, larger N, [(series, growth)])` for node visits, multipole and particle
+/// terms.
+pub fn work_growth(points: &[Point]) -> Option<(usize, usize, Vec<(String, f64)>)> {
+    let mut sizes: Vec<usize> = points.iter().filter(|p| p.study == "resolution_work").map(|p| p.particles).collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    let [.., small, large] = sizes.as_slice() else { return None };
+    let per_particle = |series: &str, n: usize| {
+        points.iter().find(|p| p.study == "resolution_work" && p.series == series && p.particles == n).map(|p| p.error)
+    };
+    let growth = ["node visits", "multipole terms", "particle terms"]
+        .iter()
+        .filter_map(|&series| Some((series.to_string(), per_particle(series, *large)? / per_particle(series, *small)?)))
+        .collect();
+    Some((*small, *large, growth))
 }
 
 /// Least-squares slope of ln(seconds) against ln(N) for one resolution series.
@@ -565,6 +616,13 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
                 (large as f64).ln() / (small as f64).ln()
             ));
         }
+    }
+    if let Some((small, large, growth)) = work_growth(points) {
+        let list: Vec<String> = growth.iter().map(|(series, g)| format!("{series} {g:.2}×")).collect();
+        s.push_str(&format!(
+            "Work per particle of gravity evaluation from N = {small} to {large} (counted walks): {}.\n\n",
+            list.join(", ")
+        ));
     }
     s
 }
