@@ -478,10 +478,20 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
     Ok(points)
 }
 
-/// Growth per particle of the counted work of the gravity evaluation between the two largest
-/// sizes: `(smaller N, larger N, [(series, growth)])` for node visits, multipole and particle
-/// terms.
-pub fn work_growth(points: &[Point]) -> Option<(usize, usize, Vec<(String, f64)>)> {
+/// Growth per particle of the counted work of the gravity evaluation between two sizes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorkGrowth {
+    /// The smaller N.
+    pub small: usize,
+    /// The larger N.
+    pub large: usize,
+    /// (series, per-particle count at `large` / at `small`) for node visits, multipole and
+    /// particle terms.
+    pub growth: Vec<(&'static str, f64)>,
+}
+
+/// The [`WorkGrowth`] between the two largest sizes of the `resolution_work` rows.
+pub fn work_growth(points: &[Point]) -> Option<WorkGrowth> {
     let mut sizes: Vec<usize> = points.iter().filter(|p| p.study == "resolution_work").map(|p| p.particles).collect();
     sizes.sort_unstable();
     sizes.dedup();
@@ -490,10 +500,10 @@ pub fn work_growth(points: &[Point]) -> Option<(usize, usize, Vec<(String, f64)>
         points.iter().find(|p| p.study == "resolution_work" && p.series == series && p.particles == n).map(|p| p.error)
     };
     let growth = ["node visits", "multipole terms", "particle terms"]
-        .iter()
-        .filter_map(|&series| Some((series.to_string(), per_particle(series, *large)? / per_particle(series, *small)?)))
+        .into_iter()
+        .filter_map(|series| Some((series, per_particle(series, *large)? / per_particle(series, *small)?)))
         .collect();
-    Some((*small, *large, growth))
+    Some(WorkGrowth { small: *small, large: *large, growth })
 }
 
 /// Least-squares slope of ln(seconds) against ln(N) for one resolution series.
@@ -617,7 +627,7 @@ pub fn report(points: &[Point], options: &CostOptions, total_seconds: f64) -> St
             ));
         }
     }
-    if let Some((small, large, growth)) = work_growth(points) {
+    if let Some(WorkGrowth { small, large, growth }) = work_growth(points) {
         let list: Vec<String> = growth.iter().map(|(series, g)| format!("{series} {g:.2}×")).collect();
         s.push_str(&format!(
             "Work per particle of gravity evaluation from N = {small} to {large} (counted walks): {}.\n\n",
