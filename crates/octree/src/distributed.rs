@@ -22,7 +22,8 @@
 
 use crate::morton::{cube_around, morton_key, BITS_PER_AXIS};
 use crate::tree::{
-    checked_inputs, combine_moments, sort_slots, union_box, Builder, Moments, Node, Octree, SortedSlots, TreeConfig,
+    checked_inputs, combine_moments, sort_slots, union_box, Builder, Cell, Moments, Node, Octree, SortedSlots,
+    TreeConfig,
 };
 use glam::DVec3;
 use rayon::prelude::*;
@@ -335,7 +336,8 @@ impl Octree {
                 if range.is_empty() {
                     return (Vec::new(), Vec::new());
                 }
-                builder.build_subtree(range.start, range.end, top.leaves[*leaf].level as u32, centre, half)
+                let level = top.leaves[*leaf].level as u32;
+                builder.build_subtree(Cell { first: range.start, end: range.end, level, centre, half_size: half })
             })
             .collect();
 

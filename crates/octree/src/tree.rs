@@ -125,7 +125,8 @@ impl Octree {
         if n > 0 {
             let builder = Builder { keys: &keys, positions: &tree.positions, masses: &tree.masses, config };
             let half = 0.5 * size;
-            let (nodes, moments) = builder.build_subtree(0, n, 0, corner + DVec3::splat(half), half);
+            let root = Cell { first: 0, end: n, level: 0, centre: corner + DVec3::splat(half), half_size: half };
+            let (nodes, moments) = builder.build_subtree(root);
             tree.nodes = nodes;
             tree.moments = moments;
         }
@@ -519,22 +520,32 @@ struct Piece {
     moments: Vec<Moments>,
 }
 
+/// The cell a subtree is built over: slots `first..end` (sorted by key) at `level`, in the cube
+/// of centre `centre` and half edge `half_size`.
+#[derive(Clone, Copy)]
+pub(crate) struct Cell {
+    pub(crate) first: usize,
+    pub(crate) end: usize,
+    pub(crate) level: u32,
+    pub(crate) centre: DVec3,
+    pub(crate) half_size: f64,
+}
+
+impl Cell {
+    fn count(&self) -> usize {
+        self.end - self.first
+    }
+}
+
 impl Builder<'_> {
-    /// The subtree over slots `first..end` at `level` (cube `centre`, `half_size`) in
-    /// depth-first order, `next` indices counting from its root. Subtrees of more than
-    /// `PARALLEL_BUILD_THRESHOLD` particles build their children on rayon tasks, each into its
-    /// own runs of nodes ([`Piece`]), which are copied once into the result in parallel. (They
-    /// were appended level by level, so at N = 10⁶ every node was copied three times, on one
-    /// thread at the root, into freshly grown arrays: half of the build's time.)
-    pub(crate) fn build_subtree(
-        &self,
-        first: usize,
-        end: usize,
-        level: u32,
-        centre: DVec3,
-        half_size: f64,
-    ) -> (Vec<Node>, Vec<Moments>) {
-        let mut pieces = self.pieces(first, end, level, centre, half_size);
+    /// The subtree over `cell` in depth-first order, `next` indices counting from its root.
+    /// Subtrees of more than `PARALLEL_BUILD_THRESHOLD` particles build their children on rayon
+    /// tasks, each into its own runs of nodes ([`Piece`]), which are copied once into the result
+    /// in parallel. (They were appended level by level, so at N = 10⁶ every node was copied
+    /// three times, on one thread at the root, into freshly grown arrays: half of the build's
+    /// time.)
+    pub(crate) fn build_subtree(&self, cell: Cell) -> (Vec<Node>, Vec<Moments>) {
+        let mut pieces = self.pieces(cell);
         if pieces.len() == 1 {
             let piece = pieces.pop().expect("one piece");
             return (piece.nodes, piece.moments);
@@ -576,30 +587,28 @@ impl Builder<'_> {
     /// The subtree of [`Builder::build_subtree`] as runs of nodes in depth-first order: one run
     /// for a subtree of at most `PARALLEL_BUILD_THRESHOLD` particles (or a leaf), else the
     /// root alone followed by its children's runs, built on rayon tasks.
-    fn pieces(&self, first: usize, end: usize, level: u32, centre: DVec3, half_size: f64) -> Vec<Piece> {
-        let count = end - first;
-        if count <= PARALLEL_BUILD_THRESHOLD || self.is_leaf(count, level) {
+    fn pieces(&self, cell: Cell) -> Vec<Piece> {
+        let count = cell.count();
+        if count <= PARALLEL_BUILD_THRESHOLD || self.is_leaf(&cell) {
             // Room for two nodes per leaf's worth of particles. Clustered sets need more (a
             // Plummer sphere of 10⁶ has 0.69 nodes per particle with leaves of 4) and grow the
             // run once; reserving a node per particle measured no faster.
             let estimate = 2 * count / self.config.leaf_size + 16;
             let mut nodes = Vec::with_capacity(estimate);
             let mut moments = Vec::with_capacity(if self.config.multipoles { estimate } else { 0 });
-            self.build_node(&mut nodes, &mut moments, first, end, level, centre, half_size);
+            self.build_node(&mut nodes, &mut moments, cell);
             return vec![Piece { nodes, moments }];
         }
-        let (children, child_count) = self.octants(first, end, level, centre, half_size);
-        let children = &children[..child_count];
-        let built: Vec<Vec<Piece>> =
-            children.par_iter().map(|&(a, b, c)| self.pieces(a, b, level + 1, c, 0.5 * half_size)).collect();
+        let (children, child_count) = self.octants(&cell);
+        let built: Vec<Vec<Piece>> = children[..child_count].par_iter().map(|&child| self.pieces(child)).collect();
         // Each child's root is its first run's first node; the subtree ends after them all.
         let size: usize = built.iter().flatten().map(|piece| piece.nodes.len()).sum();
-        let mut root = self.new_node(first, count, level, 0);
+        let mut root = self.new_node(&cell, 0);
         root.next = 1 + size as u32;
         (root.box_centre, root.box_half) = union_box(built.iter().map(|runs| &runs[0].nodes[0]));
         let moments = if self.config.multipoles {
             let combined = combine_moments(built.iter().map(|runs| runs[0].moments[0]));
-            vec![self.with_geometry(combined, centre, half_size)]
+            vec![with_geometry(combined, &cell)]
         } else {
             Vec::new()
         };
@@ -609,52 +618,37 @@ impl Builder<'_> {
         pieces
     }
 
-    /// Whether the node over `count` particles at `level` is a leaf.
-    fn is_leaf(&self, count: usize, level: u32) -> bool {
-        count <= self.config.leaf_size || level >= BITS_PER_AXIS
+    /// Whether the node over `cell` is a leaf.
+    fn is_leaf(&self, cell: &Cell) -> bool {
+        cell.count() <= self.config.leaf_size || cell.level >= BITS_PER_AXIS
     }
 
-    /// A node over slots `first..first + count` at `level`, stored at `index`, before its box
-    /// and the end of its subtree are known.
-    fn new_node(&self, first: usize, count: usize, level: u32, index: usize) -> Node {
+    /// The node over `cell`, stored at `index`, before its box and the end of its subtree are
+    /// known.
+    fn new_node(&self, cell: &Cell, index: usize) -> Node {
         Node {
             box_centre: DVec3::ZERO,
             box_half: DVec3::ZERO,
-            first: first as u32,
-            count: count as u32,
+            first: cell.first as u32,
+            count: cell.count() as u32,
             next: index as u32 + 1,
-            leaf: self.is_leaf(count, level),
-            level: level as u8,
+            leaf: self.is_leaf(cell),
+            level: cell.level as u8,
         }
     }
 
-    /// `moments` with the node's cube (centre `centre`, half edge `half_size`).
-    fn with_geometry(&self, mut moments: Moments, centre: DVec3, half_size: f64) -> Moments {
-        moments.cube_centre = centre;
-        moments.cube_side = 2.0 * half_size;
-        moments
-    }
-
-    /// The non-empty octants of the (sorted) key range `first..end` at `level`: each child's
-    /// slot range and cube centre, and how many there are.
-    fn octants(
-        &self,
-        first: usize,
-        end: usize,
-        level: u32,
-        centre: DVec3,
-        half_size: f64,
-    ) -> ([(usize, usize, DVec3); 8], usize) {
-        let count = end - first;
-        let shift = 3 * (BITS_PER_AXIS - 1 - level);
-        let keys = &self.keys[first..end];
+    /// The non-empty octants of `cell`'s (sorted) key range, as cells one level down, and how
+    /// many there are.
+    fn octants(&self, cell: &Cell) -> ([Cell; 8], usize) {
+        let shift = 3 * (BITS_PER_AXIS - 1 - cell.level);
+        let keys = &self.keys[cell.first..cell.end];
         let mut bounds = [0usize; 9];
         for (octant, bound) in bounds.iter_mut().enumerate().skip(1).take(7) {
             *bound = keys.partition_point(|k| ((k >> shift) & 7) < octant as u64);
         }
-        bounds[8] = count;
-        let quarter = 0.5 * half_size;
-        let mut children = [(0usize, 0usize, DVec3::ZERO); 8];
+        bounds[8] = cell.count();
+        let quarter = 0.5 * cell.half_size;
+        let mut children = [*cell; 8];
         let mut child_count = 0;
         for o in 0..8 {
             if bounds[o + 1] > bounds[o] {
@@ -665,36 +659,31 @@ impl Builder<'_> {
                         -quarter
                     }
                 };
-                children[child_count] =
-                    (first + bounds[o], first + bounds[o + 1], centre + DVec3::new(sign(2), sign(1), sign(0)));
+                children[child_count] = Cell {
+                    first: cell.first + bounds[o],
+                    end: cell.first + bounds[o + 1],
+                    level: cell.level + 1,
+                    centre: cell.centre + DVec3::new(sign(2), sign(1), sign(0)),
+                    half_size: quarter,
+                };
                 child_count += 1;
             }
         }
         (children, child_count)
     }
 
-    /// Appends the subtree over slots `first..end` at `level` (cube `centre`, `half_size`) to
-    /// `nodes`/`moments` in depth-first order, on this thread.
-    #[allow(clippy::too_many_arguments)]
-    fn build_node(
-        &self,
-        nodes: &mut Vec<Node>,
-        moments: &mut Vec<Moments>,
-        first: usize,
-        end: usize,
-        level: u32,
-        centre: DVec3,
-        half_size: f64,
-    ) {
-        let count = end - first;
+    /// Appends the subtree over `cell` to `nodes`/`moments` in depth-first order, on this
+    /// thread.
+    fn build_node(&self, nodes: &mut Vec<Node>, moments: &mut Vec<Moments>, cell: Cell) {
         let index = nodes.len();
-        let mut node = self.new_node(first, count, level, index);
+        let mut node = self.new_node(&cell, index);
+        let slots = cell.first..cell.end;
         if node.leaf {
-            (node.box_centre, node.box_half) = points_box(&self.positions[first..end]);
+            (node.box_centre, node.box_half) = points_box(&self.positions[slots.clone()]);
             nodes.push(node);
             if self.config.multipoles {
-                let leaf = leaf_moments(&self.positions[first..end], &self.masses[first..end]);
-                moments.push(self.with_geometry(leaf, centre, half_size));
+                let leaf = leaf_moments(&self.positions[slots.clone()], &self.masses[slots]);
+                moments.push(with_geometry(leaf, &cell));
             }
             return;
         }
@@ -702,11 +691,11 @@ impl Builder<'_> {
         if self.config.multipoles {
             moments.push(Moments::default());
         }
-        let (children, child_count) = self.octants(first, end, level, centre, half_size);
+        let (children, child_count) = self.octants(&cell);
         let mut child_roots = [0usize; 8];
-        for (k, &(a, b, c)) in children[..child_count].iter().enumerate() {
+        for (k, &child) in children[..child_count].iter().enumerate() {
             child_roots[k] = nodes.len();
-            self.build_node(nodes, moments, a, b, level + 1, c, 0.5 * half_size);
+            self.build_node(nodes, moments, child);
         }
         let child_roots = &child_roots[..child_count];
         let mut root = nodes[index];
@@ -715,9 +704,16 @@ impl Builder<'_> {
         nodes[index] = root;
         if self.config.multipoles {
             let combined = combine_moments(child_roots.iter().map(|&c| moments[c]));
-            moments[index] = self.with_geometry(combined, centre, half_size);
+            moments[index] = with_geometry(combined, &cell);
         }
     }
+}
+
+/// `moments` with `cell`'s cube.
+fn with_geometry(mut moments: Moments, cell: &Cell) -> Moments {
+    moments.cube_centre = cell.centre;
+    moments.cube_side = 2.0 * cell.half_size;
+    moments
 }
 
 /// Particles in slot order: Morton keys in the cube (`corner`, `size`), ascending (ties in index
@@ -978,7 +974,9 @@ mod tests {
         let builder = Builder { keys: &sorted.keys, positions: &sorted.positions, masses: &sorted.masses, config };
         let (mut nodes, mut moments) = (Vec::new(), Vec::new());
         let half = 0.5 * size;
-        builder.build_node(&mut nodes, &mut moments, 0, positions.len(), 0, corner + DVec3::splat(half), half);
+        let root =
+            Cell { first: 0, end: positions.len(), level: 0, centre: corner + DVec3::splat(half), half_size: half };
+        builder.build_node(&mut nodes, &mut moments, root);
         // Nodes built on their own tasks, and the deepest of them.
         let split = tree.nodes.iter().filter(|n| n.count as usize > PARALLEL_BUILD_THRESHOLD);
         let (count, depth) = split.fold((0, 0), |(c, d), n| (c + 1, d.max(n.level)));

@@ -456,11 +456,7 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
             .iter()
             .find(|p| p.study == "resolution" && p.series == "gravity evaluation" && p.particles == n)
             .map_or(f64::NAN, |p| p.seconds);
-        for (series, count) in [
-            ("node visits", work.visits),
-            ("multipole terms", work.node_terms),
-            ("particle terms", work.particle_terms),
-        ] {
+        for (series, count) in WORK_SERIES.into_iter().zip([work.visits, work.node_terms, work.particle_terms]) {
             points.push(Point {
                 study: "resolution_work",
                 series: series.into(),
@@ -477,6 +473,9 @@ pub fn resolution_study(evrard_sizes: &[usize], gravity_sizes: &[usize], steps: 
     }
     Ok(points)
 }
+
+/// The `resolution_work` series: what the walks of one gravity evaluation do, per particle.
+const WORK_SERIES: [&str; 3] = ["node visits", "multipole terms", "particle terms"];
 
 /// Growth per particle of the counted work of the gravity evaluation between two sizes.
 #[derive(Debug, Clone, PartialEq)]
@@ -499,7 +498,7 @@ pub fn work_growth(points: &[Point]) -> Option<WorkGrowth> {
     let per_particle = |series: &str, n: usize| {
         points.iter().find(|p| p.study == "resolution_work" && p.series == series && p.particles == n).map(|p| p.error)
     };
-    let growth = ["node visits", "multipole terms", "particle terms"]
+    let growth = WORK_SERIES
         .into_iter()
         .filter_map(|series| Some((series, per_particle(series, *large)? / per_particle(series, *small)?)))
         .collect();
